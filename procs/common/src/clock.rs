@@ -1,0 +1,108 @@
+//! The one clock of the pipeline and the absolute-deadline timer.
+
+use std::time::Duration;
+
+/// CLOCK_MONOTONIC now, in nanoseconds: the same clock in every process of the machine.
+pub fn now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_ns` (returns at once if it passed).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: ts is a valid timespec; a null remainder is allowed with TIMER_ABSTIME.
+        let r = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        if r != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// One wake-up of a [`PeriodicTimer`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Tick {
+    /// The tick's index since the timer started (0, 1, ...), gaps when ticks were skipped.
+    pub index: u64,
+    /// The tick's absolute deadline, CLOCK_MONOTONIC ns.
+    pub deadline_ns: u64,
+    /// How late the wake-up was, ns.
+    pub lateness_ns: u64,
+    /// Ticks skipped before this one because the process was stalled for too long.
+    pub skipped: u64,
+}
+
+/// A drift-free periodic timer on a grid of absolute deadlines (`start + k * period`), woken by
+/// `clock_nanosleep(TIMER_ABSTIME)`. A late wake-up never shifts the grid. After a stall of more
+/// than `max_catch_up` periods the timer jumps ahead and reports the skipped ticks instead of
+/// running a burst of them.
+#[derive(Debug)]
+pub struct PeriodicTimer {
+    period_ns: u64,
+    start_ns: u64,
+    next: u64,
+    max_catch_up: u64,
+}
+
+impl PeriodicTimer {
+    /// A timer whose first deadline is one period from now.
+    pub fn new(period: Duration) -> Self {
+        Self::starting_at(now_ns(), period)
+    }
+    /// A timer whose tick 0 is at `start_ns + period`.
+    pub fn starting_at(start_ns: u64, period: Duration) -> Self {
+        let period_ns = (period.as_nanos() as u64).max(1);
+        Self {
+            period_ns,
+            start_ns: start_ns + period_ns,
+            next: 0,
+            max_catch_up: 10,
+        }
+    }
+    /// The period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+    /// The deadline of the next tick.
+    pub fn next_deadline_ns(&self) -> u64 {
+        self.start_ns + self.next * self.period_ns
+    }
+    /// Sleeps until the next deadline and returns the tick.
+    pub fn wait(&mut self) -> Tick {
+        let mut skipped = 0;
+        let now = now_ns();
+        let deadline = self.next_deadline_ns();
+        if now > deadline + self.max_catch_up * self.period_ns {
+            let behind = (now - deadline) / self.period_ns;
+            skipped = behind;
+            self.next += behind;
+        }
+        let deadline = self.next_deadline_ns();
+        sleep_until_ns(deadline);
+        let woke = now_ns();
+        let tick = Tick {
+            index: self.next,
+            deadline_ns: deadline,
+            lateness_ns: woke.saturating_sub(deadline),
+            skipped,
+        };
+        self.next += 1;
+        tick
+    }
+}

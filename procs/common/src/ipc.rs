@@ -1,0 +1,234 @@
+//! The iceoryx2 ports every process uses: a node, publish+notify, subscribe+listen.
+
+use crate::now_ns;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use perch_ipc::{OpenError, Topic};
+use std::fmt::Debug;
+
+/// The iceoryx2 service flavour perch uses between processes.
+pub type Ipc = ipc::Service;
+
+/// A process's iceoryx2 node plus its pipeline namespace.
+#[derive(Debug)]
+pub struct PerchNode {
+    /// The node.
+    pub node: Node<Ipc>,
+    /// The namespace (service-name prefix) of this pipeline instance.
+    pub ns: String,
+}
+
+/// Creating a node failed.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot create the iceoryx2 node `{name}`: {cause}")]
+pub struct NodeError {
+    /// The node's name.
+    pub name: String,
+    /// iceoryx2's reason.
+    pub cause: String,
+}
+
+impl PerchNode {
+    /// Creates the node `perch-<process>` in namespace `ns`, with iceoryx2's signal handling
+    /// off (perch installs its own, see [`crate::Shutdown`]).
+    pub fn new(process: &str, ns: &str) -> Result<Self, NodeError> {
+        let name = format!("perch-{ns}-{process}");
+        let err = |cause: String| NodeError {
+            name: name.clone(),
+            cause,
+        };
+        let node_name = NodeName::new(&name).map_err(|e| err(format!("{e:?}")))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| err(format!("{e:?}")))?;
+        Ok(Self {
+            node,
+            ns: ns.to_string(),
+        })
+    }
+    /// A publisher and notifier on `topic`.
+    pub fn outlet<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<Outlet<T>, OpenError> {
+        Outlet::open(self, topic)
+    }
+    /// A latest-value subscriber and listener on `topic`.
+    pub fn inlet<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<Inlet<T>, OpenError> {
+        Inlet::open(self, topic, topic.qos().latest_buffer)
+    }
+    /// A subscriber that buffers up to `buffer` samples (to see every sample).
+    pub fn inlet_buffered<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+        buffer: usize,
+    ) -> Result<Inlet<T>, OpenError> {
+        Inlet::open(self, topic, buffer)
+    }
+}
+
+fn port_err(topic: Topic, ns: &str, what: &'static str, e: impl Debug) -> OpenError {
+    OpenError {
+        service: topic.service_name(ns),
+        what,
+        cause: format!("{e:?}"),
+    }
+}
+
+/// Publishing failed.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot publish on `{service}`: {cause}")]
+pub struct PublishError {
+    /// The service.
+    pub service: String,
+    /// iceoryx2's reason.
+    pub cause: String,
+}
+
+/// A publisher plus the notifier of the paired event service: `publish` sends then notifies.
+#[derive(Debug)]
+pub struct Outlet<T: Debug + ZeroCopySend + Copy + 'static> {
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Notifier<Ipc>,
+    service: String,
+    seq: u64,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
+    /// Opens the topic's services and creates the ports.
+    pub fn open(node: &PerchNode, topic: Topic) -> Result<Self, OpenError> {
+        let ps = topic.pubsub::<T, Ipc>(&node.node, &node.ns)?;
+        let ev = topic.event::<Ipc>(&node.node, &node.ns)?;
+        let publisher = ps
+            .publisher_builder()
+            .create()
+            .map_err(|e| port_err(topic, &node.ns, "publisher", e))?;
+        let notifier = ev
+            .notifier_builder()
+            .create()
+            .map_err(|e| port_err(topic, &node.ns, "notifier", e))?;
+        Ok(Self {
+            publisher,
+            notifier,
+            service: topic.service_name(&node.ns),
+            seq: 0,
+        })
+    }
+    /// Builds the message with `make(seq, publish_ns)`, sends it and notifies the listeners.
+    /// Returns the sequence number used.
+    pub fn publish(&mut self, make: impl FnOnce(u64, u64) -> T) -> Result<u64, PublishError> {
+        let err = |cause: String| PublishError {
+            service: self.service.clone(),
+            cause,
+        };
+        self.seq += 1;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| err(format!("{e:?}")))?;
+        let sample = sample.write_payload(make(self.seq, now_ns()));
+        sample.send().map_err(|e| err(format!("{e:?}")))?;
+        self.notifier.notify().map_err(|e| err(format!("{e:?}")))?;
+        Ok(self.seq)
+    }
+    /// The last sequence number published.
+    pub fn seq(&self) -> u64 {
+        self.seq
+    }
+}
+
+/// A subscriber plus the listener of the paired event service.
+#[derive(Debug)]
+pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    /// The listener, to attach to a WaitSet or wait on.
+    pub listener: Listener<Ipc>,
+    errors: u64,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
+    /// Opens the topic's services and creates the ports.
+    pub fn open(node: &PerchNode, topic: Topic, buffer: usize) -> Result<Self, OpenError> {
+        let ps = topic.pubsub::<T, Ipc>(&node.node, &node.ns)?;
+        let ev = topic.event::<Ipc>(&node.node, &node.ns)?;
+        let subscriber = ps
+            .subscriber_builder()
+            .buffer_size(buffer.max(1))
+            .create()
+            .map_err(|e| port_err(topic, &node.ns, "subscriber", e))?;
+        let listener = ev
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(topic, &node.ns, "listener", e))?;
+        Ok(Self {
+            subscriber,
+            listener,
+            errors: 0,
+        })
+    }
+    /// The next buffered sample, if any (errors are counted and logged, and read as none).
+    pub fn next(&mut self) -> Option<T> {
+        match self.subscriber.receive() {
+            Ok(Some(s)) => Some(*s.payload()),
+            Ok(None) => None,
+            Err(e) => {
+                self.errors += 1;
+                if self.errors.is_power_of_two() {
+                    tracing::warn!("receive failed ({} times so far): {e:?}", self.errors);
+                }
+                None
+            }
+        }
+    }
+    /// The newest sample, draining older ones.
+    pub fn latest(&mut self) -> Option<T> {
+        let mut last = None;
+        while let Some(s) = self.next() {
+            last = Some(s);
+        }
+        last
+    }
+    /// Consumes pending notifications without blocking.
+    pub fn drain_events(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+    /// Blocks up to `timeout` for a notification (then drains them all).
+    pub fn wait_event(&self, timeout: std::time::Duration) -> bool {
+        matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
+    }
+    /// Receive errors counted so far.
+    pub fn errors(&self) -> u64 {
+        self.errors
+    }
+}
+
+/// A WaitSet with iceoryx2's signal handling off.
+pub fn waitset() -> Result<WaitSet<Ipc>, String> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| format!("cannot create a WaitSet: {e:?}"))
+}
+
+/// The names of the iceoryx2 nodes alive on this machine (for `perch status`).
+pub fn alive_nodes() -> Vec<(String, u32)> {
+    let mut out = Vec::new();
+    let _ = Node::<Ipc>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = state {
+            if let Some(d) = view.details() {
+                out.push((d.name().to_string(), d.process_id().value() as u32));
+            }
+        }
+        CallbackProgression::Continue
+    });
+    out
+}

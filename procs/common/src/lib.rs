@@ -1,0 +1,36 @@
+//! # perch-common: what every perch process does the same way
+//!
+//! Small on purpose: the one clock ([`now_ns`]), a drift-free absolute-deadline timer
+//! ([`PeriodicTimer`]), latency figures ([`Figures`]) and the stats they are published in
+//! ([`StatsOutlet`]), the iceoryx2 publish+notify / subscribe pairs every process uses ([`Outlet`],
+//! [`Inlet`]), opt-in real-time settings ([`RtConfig`]), shutdown on Ctrl-C or SIGTERM
+//! ([`Shutdown`]), the launch file's sections ([`PipelineFile`]) and logging ([`init_logging`]).
+//!
+//! ```
+//! use perch_common::{PeriodicTimer, Figures, now_ns};
+//! use std::time::Duration;
+//! let mut timer = PeriodicTimer::new(Duration::from_millis(1));
+//! let mut wake = Figures::new("wake", 1_000_000);
+//! for _ in 0..3 {
+//!     let tick = timer.wait();
+//!     wake.record(tick.lateness_ns);
+//!     assert!(now_ns() >= tick.deadline_ns);
+//! }
+//! assert_eq!(wake.count(), 3);
+//! ```
+
+mod clock;
+mod config;
+mod ipc;
+mod logging;
+mod rt;
+mod shutdown;
+mod stats;
+
+pub use clock::*;
+pub use config::*;
+pub use ipc::*;
+pub use logging::*;
+pub use rt::*;
+pub use shutdown::*;
+pub use stats::*;

@@ -1,0 +1,100 @@
+//! Opt-in real-time settings.
+
+use serde::Deserialize;
+
+/// Real-time settings of a process (`rt = { ... }` in its section of the launch file). All are
+/// off by default; without the privilege a setting is reported once and the process runs on.
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtConfig {
+    /// SCHED_FIFO priority 1-99 (0: keep the normal scheduler).
+    pub fifo_priority: i32,
+    /// Pin to this CPU (none: any).
+    pub cpu: Option<usize>,
+    /// Lock all memory (mlockall) so no page fault stalls the loop.
+    pub mlockall: bool,
+    /// Timer slack in ns (0: keep the kernel's 50 us default). 1 makes wake-ups as exact as the
+    /// kernel can.
+    pub timer_slack_ns: u64,
+}
+
+/// What applying [`RtConfig`] achieved.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RtApplied {
+    /// Settings that took effect.
+    pub applied: Vec<String>,
+    /// Settings refused, with the reason.
+    pub refused: Vec<String>,
+}
+
+impl RtConfig {
+    /// Applies the settings to the calling thread and process, logging the outcome once.
+    pub fn apply(&self, process: &str) -> RtApplied {
+        let mut out = RtApplied::default();
+        let errno = || std::io::Error::last_os_error().to_string();
+        if self.timer_slack_ns > 0 {
+            // SAFETY: prctl(PR_SET_TIMERSLACK) takes an integer argument and touches no memory.
+            let r = unsafe {
+                libc::prctl(
+                    libc::PR_SET_TIMERSLACK,
+                    self.timer_slack_ns as libc::c_ulong,
+                    0,
+                    0,
+                    0,
+                )
+            };
+            push(
+                &mut out,
+                r == 0,
+                format!("timer slack {} ns", self.timer_slack_ns),
+                errno,
+            );
+        }
+        if let Some(cpu) = self.cpu {
+            // SAFETY: cpu_set_t is plain data, initialised by CPU_ZERO before use.
+            let r = unsafe {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_ZERO(&mut set);
+                libc::CPU_SET(cpu, &mut set);
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+            };
+            push(&mut out, r == 0, format!("pinned to cpu {cpu}"), errno);
+        }
+        if self.mlockall {
+            // SAFETY: mlockall takes flags only.
+            let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+            push(&mut out, r == 0, "mlockall".into(), errno);
+        }
+        if self.fifo_priority > 0 {
+            let p = libc::sched_param {
+                sched_priority: self.fifo_priority.clamp(1, 99),
+            };
+            // SAFETY: p is a valid sched_param for the calling thread (pid 0).
+            let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) };
+            push(
+                &mut out,
+                r == 0,
+                format!("SCHED_FIFO priority {}", p.sched_priority),
+                errno,
+            );
+        }
+        if !out.applied.is_empty() {
+            tracing::info!(process, "real-time settings: {}", out.applied.join(", "));
+        }
+        for r in &out.refused {
+            tracing::warn!(
+                process,
+                "real-time setting refused, running on without it: {r}"
+            );
+        }
+        out
+    }
+}
+
+fn push(out: &mut RtApplied, ok: bool, what: String, errno: impl Fn() -> String) {
+    if ok {
+        out.applied.push(what)
+    } else {
+        out.refused.push(format!("{what}: {}", errno()))
+    }
+}
