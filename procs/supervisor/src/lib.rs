@@ -1,1 +1,37 @@
+//! # perch-supervisor: the `perch` command line
+//!
+//! `perch up` runs the pipeline that a launch file (`pipeline.toml`) describes: it starts the
+//! processes in order, reaps and restarts them by policy, and stops them in reverse order on
+//! Ctrl-C, SIGTERM or `perch down`. The other commands talk to a running pipeline over its
+//! iceoryx2 services: `status`, `echo`, `swap`, `restart`, `down`; `bench` measures the machine's
+//! limits and the pipeline's timing in one run.
+//!
+//! ```
+//! use perch_supervisor::{LaunchFile, RestartPolicy};
+//! use perch_common::PipelineFile;
+//! let text = r#"
+//! [pipeline]
+//! namespace = "doc"
+//! [[process]]
+//! name = "guidance"
+//! cmd = ["perch-guidance", "--config", "{config}"]
+//! restart = "on-failure"
+//! "#;
+//! let file = PipelineFile::parse("pipeline.toml".into(), text).unwrap();
+//! let launch = LaunchFile::from_file(file).unwrap();
+//! assert_eq!(launch.namespace, "doc");
+//! assert_eq!(launch.processes[0].restart, RestartPolicy::OnFailure);
+//! ```
 
+mod bench;
+mod client;
+mod launch;
+mod up;
+
+pub use bench::{hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError};
+pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
+pub use launch::{
+    free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts, LaunchError, LaunchFile, ProcessSpec,
+    RestartPolicy, KNOWN_SECTIONS,
+};
+pub use up::{run as up, UpError, STOP_GRACE};

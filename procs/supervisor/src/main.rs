@@ -1,1 +1,141 @@
-fn main() {}
+//! The `perch` binary: a thin shell over perch-supervisor.
+
+use clap::{Parser, Subcommand};
+use perch_common::{init_logging, Shutdown};
+use perch_ipc::ControlOp;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(name = "perch", version, about = "perch: ground station for the air-to-air landing of multirotors")]
+#[command(after_help = "Examples:\n  perch up                      run pipeline.toml in the foreground\n  perch status --json           what runs, its loop figures, safety, vehicles\n  perch echo setpoint --count 5 --json\n  perch swap guidance -- perch-guidance --config other.toml\n  perch restart safety\n  perch bench --seconds 30")]
+struct Cli {
+    /// The launch file.
+    #[arg(long, global = true, default_value = "pipeline.toml")]
+    config: PathBuf,
+    /// The pipeline namespace (default: PERCH_NS, else the launch file's [pipeline] namespace).
+    #[arg(long, global = true)]
+    ns: Option<String>,
+    /// Log level (RUST_LOG wins when set): error, warn, info, debug, trace.
+    #[arg(long, global = true)]
+    log_level: Option<String>,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Start the pipeline of the launch file and supervise it (foreground; Ctrl-C stops it).
+    Up,
+    /// Show every process, its loop figures, the safety state and the vehicles.
+    Status {
+        /// One JSON object instead of tables.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print the messages of a topic: frame, setpoint, verdict, command, vehicles, operator,
+    /// supervisor, stats:<process>.
+    Echo {
+        /// The topic.
+        topic: String,
+        /// Stop after N messages.
+        #[arg(long)]
+        count: Option<u64>,
+        /// One JSON object a line.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Replace one process while the rest run on (default: its configured command again).
+    Swap {
+        /// The process's name in the launch file.
+        name: String,
+        /// The new command line (after `--`).
+        #[arg(last = true)]
+        cmd: Vec<String>,
+    },
+    /// Restart one process with its configured command.
+    Restart {
+        /// The process's name in the launch file.
+        name: String,
+    },
+    /// Stop a running `perch up` from another shell.
+    Down,
+    /// Measure the machine's bare timer and iceoryx2 hop, then the pipeline, in one run.
+    Bench {
+        /// Seconds for each part.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// (internal) the sending half of bench's bare hop.
+    #[command(name = "__hop-sender", hide = true)]
+    HopSender {
+        #[arg(long)]
+        seconds: f64,
+    },
+}
+
+fn namespace(cli: &Cli) -> Result<String, String> {
+    if let Some(ns) = &cli.ns {
+        perch_ipc::validate_namespace(ns)?;
+        return Ok(ns.clone());
+    }
+    if std::env::var(perch_ipc::NAMESPACE_ENV).is_ok() {
+        return perch_ipc::namespace_from_env();
+    }
+    match perch_common::PipelineFile::load(&cli.config) {
+        Ok(f) => f.namespace(),
+        Err(_) => Ok(perch_ipc::DEFAULT_NAMESPACE.to_string()),
+    }
+}
+
+fn run(cli: Cli) -> Result<i32, String> {
+    let shutdown = Shutdown::install();
+    match &cli.cmd {
+        Cmd::Up => {
+            let mut launch = perch_supervisor::LaunchFile::load(&cli.config).map_err(|e| e.to_string())?;
+            if let Some(ns) = &cli.ns {
+                perch_ipc::validate_namespace(ns)?;
+                launch.namespace = ns.clone();
+            }
+            perch_supervisor::up(launch, &shutdown).map_err(|e| e.to_string())
+        }
+        Cmd::Status { json } => perch_supervisor::status(&namespace(&cli)?, *json).map_err(|e| e.to_string()),
+        Cmd::Echo { topic, count, json } => {
+            perch_supervisor::echo(&namespace(&cli)?, topic, *count, *json, &shutdown).map_err(|e| e.to_string())
+        }
+        Cmd::Swap { name, cmd } => {
+            perch_supervisor::control(&namespace(&cli)?, ControlOp::Swap, name, cmd).map_err(|e| e.to_string())
+        }
+        Cmd::Restart { name } => {
+            perch_supervisor::control(&namespace(&cli)?, ControlOp::Restart, name, &[]).map_err(|e| e.to_string())
+        }
+        Cmd::Down => perch_supervisor::control(&namespace(&cli)?, ControlOp::Down, "", &[]).map_err(|e| e.to_string()),
+        Cmd::Bench { seconds, json } => {
+            let r = perch_supervisor::bench(&cli.config, *seconds, &shutdown).map_err(|e| e.to_string())?;
+            if *json {
+                println!("{r}");
+            } else {
+                perch_supervisor::print_bench_table(&r);
+            }
+            Ok(0)
+        }
+        Cmd::HopSender { seconds } => {
+            perch_supervisor::hop_sender(&namespace(&cli)?, *seconds).map_err(|e| e.to_string())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.log_level.as_deref());
+    match run(cli) {
+        Ok(code) => ExitCode::from(code.clamp(0, 255) as u8),
+        Err(e) => {
+            eprintln!("perch: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,365 @@
+//! `perch bench`: the machine's limits and the pipeline's figures, measured in one run.
+//!
+//! 1. The bare baseline, for `seconds`: a bare absolute-deadline 100 Hz timer loop (a thread of
+//!    this process) and, at the same time, a bare iceoryx2 publish+notify hop between two
+//!    processes (a child `perch __hop-sender` publishes at 100 Hz; this process blocks on the
+//!    event and records now - publish time).
+//! 2. The pipeline, for `seconds` after a warm-up: the launch file's processes in an isolated
+//!    copy (own namespace, own UDP ports) fed by the two-body NatNet sender, while this process
+//!    plays both vehicles' UDP endpoints and timestamps every MAVLink datagram the link writes.
+//!
+//! Figures of the pipeline come from the processes' own stats (histograms kept since each process
+//! started, so the warm-up is included) and from the datagrams seen at the vehicle ports.
+
+use crate::launch::{resolve_command, write_isolated, LaunchFile};
+use perch_common::{now_ns, Figures, Inlet, PerchNode, PeriodicTimer, Shutdown};
+use perch_ipc::{BenchHop, LoopFigures, ProcessStats, Topic};
+use serde_json::{json, Value};
+use std::net::UdpSocket;
+use std::os::unix::process::CommandExt;
+use std::path::Path;
+use std::process::{Child, Command};
+use std::time::Duration;
+
+/// SET_POSITION_TARGET_LOCAL_NED.
+const MSG_SET_POSITION_TARGET_LOCAL_NED: u32 = 84;
+/// VISION_POSITION_ESTIMATE.
+const MSG_VISION_POSITION_ESTIMATE: u32 = 102;
+/// HEARTBEAT.
+const MSG_HEARTBEAT: u32 = 0;
+
+/// Running the bench failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// Set-up failed.
+    #[error("bench set-up failed: {0}")]
+    Setup(String),
+}
+
+fn setup<E: std::fmt::Display>(e: E) -> BenchError {
+    BenchError::Setup(e.to_string())
+}
+
+/// `perch __hop-sender`: the sending half of the bare hop.
+pub fn hop_sender(ns: &str, seconds: f64) -> Result<i32, BenchError> {
+    let node = PerchNode::new("bench-hop-sender", ns).map_err(setup)?;
+    let mut out = node.outlet::<BenchHop>(Topic::BenchHop).map_err(setup)?;
+    let mut timer = PeriodicTimer::new(Duration::from_millis(10));
+    let n = (seconds * 100.0) as u64;
+    for _ in 0..n {
+        timer.wait();
+        out.publish(|seq, now| BenchHop { seq, publish_ns: now, ..Default::default() }).map_err(setup)?;
+    }
+    Ok(0)
+}
+
+fn figures_json(f: &Figures) -> Value {
+    json!({"count": f.count(), "missed": f.missed(),
+        "p50_us": f.quantile(0.5) as f64 / 1e3, "p99_us": f.quantile(0.99) as f64 / 1e3,
+        "p999_us": f.quantile(0.999) as f64 / 1e3, "max_us": f.quantile(1.0) as f64 / 1e3})
+}
+
+fn wire_json(f: &LoopFigures) -> Value {
+    json!({"count": f.count, "missed": f.missed,
+        "p50_us": f.p50_ns as f64 / 1e3, "p99_us": f.p99_ns as f64 / 1e3,
+        "p999_us": f.p999_ns as f64 / 1e3, "max_us": f.max_ns as f64 / 1e3})
+}
+
+/// The bare baseline: timer lateness and hop latency, measured at the same time.
+fn baseline(seconds: f64, shutdown: &Shutdown) -> Result<(Figures, Figures), BenchError> {
+    let ns = format!("bench{}b", std::process::id());
+    let node = PerchNode::new("bench", &ns).map_err(setup)?;
+    let mut inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16).map_err(setup)?;
+    let exe = std::env::current_exe().map_err(setup)?;
+    let mut sender = Command::new(exe)
+        .args(["__hop-sender", "--seconds", &seconds.to_string()])
+        .env(perch_ipc::NAMESPACE_ENV, &ns)
+        .spawn()
+        .map_err(setup)?;
+    let timer_thread = std::thread::spawn(move || {
+        let mut f = Figures::new("bare-timer", 10_000_000);
+        let mut t = PeriodicTimer::new(Duration::from_millis(10));
+        for _ in 0..(seconds * 100.0) as u64 {
+            let tick = t.wait();
+            f.record(tick.lateness_ns);
+            if tick.lateness_ns >= 10_000_000 {
+                f.miss(1);
+            }
+        }
+        f
+    });
+    let mut hop = Figures::new("bare-hop", 0);
+    let until = now_ns() + ((seconds + 3.0) * 1e9) as u64;
+    loop {
+        inlet.wait_event(Duration::from_millis(100));
+        let now = now_ns();
+        while let Some(m) = inlet.next() {
+            hop.record(now.saturating_sub(m.publish_ns));
+        }
+        if matches!(sender.try_wait(), Ok(Some(_))) || now > until || shutdown.requested() {
+            break;
+        }
+    }
+    let _ = sender.kill();
+    let _ = sender.wait();
+    let timer = timer_thread.join().map_err(|_| setup("the timer thread panicked"))?;
+    Ok((timer, hop))
+}
+
+/// What the vehicle endpoints saw.
+#[derive(Debug)]
+struct VehicleTap {
+    setpoints: u64,
+    vision: u64,
+    heartbeats: u64,
+    intervals: Figures,
+    last_setpoint_ns: u64,
+}
+
+fn tap_vehicles(socks: Vec<UdpSocket>, stop_at_ns: u64, measure_from_ns: u64) -> Vec<VehicleTap> {
+    let handles: Vec<_> = socks
+        .into_iter()
+        .map(|s| {
+            std::thread::spawn(move || {
+                let mut tap = VehicleTap {
+                    setpoints: 0,
+                    vision: 0,
+                    heartbeats: 0,
+                    intervals: Figures::new("setpoint-interval", 20_000_000),
+                    last_setpoint_ns: 0,
+                };
+                let _ = s.set_read_timeout(Some(Duration::from_millis(100)));
+                let mut buf = [0u8; 2048];
+                while now_ns() < stop_at_ns {
+                    let Ok(n) = s.recv(&mut buf) else { continue };
+                    let now = now_ns();
+                    if now < measure_from_ns {
+                        continue;
+                    }
+                    for id in mavlink2_ids(&buf[..n]) {
+                        match id {
+                            MSG_SET_POSITION_TARGET_LOCAL_NED => {
+                                tap.setpoints += 1;
+                                if tap.last_setpoint_ns != 0 {
+                                    let iv = now - tap.last_setpoint_ns;
+                                    tap.intervals.record(iv);
+                                    if iv > 30_000_000 {
+                                        tap.intervals.miss(((iv as f64 / 20e6).round() as u64).saturating_sub(1));
+                                    }
+                                }
+                                tap.last_setpoint_ns = now;
+                            }
+                            MSG_VISION_POSITION_ESTIMATE => tap.vision += 1,
+                            MSG_HEARTBEAT => tap.heartbeats += 1,
+                            _ => {}
+                        }
+                    }
+                }
+                tap
+            })
+        })
+        .collect();
+    handles.into_iter().filter_map(|h| h.join().ok()).collect()
+}
+
+/// The message ids of the MAVLink 2 frames in a datagram (only timing is taken here; the tests
+/// decode the frames with pymavlink).
+pub fn mavlink2_ids(mut b: &[u8]) -> Vec<u32> {
+    let mut ids = Vec::new();
+    while b.len() >= 12 && b[0] == 0xFD {
+        let len = b[1] as usize;
+        let signed = b[2] & 1 != 0;
+        let total = 10 + len + 2 + if signed { 13 } else { 0 };
+        if b.len() < total {
+            break;
+        }
+        ids.push(b[7] as u32 | (b[8] as u32) << 8 | (b[9] as u32) << 16);
+        b = &b[total..];
+    }
+    ids
+}
+
+fn latest_stats(node: &PerchNode, process: &'static str) -> Option<ProcessStats> {
+    let mut i: Inlet<ProcessStats> = node.inlet(Topic::Stats(process)).ok()?;
+    crate::client::wait_latest(&mut i, Duration::from_millis(1500))
+}
+
+fn stop_children(children: &mut [(String, Child)]) {
+    for (_, c) in children.iter_mut().rev() {
+        // SAFETY: kill(2) on our own unreaped child.
+        unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
+    }
+    let until = now_ns() + 3_000_000_000;
+    for (_, c) in children.iter_mut().rev() {
+        while matches!(c.try_wait(), Ok(None)) && now_ns() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+}
+
+/// The processes of the pipeline that the bench runs (the NatNet sender stands in for Motive).
+const BENCH_PROCESSES: &[&str] = &["natnet-sim", "mocap", "guidance", "safety", "link"];
+
+/// Runs the bench and returns its report as JSON.
+pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, BenchError> {
+    eprintln!("bench: bare timer loop and bare iceoryx2 hop for {seconds} s ...");
+    let (timer, hop) = baseline(seconds, shutdown)?;
+    let ns = format!("bench{}p", std::process::id());
+    let dir = std::env::temp_dir().join(format!("perch-bench-{}", std::process::id()));
+    let (path, ports) = write_isolated(config, &dir, &ns).map_err(setup)?;
+    let launch = LaunchFile::load(&path).map_err(setup)?;
+    let socks: Vec<UdpSocket> = ports
+        .vehicles
+        .iter()
+        .map(|p| UdpSocket::bind(("127.0.0.1", *p)))
+        .collect::<Result<_, _>>()
+        .map_err(setup)?;
+    let mut children = Vec::new();
+    for name in BENCH_PROCESSES {
+        let spec = launch
+            .process(name)
+            .ok_or_else(|| setup(format!("the launch file has no process `{name}` for the bench")))?;
+        let argv = resolve_command(&spec.cmd, &path);
+        let child = Command::new(&argv[0])
+            .args(&argv[1..])
+            .envs(&spec.env)
+            .env(perch_ipc::NAMESPACE_ENV, &ns)
+            .process_group(0)
+            .spawn()
+            .map_err(|e| setup(format!("cannot start `{}`: {e}", argv[0])))?;
+        children.push((name.to_string(), child));
+    }
+    let warmup = 2.0;
+    eprintln!("bench: the pipeline for {warmup} s warm-up + {seconds} s ...");
+    let t0 = now_ns();
+    let measure_from = t0 + (warmup * 1e9) as u64;
+    let stop_at = measure_from + (seconds * 1e9) as u64;
+    let node = PerchNode::new("bench-reader", &ns).map_err(setup)?;
+    let tap_thread = std::thread::spawn(move || tap_vehicles(socks, stop_at, measure_from));
+    // CPU at the start of the measurement
+    while now_ns() < measure_from && !shutdown.requested() {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let cpu0: Vec<Option<ProcessStats>> = perch_ipc::STATS_PROCESSES.iter().map(|p| latest_stats(&node, p)).collect();
+    while now_ns() < stop_at + 1_200_000_000 && !shutdown.requested() {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let end: Vec<Option<ProcessStats>> = perch_ipc::STATS_PROCESSES.iter().map(|p| latest_stats(&node, p)).collect();
+    let taps = tap_thread.join().map_err(|_| setup("the vehicle tap panicked"))?;
+    let died: Vec<String> = children
+        .iter_mut()
+        .filter_map(|(n, c)| matches!(c.try_wait(), Ok(Some(_))).then(|| n.clone()))
+        .collect();
+    stop_children(&mut children);
+    let _ = std::fs::remove_dir_all(&dir);
+
+    let find = |proc_: &str, name: &str| -> Option<LoopFigures> {
+        let i = perch_ipc::STATS_PROCESSES.iter().position(|p| *p == proc_)?;
+        end[i].as_ref()?.find_loop(name).copied()
+    };
+    let wake = find("guidance", "wake");
+    let sp_lat = find("link", "setpoint-latency");
+    let vis_lat = find("link", "vision-latency");
+    let ratio = |a: Option<u64>, b: u64| a.map(|a| a as f64 / b.max(1) as f64);
+    let cpu: Vec<Value> = perch_ipc::STATS_PROCESSES
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let pct = match (&cpu0[i], &end[i]) {
+                (Some(a), Some(b)) if b.publish_ns > a.publish_ns => {
+                    Some(100.0 * (b.cpu_ns - a.cpu_ns) as f64 / (b.publish_ns - a.publish_ns) as f64)
+                }
+                _ => None,
+            };
+            json!({"process": p, "cpu_percent": pct})
+        })
+        .collect();
+    let vehicles: Vec<Value> = taps
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            json!({"vehicle": i, "setpoints": t.setpoints, "vision": t.vision, "heartbeats": t.heartbeats,
+                "setpoint_rate_hz": t.setpoints as f64 / seconds,
+                "interval": figures_json(&t.intervals), "missed_setpoints": t.intervals.missed()})
+        })
+        .collect();
+    Ok(json!({
+        "seconds": seconds,
+        "bare_timer_lateness": figures_json(&timer),
+        "bare_hop_latency": figures_json(&hop),
+        "guidance_wake_lateness": wake.as_ref().map(wire_json),
+        "setpoint_latency": sp_lat.as_ref().map(wire_json),
+        "vision_latency": vis_lat.as_ref().map(wire_json),
+        "ratios": {
+            "wake_p50_minus_bare_us": wake.map(|w| (w.p50_ns as f64 - timer.quantile(0.5) as f64) / 1e3),
+            "wake_p99_over_bare": ratio(wake.map(|w| w.p99_ns), timer.quantile(0.99)),
+            "setpoint_latency_p50_over_hop": ratio(sp_lat.map(|w| w.p50_ns), hop.quantile(0.5)),
+            "vision_latency_p50_over_hop": ratio(vis_lat.map(|w| w.p50_ns), hop.quantile(0.5)),
+        },
+        "vehicles": vehicles,
+        "cpu": cpu,
+        "processes_died": died,
+    }))
+}
+
+/// Prints the bench report as the jitter table.
+pub fn print_table(r: &Value) {
+    println!("perch bench over {} s (times in microseconds)", r["seconds"]);
+    println!("{:<28} {:>8} {:>7} {:>9} {:>9} {:>9} {:>9}", "figure", "count", "missed", "p50", "p99", "p99.9", "max");
+    for (name, key) in [
+        ("bare timer lateness", "bare_timer_lateness"),
+        ("guidance wake lateness", "guidance_wake_lateness"),
+        ("bare iceoryx2 hop", "bare_hop_latency"),
+        ("setpoint latency tick->udp", "setpoint_latency"),
+        ("vision latency natnet->udp", "vision_latency"),
+    ] {
+        let f = &r[key];
+        if f.is_null() {
+            println!("{name:<28} (not measured)");
+            continue;
+        }
+        println!(
+            "{:<28} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            name,
+            f["count"],
+            f["missed"],
+            f["p50_us"].as_f64().unwrap_or(f64::NAN),
+            f["p99_us"].as_f64().unwrap_or(f64::NAN),
+            f["p999_us"].as_f64().unwrap_or(f64::NAN),
+            f["max_us"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    for v in r["vehicles"].as_array().into_iter().flatten() {
+        let f = &v["interval"];
+        println!(
+            "{:<28} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            format!("setpoint interval veh {}", v["vehicle"]),
+            f["count"],
+            v["missed_setpoints"],
+            f["p50_us"].as_f64().unwrap_or(f64::NAN),
+            f["p99_us"].as_f64().unwrap_or(f64::NAN),
+            f["p999_us"].as_f64().unwrap_or(f64::NAN),
+            f["max_us"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    let ra = &r["ratios"];
+    println!(
+        "guidance wake p50 - bare p50: {:.1} us; wake p99 / bare p99: {:.2}; setpoint latency p50 / hop p50: {:.2}; vision p50 / hop p50: {:.2}",
+        ra["wake_p50_minus_bare_us"].as_f64().unwrap_or(f64::NAN),
+        ra["wake_p99_over_bare"].as_f64().unwrap_or(f64::NAN),
+        ra["setpoint_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
+        ra["vision_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
+    );
+    let cpu: Vec<String> = r["cpu"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|c| format!("{} {:.2}%", c["process"].as_str().unwrap_or("?"), c["cpu_percent"].as_f64().unwrap_or(f64::NAN)))
+        .collect();
+    println!("cpu (of one core): {}", cpu.join(", "));
+    if let Some(d) = r["processes_died"].as_array().filter(|d| !d.is_empty()) {
+        println!("processes that died during the bench: {d:?}");
+    }
+}

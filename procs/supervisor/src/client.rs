@@ -1,0 +1,307 @@
+//! The commands that talk to a running pipeline: status, echo, swap, restart, down.
+
+use perch_common::{alive_nodes, now_ns, Inlet, PerchNode};
+use perch_ipc::*;
+use serde_json::{json, Value};
+use std::fmt::Debug;
+use std::time::Duration;
+
+/// Talking to the pipeline failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// iceoryx2 could not be set up.
+    #[error("{0}")]
+    Ipc(String),
+    /// No `perch up` answered.
+    #[error("no `perch up` is running in namespace `{0}` (nothing published its status within {1:?})")]
+    NoSupervisor(String, Duration),
+    /// The supervisor refused a request.
+    #[error("perch up refused the request: {0}")]
+    Refused(String),
+    /// A bad argument.
+    #[error("{0}")]
+    Usage(String),
+}
+
+fn ipc<E: std::fmt::Display>(e: E) -> ClientError {
+    ClientError::Ipc(e.to_string())
+}
+
+/// Waits up to `timeout` for a sample (history gives the last one at once when it exists).
+pub fn wait_latest<T: Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
+    inlet: &mut Inlet<T>,
+    timeout: Duration,
+) -> Option<T> {
+    let until = now_ns() + timeout.as_nanos() as u64;
+    loop {
+        if let Some(v) = inlet.latest() {
+            return Some(v);
+        }
+        let now = now_ns();
+        if now >= until {
+            return None;
+        }
+        inlet.wait_event(Duration::from_nanos((until - now).min(50_000_000)));
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
+}
+
+fn loop_json(l: &LoopFigures) -> Value {
+    json!({
+        "name": l.name.as_str(), "period_us": us(l.period_ns), "count": l.count, "missed": l.missed,
+        "p50_us": us(l.p50_ns), "p99_us": us(l.p99_ns), "p999_us": us(l.p999_ns), "max_us": us(l.max_ns),
+    })
+}
+
+/// The JSON of one process's stats, with its CPU use over its life.
+pub fn stats_json(s: &ProcessStats) -> Value {
+    let life = s.publish_ns.saturating_sub(s.started_ns).max(1);
+    json!({
+        "process": s.process.as_str(), "pid": s.pid, "seq": s.seq,
+        "cpu_percent": 100.0 * s.cpu_ns as f64 / life as f64,
+        "loops": s.loops().iter().map(loop_json).collect::<Vec<_>>(),
+        "counters": s.counters().iter().map(|c| (c.name.as_str().to_string(), json!(c.value))).collect::<serde_json::Map<_, _>>(),
+    })
+}
+
+fn verdict_json(v: &Verdict) -> Value {
+    let state = SafetyState::try_from(v.state).map(|s| s.as_str()).unwrap_or("?");
+    json!({
+        "seq": v.seq, "state": state, "reasons": reason::names(v.reasons),
+        "h_tf_m": v.h_tf, "h_b_m": v.h_b, "z_r_m": v.z_r,
+        "frame_age_ms": if v.frame_age_ns == u64::MAX { Value::Null } else { json!(v.frame_age_ns as f64 / 1e6) },
+        "setpoint_age_ms": if v.setpoint_age_ns == u64::MAX { Value::Null } else { json!(v.setpoint_age_ns as f64 / 1e6) },
+    })
+}
+
+fn vehicles_json(v: &VehicleStatus) -> Value {
+    let now = now_ns();
+    let names = ["target", "follower"];
+    Value::Array(
+        v.vehicles
+            .iter()
+            .zip(names)
+            .map(|(s, n)| {
+                json!({
+                    "vehicle": n, "system_id": s.system_id, "armed": s.armed != 0, "custom_mode": s.custom_mode,
+                    "landed_state": s.landed_state, "link_ok": s.link_ok != 0, "link_hold": s.link_hold != 0,
+                    "heartbeat_age_ms": if s.last_heartbeat_ns == 0 { Value::Null } else { json!(now.saturating_sub(s.last_heartbeat_ns) as f64 / 1e6) },
+                    "heartbeats": s.heartbeats, "setpoints_sent": s.setpoints_sent, "vision_sent": s.vision_sent, "rejected": s.rejected,
+                })
+            })
+            .collect(),
+    )
+}
+
+/// `perch status`: every process, its loops, the safety state and the vehicles.
+pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
+    let node = PerchNode::new(&format!("status-{}", std::process::id()), ns).map_err(ipc)?;
+    let mut sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus).map_err(ipc)?;
+    let timeout = Duration::from_millis(1500);
+    let sup_status = wait_latest(&mut sup, timeout);
+    let mut stats = Vec::new();
+    for p in STATS_PROCESSES {
+        let mut i: Inlet<ProcessStats> = node.inlet(Topic::Stats(p)).map_err(ipc)?;
+        stats.push((p, i.latest()));
+    }
+    let mut vi: Inlet<Verdict> = node.inlet(Topic::Verdict).map_err(ipc)?;
+    let mut ve: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles).map_err(ipc)?;
+    let mut se: Inlet<Setpoint> = node.inlet(Topic::Setpoint).map_err(ipc)?;
+    // stats come at 1 Hz: give the rest one more period to arrive
+    let until = now_ns() + 1_100_000_000;
+    let (mut verdict, mut vehicles, mut setpoint) = (vi.latest(), ve.latest(), se.latest());
+    while now_ns() < until && (stats.iter().any(|s| s.1.is_none()) || verdict.is_none() || vehicles.is_none()) {
+        std::thread::sleep(Duration::from_millis(50));
+        verdict = vi.latest().or(verdict);
+        vehicles = ve.latest().or(vehicles);
+        setpoint = se.latest().or(setpoint);
+        for (p, s) in stats.iter_mut() {
+            if s.is_none() {
+                if let Ok(mut i) = node.inlet::<ProcessStats>(Topic::Stats(p)) {
+                    *s = i.latest();
+                }
+            }
+        }
+    }
+    let nodes = alive_nodes();
+    let prefix = format!("perch-{ns}-");
+    let node_alive = |name: &str| nodes.iter().any(|(n, _)| n == &format!("{prefix}{name}"));
+    let procs: Vec<Value> = sup_status
+        .map(|s| {
+            s.processes()
+                .iter()
+                .map(|p| {
+                    json!({
+                        "name": p.name.as_str(), "pid": p.pid, "running": p.running != 0, "restarts": p.restarts,
+                        "last_exit": p.last_exit, "node_alive": node_alive(p.name.as_str()),
+                        "uptime_s": if p.running != 0 { json!(now_ns().saturating_sub(p.started_ns) as f64 / 1e9) } else { Value::Null },
+                    })
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let phase = setpoint.map(|s| Phase::try_from(s.phase).map(|p| p.as_str()).unwrap_or("?"));
+    let law = setpoint.map(|s| Law::try_from(s.law).map(|p| p.as_str()).unwrap_or("?"));
+    let out = json!({
+        "namespace": ns,
+        "supervisor": sup_status.map(|s| json!({"pid": s.pid})),
+        "processes": procs,
+        "stats": stats.iter().filter_map(|(_, s)| s.as_ref().map(stats_json)).collect::<Vec<_>>(),
+        "phase": phase, "law": law,
+        "safety": verdict.as_ref().map(verdict_json),
+        "vehicles": vehicles.as_ref().map(vehicles_json),
+    });
+    if as_json {
+        println!("{out}");
+    } else {
+        print_status(&out);
+    }
+    if sup_status.is_none() {
+        eprintln!("{}", ClientError::NoSupervisor(ns.into(), timeout));
+        return Ok(3);
+    }
+    Ok(0)
+}
+
+fn print_status(v: &Value) {
+    println!("namespace {}", v["namespace"].as_str().unwrap_or("?"));
+    println!("{:<12} {:>8} {:>8} {:>8} {:>6} {:>9}", "process", "pid", "running", "restarts", "node", "uptime_s");
+    for p in v["processes"].as_array().into_iter().flatten() {
+        println!(
+            "{:<12} {:>8} {:>8} {:>8} {:>6} {:>9}",
+            p["name"].as_str().unwrap_or("?"),
+            p["pid"],
+            p["running"],
+            p["restarts"],
+            if p["node_alive"].as_bool() == Some(true) { "alive" } else { "-" },
+            p["uptime_s"].as_f64().map_or("-".into(), |u| format!("{u:.1}")),
+        );
+    }
+    println!(
+        "{:<10} {:<18} {:>8} {:>7} {:>9} {:>9} {:>9} {:>9} {:>6}",
+        "process", "loop", "count", "missed", "p50_us", "p99_us", "p99.9_us", "max_us", "cpu%"
+    );
+    for s in v["stats"].as_array().into_iter().flatten() {
+        for l in s["loops"].as_array().into_iter().flatten() {
+            println!(
+                "{:<10} {:<18} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>6.2}",
+                s["process"].as_str().unwrap_or("?"),
+                l["name"].as_str().unwrap_or("?"),
+                l["count"],
+                l["missed"],
+                l["p50_us"].as_f64().unwrap_or(0.0),
+                l["p99_us"].as_f64().unwrap_or(0.0),
+                l["p999_us"].as_f64().unwrap_or(0.0),
+                l["max_us"].as_f64().unwrap_or(0.0),
+                s["cpu_percent"].as_f64().unwrap_or(0.0),
+            );
+        }
+    }
+    println!("phase {} law {}", v["phase"], v["law"]);
+    match v["safety"].as_object() {
+        Some(s) => println!("safety {} reasons {} H_tf {} H_b {}", s["state"], s["reasons"], s["h_tf_m"], s["h_b_m"]),
+        None => println!("safety: no verdict"),
+    }
+    for veh in v["vehicles"].as_array().into_iter().flatten() {
+        println!(
+            "vehicle {} sysid {} armed {} mode {} landed {} link_ok {} heartbeat_age_ms {}",
+            veh["vehicle"], veh["system_id"], veh["armed"], veh["custom_mode"], veh["landed_state"], veh["link_ok"], veh["heartbeat_age_ms"]
+        );
+    }
+}
+
+/// The topics `perch echo` knows.
+pub const ECHO_TOPICS: &[&str] =
+    &["frame", "setpoint", "verdict", "command", "vehicles", "operator", "supervisor", "stats:mocap", "stats:guidance", "stats:safety", "stats:link"];
+
+/// `perch echo TOPIC`: prints every message of a service, one a line.
+pub fn echo(ns: &str, topic: &str, count: Option<u64>, as_json: bool, shutdown: &perch_common::Shutdown) -> Result<i32, ClientError> {
+    let node = PerchNode::new(&format!("echo-{}", std::process::id()), ns).map_err(ipc)?;
+    let mut printed = 0u64;
+    macro_rules! run {
+        ($t:ty, $topic:expr, $to_json:expr) => {{
+            let mut inlet: Inlet<$t> = node.inlet_buffered($topic, 64).map_err(ipc)?;
+            while !shutdown.requested() && count.is_none_or(|c| printed < c) {
+                inlet.wait_event(Duration::from_millis(100));
+                while let Some(m) = inlet.next() {
+                    if as_json {
+                        let v: Value = $to_json(&m);
+                        println!("{v}");
+                    } else {
+                        println!("{m:?}");
+                    }
+                    printed += 1;
+                    if count.is_some_and(|c| printed >= c) {
+                        break;
+                    }
+                }
+            }
+        }};
+    }
+    match topic {
+        "frame" => run!(MocapFrame, Topic::Frame, |m: &MocapFrame| serde_json::to_value(m).unwrap_or(Value::Null)),
+        "setpoint" => run!(Setpoint, Topic::Setpoint, |m: &Setpoint| serde_json::to_value(m).unwrap_or(Value::Null)),
+        "verdict" => run!(Verdict, Topic::Verdict, |m: &Verdict| {
+            let mut v = serde_json::to_value(m).unwrap_or(Value::Null);
+            v["reason_names"] = json!(reason::names(m.reasons));
+            v
+        }),
+        "command" => run!(Command, Topic::Command, |m: &Command| serde_json::to_value(m).unwrap_or(Value::Null)),
+        "vehicles" => run!(VehicleStatus, Topic::Vehicles, |m: &VehicleStatus| serde_json::to_value(m).unwrap_or(Value::Null)),
+        "operator" => run!(OperatorRequest, Topic::Operator, |m: &OperatorRequest| serde_json::to_value(m).unwrap_or(Value::Null)),
+        "supervisor" => run!(SupervisorStatus, Topic::SupervisorStatus, |m: &SupervisorStatus| serde_json::to_value(m).unwrap_or(Value::Null)),
+        t if t.starts_with("stats:") => {
+            let p = STATS_PROCESSES
+                .iter()
+                .find(|p| **p == &t[6..])
+                .ok_or_else(|| ClientError::Usage(format!("unknown process in `{t}`: expected one of {}", STATS_PROCESSES.join(", "))))?;
+            run!(ProcessStats, Topic::Stats(p), stats_json)
+        }
+        other => {
+            return Err(ClientError::Usage(format!("unknown topic `{other}`: expected one of {}", ECHO_TOPICS.join(", "))));
+        }
+    }
+    Ok(0)
+}
+
+/// Sends a control request to `perch up` and waits for it to be handled.
+pub fn control(ns: &str, op: ControlOp, process: &str, argv: &[String]) -> Result<i32, ClientError> {
+    let node = PerchNode::new(&format!("ctl-{}", std::process::id()), ns).map_err(ipc)?;
+    let mut sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus).map_err(ipc)?;
+    let timeout = Duration::from_millis(2500);
+    let before = wait_latest(&mut sup, timeout).ok_or_else(|| ClientError::NoSupervisor(ns.into(), timeout))?;
+    if op != ControlOp::Down && !before.processes().iter().any(|p| p.name.as_str() == process) {
+        let names: Vec<&str> = before.processes().iter().map(|p| p.name.as_str()).collect();
+        return Err(ClientError::Usage(format!("no process `{process}` in the pipeline: it runs {}", names.join(", "))));
+    }
+    let id = now_ns();
+    let req = SupervisorControl::new(id, op, process, argv).map_err(ClientError::Usage)?;
+    let mut out = node.outlet::<SupervisorControl>(Topic::SupervisorControl).map_err(ipc)?;
+    out.publish(|_, _| req).map_err(ipc)?;
+    let until = now_ns() + 10_000_000_000;
+    while now_ns() < until {
+        sup.wait_event(Duration::from_millis(50));
+        if let Some(s) = sup.latest() {
+            if s.last_control_id == id {
+                return match s.last_control_result {
+                    0 => {
+                        match op {
+                            ControlOp::Down => println!("perch up (pid {}) is stopping", s.pid),
+                            _ => {
+                                let p = s.processes().iter().find(|p| p.name.as_str() == process);
+                                println!("{op} {process}: pid {}", p.map_or(0, |p| p.pid));
+                            }
+                        }
+                        Ok(0)
+                    }
+                    1 => Err(ClientError::Refused(format!("no process `{process}`"))),
+                    c => Err(ClientError::Refused(format!("error code {c}"))),
+                };
+            }
+        }
+    }
+    Err(ClientError::Refused("no answer within 10 s".into()))
+}
