@@ -48,7 +48,12 @@ pub fn hop_sender(ns: &str, seconds: f64) -> Result<i32, BenchError> {
     let n = (seconds * 100.0) as u64;
     for _ in 0..n {
         timer.wait();
-        out.publish(|seq, now| BenchHop { seq, publish_ns: now, ..Default::default() }).map_err(setup)?;
+        out.publish(|seq, now| BenchHop {
+            seq,
+            publish_ns: now,
+            ..Default::default()
+        })
+        .map_err(setup)?;
     }
     Ok(0)
 }
@@ -102,7 +107,9 @@ fn baseline(seconds: f64, shutdown: &Shutdown) -> Result<(Figures, Figures), Ben
     }
     let _ = sender.kill();
     let _ = sender.wait();
-    let timer = timer_thread.join().map_err(|_| setup("the timer thread panicked"))?;
+    let timer = timer_thread
+        .join()
+        .map_err(|_| setup("the timer thread panicked"))?;
     Ok((timer, hop))
 }
 
@@ -144,7 +151,9 @@ fn tap_vehicles(socks: Vec<UdpSocket>, stop_at_ns: u64, measure_from_ns: u64) ->
                                     let iv = now - tap.last_setpoint_ns;
                                     tap.intervals.record(iv);
                                     if iv > 30_000_000 {
-                                        tap.intervals.miss(((iv as f64 / 20e6).round() as u64).saturating_sub(1));
+                                        tap.intervals.miss(
+                                            ((iv as f64 / 20e6).round() as u64).saturating_sub(1),
+                                        );
                                     }
                                 }
                                 tap.last_setpoint_ns = now;
@@ -218,9 +227,11 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         .map_err(setup)?;
     let mut children = Vec::new();
     for name in BENCH_PROCESSES {
-        let spec = launch
-            .process(name)
-            .ok_or_else(|| setup(format!("the launch file has no process `{name}` for the bench")))?;
+        let spec = launch.process(name).ok_or_else(|| {
+            setup(format!(
+                "the launch file has no process `{name}` for the bench"
+            ))
+        })?;
         let argv = resolve_command(&spec.cmd, &path);
         let child = Command::new(&argv[0])
             .args(&argv[1..])
@@ -242,12 +253,20 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
     while now_ns() < measure_from && !shutdown.requested() {
         std::thread::sleep(Duration::from_millis(20));
     }
-    let cpu0: Vec<Option<ProcessStats>> = perch_ipc::STATS_PROCESSES.iter().map(|p| latest_stats(&node, p)).collect();
+    let cpu0: Vec<Option<ProcessStats>> = perch_ipc::STATS_PROCESSES
+        .iter()
+        .map(|p| latest_stats(&node, p))
+        .collect();
     while now_ns() < stop_at + 1_200_000_000 && !shutdown.requested() {
         std::thread::sleep(Duration::from_millis(50));
     }
-    let end: Vec<Option<ProcessStats>> = perch_ipc::STATS_PROCESSES.iter().map(|p| latest_stats(&node, p)).collect();
-    let taps = tap_thread.join().map_err(|_| setup("the vehicle tap panicked"))?;
+    let end: Vec<Option<ProcessStats>> = perch_ipc::STATS_PROCESSES
+        .iter()
+        .map(|p| latest_stats(&node, p))
+        .collect();
+    let taps = tap_thread
+        .join()
+        .map_err(|_| setup("the vehicle tap panicked"))?;
     let died: Vec<String> = children
         .iter_mut()
         .filter_map(|(n, c)| matches!(c.try_wait(), Ok(Some(_))).then(|| n.clone()))
@@ -256,7 +275,9 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
     let _ = std::fs::remove_dir_all(&dir);
 
     let find = |proc_: &str, name: &str| -> Option<LoopFigures> {
-        let i = perch_ipc::STATS_PROCESSES.iter().position(|p| *p == proc_)?;
+        let i = perch_ipc::STATS_PROCESSES
+            .iter()
+            .position(|p| *p == proc_)?;
         end[i].as_ref()?.find_loop(name).copied()
     };
     let wake = find("guidance", "wake");
@@ -268,9 +289,9 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         .enumerate()
         .map(|(i, p)| {
             let pct = match (&cpu0[i], &end[i]) {
-                (Some(a), Some(b)) if b.publish_ns > a.publish_ns => {
-                    Some(100.0 * (b.cpu_ns - a.cpu_ns) as f64 / (b.publish_ns - a.publish_ns) as f64)
-                }
+                (Some(a), Some(b)) if b.publish_ns > a.publish_ns => Some(
+                    100.0 * (b.cpu_ns - a.cpu_ns) as f64 / (b.publish_ns - a.publish_ns) as f64,
+                ),
                 _ => None,
             };
             json!({"process": p, "cpu_percent": pct})
@@ -306,8 +327,14 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
 
 /// Prints the bench report as the jitter table.
 pub fn print_table(r: &Value) {
-    println!("perch bench over {} s (times in microseconds)", r["seconds"]);
-    println!("{:<28} {:>8} {:>7} {:>9} {:>9} {:>9} {:>9}", "figure", "count", "missed", "p50", "p99", "p99.9", "max");
+    println!(
+        "perch bench over {} s (times in microseconds)",
+        r["seconds"]
+    );
+    println!(
+        "{:<28} {:>8} {:>7} {:>9} {:>9} {:>9} {:>9}",
+        "figure", "count", "missed", "p50", "p99", "p99.9", "max"
+    );
     for (name, key) in [
         ("bare timer lateness", "bare_timer_lateness"),
         ("guidance wake lateness", "guidance_wake_lateness"),
@@ -356,7 +383,13 @@ pub fn print_table(r: &Value) {
         .as_array()
         .into_iter()
         .flatten()
-        .map(|c| format!("{} {:.2}%", c["process"].as_str().unwrap_or("?"), c["cpu_percent"].as_f64().unwrap_or(f64::NAN)))
+        .map(|c| {
+            format!(
+                "{} {:.2}%",
+                c["process"].as_str().unwrap_or("?"),
+                c["cpu_percent"].as_f64().unwrap_or(f64::NAN)
+            )
+        })
         .collect();
     println!("cpu (of one core): {}", cpu.join(", "));
     if let Some(d) = r["processes_died"].as_array().filter(|d| !d.is_empty()) {

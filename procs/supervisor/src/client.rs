@@ -13,7 +13,9 @@ pub enum ClientError {
     #[error("{0}")]
     Ipc(String),
     /// No `perch up` answered.
-    #[error("no `perch up` is running in namespace `{0}` (nothing published its status within {1:?})")]
+    #[error(
+        "no `perch up` is running in namespace `{0}` (nothing published its status within {1:?})"
+    )]
     NoSupervisor(String, Duration),
     /// The supervisor refused a request.
     #[error("perch up refused the request: {0}")]
@@ -68,7 +70,9 @@ pub fn stats_json(s: &ProcessStats) -> Value {
 }
 
 fn verdict_json(v: &Verdict) -> Value {
-    let state = SafetyState::try_from(v.state).map(|s| s.as_str()).unwrap_or("?");
+    let state = SafetyState::try_from(v.state)
+        .map(|s| s.as_str())
+        .unwrap_or("?");
     json!({
         "seq": v.seq, "state": state, "reasons": reason::names(v.reasons),
         "h_tf_m": v.h_tf, "h_b_m": v.h_b, "z_r_m": v.z_r,
@@ -113,7 +117,9 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
     // stats come at 1 Hz: give the rest one more period to arrive
     let until = now_ns() + 1_100_000_000;
     let (mut verdict, mut vehicles, mut setpoint) = (vi.latest(), ve.latest(), se.latest());
-    while now_ns() < until && (stats.iter().any(|s| s.1.is_none()) || verdict.is_none() || vehicles.is_none()) {
+    while now_ns() < until
+        && (stats.iter().any(|s| s.1.is_none()) || verdict.is_none() || vehicles.is_none())
+    {
         std::thread::sleep(Duration::from_millis(50));
         verdict = vi.latest().or(verdict);
         vehicles = ve.latest().or(vehicles);
@@ -168,7 +174,10 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
 
 fn print_status(v: &Value) {
     println!("namespace {}", v["namespace"].as_str().unwrap_or("?"));
-    println!("{:<12} {:>8} {:>8} {:>8} {:>6} {:>9}", "process", "pid", "running", "restarts", "node", "uptime_s");
+    println!(
+        "{:<12} {:>8} {:>8} {:>8} {:>6} {:>9}",
+        "process", "pid", "running", "restarts", "node", "uptime_s"
+    );
     for p in v["processes"].as_array().into_iter().flatten() {
         println!(
             "{:<12} {:>8} {:>8} {:>8} {:>6} {:>9}",
@@ -176,8 +185,14 @@ fn print_status(v: &Value) {
             p["pid"],
             p["running"],
             p["restarts"],
-            if p["node_alive"].as_bool() == Some(true) { "alive" } else { "-" },
-            p["uptime_s"].as_f64().map_or("-".into(), |u| format!("{u:.1}")),
+            if p["node_alive"].as_bool() == Some(true) {
+                "alive"
+            } else {
+                "-"
+            },
+            p["uptime_s"]
+                .as_f64()
+                .map_or("-".into(), |u| format!("{u:.1}")),
         );
     }
     println!(
@@ -202,23 +217,49 @@ fn print_status(v: &Value) {
     }
     println!("phase {} law {}", v["phase"], v["law"]);
     match v["safety"].as_object() {
-        Some(s) => println!("safety {} reasons {} H_tf {} H_b {}", s["state"], s["reasons"], s["h_tf_m"], s["h_b_m"]),
+        Some(s) => println!(
+            "safety {} reasons {} H_tf {} H_b {}",
+            s["state"], s["reasons"], s["h_tf_m"], s["h_b_m"]
+        ),
         None => println!("safety: no verdict"),
     }
     for veh in v["vehicles"].as_array().into_iter().flatten() {
         println!(
             "vehicle {} sysid {} armed {} mode {} landed {} link_ok {} heartbeat_age_ms {}",
-            veh["vehicle"], veh["system_id"], veh["armed"], veh["custom_mode"], veh["landed_state"], veh["link_ok"], veh["heartbeat_age_ms"]
+            veh["vehicle"],
+            veh["system_id"],
+            veh["armed"],
+            veh["custom_mode"],
+            veh["landed_state"],
+            veh["link_ok"],
+            veh["heartbeat_age_ms"]
         );
     }
 }
 
 /// The topics `perch echo` knows.
-pub const ECHO_TOPICS: &[&str] =
-    &["frame", "setpoint", "verdict", "command", "vehicles", "operator", "supervisor", "stats:mocap", "stats:guidance", "stats:safety", "stats:link"];
+pub const ECHO_TOPICS: &[&str] = &[
+    "frame",
+    "setpoint",
+    "verdict",
+    "command",
+    "vehicles",
+    "operator",
+    "supervisor",
+    "stats:mocap",
+    "stats:guidance",
+    "stats:safety",
+    "stats:link",
+];
 
 /// `perch echo TOPIC`: prints every message of a service, one a line.
-pub fn echo(ns: &str, topic: &str, count: Option<u64>, as_json: bool, shutdown: &perch_common::Shutdown) -> Result<i32, ClientError> {
+pub fn echo(
+    ns: &str,
+    topic: &str,
+    count: Option<u64>,
+    as_json: bool,
+    shutdown: &perch_common::Shutdown,
+) -> Result<i32, ClientError> {
     let node = PerchNode::new(&format!("echo-{}", std::process::id()), ns).map_err(ipc)?;
     let mut printed = 0u64;
     macro_rules! run {
@@ -242,44 +283,83 @@ pub fn echo(ns: &str, topic: &str, count: Option<u64>, as_json: bool, shutdown: 
         }};
     }
     match topic {
-        "frame" => run!(MocapFrame, Topic::Frame, |m: &MocapFrame| serde_json::to_value(m).unwrap_or(Value::Null)),
-        "setpoint" => run!(Setpoint, Topic::Setpoint, |m: &Setpoint| serde_json::to_value(m).unwrap_or(Value::Null)),
+        "frame" => run!(MocapFrame, Topic::Frame, |m: &MocapFrame| {
+            serde_json::to_value(m).unwrap_or(Value::Null)
+        }),
+        "setpoint" => run!(Setpoint, Topic::Setpoint, |m: &Setpoint| {
+            serde_json::to_value(m).unwrap_or(Value::Null)
+        }),
         "verdict" => run!(Verdict, Topic::Verdict, |m: &Verdict| {
             let mut v = serde_json::to_value(m).unwrap_or(Value::Null);
             v["reason_names"] = json!(reason::names(m.reasons));
             v
         }),
-        "command" => run!(Command, Topic::Command, |m: &Command| serde_json::to_value(m).unwrap_or(Value::Null)),
-        "vehicles" => run!(VehicleStatus, Topic::Vehicles, |m: &VehicleStatus| serde_json::to_value(m).unwrap_or(Value::Null)),
-        "operator" => run!(OperatorRequest, Topic::Operator, |m: &OperatorRequest| serde_json::to_value(m).unwrap_or(Value::Null)),
-        "supervisor" => run!(SupervisorStatus, Topic::SupervisorStatus, |m: &SupervisorStatus| serde_json::to_value(m).unwrap_or(Value::Null)),
+        "command" => run!(Command, Topic::Command, |m: &Command| serde_json::to_value(
+            m
+        )
+        .unwrap_or(Value::Null)),
+        "vehicles" => run!(VehicleStatus, Topic::Vehicles, |m: &VehicleStatus| {
+            serde_json::to_value(m).unwrap_or(Value::Null)
+        }),
+        "operator" => run!(OperatorRequest, Topic::Operator, |m: &OperatorRequest| {
+            serde_json::to_value(m).unwrap_or(Value::Null)
+        }),
+        "supervisor" => run!(
+            SupervisorStatus,
+            Topic::SupervisorStatus,
+            |m: &SupervisorStatus| serde_json::to_value(m).unwrap_or(Value::Null)
+        ),
         t if t.starts_with("stats:") => {
             let p = STATS_PROCESSES
                 .iter()
                 .find(|p| **p == &t[6..])
-                .ok_or_else(|| ClientError::Usage(format!("unknown process in `{t}`: expected one of {}", STATS_PROCESSES.join(", "))))?;
+                .ok_or_else(|| {
+                    ClientError::Usage(format!(
+                        "unknown process in `{t}`: expected one of {}",
+                        STATS_PROCESSES.join(", ")
+                    ))
+                })?;
             run!(ProcessStats, Topic::Stats(p), stats_json)
         }
         other => {
-            return Err(ClientError::Usage(format!("unknown topic `{other}`: expected one of {}", ECHO_TOPICS.join(", "))));
+            return Err(ClientError::Usage(format!(
+                "unknown topic `{other}`: expected one of {}",
+                ECHO_TOPICS.join(", ")
+            )));
         }
     }
     Ok(0)
 }
 
 /// Sends a control request to `perch up` and waits for it to be handled.
-pub fn control(ns: &str, op: ControlOp, process: &str, argv: &[String]) -> Result<i32, ClientError> {
+pub fn control(
+    ns: &str,
+    op: ControlOp,
+    process: &str,
+    argv: &[String],
+) -> Result<i32, ClientError> {
     let node = PerchNode::new(&format!("ctl-{}", std::process::id()), ns).map_err(ipc)?;
     let mut sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus).map_err(ipc)?;
     let timeout = Duration::from_millis(2500);
-    let before = wait_latest(&mut sup, timeout).ok_or_else(|| ClientError::NoSupervisor(ns.into(), timeout))?;
-    if op != ControlOp::Down && !before.processes().iter().any(|p| p.name.as_str() == process) {
+    let before = wait_latest(&mut sup, timeout)
+        .ok_or_else(|| ClientError::NoSupervisor(ns.into(), timeout))?;
+    if op != ControlOp::Down
+        && !before
+            .processes()
+            .iter()
+            .any(|p| p.name.as_str() == process)
+    {
         let names: Vec<&str> = before.processes().iter().map(|p| p.name.as_str()).collect();
-        return Err(ClientError::Usage(format!("no process `{process}` in the pipeline: it runs {}", names.join(", "))));
+        return Err(ClientError::Usage(format!(
+            "no process `{process}` in the pipeline: it runs {}",
+            names.join(", ")
+        )));
     }
     let id = now_ns();
     let req = SupervisorControl::new(id, op, process, argv).map_err(ClientError::Usage)?;
-    let mut out = node.outlet::<SupervisorControl>(Topic::SupervisorControl).map_err(ipc)?;
+    let mut out = node
+        .outlet::<SupervisorControl>(Topic::SupervisorControl)
+        .map_err(ipc)?;
     out.publish(|_, _| req).map_err(ipc)?;
     let until = now_ns() + 10_000_000_000;
     while now_ns() < until {

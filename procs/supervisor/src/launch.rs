@@ -6,8 +6,18 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The top-level sections a launch file may have; anything else is an error.
-pub const KNOWN_SECTIONS: &[&str] =
-    &["pipeline", "mocap", "natnet_sim", "guidance", "safety", "link", "arena", "recorder", "demo", "process"];
+pub const KNOWN_SECTIONS: &[&str] = &[
+    "pipeline",
+    "mocap",
+    "natnet_sim",
+    "guidance",
+    "safety",
+    "link",
+    "arena",
+    "recorder",
+    "demo",
+    "process",
+];
 
 /// When a process that exited is started again.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -82,7 +92,10 @@ impl LaunchFile {
 
     /// Checks a parsed file.
     pub fn from_file(file: PipelineFile) -> Result<Self, LaunchError> {
-        let invalid = |what: String| LaunchError::Invalid { path: file.path.clone(), what };
+        let invalid = |what: String| LaunchError::Invalid {
+            path: file.path.clone(),
+            what,
+        };
         for key in file.table.keys() {
             if !KNOWN_SECTIONS.contains(&key.as_str()) {
                 return Err(invalid(format!(
@@ -103,23 +116,35 @@ impl LaunchFile {
         }
         let procs: Procs = toml::Value::Table(t)
             .try_into()
-            .map_err(|e: toml::de::Error| invalid(format!("in [[process]]: {}", e.message().trim())))?;
+            .map_err(|e: toml::de::Error| {
+                invalid(format!("in [[process]]: {}", e.message().trim()))
+            })?;
         let mut seen = std::collections::BTreeSet::new();
         for p in &procs.process {
             if p.cmd.is_empty() {
                 return Err(invalid(format!("process `{}` has an empty `cmd`", p.name)));
             }
             if p.name.is_empty() || p.name.len() > 24 {
-                return Err(invalid(format!("process name `{}` must be 1-24 characters", p.name)));
+                return Err(invalid(format!(
+                    "process name `{}` must be 1-24 characters",
+                    p.name
+                )));
             }
             if !seen.insert(p.name.clone()) {
                 return Err(invalid(format!("process `{}` is listed twice", p.name)));
             }
         }
         if procs.process.len() > perch_ipc::MAX_PROCESSES {
-            return Err(invalid(format!("at most {} processes", perch_ipc::MAX_PROCESSES)));
+            return Err(invalid(format!(
+                "at most {} processes",
+                perch_ipc::MAX_PROCESSES
+            )));
         }
-        Ok(Self { file, namespace, processes: procs.process })
+        Ok(Self {
+            file,
+            namespace,
+            processes: procs.process,
+        })
     }
 
     /// A process by name.
@@ -134,7 +159,10 @@ pub fn resolve_command(cmd: &[String], config: &Path) -> Vec<String> {
     let mut out: Vec<String> = cmd.iter().map(|a| a.replace("{config}", &cfg)).collect();
     if let Some(prog) = out.first_mut() {
         if !prog.contains('/') {
-            if let Some(dir) = std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)) {
+            if let Some(dir) = std::env::current_exe()
+                .ok()
+                .and_then(|p| p.parent().map(Path::to_path_buf))
+            {
                 let candidate = dir.join(&*prog);
                 if candidate.is_file() {
                     *prog = candidate.to_string_lossy().into_owned();
@@ -147,9 +175,13 @@ pub fn resolve_command(cmd: &[String], config: &Path) -> Vec<String> {
 
 /// Free UDP ports on 127.0.0.1 (bound, then released), for isolated pipeline instances.
 pub fn free_udp_ports(n: usize) -> std::io::Result<Vec<u16>> {
-    let socks: Vec<std::net::UdpSocket> =
-        (0..n).map(|_| std::net::UdpSocket::bind("127.0.0.1:0")).collect::<Result<_, _>>()?;
-    socks.iter().map(|s| s.local_addr().map(|a| a.port())).collect()
+    let socks: Vec<std::net::UdpSocket> = (0..n)
+        .map(|_| std::net::UdpSocket::bind("127.0.0.1:0"))
+        .collect::<Result<_, _>>()?;
+    socks
+        .iter()
+        .map(|s| s.local_addr().map(|a| a.port()))
+        .collect()
 }
 
 /// The ports an isolated copy of a launch file uses.
@@ -163,7 +195,10 @@ pub struct IsolatedPorts {
 
 /// Rewrites a launch file so that it runs beside any other instance: its own namespace and its
 /// own UDP ports (fresh free ones). Returns the new table and the ports.
-pub fn isolate(table: &toml::Table, namespace: &str) -> std::io::Result<(toml::Table, IsolatedPorts)> {
+pub fn isolate(
+    table: &toml::Table,
+    namespace: &str,
+) -> std::io::Result<(toml::Table, IsolatedPorts)> {
     let mut t = table.clone();
     let n_vehicles = t
         .get("link")
@@ -177,11 +212,22 @@ pub fn isolate(table: &toml::Table, namespace: &str) -> std::io::Result<(toml::T
             s.insert(key.into(), v);
         }
     };
-    t.entry("pipeline").or_insert_with(|| toml::Value::Table(Default::default()));
+    t.entry("pipeline")
+        .or_insert_with(|| toml::Value::Table(Default::default()));
     set(&mut t, "pipeline", "namespace", namespace.into());
-    set(&mut t, "mocap", "listen", format!("127.0.0.1:{natnet}").into());
+    set(
+        &mut t,
+        "mocap",
+        "listen",
+        format!("127.0.0.1:{natnet}").into(),
+    );
     set(&mut t, "mocap", "multicast_group", "".into());
-    set(&mut t, "natnet_sim", "dest", format!("127.0.0.1:{natnet}").into());
+    set(
+        &mut t,
+        "natnet_sim",
+        "dest",
+        format!("127.0.0.1:{natnet}").into(),
+    );
     if let Some(toml::Value::Array(vs)) = t.get_mut("link").and_then(|l| l.get_mut("vehicle")) {
         for (v, port) in vs.iter_mut().zip(&ports[1..]) {
             if let toml::Value::Table(v) = v {
@@ -189,15 +235,28 @@ pub fn isolate(table: &toml::Table, namespace: &str) -> std::io::Result<(toml::T
             }
         }
     }
-    Ok((t, IsolatedPorts { natnet, vehicles: ports[1..].to_vec() }))
+    Ok((
+        t,
+        IsolatedPorts {
+            natnet,
+            vehicles: ports[1..].to_vec(),
+        },
+    ))
 }
 
 /// Writes an isolated copy of the launch file at `src` into `dir` and returns its path and ports.
 /// Relative paths in the file (e.g. `replay_file`) keep working because `dir`'s copy gets
 /// them made absolute against `src`'s directory.
-pub fn write_isolated(src: &Path, dir: &Path, namespace: &str) -> Result<(PathBuf, IsolatedPorts), LaunchError> {
+pub fn write_isolated(
+    src: &Path,
+    dir: &Path,
+    namespace: &str,
+) -> Result<(PathBuf, IsolatedPorts), LaunchError> {
     let file = PipelineFile::load(src)?;
-    let io = |e: std::io::Error| LaunchError::Invalid { path: src.to_path_buf(), what: e.to_string() };
+    let io = |e: std::io::Error| LaunchError::Invalid {
+        path: src.to_path_buf(),
+        what: e.to_string(),
+    };
     let (mut t, ports) = isolate(&file.table, namespace).map_err(io)?;
     let base = src.parent().map(Path::to_path_buf).unwrap_or_default();
     let base = std::fs::canonicalize(&base).unwrap_or(base);
@@ -210,7 +269,10 @@ pub fn write_isolated(src: &Path, dir: &Path, namespace: &str) -> Result<(PathBu
     }
     std::fs::create_dir_all(dir).map_err(io)?;
     let path = dir.join(format!("pipeline-{namespace}.toml"));
-    let text = toml::to_string(&t).map_err(|e| LaunchError::Invalid { path: src.to_path_buf(), what: e.to_string() })?;
+    let text = toml::to_string(&t).map_err(|e| LaunchError::Invalid {
+        path: src.to_path_buf(),
+        what: e.to_string(),
+    })?;
     std::fs::write(&path, text).map_err(io)?;
     Ok((path, ports))
 }

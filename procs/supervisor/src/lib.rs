@@ -28,10 +28,12 @@ mod client;
 mod launch;
 mod up;
 
-pub use bench::{hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError};
+pub use bench::{
+    hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError,
+};
 pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
 pub use launch::{
-    free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts, LaunchError, LaunchFile, ProcessSpec,
-    RestartPolicy, KNOWN_SECTIONS,
+    free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts, LaunchError,
+    LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
 pub use up::{run as up, UpError, STOP_GRACE};

@@ -7,8 +7,14 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(name = "perch", version, about = "perch: ground station for the air-to-air landing of multirotors")]
-#[command(after_help = "Examples:\n  perch up                      run pipeline.toml in the foreground\n  perch status --json           what runs, its loop figures, safety, vehicles\n  perch echo setpoint --count 5 --json\n  perch swap guidance -- perch-guidance --config other.toml\n  perch restart safety\n  perch bench --seconds 30")]
+#[command(
+    name = "perch",
+    version,
+    about = "perch: ground station for the air-to-air landing of multirotors"
+)]
+#[command(
+    after_help = "Examples:\n  perch up                      run pipeline.toml in the foreground\n  perch status --json           what runs, its loop figures, safety, vehicles\n  perch echo setpoint --count 5 --json\n  perch swap guidance -- perch-guidance --config other.toml\n  perch restart safety\n  perch bench --seconds 30"
+)]
 struct Cli {
     /// The launch file.
     #[arg(long, global = true, default_value = "pipeline.toml")]
@@ -95,26 +101,34 @@ fn run(cli: Cli) -> Result<i32, String> {
     let shutdown = Shutdown::install();
     match &cli.cmd {
         Cmd::Up => {
-            let mut launch = perch_supervisor::LaunchFile::load(&cli.config).map_err(|e| e.to_string())?;
+            let mut launch =
+                perch_supervisor::LaunchFile::load(&cli.config).map_err(|e| e.to_string())?;
             if let Some(ns) = &cli.ns {
                 perch_ipc::validate_namespace(ns)?;
                 launch.namespace = ns.clone();
             }
             perch_supervisor::up(launch, &shutdown).map_err(|e| e.to_string())
         }
-        Cmd::Status { json } => perch_supervisor::status(&namespace(&cli)?, *json).map_err(|e| e.to_string()),
+        Cmd::Status { json } => {
+            perch_supervisor::status(&namespace(&cli)?, *json).map_err(|e| e.to_string())
+        }
         Cmd::Echo { topic, count, json } => {
-            perch_supervisor::echo(&namespace(&cli)?, topic, *count, *json, &shutdown).map_err(|e| e.to_string())
+            perch_supervisor::echo(&namespace(&cli)?, topic, *count, *json, &shutdown)
+                .map_err(|e| e.to_string())
         }
         Cmd::Swap { name, cmd } => {
-            perch_supervisor::control(&namespace(&cli)?, ControlOp::Swap, name, cmd).map_err(|e| e.to_string())
+            perch_supervisor::control(&namespace(&cli)?, ControlOp::Swap, name, cmd)
+                .map_err(|e| e.to_string())
         }
         Cmd::Restart { name } => {
-            perch_supervisor::control(&namespace(&cli)?, ControlOp::Restart, name, &[]).map_err(|e| e.to_string())
+            perch_supervisor::control(&namespace(&cli)?, ControlOp::Restart, name, &[])
+                .map_err(|e| e.to_string())
         }
-        Cmd::Down => perch_supervisor::control(&namespace(&cli)?, ControlOp::Down, "", &[]).map_err(|e| e.to_string()),
+        Cmd::Down => perch_supervisor::control(&namespace(&cli)?, ControlOp::Down, "", &[])
+            .map_err(|e| e.to_string()),
         Cmd::Bench { seconds, json } => {
-            let r = perch_supervisor::bench(&cli.config, *seconds, &shutdown).map_err(|e| e.to_string())?;
+            let r = perch_supervisor::bench(&cli.config, *seconds, &shutdown)
+                .map_err(|e| e.to_string())?;
             if *json {
                 println!("{r}");
             } else {

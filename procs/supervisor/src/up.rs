@@ -4,7 +4,9 @@
 
 use crate::launch::{resolve_command, LaunchFile, ProcessSpec, RestartPolicy};
 use perch_common::{now_ns, PerchNode, Shutdown};
-use perch_ipc::{ControlOp, Name, ProcessEntry, SupervisorControl, SupervisorStatus, Topic, MAX_PROCESSES};
+use perch_ipc::{
+    ControlOp, Name, ProcessEntry, SupervisorControl, SupervisorStatus, Topic, MAX_PROCESSES,
+};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::process::{Child, Command, ExitStatus};
 use std::time::Duration;
@@ -87,7 +89,9 @@ impl Proc {
 
     /// Reaps the child if it exited; returns true when something changed.
     fn reap(&mut self) -> bool {
-        let Some(child) = self.child.as_mut() else { return false };
+        let Some(child) = self.child.as_mut() else {
+            return false;
+        };
         match child.try_wait() {
             Ok(Some(status)) => {
                 self.last_exit = exit_code(status);
@@ -106,7 +110,9 @@ impl Proc {
 
     /// SIGTERM, then SIGKILL after the grace period; always reaps.
     fn stop(&mut self) {
-        let Some(mut child) = self.child.take() else { return };
+        let Some(mut child) = self.child.take() else {
+            return;
+        };
         let pid = child.id() as libc::pid_t;
         // SAFETY: kill(2) with a pid we own (our child, not yet reaped, so the pid is not reused).
         unsafe { libc::kill(pid, libc::SIGTERM) };
@@ -147,8 +153,11 @@ impl Proc {
 /// Runs the pipeline in the foreground until Ctrl-C, SIGTERM or `perch down`; returns the exit
 /// status for the shell (0 on an orderly stop).
 pub fn run(launch: LaunchFile, shutdown: &Shutdown) -> Result<i32, UpError> {
-    let node = PerchNode::new("supervisor", &launch.namespace).map_err(|e| UpError::Ipc(e.to_string()))?;
-    let mut status_out = node.outlet::<SupervisorStatus>(Topic::SupervisorStatus).map_err(|e| UpError::Ipc(e.to_string()))?;
+    let node =
+        PerchNode::new("supervisor", &launch.namespace).map_err(|e| UpError::Ipc(e.to_string()))?;
+    let mut status_out = node
+        .outlet::<SupervisorStatus>(Topic::SupervisorStatus)
+        .map_err(|e| UpError::Ipc(e.to_string()))?;
     let mut control_in = node
         .inlet_buffered::<SupervisorControl>(Topic::SupervisorControl, 16)
         .map_err(|e| UpError::Ipc(e.to_string()))?;
@@ -214,7 +223,10 @@ pub fn run(launch: LaunchFile, shutdown: &Shutdown) -> Result<i32, UpError> {
         }
         control_in.wait_event(Duration::from_millis(20));
     }
-    println!("perch up: stopping {} processes in reverse order", procs.len());
+    println!(
+        "perch up: stopping {} processes in reverse order",
+        procs.len()
+    );
     for p in procs.iter_mut().rev() {
         p.restart_at_ns = None;
         p.stop();
@@ -232,7 +244,12 @@ fn restarts_suffix(n: u32) -> String {
     }
 }
 
-fn handle_control(req: &SupervisorControl, procs: &mut [Proc], launch: &LaunchFile, stop: &mut bool) -> u32 {
+fn handle_control(
+    req: &SupervisorControl,
+    procs: &mut [Proc],
+    launch: &LaunchFile,
+    stop: &mut bool,
+) -> u32 {
     let Ok(op) = ControlOp::try_from(req.op) else {
         tracing::warn!("control request {} has a bad op {}", req.id, req.op);
         return 2;
@@ -261,7 +278,11 @@ fn handle_control(req: &SupervisorControl, procs: &mut [Proc], launch: &LaunchFi
     0
 }
 
-fn publish_status(out: &mut perch_common::Outlet<SupervisorStatus>, procs: &[Proc], last: (u64, u32)) {
+fn publish_status(
+    out: &mut perch_common::Outlet<SupervisorStatus>,
+    procs: &[Proc],
+    last: (u64, u32),
+) {
     let mut s = SupervisorStatus {
         last_control_id: last.0,
         last_control_result: last.1,
