@@ -1,1 +1,129 @@
+//! # perch-safety: the safety supervisor between guidance and the link
+//!
+//! Every guidance setpoint passes through here before the link may send it. The
+//! [`Supervisor`] holds the latest mocap frame, the latest setpoint and the operator's requests,
+//! and each [`Supervisor::evaluate`] runs every check and gives a [`Decision`]: a
+//! [`perch_ipc::Verdict`] (Safe, Hold or Abort, the [`perch_ipc::reason`] bits, the cone figures
+//! H_tf, H_b(z_r), z_r and the input ages) and the [`perch_ipc::Command`] the link may send. The
+//! supervisor and its checks are pure (no I/O, no clock: every call takes `now_ns`); [`run`] is
+//! the process around them (iceoryx2 in and out), and `src/main.rs` only parses the command line.
+//!
+//! Names follow the paper (Giuri et al., section 5): z_r = D_t - D_f (follower above target),
+//! H_tf the horizontal target-follower distance (eq. 27), H_b(z_r) = m z_r + q the cone bound
+//! (eq. 28), safe iff H_tf < H_b (eq. 29).
+//!
+//! ```
+//! use perch_ipc::{MocapFrame, Setpoint, SafetyState, CommandSource, BodyPose, Phase};
+//! use perch_safety::{SafetyConfig, Supervisor};
+//!
+//! let mut sup = Supervisor::new(&SafetyConfig::default()).unwrap();
+//! let now = 10_000_000_000;
+//! let body = |d: f64| BodyPose { position: [0.0, 0.0, d], quat_wxyz: [1.0, 0.0, 0.0, 0.0],
+//!                                valid: 1, ..Default::default() };
+//! // the target hovers at D = -1.5, the follower 1 m above it, straight over it
+//! sup.on_frame(MocapFrame { seq: 1, capture_ns: now - 5_000_000,
+//!                           bodies: [body(-1.5), body(-2.5)], ..Default::default() }, now);
+//! let mut sp = Setpoint { seq: 7, tick_ns: now - 2_000_000, publish_ns: now - 1_000_000,
+//!                         phase: Phase::Landing as u8, ..Default::default() };
+//! sp.vehicles[0].position = [0.0, 0.0, -1.5];
+//! sp.vehicles[1].position = [0.0, 0.0, -2.5];
+//! for v in &mut sp.vehicles { v.valid = 1; v.type_mask = 2552; }
+//! sp.reference.z_r = 1.0;
+//! sup.on_setpoint(sp, now);
+//!
+//! let d = sup.evaluate(now);
+//! assert_eq!(d.verdict.state, SafetyState::Safe as u8);
+//! assert!((d.verdict.h_b - 0.6).abs() < 1e-12); // 0.5 * 1.0 + 0.1
+//! let cmd = d.command.unwrap();
+//! assert_eq!(cmd.source, CommandSource::Guidance as u8);
+//! assert_eq!(cmd.vehicles, sp.vehicles); // approved unchanged
+//!
+//! // guidance falls silent: 26 ms after its last setpoint safety holds by itself
+//! let d = sup.evaluate(sp.publish_ns + 26_000_000);
+//! assert_eq!(d.verdict.state, SafetyState::Hold as u8);
+//! assert_eq!(d.command.unwrap().source, CommandSource::SafetyHold as u8);
+//! ```
+//!
+//! ## The checks (reason bit in brackets)
+//! - cone (`cone`): eqs. 27-29 on the measured positions, enforced in the setpoint phases of
+//!   `cone_phases` (default landing, hold, touchdown: the descent, where the paper applies it;
+//!   in the other phases the follower is still being positioned and H_tf, H_b are only
+//!   reported). Hysteresis: leaving the cone is exactly eq. 29 (H_tf >= H_b), re-entering needs
+//!   H_tf < H_b - `cone_margin_m` (default 2 cm, a few times the mocap noise, well below q).
+//!   Without usable mocap the cone keeps its last outcome.
+//! - mocap: no frame yet or older than `frame_stale_ms` from its capture time (`mocap-stale`;
+//!   capture 0 falls back to the receive, then publish time), a body not tracked
+//!   (`mocap-invalid`), NaN/inf (`mocap-nonfinite`).
+//! - guidance: no setpoint younger than `setpoint_deadline_ms`, counted from the setpoint's own
+//!   publish time so a stale sample (e.g. iceoryx2 history after a restart) is silent too
+//!   (`guidance-silent`); NaN/inf (`setpoint-nonfinite`); velocity or acceleration feed-forward
+//!   norm over `max_velocity_mps` / `max_accel_mps2`, checked whatever the type_mask
+//!   (`setpoint-limits`); z_r^o < 0 (`below-target`, eq. 2); a vehicle not marked valid or a
+//!   bad phase byte (travels as `setpoint-nonfinite`: the contract has no bit for it yet, see
+//!   [`SETPOINT_INVALID`]).
+//! - operator: Hold (`operator-hold`) until Resume; Abort (`operator-abort`).
+//!
+//! Limits are strict: a value equal to its limit passes (an age of exactly the deadline, a
+//! velocity of exactly the maximum, z_r^o = 0).
+//!
+//! ## States and commands
+//! - **Safe** (no reason): the guidance setpoint, unchanged (source guidance, `origin_ns` = the
+//!   setpoint's `tick_ns`, `setpoint_seq` its seq). It becomes the "last approved" setpoint.
+//! - **Hold** (any reason; recoverable, Safe again as soon as every reason clears): a hold made by
+//!   safety, position only (type_mask 2552, zero feed-forward, source safety-hold, `origin_ns` =
+//!   now, phase hold). The target holds its last approved position setpoint (else its last
+//!   tracked position). The follower holds its relative position: straight above the measured
+//!   target (N_t, E_t, eqs. 25-26) at D_t - z_r_hold. z_r_hold is D_t^o - D_f^o of the last
+//!   approved setpoint, which by eq. 19 is the approved z_r^o, and which stays meaningful in
+//!   phases whose reference is not the landing's (else the measured z_r). While the target is not
+//!   tracked (stale, invalid, NaN) the follower repeats its last approved position (else its last
+//!   tracked one). What the hold is anchored to is captured once, when the hold begins, and kept
+//!   until Safe again, so a hold never chases its own measurement.
+//! - **Abort** (operator): the target holds as in a hold; the follower climbs straight above the
+//!   target's last good position to `abort_separation_m` (default 1.5 m) above it, never
+//!   descending below where it was when the abort began. Latched until an operator Resume or a
+//!   restart of the process (a later operator Land does not clear it yet). A restarted safety
+//!   sees the last operator request again when its publisher is still alive (iceoryx2 history
+//!   1), so an abort then survives the restart: the safe side.
+//! - Never a non-finite command: when nothing finite is known (no approved setpoint and no
+//!   tracked pose, e.g. at start-up), there is no command at all, and it is counted
+//!   (`no-command`) and logged once per episode. Every state change, and every change of reasons,
+//!   is logged with the reasons and the figures (H_tf, H_b, z_r, input ages).
+//!
+//! ## The process ([`run`])
+//! Event-driven on one WaitSet: the setpoint listener is attached with a deadline of
+//! `setpoint_deadline_ms`, the frame and operator listeners as notifications. A setpoint is
+//! evaluated and answered at once: the command first (the latency path), then the verdict. A
+//! missed deadline (guidance silent) is answered at once by a Hold verdict and a hold command.
+//! The iceoryx2 0.10 deadline does re-fire while the listener stays silent (its deadline queue is
+//! a grid of `deadline` periods from the last event), but at the deadline's period (25 ms), not the
+//! setpoint cadence; so after the first hold the loop keeps its own absolute grid of
+//! `setpoint_period_ms` (20 ms) as the WaitSet timeout and sends one hold per slot while
+//! guidance stays silent (no extra wake-ups while guidance is healthy, unlike an
+//! `attach_interval`). The epoll behind the WaitSet rounds timeouts up to whole milliseconds, so a
+//! hold slot is served up to ~1 ms late. Frames only update the supervisor. Operator requests are
+//! applied and answered at once, so an abort does not wait for the next setpoint.
+//!
+//! Figures on `safety/stats` at 1 Hz: `gate` (setpoint publish to command publish),
+//! `hold-reaction` (from the missed setpoint's due time, i.e. the last setpoint's publish time +
+//! `setpoint_period_ms`, to the first hold command of each silence), `hold-wake` (lateness of
+//! the hold slots; missed = slots skipped). Counters: `commands` (all), `holds` and `aborts` (the
+//! commands made by safety), `state-changes`, `no-command`, `operator-rejected`,
+//! `publish-errors`, `receive-errors`.
+//!
+//! perch-common's `Inlet::next` takes `&mut self`, which cannot be called while a WaitSet guard
+//! borrows its `listener`; the process uses a small private equivalent whose receive takes `&self`.
 
+mod checks;
+mod config;
+mod input;
+mod process;
+mod supervisor;
+
+pub use checks::{
+    age_ns, cone_figures, cone_outside, frame_time_ns, h_b, h_tf, mocap_reasons, setpoint_reasons,
+    setpoint_time_ns, yaw_of, z_r, Limits, SETPOINT_INVALID,
+};
+pub use config::{ConfigError, InvalidValue, SafetyConfig};
+pub use process::{run, Counters, RunError};
+pub use supervisor::{Change, Decision, OperatorError, Supervisor, TYPE_MASK_POSITION};

@@ -1,0 +1,370 @@
+//! The process: the supervisor between guidance and the link, on iceoryx2.
+
+use crate::config::{InvalidValue, SafetyConfig};
+use crate::input::Input;
+use crate::supervisor::{Change, Decision, Supervisor};
+use iceoryx2::prelude::CallbackProgression;
+use perch_common::{now_ns, waitset, Figures, NodeError, Outlet, PerchNode, Shutdown, StatsOutlet};
+use perch_ipc::{
+    reason, Command, CommandSource, MocapFrame, OpenError, OperatorRequest, SafetyState, Setpoint,
+    Topic, Verdict,
+};
+use std::time::Duration;
+
+/// The longest the loop blocks, so a shutdown request and the 1 Hz stats are seen in time.
+const POLL_NS: u64 = 100_000_000;
+
+/// Operator requests buffered between two wake-ups (all of them are applied, in order).
+const OPERATOR_BUFFER: usize = 16;
+
+/// Running the process failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The configuration is out of range.
+    #[error("invalid [safety] configuration: {0}")]
+    Config(#[from] InvalidValue),
+    /// The iceoryx2 node could not be created.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    /// The WaitSet could not be created, attached or waited on.
+    #[error("{0}")]
+    WaitSet(String),
+}
+
+/// What the process did, returned when it stops.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Commands published (any source).
+    pub commands: u64,
+    /// Of which holds made by safety.
+    pub holds: u64,
+    /// Of which aborts made by safety.
+    pub aborts: u64,
+    /// Changes of the safety state.
+    pub state_changes: u64,
+    /// Evaluations that had no finite command to give (nothing published on the command topic).
+    pub no_command: u64,
+    /// Operator requests rejected (bad operation byte).
+    pub operator_rejected: u64,
+    /// Verdicts or commands that could not be published.
+    pub publish_errors: u64,
+}
+
+struct Outputs {
+    verdicts: Outlet<Verdict>,
+    commands: Outlet<Command>,
+    counters: Counters,
+    last_had_command: bool,
+}
+
+impl Outputs {
+    /// Logs a change, publishes the command (first, it is the latency path) and the verdict.
+    /// Returns the command's publish time.
+    fn emit(&mut self, d: &Decision) -> Option<u64> {
+        if let Some(ch) = d.change {
+            log_change(&ch, &d.verdict);
+            if ch.state_changed() {
+                self.counters.state_changes += 1;
+            }
+        }
+        // Outlet::publish numbers every attempt, so this is the seq the verdict will carry.
+        let verdict_seq = self.verdicts.seq() + 1;
+        let mut published_ns = None;
+        match d.command {
+            Some(mut c) => {
+                let mut at = 0;
+                match self.commands.publish(|seq, now| {
+                    at = now;
+                    c.seq = seq;
+                    c.publish_ns = now;
+                    c.verdict_seq = verdict_seq;
+                    c
+                }) {
+                    Ok(_) => {
+                        published_ns = Some(at);
+                        self.counters.commands += 1;
+                        match CommandSource::try_from(c.source) {
+                            Ok(CommandSource::SafetyHold) => self.counters.holds += 1,
+                            Ok(CommandSource::SafetyAbort) => self.counters.aborts += 1,
+                            _ => {}
+                        }
+                    }
+                    Err(e) => self.publish_failed(&e),
+                }
+                self.last_had_command = true;
+            }
+            None => {
+                self.counters.no_command += 1;
+                if self.last_had_command || self.counters.no_command == 1 {
+                    tracing::warn!(
+                        state = state_name(d.verdict.state),
+                        reasons = %reason::names(d.verdict.reasons).join(","),
+                        "no command: nothing finite is known to hold the vehicles at \
+                         (no approved setpoint and no tracked pose yet); the link gets nothing"
+                    );
+                }
+                self.last_had_command = false;
+            }
+        }
+        let v = d.verdict;
+        if let Err(e) = self.verdicts.publish(|seq, now| Verdict {
+            seq,
+            publish_ns: now,
+            ..v
+        }) {
+            self.publish_failed(&e);
+        }
+        published_ns
+    }
+
+    fn publish_failed(&mut self, e: &perch_common::PublishError) {
+        self.counters.publish_errors += 1;
+        if self.counters.publish_errors.is_power_of_two() {
+            tracing::warn!(
+                "{e} ({} publish errors so far)",
+                self.counters.publish_errors
+            );
+        }
+    }
+}
+
+fn state_name(s: u8) -> &'static str {
+    SafetyState::try_from(s).map_or("?", |s| s.as_str())
+}
+
+fn ms(ns: u64) -> String {
+    if ns == u64::MAX {
+        "none".into()
+    } else {
+        format!("{:.1}", ns as f64 / 1e6)
+    }
+}
+
+fn log_change(ch: &Change, v: &Verdict) {
+    let reasons = reason::names(ch.reasons).join(",");
+    let before = reason::names(ch.from_reasons).join(",");
+    let (frame_age_ms, setpoint_age_ms) = (ms(v.frame_age_ns), ms(v.setpoint_age_ns));
+    if ch.state_changed() {
+        if ch.to == SafetyState::Safe {
+            tracing::info!(
+                from = ch.from.as_str(), to = ch.to.as_str(), was = %before,
+                h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, %frame_age_ms, %setpoint_age_ms,
+                "safety state change"
+            );
+        } else {
+            tracing::warn!(
+                from = ch.from.as_str(), to = ch.to.as_str(), %reasons, was = %before,
+                h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, %frame_age_ms, %setpoint_age_ms,
+                "safety state change"
+            );
+        }
+    } else {
+        tracing::info!(
+            state = ch.to.as_str(), %reasons, was = %before,
+            h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, %frame_age_ms, %setpoint_age_ms,
+            "safety reasons changed"
+        );
+    }
+}
+
+#[derive(Debug, Default)]
+struct Events {
+    setpoint: bool,
+    deadline: bool,
+    frame: bool,
+    operator: bool,
+}
+
+/// Runs the safety process in namespace `ns` until `shutdown` is requested.
+///
+/// Event-driven: a WaitSet with the setpoint listener attached with a deadline of
+/// `setpoint_deadline_ms` and the frame and operator listeners as notifications. Every setpoint
+/// is evaluated and answered at once (command, then verdict). A missed deadline (guidance
+/// silent) is answered by a hold at once, then by one hold every `setpoint_period_ms` on an
+/// absolute grid for as long as guidance stays silent. Frames only update the supervisor.
+/// Operator requests are applied and answered at once.
+pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters, RunError> {
+    let mut sup = Supervisor::new(cfg)?;
+    let period_ns = sup.limits().setpoint_period_ns;
+    let deadline = Duration::from_nanos(sup.limits().setpoint_deadline_ns);
+
+    let node = PerchNode::new("safety", ns)?;
+    let setpoints = Input::<Setpoint>::open(&node, Topic::Setpoint, 1)?;
+    let frames = Input::<MocapFrame>::open(&node, Topic::Frame, 1)?;
+    let operator = Input::<OperatorRequest>::open(&node, Topic::Operator, OPERATOR_BUFFER)?;
+    let mut out = Outputs {
+        verdicts: node.outlet(Topic::Verdict)?,
+        commands: node.outlet(Topic::Command)?,
+        counters: Counters::default(),
+        last_had_command: true,
+    };
+    let mut stats = StatsOutlet::new(&node, "safety")?;
+    let mut gate = Figures::new("gate", 0);
+    let mut hold_reaction = Figures::new("hold-reaction", 0);
+    let mut hold_wake = Figures::new("hold-wake", period_ns);
+
+    let ws = waitset().map_err(RunError::WaitSet)?;
+    let attach_err = |what: &str, e: &dyn std::fmt::Debug| {
+        RunError::WaitSet(format!(
+            "cannot attach the {what} listener to the WaitSet: {e:?}"
+        ))
+    };
+    let sp_guard = ws
+        .attach_deadline(&setpoints.listener, deadline)
+        .map_err(|e| attach_err("setpoint", &e))?;
+    let frame_guard = ws
+        .attach_notification(&frames.listener)
+        .map_err(|e| attach_err("frame", &e))?;
+    let op_guard = ws
+        .attach_notification(&operator.listener)
+        .map_err(|e| attach_err("operator", &e))?;
+
+    cfg.rt.apply("safety");
+    tracing::info!(
+        ns,
+        cone_m = cfg.cone_m,
+        cone_q = cfg.cone_q,
+        cone_margin_m = cfg.cone_margin_m,
+        cone_phases = %cfg.cone_phases.join(","),
+        frame_stale_ms = cfg.frame_stale_ms,
+        setpoint_deadline_ms = cfg.setpoint_deadline_ms,
+        setpoint_period_ms = cfg.setpoint_period_ms,
+        "safety running"
+    );
+
+    // The next hold due while guidance is silent (an absolute grid, one setpoint period apart).
+    let mut next_hold: Option<u64> = None;
+    // Whether the last evaluation found guidance silent, and whether the first hold command of
+    // the current silence is still to go out (its reaction time is then recorded).
+    let mut was_silent = false;
+    let mut reaction_pending = false;
+    while !shutdown.requested() {
+        let now = now_ns();
+        let wait_ns = next_hold.map_or(POLL_NS, |t| t.saturating_sub(now).min(POLL_NS));
+        let mut ev = Events::default();
+        ws.wait_and_process_once_with_timeout(
+            |id| {
+                if id.has_event_from(&sp_guard) {
+                    ev.setpoint = true;
+                } else if id.has_missed_deadline(&sp_guard) {
+                    ev.deadline = true;
+                } else if id.has_event_from(&frame_guard) {
+                    ev.frame = true;
+                } else if id.has_event_from(&op_guard) {
+                    ev.operator = true;
+                }
+                CallbackProgression::Continue
+            },
+            Duration::from_nanos(wait_ns),
+        )
+        .map_err(|e| RunError::WaitSet(format!("waiting on the WaitSet failed: {e:?}")))?;
+        let now = now_ns();
+
+        let mut applied = false;
+        if ev.operator {
+            operator.drain_events();
+            while let Some(req) = operator.next() {
+                match sup.on_operator(&req) {
+                    Ok(op) => {
+                        applied = true;
+                        tracing::info!(id = req.id, op = op.as_str(), "operator request");
+                    }
+                    Err(e) => {
+                        out.counters.operator_rejected += 1;
+                        tracing::warn!("{e}");
+                    }
+                }
+            }
+        }
+        if ev.frame {
+            frames.drain_events();
+            if let Some(f) = frames.latest() {
+                sup.on_frame(f, now);
+            }
+        }
+        let mut fresh = None;
+        if ev.setpoint {
+            setpoints.drain_events();
+            if let Some(s) = setpoints.latest() {
+                sup.on_setpoint(s, now);
+                fresh = Some(s);
+            }
+        }
+
+        let hold_due = next_hold.is_some_and(|t| now >= t);
+        let mut first_silent = false;
+        if ev.deadline && next_hold.is_none() {
+            if sup.guidance_silent(now) {
+                first_silent = true;
+            } else {
+                // the WaitSet's clock ran a hair ahead of the setpoint's stamp: come back then
+                next_hold = sup.silent_at_ns();
+            }
+        }
+        if fresh.is_some() || applied || hold_due || first_silent {
+            let d = sup.evaluate(now);
+            let cmd_ns = out.emit(&d);
+            if let (Some(sp), Some(t)) = (fresh, cmd_ns) {
+                gate.record(t.saturating_sub(sp.publish_ns));
+            }
+            let silent = d.verdict.reasons & reason::GUIDANCE_SILENT != 0;
+            if silent && !was_silent {
+                reaction_pending = true;
+            }
+            was_silent = silent;
+            if silent {
+                if reaction_pending {
+                    if let (Some(t), Some(due)) = (cmd_ns, sup.next_setpoint_due_ns()) {
+                        hold_reaction.record(t.saturating_sub(due));
+                        reaction_pending = false;
+                    }
+                }
+                next_hold = Some(match next_hold {
+                    Some(t) if hold_due => {
+                        hold_wake.record(now - t);
+                        let behind = (now - t) / period_ns;
+                        hold_wake.miss(behind);
+                        t + (behind + 1) * period_ns
+                    }
+                    Some(t) if !first_silent => t,
+                    _ => now + period_ns,
+                });
+            } else {
+                next_hold = None;
+                reaction_pending = false;
+            }
+        }
+
+        let c = out.counters;
+        stats.maybe_publish(
+            &[&gate, &hold_reaction, &hold_wake],
+            &[
+                ("commands", c.commands),
+                ("holds", c.holds),
+                ("aborts", c.aborts),
+                ("state-changes", c.state_changes),
+                ("no-command", c.no_command),
+                ("operator-rejected", c.operator_rejected),
+                ("publish-errors", c.publish_errors),
+                (
+                    "receive-errors",
+                    setpoints.errors() + frames.errors() + operator.errors(),
+                ),
+            ],
+        );
+    }
+    tracing::info!(
+        commands = out.counters.commands,
+        holds = out.counters.holds,
+        aborts = out.counters.aborts,
+        state_changes = out.counters.state_changes,
+        no_command = out.counters.no_command,
+        gate_p50_us = gate.quantile(0.5) / 1000,
+        gate_p99_us = gate.quantile(0.99) / 1000,
+        "safety stopped"
+    );
+    Ok(out.counters)
+}

@@ -1,0 +1,441 @@
+//! The supervisor: latest inputs in, a verdict and the command the link may send out.
+
+use crate::checks::{
+    age_ns, cone_figures, cone_outside, frame_time_ns, mocap_reasons, setpoint_reasons,
+    setpoint_time_ns, yaw_of, Limits,
+};
+use crate::config::{InvalidValue, SafetyConfig};
+use perch_ipc::{
+    reason, BadWireValue, Command, CommandSource, MocapFrame, OperatorOp, OperatorRequest, Phase,
+    Reference, SafetyState, Setpoint, VehicleSetpoint, Verdict, BODY_FOLLOWER, BODY_TARGET,
+};
+
+/// MAVLink POSITION_TARGET_TYPEMASK of every command safety makes itself: position and yaw only.
+pub const TYPE_MASK_POSITION: u16 = 2552;
+
+/// A change of state or of reasons, for the log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Change {
+    /// The state before.
+    pub from: SafetyState,
+    /// The reasons before.
+    pub from_reasons: u32,
+    /// The state now.
+    pub to: SafetyState,
+    /// The reasons now.
+    pub reasons: u32,
+}
+
+impl Change {
+    /// True when the state itself changed (not only the reasons).
+    pub fn state_changed(&self) -> bool {
+        self.from != self.to
+    }
+}
+
+/// What one evaluation concluded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// The verdict (`seq` and `publish_ns` are the publisher's to fill).
+    pub verdict: Verdict,
+    /// The command the link may send (`seq`, `publish_ns` and `verdict_seq` are the publisher's
+    /// to fill); `None` when nothing finite is known to command.
+    pub command: Option<Command>,
+    /// Set when the state or the reasons changed in this evaluation.
+    pub change: Option<Change>,
+}
+
+/// An operator request safety cannot apply.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("operator request {id} rejected: {cause}")]
+pub struct OperatorError {
+    /// The request's id.
+    pub id: u64,
+    /// Why.
+    pub cause: BadWireValue,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GoodPose {
+    position: [f64; 3],
+    yaw: f64,
+}
+
+/// What a hold (and an abort) is anchored to, captured once per hold episode as soon as it is
+/// known and kept until the state is Safe again.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Anchor {
+    /// The target's held position and yaw.
+    target: Option<([f64; 3], f64)>,
+    /// z_r held by the follower above the measured target.
+    z_r: Option<f64>,
+    /// The follower's held yaw.
+    follower_yaw: Option<f64>,
+    /// The follower's held position when the target is not tracked.
+    follower_fallback: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct AbortLatch {
+    /// The follower's D when the abort began (the abort never descends below it).
+    follower_d: Option<f64>,
+}
+
+/// The safety supervisor: feed it the latest frame, setpoint and operator requests, then ask
+/// for a [`Decision`] with [`evaluate`](Self::evaluate). Pure: no I/O, no clock (every call takes
+/// `now_ns`), so every check is testable with exact times.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    limits: Limits,
+    frame: Option<(MocapFrame, u64)>,
+    setpoint: Option<(Setpoint, u64)>,
+    approved: Option<Setpoint>,
+    good: [Option<GoodPose>; 2],
+    cone_out: bool,
+    operator_hold: bool,
+    abort: Option<AbortLatch>,
+    state: SafetyState,
+    reasons: u32,
+    anchor: Anchor,
+    evaluated: bool,
+}
+
+impl Supervisor {
+    /// A supervisor with the limits of `cfg`. It starts in Hold (nothing is known yet).
+    pub fn new(cfg: &SafetyConfig) -> Result<Self, InvalidValue> {
+        Ok(Self::with_limits(Limits::from_config(cfg)?))
+    }
+
+    /// A supervisor with explicit limits.
+    pub fn with_limits(limits: Limits) -> Self {
+        Self {
+            limits,
+            frame: None,
+            setpoint: None,
+            approved: None,
+            good: [None, None],
+            cone_out: false,
+            operator_hold: false,
+            abort: None,
+            state: SafetyState::Hold,
+            reasons: reason::MOCAP_STALE | reason::GUIDANCE_SILENT,
+            anchor: Anchor::default(),
+            evaluated: false,
+        }
+    }
+
+    /// The limits in use.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// The newest mocap frame, received at `now_ns`.
+    pub fn on_frame(&mut self, frame: MocapFrame, now_ns: u64) {
+        for (i, b) in frame.bodies.iter().enumerate() {
+            if b.is_valid() && b.is_finite() {
+                self.good[i] = Some(GoodPose {
+                    position: b.position,
+                    yaw: yaw_of(&b.quat_wxyz),
+                });
+            }
+        }
+        self.frame = Some((frame, frame_time_ns(&frame, now_ns)));
+    }
+
+    /// The newest guidance setpoint, received at `now_ns`.
+    pub fn on_setpoint(&mut self, sp: Setpoint, now_ns: u64) {
+        self.setpoint = Some((sp, setpoint_time_ns(&sp, now_ns)));
+    }
+
+    /// An operator request. Hold holds until Resume; Abort latches until Resume (or a restart of
+    /// the process); Resume clears both; Land is guidance's business and changes nothing here.
+    pub fn on_operator(&mut self, req: &OperatorRequest) -> Result<OperatorOp, OperatorError> {
+        let op =
+            OperatorOp::try_from(req.op).map_err(|cause| OperatorError { id: req.id, cause })?;
+        match op {
+            OperatorOp::Hold => self.operator_hold = true,
+            OperatorOp::Resume => {
+                self.operator_hold = false;
+                self.abort = None;
+            }
+            OperatorOp::Abort => {
+                if self.abort.is_none() {
+                    self.abort = Some(AbortLatch {
+                        follower_d: self.good[BODY_FOLLOWER].map(|g| g.position[2]),
+                    });
+                }
+            }
+            OperatorOp::Land => {}
+        }
+        Ok(op)
+    }
+
+    /// The state of the last evaluation.
+    pub fn state(&self) -> SafetyState {
+        self.state
+    }
+
+    /// The reasons of the last evaluation.
+    pub fn reasons(&self) -> u32 {
+        self.reasons
+    }
+
+    /// True when no setpoint is younger than the deadline at `now_ns`.
+    pub fn guidance_silent(&self, now_ns: u64) -> bool {
+        match self.setpoint {
+            None => true,
+            Some((_, t)) => age_ns(now_ns, t) > self.limits.setpoint_deadline_ns,
+        }
+    }
+
+    /// When the latest setpoint turns stale (the first instant guidance counts as silent), or
+    /// `None` before the first setpoint.
+    pub fn silent_at_ns(&self) -> Option<u64> {
+        self.setpoint
+            .map(|(_, t)| t + self.limits.setpoint_deadline_ns + 1)
+    }
+
+    /// When the setpoint after the latest one was due (its time + the setpoint period), or `None`
+    /// before the first setpoint. A hold's reaction time is measured from here.
+    pub fn next_setpoint_due_ns(&self) -> Option<u64> {
+        self.setpoint
+            .map(|(_, t)| t + self.limits.setpoint_period_ns)
+    }
+
+    /// Runs every check at `now_ns` and decides what the link may send.
+    pub fn evaluate(&mut self, now_ns: u64) -> Decision {
+        let l = self.limits;
+        let frame = self.frame.as_ref().map(|(f, t)| (f, *t));
+        let mocap = mocap_reasons(frame, now_ns, &l);
+        let figures = self.frame.as_ref().and_then(|(f, _)| cone_figures(f, &l));
+        let setpoint = self.setpoint.as_ref().map(|(s, t)| (s, *t));
+        let guidance = setpoint_reasons(setpoint, now_ns, &l);
+
+        // The cone, in the phases where it is enforced; without usable mocap the last outcome
+        // stands (mocap's own reasons hold the vehicles anyway).
+        let phase = self
+            .setpoint
+            .and_then(|(s, _)| Phase::try_from(s.phase).ok());
+        let enforced = phase.is_some_and(|p| l.cone_enforced_in(p));
+        if mocap == 0 {
+            self.cone_out = match figures {
+                Some((h_tf, h_b, _)) if enforced => {
+                    cone_outside(self.cone_out, h_tf, h_b, l.cone_margin_m)
+                }
+                _ => false,
+            };
+        }
+
+        let mut reasons = mocap | guidance;
+        if enforced && self.cone_out {
+            reasons |= reason::CONE;
+        }
+        if self.operator_hold {
+            reasons |= reason::OPERATOR_HOLD;
+        }
+        let state = if self.abort.is_some() {
+            reasons |= reason::OPERATOR_ABORT;
+            SafetyState::Abort
+        } else if reasons != 0 {
+            SafetyState::Hold
+        } else {
+            SafetyState::Safe
+        };
+
+        let command = match (state, self.setpoint) {
+            (SafetyState::Safe, Some((sp, _))) => {
+                self.approved = Some(sp);
+                self.anchor = Anchor::default();
+                Some(passthrough(&sp))
+            }
+            (SafetyState::Abort, _) => self.abort_command(now_ns),
+            _ => self.hold_command(now_ns),
+        }
+        .filter(command_is_finite);
+
+        let (h_tf, h_b, z_r) = figures.unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+        let verdict = Verdict {
+            setpoint_seq: self.setpoint.map_or(0, |(s, _)| s.seq),
+            frame_seq: self.frame.map_or(0, |(f, _)| f.seq),
+            frame_age_ns: self.frame.map_or(u64::MAX, |(_, t)| age_ns(now_ns, t)),
+            setpoint_age_ns: self.setpoint.map_or(u64::MAX, |(_, t)| age_ns(now_ns, t)),
+            h_tf,
+            h_b,
+            z_r,
+            reasons,
+            state: state as u8,
+            ..Default::default()
+        };
+        let change =
+            (!self.evaluated || state != self.state || reasons != self.reasons).then_some(Change {
+                from: self.state,
+                from_reasons: self.reasons,
+                to: state,
+                reasons,
+            });
+        self.evaluated = true;
+        self.state = state;
+        self.reasons = reasons;
+        Decision {
+            verdict,
+            command,
+            change,
+        }
+    }
+
+    /// The target's measured position when the latest frame is fresh and tracks it.
+    fn fresh_target(&self, now_ns: u64) -> Option<[f64; 3]> {
+        let (f, t) = self.frame.as_ref()?;
+        let b = &f.bodies[BODY_TARGET];
+        (age_ns(now_ns, *t) <= self.limits.frame_stale_ns && b.is_valid() && b.is_finite())
+            .then_some(b.position)
+    }
+
+    /// Fills what the hold is anchored to, from the last approved setpoint, else from mocap.
+    fn fill_anchor(&mut self, now_ns: u64) {
+        let a = self.approved;
+        let good = self.good;
+        if self.anchor.target.is_none() {
+            self.anchor.target = a
+                .map(|s| {
+                    (
+                        s.vehicles[BODY_TARGET].position,
+                        s.vehicles[BODY_TARGET].yaw,
+                    )
+                })
+                .or(good[BODY_TARGET].map(|g| (g.position, g.yaw)));
+        }
+        if self.anchor.follower_yaw.is_none() {
+            self.anchor.follower_yaw = a
+                .map(|s| s.vehicles[BODY_FOLLOWER].yaw)
+                .or(good[BODY_FOLLOWER].map(|g| g.yaw));
+        }
+        if self.anchor.z_r.is_none() {
+            // D_t^o - D_f^o of the approved setpoint is z_r^o by eq. 19, and stays meaningful in
+            // phases whose reference is not the landing's.
+            self.anchor.z_r = match a {
+                Some(s) => Some(
+                    s.vehicles[BODY_TARGET].position[2] - s.vehicles[BODY_FOLLOWER].position[2],
+                ),
+                None => {
+                    let frame = self.frame.as_ref().map(|(f, t)| (f, *t));
+                    if mocap_reasons(frame, now_ns, &self.limits) == 0 {
+                        self.frame
+                            .as_ref()
+                            .and_then(|(f, _)| cone_figures(f, &self.limits))
+                            .map(|(_, _, zr)| zr)
+                    } else {
+                        None
+                    }
+                }
+            };
+        }
+    }
+
+    /// The hold: the target holds its anchored position; the follower holds z_r above the
+    /// measured target, straight above it (eqs. 25-26); without a tracked target the follower
+    /// repeats its last approved (else last seen) position.
+    fn hold_command(&mut self, now_ns: u64) -> Option<Command> {
+        self.fill_anchor(now_ns);
+        let (tpos, tyaw) = self.anchor.target?;
+        let fyaw = self.anchor.follower_yaw?;
+        let (fpos, z_r) = match (self.fresh_target(now_ns), self.anchor.z_r) {
+            (Some(t), Some(z)) => ([t[0], t[1], t[2] - z], z),
+            _ => {
+                if self.anchor.follower_fallback.is_none() {
+                    self.anchor.follower_fallback = self
+                        .approved
+                        .map(|s| s.vehicles[BODY_FOLLOWER].position)
+                        .or(self.good[BODY_FOLLOWER].map(|g| g.position));
+                }
+                let f = self.anchor.follower_fallback?;
+                (f, self.anchor.z_r.unwrap_or(tpos[2] - f[2]))
+            }
+        };
+        Some(made_command(
+            now_ns,
+            [(tpos, tyaw), (fpos, fyaw)],
+            z_r,
+            SafetyState::Hold,
+            CommandSource::SafetyHold,
+            Phase::Hold,
+        ))
+    }
+
+    /// The abort: the target holds its anchored position; the follower climbs straight above the
+    /// target's last good position to `abort_separation_m` above it, never descending below
+    /// where it was when the abort began.
+    fn abort_command(&mut self, now_ns: u64) -> Option<Command> {
+        self.fill_anchor(now_ns);
+        let (tpos, tyaw) = self.anchor.target?;
+        let fyaw = self.anchor.follower_yaw?;
+        let t = self.good[BODY_TARGET].map_or(tpos, |g| g.position);
+        let mut d = t[2] - self.limits.abort_separation_m;
+        if let Some(d0) = self.abort.and_then(|a| a.follower_d) {
+            d = d.min(d0);
+        }
+        Some(made_command(
+            now_ns,
+            [(tpos, tyaw), ([t[0], t[1], d], fyaw)],
+            t[2] - d,
+            SafetyState::Abort,
+            CommandSource::SafetyAbort,
+            Phase::Abort,
+        ))
+    }
+}
+
+/// The approved guidance setpoint, unchanged.
+fn passthrough(sp: &Setpoint) -> Command {
+    Command {
+        setpoint_seq: sp.seq,
+        origin_ns: sp.tick_ns,
+        vehicles: sp.vehicles,
+        reference: sp.reference,
+        state: SafetyState::Safe as u8,
+        source: CommandSource::Guidance as u8,
+        phase: sp.phase,
+        ..Default::default()
+    }
+}
+
+fn held(position: [f64; 3], yaw: f64) -> VehicleSetpoint {
+    VehicleSetpoint {
+        position,
+        velocity: [0.0; 3],
+        accel: [0.0; 3],
+        yaw,
+        type_mask: TYPE_MASK_POSITION,
+        valid: 1,
+        _pad: [0; 5],
+    }
+}
+
+fn made_command(
+    now_ns: u64,
+    vehicles: [([f64; 3], f64); 2],
+    z_r: f64,
+    state: SafetyState,
+    source: CommandSource,
+    phase: Phase,
+) -> Command {
+    Command {
+        setpoint_seq: 0,
+        origin_ns: now_ns,
+        vehicles: vehicles.map(|(p, y)| held(p, y)),
+        reference: Reference {
+            z_r,
+            ..Default::default()
+        },
+        state: state as u8,
+        source: source as u8,
+        phase: phase as u8,
+        ..Default::default()
+    }
+}
+
+fn command_is_finite(c: &Command) -> bool {
+    let r = &c.reference;
+    c.vehicles.iter().all(|v| v.is_finite())
+        && [r.z_r, r.dz_r, r.u, r.jerk].iter().all(|v| v.is_finite())
+}
