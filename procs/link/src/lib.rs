@@ -1,1 +1,109 @@
+//! # perch-link: MAVLink 2 to the two PX4 vehicles
+//!
+//! The link is the only process that talks to the vehicles. Per vehicle it keeps one MAVLink 2
+//! connection (rust-mavlink 0.21, dialect `common`) and:
+//! - sends the ground station's HEARTBEAT at 1 Hz (type GCS, autopilot INVALID, no mode flags,
+//!   state ACTIVE);
+//! - for every approved [`perch_ipc::Command`] (`safety/command`) sends
+//!   SET_POSITION_TARGET_LOCAL_NED to each vehicle whose setpoint is valid: addressed to the
+//!   vehicle's system and component, `MAV_FRAME_LOCAL_NED`, the command's type mask (2552:
+//!   position only, as the paper flew; 2048: with velocity and acceleration feed-forward),
+//!   `time_boot_ms` since the link started;
+//! - for every [`perch_ipc::MocapFrame`] (`mocap/frame`) sends VISION_POSITION_ESTIMATE of the
+//!   vehicle's own body (NED position, roll/pitch/yaw from the quaternion, `usec` = capture time);
+//! - when approved commands stop for `command_timeout_ms`, repeats the last approved position
+//!   with zero feed-forward (type mask 2552) at 50 Hz: a **link hold**, reported in
+//!   [`perch_ipc::VehicleState::link_hold`], counted and logged once;
+//! - receives in one thread per connection: HEARTBEAT (armed, custom mode, base mode, system
+//!   status), EXTENDED_SYS_STATE (landed state), STATUSTEXT (logged); everything from a system id
+//!   other than the vehicle's is dropped and counted;
+//! - publishes [`perch_ipc::VehicleStatus`] (`link/vehicles`) at 10 Hz and on every change, and
+//!   its [`perch_ipc::ProcessStats`] (`link/stats`) at 1 Hz.
+//!
+//! ```
+//! use perch_ipc::VehicleSetpoint;
+//! use perch_link::{setpoint_message, hold_of, Target, TYPE_MASK_FULL, TYPE_MASK_POSITION};
+//! use mavlink::dialects::common::{MavFrame, MavMessage};
+//!
+//! let sp = VehicleSetpoint {
+//!     position: [1.0, 2.0, -1.5],
+//!     velocity: [0.0, 0.0, 0.3],
+//!     accel: [0.0, 0.0, 0.1],
+//!     type_mask: TYPE_MASK_FULL,
+//!     valid: 1,
+//!     ..Default::default()
+//! };
+//! let msg = setpoint_message(&sp, Target { system: 2, component: 1 }, 1234).unwrap();
+//! let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) = msg else { unreachable!() };
+//! assert_eq!((m.target_system, m.target_component), (2, 1));
+//! assert_eq!(m.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
+//! assert_eq!(m.type_mask.bits(), 2048);
+//! // A link hold keeps the position and drops the feed-forward.
+//! let hold = hold_of(&sp);
+//! assert_eq!(hold.position, sp.position);
+//! assert_eq!((hold.velocity, hold.type_mask), ([0.0; 3], TYPE_MASK_POSITION));
+//! ```
+//!
+//! ## Decisions
+//! - **Only what safety approved is sent.** A command's vehicle slot with `valid = 0` sends
+//!   nothing and clears that vehicle's hold position (safety stopped it on purpose). A
+//!   setpoint that cannot be encoded (NaN, a type mask with undefined bits, an ignored position
+//!   axis or FORCE_SET) is refused, counted (`dropped-inputs`) and logged; the vehicle's hold
+//!   position stays the last good one. A command older than `command_timeout_ms` on arrival
+//!   (from its publish time: e.g. the history sample of a dead safety process) is not sent and
+//!   does not become a hold position.
+//! - **Link hold.** Checked on the 20 ms grid: it starts between `command_timeout_ms` and
+//!   `command_timeout_ms + 20 ms` after the last fresh command, and repeats on each tick (50 Hz)
+//!   the last approved position and yaw of each vehicle with zero velocity and acceleration and
+//!   type mask 2552. A vehicle that never had an approved setpoint gets nothing. The counter
+//!   `link-holds` counts hold episodes (the repeats are in `setpoints`); the warning is logged
+//!   once per episode and the end of a hold once at info.
+//! - **Vision.** Sent for a body only when it is tracked (`valid`), finite and its quaternion
+//!   is within 10 % of unit norm (it is normalised). Frames older than `vision_max_age_ms`
+//!   (optional key, 100 ms by default) on arrival are not forwarded: PX4 stamps vision on
+//!   arrival without TIMESYNC, so an old pose would be fused as new. The covariance is sent as
+//!   unknown (`covariance[0] = NaN`), so EKF2 uses its own noise parameters.
+//! - **Incoming.** Only the configured component's HEARTBEAT and EXTENDED_SYS_STATE describe
+//!   the vehicle (a camera or companion of the same system does not make it "armed").
+//!   [`perch_ipc::VehicleState::rejected`] counts wrong-system messages *and* undecodable frames
+//!   (as its docs say); the stats split them into `rejected` and `undecodable`.
+//! - **Threads.** iceoryx2 ports stay in the main thread. A receiver thread per connection owns
+//!   nothing but the connection's read half and updates the vehicle's [`Telemetry`] behind a
+//!   mutex; the main thread reads it on every 20 ms tick, so a heartbeat change is published
+//!   within 20 ms. The real-time settings (`rt`) are applied after the receiver threads start,
+//!   so only the sending thread gets SCHED_FIFO and the CPU pin.
+//! - **WaitSet.** [`perch_common::Inlet::next`] needs `&mut` while a WaitSet guard borrows the
+//!   inlet's listener, so the two notification guards are attached around each wait, while the
+//!   20 ms interval stays attached for the whole run (its grid never shifts).
+//! - **Errors are never fatal once running.** A failed write is counted (`send-errors`) and
+//!   logged at most once a second per vehicle; a `udpin` connection that has not heard its peer
+//!   writes nothing (not an error, logged once). Only a connection that cannot be opened at
+//!   start (a bad bind address, a missing serial device) ends the process, with a message.
+//! - **Transports.** Whatever rust-mavlink parses with the features built: `udpout:`, `udpin:`,
+//!   `udpbcast:` always, `serial:DEVICE:BAUD` with this crate's `serial` feature (it pulls the
+//!   `serialport` crate). UDP receives time out every 200 ms to see the stop flag. On serial,
+//!   rust-mavlink retries every read error itself, so undecodable frames are not counted there.
+//! - **Figures.** `setpoint-latency` = datagram written minus `Command::origin_ns` (the guidance
+//!   tick deadline); `vision-latency` = written minus `MocapFrame::receive_ns`;
+//!   `setpoint-interval` = between consecutive writes to the follower (commands and holds),
+//!   period 20 ms, an interval over 30 ms misses `round(interval / 20 ms) - 1`; a run of
+//!   intervals restarts when safety stops the follower's stream on purpose (`valid = 0`).
 
+mod config;
+mod conn;
+mod encode;
+mod run;
+mod stream;
+mod telemetry;
+
+pub use config::{
+    vehicle_name, LinkConfig, LinkConfigError, LinkSettings, LoadError, VehicleConfig, VehicleSpec,
+};
+pub use conn::{OpenLinkError, RateLimit, Sent, VehicleLink};
+pub use encode::{
+    check_setpoint, gcs_heartbeat, hold_of, quat_to_euler, setpoint_message, type_mask,
+    vision_message, EncodeError, Target, TYPE_MASK_FULL, TYPE_MASK_POSITION,
+};
+pub use run::{missed_periods, run, Counters, LinkFigures, RunError, TICK};
+pub use stream::{CommandOutcome, SetpointStream, Slot, TickOutcome};
+pub use telemetry::{Incoming, Telemetry};

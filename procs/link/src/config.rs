@@ -1,0 +1,268 @@
+//! The `[link]` section of the launch file and its checks.
+
+use mavlink::ConnectionAddress;
+use perch_common::{ConfigError, PipelineFile, RtConfig};
+use perch_ipc::{BODY_FOLLOWER, BODY_TARGET, VEHICLES};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// `[link]`: the ground station's MAVLink identity, the timeouts and the vehicles.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LinkConfig {
+    /// The ground station's own MAVLink system id (255 is QGroundControl's; 1-255).
+    pub gcs_system_id: u8,
+    /// The ground station's component id (190 = MAV_COMP_ID_MISSIONPLANNER).
+    pub gcs_component_id: u8,
+    /// No fresh approved command for this long (or one older than this on arrival): repeat the
+    /// last approved position with zero feed-forward (a link hold).
+    pub command_timeout_ms: u64,
+    /// A vehicle whose last HEARTBEAT is older than this is lost (`link_ok = 0`).
+    pub heartbeat_timeout_ms: u64,
+    /// A mocap frame older than this on arrival (from its receive time) is not forwarded as
+    /// vision: PX4 stamps vision on arrival without TIMESYNC, so an old pose would be fused as a
+    /// new one. Optional, 100 ms by default.
+    #[serde(default = "default_vision_max_age_ms")]
+    pub vision_max_age_ms: u64,
+    /// Real-time settings of the sending thread (see [`RtConfig`]).
+    #[serde(default)]
+    pub rt: RtConfig,
+    /// `[[link.vehicle]]`: one connection per vehicle.
+    #[serde(default)]
+    pub vehicle: Vec<VehicleConfig>,
+}
+
+fn default_vision_max_age_ms() -> u64 {
+    100
+}
+
+/// `[[link.vehicle]]`: one vehicle and the connection to it.
+#[derive(Debug, Clone, Deserialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// `"target"` (the carrier: body and setpoint index 0) or `"follower"` (the lander: index 1).
+    pub name: String,
+    /// A rust-mavlink connection string: `udpout:HOST:PORT`, `udpin:HOST:PORT`,
+    /// `udpbcast:HOST:PORT`, `tcpout:HOST:PORT`, `tcpin:HOST:PORT` or `serial:DEVICE:BAUD`.
+    pub url: String,
+    /// The vehicle's MAVLink system id (PX4's MAV_SYS_ID, 1-255): setpoints are addressed to it
+    /// and messages from any other system id on this connection are dropped and counted.
+    pub system_id: u8,
+    /// The autopilot's component id (1 = MAV_COMP_ID_AUTOPILOT1): setpoints are addressed to it
+    /// and only its HEARTBEATs describe the vehicle.
+    pub component_id: u8,
+}
+
+/// One checked vehicle: its config and the index of its body and setpoint in the pipeline's
+/// two-vehicle arrays.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct VehicleSpec {
+    /// The config entry.
+    pub config: VehicleConfig,
+    /// [`BODY_TARGET`] or [`BODY_FOLLOWER`].
+    pub index: usize,
+}
+
+/// A `[link]` section that does not make sense, naming the key.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LinkConfigError {
+    /// No `[[link.vehicle]]` entry.
+    #[error("[link]: no [[link.vehicle]] entry: the link needs at least one vehicle")]
+    NoVehicle,
+    /// A vehicle name that is neither `target` nor `follower`.
+    #[error("[link] vehicle[{entry}].name: `{name}` is not a vehicle perch flies (expected `target` or `follower`)")]
+    UnknownName {
+        /// The entry's position in the file (0-based).
+        entry: usize,
+        /// The name given.
+        name: String,
+    },
+    /// The same vehicle twice.
+    #[error("[link] vehicle[{entry}].name: `{name}` is configured twice")]
+    DuplicateName {
+        /// The entry's position in the file (0-based).
+        entry: usize,
+        /// The name given.
+        name: String,
+    },
+    /// A system id of 0 (broadcast) for the GCS or a vehicle.
+    #[error("[link] {key}: system id 0 is the broadcast address, not a system (use 1-255)")]
+    ZeroSystemId {
+        /// The key.
+        key: String,
+    },
+    /// Two vehicles, or a vehicle and the GCS, with one system id.
+    #[error("[link] {key}: system id {id} is already used by {other}")]
+    DuplicateSystemId {
+        /// The key.
+        key: String,
+        /// The id.
+        id: u8,
+        /// Who else has it.
+        other: String,
+    },
+    /// A connection string rust-mavlink cannot parse (or whose transport is not built in).
+    #[error("[link] vehicle[{entry}].url: `{url}` is not a MAVLink connection string this build understands ({cause}); expected udpout:HOST:PORT, udpin:HOST:PORT, udpbcast:HOST:PORT, tcpout:HOST:PORT, tcpin:HOST:PORT or serial:DEVICE:BAUD")]
+    BadUrl {
+        /// The entry's position in the file (0-based).
+        entry: usize,
+        /// The string given.
+        url: String,
+        /// rust-mavlink's reason.
+        cause: String,
+    },
+    /// A zero timeout.
+    #[error("[link] {key}: must be at least 1 ms")]
+    ZeroTimeout {
+        /// The key.
+        key: &'static str,
+    },
+}
+
+/// Loading the link's configuration failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The file or the section could not be read (the message names the file and the key).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The section reads but does not make sense.
+    #[error("{path}: {cause}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        cause: LinkConfigError,
+    },
+    /// The namespace is not valid.
+    #[error("{path}: {cause}")]
+    Namespace {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        cause: String,
+    },
+}
+
+/// The name of the vehicle at `index`.
+pub fn vehicle_name(index: usize) -> &'static str {
+    match index {
+        BODY_TARGET => "target",
+        BODY_FOLLOWER => "follower",
+        _ => "?",
+    }
+}
+
+impl LinkConfig {
+    /// Checks the section and maps each vehicle to its index (by name, not by position in the
+    /// file, so the order of the entries does not matter).
+    pub fn vehicles(&self) -> Result<Vec<VehicleSpec>, LinkConfigError> {
+        if self.vehicle.is_empty() {
+            return Err(LinkConfigError::NoVehicle);
+        }
+        if self.command_timeout_ms == 0 {
+            return Err(LinkConfigError::ZeroTimeout {
+                key: "command_timeout_ms",
+            });
+        }
+        if self.heartbeat_timeout_ms == 0 {
+            return Err(LinkConfigError::ZeroTimeout {
+                key: "heartbeat_timeout_ms",
+            });
+        }
+        if self.vision_max_age_ms == 0 {
+            return Err(LinkConfigError::ZeroTimeout {
+                key: "vision_max_age_ms",
+            });
+        }
+        if self.gcs_system_id == 0 {
+            return Err(LinkConfigError::ZeroSystemId {
+                key: "gcs_system_id".into(),
+            });
+        }
+        let mut out: Vec<VehicleSpec> = Vec::with_capacity(VEHICLES);
+        for (entry, v) in self.vehicle.iter().enumerate() {
+            let index = match v.name.as_str() {
+                "target" => BODY_TARGET,
+                "follower" => BODY_FOLLOWER,
+                _ => {
+                    return Err(LinkConfigError::UnknownName {
+                        entry,
+                        name: v.name.clone(),
+                    })
+                }
+            };
+            if out.iter().any(|o| o.index == index) {
+                return Err(LinkConfigError::DuplicateName {
+                    entry,
+                    name: v.name.clone(),
+                });
+            }
+            let key = format!("vehicle[{entry}].system_id");
+            if v.system_id == 0 {
+                return Err(LinkConfigError::ZeroSystemId { key });
+            }
+            if v.system_id == self.gcs_system_id {
+                return Err(LinkConfigError::DuplicateSystemId {
+                    key,
+                    id: v.system_id,
+                    other: "the ground station (gcs_system_id)".into(),
+                });
+            }
+            if let Some(o) = out.iter().find(|o| o.config.system_id == v.system_id) {
+                return Err(LinkConfigError::DuplicateSystemId {
+                    key,
+                    id: v.system_id,
+                    other: format!("the {}", o.config.name),
+                });
+            }
+            ConnectionAddress::parse_address(&v.url).map_err(|e| LinkConfigError::BadUrl {
+                entry,
+                url: v.url.clone(),
+                cause: e.to_string(),
+            })?;
+            out.push(VehicleSpec {
+                config: v.clone(),
+                index,
+            });
+        }
+        out.sort_by_key(|s| s.index);
+        Ok(out)
+    }
+}
+
+/// A loaded and checked configuration: the section, its vehicles and the namespace.
+#[derive(Debug, Clone)]
+pub struct LinkSettings {
+    /// The `[link]` section.
+    pub config: LinkConfig,
+    /// The checked vehicles, by index.
+    pub vehicles: Vec<VehicleSpec>,
+    /// The pipeline namespace (`PERCH_NS` wins over `[pipeline] namespace`).
+    pub namespace: String,
+}
+
+impl LinkSettings {
+    /// Reads `[link]` from the launch file at `path` and checks it.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, LoadError> {
+        let file = PipelineFile::load(path.as_ref())?;
+        Self::from_file(&file)
+    }
+
+    /// Reads `[link]` from a parsed launch file and checks it.
+    pub fn from_file(file: &PipelineFile) -> Result<Self, LoadError> {
+        let config: LinkConfig = file.section("link")?;
+        let vehicles = config.vehicles().map_err(|cause| LoadError::Invalid {
+            path: file.path.clone(),
+            cause,
+        })?;
+        let namespace = file.namespace().map_err(|cause| LoadError::Namespace {
+            path: file.path.clone(),
+            cause,
+        })?;
+        Ok(Self {
+            config,
+            vehicles,
+            namespace,
+        })
+    }
+}

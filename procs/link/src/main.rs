@@ -1,0 +1,49 @@
+//! `perch-link`: the MAVLink link process (see the library docs).
+
+use clap::Parser;
+use perch_common::{init_logging, Shutdown};
+use perch_link::{run, LinkSettings};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// perch's MAVLink 2 link to the two PX4 vehicles: streams the approved setpoints
+/// (SET_POSITION_TARGET_LOCAL_NED, 50 Hz) and the mocap poses (VISION_POSITION_ESTIMATE), sends
+/// the ground-station heartbeat, holds the last approved position when commands stop, and
+/// publishes the vehicles' status.
+#[derive(Debug, Parser)]
+#[command(
+    name = "perch-link",
+    version,
+    after_help = "Example:\n  perch-link --config pipeline.toml --log-level debug\n\n\
+Reads the [link] section (gcs_system_id, gcs_component_id, command_timeout_ms,\n\
+heartbeat_timeout_ms, rt, [[link.vehicle]] name/url/system_id/component_id).\n\
+The namespace comes from PERCH_NS, else [pipeline] namespace."
+)]
+struct Cli {
+    /// The launch file (pipeline.toml).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
+    #[arg(long, value_name = "LEVEL")]
+    log_level: Option<String>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.log_level.as_deref());
+    let settings = match LinkSettings::load(&cli.config) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("perch-link: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let shutdown = Shutdown::install();
+    match run(settings, &shutdown) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("perch-link: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
