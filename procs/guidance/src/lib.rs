@@ -1,1 +1,83 @@
+//! # perch-guidance: the time-optimal landing reference of the paper, at 100 Hz
+//!
+//! Implements sections 3-5 of Giuri et al., *Air-to-air automatic landing for multirotor UAVs*:
+//! the two time-optimal laws on the relative vertical motion of the follower above the hovering
+//! target, **bang-bang** (eq. 11) and **bang-zero-bang** (eqs. 13-16), integrated at `dt = 10 ms`
+//! (eqs. 17-21), and the setpoints of both vehicles (eqs. 19, 22-26) published at 50 Hz.
+//! Names are the paper's: `z_r = D_t - D_f >= 0`, `dz_r`, `u = ddz_r^o`, `dec < 0`, `acc > 0`,
+//! `vmax`.
+//!
+//! - The laws ([`BangBang`], [`BangZeroBang`], [`AnyLaw`]): pure, with the switching curves derived properly (the paper's eq. 11
+//!   omits the braking magnitude, eqs. 15-16 have garbled signs) and a discrete-time
+//!   implementation that brakes on the integrator's own braking curve, so it never chatters and
+//!   lands on `z_r^o = 0` without overshoot. The derivations are in the docs of [`Law`].
+//! - [`Guidance`]: the state machine, pure and deterministic (the same frames, verdicts and ticks
+//!   give bit-identical setpoints).
+//! - [`run`]: the process loop (iceoryx2 in and out, the drift-free 100 Hz timer, stats).
+//!
+//! ## Phases
+//! `Idle` (no frame with both bodies tracked yet, or waiting for an operator's Land without
+//! `autostart`; vehicles `valid = 0`, so safety holds) → `Landing` (from the measured
+//! `z_r(t_0), dz_r(t_0)`, eqs. 20-21) ⇄ `Hold` (safety's verdict is Hold: the reference brakes to
+//! rest at the law's braking bound and `z_r^o` is held; Safe resumes the law from the held state)
+//! → `Touchdown` (`z_r^o` reached 0; the reference stays at 0). A verdict Abort brings the
+//! reference to rest like a Hold and latches phase `Abort` until an operator's Land starts a new
+//! landing from the measured state.
+//!
+//! ## Setpoints (every `setpoint_every`-th tick of the grid: tick index % N == 0)
+//! - target: `target_hover_ned` (eqs. 22-24), zero feed-forward;
+//! - follower: N, E = the target's measured N, E (eqs. 25-26), `D_f^o = D_t^o - z_r^o` (eq. 19,
+//!   with `D_t^o` the target's set-point, as the paper), velocity feed-forward `(0, 0, -dz_r^o)` and
+//!   acceleration `(0, 0, -u)` (NED, eq. 6), used or not according to `type_mask`;
+//! - `tick_ns` = the tick's absolute deadline, `frame_seq` / `frame_capture_ns` of the last
+//!   accepted frame, the phase, the law and the reference `(z_r, dz_r, u)`.
+//!
+//! ## Decisions
+//! - Discrete landing: with eqs. 17-18 `z` and `dz` cannot reach 0 on the same tick (the position
+//!   step uses the new speed); the last step lands `z` at 0 with a speed below `b·dt`
+//!   (0.025 m/s for bang-bang, 0.001 m/s for bang-zero-bang with Table 1), reported as
+//!   [`RefState::touchdown_dz_r`], and the state becomes `(0, 0, 0)`.
+//! - Bang-zero-bang's speed bound applies to the closing speed (`dz_r^o >= -vmax`); a start that
+//!   separates faster than `vmax` is brought down by the closing bang itself.
+//! - A start closing faster than `vmax` is braked at `-dec` to `vmax` first; a start from which
+//!   even a full brake cannot stop in time brakes all the way and touches down as slowly as the
+//!   bounds allow (the bounds are never exceeded).
+//! - Skipped ticks (a stall of more than 10 periods) are integrated too, so the reference stays on
+//!   the time grid; the setpoint cadence follows the tick index, so consecutive setpoints are
+//!   always a multiple of `setpoint_every` periods apart.
+//! - The follower's N, E come from the last frame in which the target was tracked.
+//! - A frame with NaN or infinite numbers is rejected and counted; a verdict whose state is not a
+//!   [`perch_ipc::SafetyState`] too. Until a verdict arrives, guidance assumes Safe (safety gates
+//!   every setpoint anyway).
+//!
+//! ## Example
+//! ```
+//! use perch_guidance::{BangBang, Bounds, Law, RefState};
+//! let law = BangBang { bounds: Bounds { dec: -2.5, acc: 0.1 } }; // Table 1
+//! let mut s = RefState::initial(1.5, 0.0); // eqs. 20-21: at rest 1.5 m above the target
+//! let mut ticks = 0;
+//! while !s.landed {
+//!     let u = law.step(&mut s, 0.01);
+//!     assert!((-0.1..=2.5).contains(&u) && s.z_r >= 0.0);
+//!     ticks += 1;
+//! }
+//! // the continuous-time optimum is sqrt(2 z0 (a + b) / (a b)) = 5.59 s
+//! assert!((ticks as f64 * 0.01 - 5.586).abs() < 0.02);
+//! assert!(s.touchdown_dz_r.abs() < 2.5 * 0.01);
+//! ```
 
+mod config;
+mod guidance;
+mod laws;
+mod run;
+
+pub use config::{
+    BangBangConfig, BangZeroBangConfig, GuidanceConfig, InvalidConfig, LoadConfigError, SECTION,
+};
+pub use guidance::{Guidance, GuidanceCounters, LandRefused};
+pub use laws::{
+    bang_bang_continuous, bang_zero_bang_continuous, curve_velocity, discrete_stopping_distance,
+    predicted_rest_position, stopping_distance, AnyLaw, BangBang, BangZeroBang, Bounds, Law,
+    RefState, TOUCHDOWN_EPS,
+};
+pub use run::{run, RunError, RunSummary, PROCESS};

@@ -1,0 +1,59 @@
+//! `perch-guidance --config FILE`: the guidance process (see the library's docs).
+
+use clap::Parser;
+use perch_common::{init_logging, PipelineFile, Shutdown};
+use perch_guidance::GuidanceConfig;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// The guidance of perch: the paper's time-optimal landing reference at 100 Hz, setpoints at
+/// 50 Hz on perch/v1/<ns>/guidance/setpoint.
+#[derive(Debug, Parser)]
+#[command(
+    name = "perch-guidance",
+    version,
+    after_help = "Example:\n  perch-guidance --config pipeline.toml\n  \
+                  PERCH_NS=bench1 perch-guidance --config pipeline.toml --log-level debug\n\n\
+                  Reads the [guidance] section of the launch file; PERCH_NS overrides \
+                  [pipeline] namespace."
+)]
+struct Cli {
+    /// The launch file (pipeline.toml).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
+    #[arg(long, value_name = "LEVEL")]
+    log_level: Option<String>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.log_level.as_deref());
+    let loaded = PipelineFile::load(&cli.config).and_then(|f| Ok((f.namespace(), f)));
+    let (ns, file) = match loaded {
+        Ok((Ok(ns), f)) => (ns, f),
+        Ok((Err(e), f)) => {
+            eprintln!("perch-guidance: {}: {e}", f.path.display());
+            return ExitCode::from(2);
+        }
+        Err(e) => {
+            eprintln!("perch-guidance: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let cfg = match GuidanceConfig::from_file(&file) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("perch-guidance: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let shutdown = Shutdown::install();
+    match perch_guidance::run(&cfg, &ns, &shutdown, None) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("perch-guidance: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,179 @@
+//! The 100 Hz loop of the process: the only part of the crate that does I/O.
+
+use crate::config::GuidanceConfig;
+use crate::guidance::Guidance;
+use perch_common::{
+    now_ns, Figures, NodeError, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
+};
+use perch_ipc::{
+    Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest, Setpoint, Topic, Verdict,
+};
+use std::time::Duration;
+
+/// The process name (node, stats topic, logs).
+pub const PROCESS: &str = "guidance";
+
+/// Starting the loop failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The iceoryx2 node could not be created.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    /// A service could not be opened.
+    #[error(transparent)]
+    Open(#[from] OpenError),
+}
+
+/// What the loop did, returned when it stops.
+#[derive(Debug)]
+pub struct RunSummary {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Setpoints published.
+    pub setpoints: u64,
+    /// Setpoints that could not be published (counted and logged).
+    pub publish_errors: u64,
+    /// Wake-up lateness against the tick deadlines (missed: a period late or more, or skipped).
+    pub wake: Figures,
+    /// The work of one tick (read inputs, integrate, publish).
+    pub compute: Figures,
+}
+
+/// Runs the guidance loop in namespace `ns` until `shutdown` is requested (or `max_ticks` ticks
+/// ran). Applies `cfg.rt` to the calling thread first. Sleeps between ticks on absolute
+/// deadlines ([`PeriodicTimer`]); never spins.
+pub fn run(
+    cfg: &GuidanceConfig,
+    ns: &str,
+    shutdown: &Shutdown,
+    max_ticks: Option<u64>,
+) -> Result<RunSummary, RunError> {
+    cfg.rt.apply(PROCESS);
+    let node = PerchNode::new(PROCESS, ns)?;
+    let mut frames = node.inlet::<MocapFrame>(Topic::Frame)?;
+    let mut verdicts = node.inlet::<Verdict>(Topic::Verdict)?;
+    let mut operator = node.inlet_buffered::<OperatorRequest>(Topic::Operator, 16)?;
+    let mut setpoints = node.outlet::<Setpoint>(Topic::Setpoint)?;
+    let mut stats = StatsOutlet::new(&node, PROCESS)?;
+
+    let period = Duration::from_millis(cfg.period_ms);
+    let period_ns = period.as_nanos() as u64;
+    let mut wake = Figures::new("wake", period_ns);
+    let mut compute = Figures::new("compute", period_ns);
+    let mut g = Guidance::new(cfg);
+    let started_ns = now_ns();
+    let mut last_request = 0u64;
+    let (mut ticks, mut published, mut publish_errors, mut refused) = (0u64, 0u64, 0u64, 0u64);
+    tracing::info!(
+        ns,
+        law = %cfg.law,
+        "guidance: {} Hz integration, a setpoint every {} ticks, autostart {}",
+        1000 / cfg.period_ms.max(1),
+        cfg.setpoint_every,
+        cfg.autostart
+    );
+
+    let mut timer = PeriodicTimer::new(period);
+    while !shutdown.requested() && max_ticks.is_none_or(|m| ticks < m) {
+        let tick = timer.wait();
+        let t0 = now_ns();
+        wake.record(tick.lateness_ns);
+        if tick.lateness_ns >= period_ns {
+            wake.miss(1);
+        }
+        if tick.skipped > 0 {
+            wake.miss(tick.skipped);
+            tracing::warn!("stalled: {} ticks skipped", tick.skipped);
+        }
+
+        frames.drain_events();
+        verdicts.drain_events();
+        operator.drain_events();
+        if let Some(v) = verdicts.latest() {
+            let before = g.safety();
+            match g.on_verdict(&v) {
+                Ok(s) if s != before => tracing::info!("safety: {before} -> {s}"),
+                Ok(_) => {}
+                Err(e) => tracing::warn!(seq = v.seq, "verdict rejected: {e}"),
+            }
+        }
+        while let Some(req) = operator.next() {
+            // a late joiner gets the last request (history 1): only requests made after start
+            if req.publish_ns < started_ns || req.id == last_request {
+                continue;
+            }
+            last_request = req.id;
+            if let Err(e) = handle_request(&mut g, &req, tick.index) {
+                refused += 1;
+                tracing::warn!(id = req.id, "operator request refused: {e}");
+            }
+        }
+        let frame = frames.latest();
+        if let Some(sp) = g.tick(frame.as_ref(), &tick) {
+            match publish(&mut setpoints, sp) {
+                Ok(_) => published += 1,
+                Err(e) => {
+                    publish_errors += 1;
+                    if publish_errors.is_power_of_two() {
+                        tracing::warn!("{e} ({publish_errors} so far)");
+                    }
+                }
+            }
+        }
+        ticks += 1;
+        compute.record(now_ns().saturating_sub(t0));
+        let c = g.counters();
+        stats.maybe_publish(
+            &[&wake, &compute],
+            &[
+                ("ticks", ticks),
+                ("setpoints", published),
+                ("publish-errors", publish_errors),
+                ("frames", c.frames),
+                ("frames-rejected", c.frames_rejected),
+                ("verdicts-rejected", c.verdicts_rejected),
+                ("hold-ticks", c.hold_ticks),
+                ("requests-refused", refused + c.starts_refused),
+            ],
+        );
+    }
+    tracing::info!(
+        "guidance stops after {ticks} ticks, {published} setpoints; wake p50 {} us p99 {} us \
+         max {} us, {} missed; compute p50 {} us p99 {} us",
+        wake.quantile(0.5) / 1000,
+        wake.quantile(0.99) / 1000,
+        wake.quantile(1.0) / 1000,
+        wake.missed(),
+        compute.quantile(0.5) / 1000,
+        compute.quantile(0.99) / 1000,
+    );
+    Ok(RunSummary {
+        ticks,
+        setpoints: published,
+        publish_errors,
+        wake,
+        compute,
+    })
+}
+
+fn publish(out: &mut perch_common::Outlet<Setpoint>, sp: Setpoint) -> Result<u64, PublishError> {
+    out.publish(move |seq, publish_ns| {
+        let mut sp = sp;
+        sp.seq = seq;
+        sp.publish_ns = publish_ns;
+        sp
+    })
+}
+
+/// Guidance acts on `Land`; hold, resume and abort reach it through safety's verdict.
+fn handle_request(g: &mut Guidance, req: &OperatorRequest, tick: u64) -> Result<(), String> {
+    match OperatorOp::try_from(req.op).map_err(|e| e.to_string())? {
+        OperatorOp::Land => {
+            let law = WireLaw::try_from(req.law).map_err(|e| e.to_string())?;
+            g.request_land(law, tick).map_err(|e| e.to_string())?;
+            tracing::info!(id = req.id, %law, "landing started by the operator");
+            Ok(())
+        }
+        OperatorOp::Abort | OperatorOp::Hold | OperatorOp::Resume => Ok(()),
+    }
+}
