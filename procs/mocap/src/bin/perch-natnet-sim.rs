@@ -1,0 +1,45 @@
+//! `perch-natnet-sim`: a NatNet 3.0 sender of two moving rigid bodies (the arena's stand-in).
+//! All logic is in the library (`perch_mocap::run_sim`).
+
+use clap::Parser;
+use perch_common::{init_logging, Shutdown};
+use perch_mocap::{run_sim, SimConfig};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Streams NatNet 3.0 FRAMEOFDATA of a hovering, swaying target and a follower above it, in
+/// Motive's Y-up frame, to the [natnet_sim] dest of the launch file.
+#[derive(Debug, Parser)]
+#[command(
+    name = "perch-natnet-sim",
+    version,
+    after_help = "Example:\n  perch-natnet-sim --config pipeline.toml\n\nReads the [natnet_sim] section of the launch file."
+)]
+struct Cli {
+    /// The launch file (pipeline.toml).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
+    #[arg(long, value_name = "LEVEL")]
+    log_level: Option<String>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.log_level.as_deref());
+    let cfg = match SimConfig::load(&cli.config) {
+        Ok(c) => c,
+        Err(e) => return fail(&e.to_string()),
+    };
+    let shutdown = Shutdown::install();
+    match run_sim(&cfg, &shutdown, None) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => fail(&e.to_string()),
+    }
+}
+
+fn fail(msg: &str) -> ExitCode {
+    tracing::error!("{msg}");
+    eprintln!("perch-natnet-sim: {msg}");
+    ExitCode::FAILURE
+}

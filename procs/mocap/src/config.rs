@@ -1,0 +1,459 @@
+//! The `[mocap]` and `[natnet_sim]` sections of the launch file, checked: every error names
+//! the file, the section and the key.
+
+use crate::convert::UpAxis;
+use crate::natnet::NatNetVersion;
+use crate::source::Pace;
+use perch_common::{ConfigError, PipelineFile, RtConfig};
+use serde::Deserialize;
+use std::net::{Ipv4Addr, SocketAddr};
+use std::path::{Path, PathBuf};
+
+/// A section of the launch file is wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum SectionError {
+    /// The file or the section's shape (unknown or missing keys, wrong types).
+    #[error(transparent)]
+    File(#[from] ConfigError),
+    /// A key has a value that is not allowed.
+    #[error("{path}: in [{section}]: key `{key}`: {reason}")]
+    Key {
+        /// The file.
+        path: PathBuf,
+        /// The section.
+        section: &'static str,
+        /// The key.
+        key: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+fn key_err<'a>(
+    file: &'a PipelineFile,
+    section: &'static str,
+    key: &'static str,
+) -> impl Fn(String) -> SectionError + 'a {
+    move |reason| SectionError::Key {
+        path: file.path.clone(),
+        section,
+        key,
+        reason,
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMocap {
+    source: String,
+    #[serde(default = "default_version")]
+    natnet_version: String,
+    #[serde(default = "default_up")]
+    up_axis: String,
+    #[serde(default = "default_listen")]
+    listen: String,
+    #[serde(default)]
+    multicast_group: String,
+    #[serde(default = "default_iface")]
+    multicast_interface: String,
+    #[serde(default)]
+    clock_hz: u64,
+    target_body_id: i32,
+    follower_body_id: i32,
+    #[serde(default)]
+    replay_file: String,
+    #[serde(default = "default_pace")]
+    replay_pace: String,
+    #[serde(default)]
+    replay_loop: bool,
+    #[serde(default)]
+    rt: RtConfig,
+}
+
+fn default_version() -> String {
+    "3.0".into()
+}
+fn default_up() -> String {
+    "y".into()
+}
+fn default_listen() -> String {
+    "0.0.0.0:1511".into()
+}
+fn default_iface() -> String {
+    "0.0.0.0".into()
+}
+fn default_pace() -> String {
+    "recorded".into()
+}
+
+/// Where the frames come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SourceConfig {
+    /// UDP on `listen`, joined to `multicast` = (group, interface) when set.
+    Live {
+        /// The address to bind.
+        listen: SocketAddr,
+        /// Multicast group and interface address.
+        multicast: Option<(Ipv4Addr, Ipv4Addr)>,
+    },
+    /// A pcap/pcapng capture.
+    Replay {
+        /// The file (resolved against the config file's directory).
+        file: PathBuf,
+        /// The pace.
+        pace: Pace,
+        /// Start again at the end.
+        looping: bool,
+    },
+}
+
+/// The checked `[mocap]` section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MocapConfig {
+    /// Live or replay.
+    pub source: SourceConfig,
+    /// The NatNet version of the frames.
+    pub natnet_version: NatNetVersion,
+    /// Motive's up axis.
+    pub up_axis: UpAxis,
+    /// Motive's clock, Hz (0: unknown).
+    pub clock_hz: u64,
+    /// The target's rigid-body id.
+    pub target_body_id: i32,
+    /// The follower's rigid-body id.
+    pub follower_body_id: i32,
+    /// Real-time settings.
+    pub rt: RtConfig,
+}
+
+impl MocapConfig {
+    /// Reads `[mocap]` from the launch file at `path`.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, SectionError> {
+        Self::from_file(&PipelineFile::load(path)?)
+    }
+
+    /// Reads `[mocap]` from a parsed launch file.
+    pub fn from_file(file: &PipelineFile) -> Result<Self, SectionError> {
+        const S: &str = "mocap";
+        let raw: RawMocap = file.section(S)?;
+        let natnet_version =
+            raw.natnet_version
+                .parse()
+                .map_err(|e: crate::natnet::UnsupportedVersion| {
+                    key_err(file, S, "natnet_version")(e.to_string())
+                })?;
+        let up_axis = raw.up_axis.parse().map_err(key_err(file, S, "up_axis"))?;
+        if raw.target_body_id == raw.follower_body_id {
+            return Err(key_err(file, S, "follower_body_id")(format!(
+                "the target and the follower are both rigid body {}",
+                raw.target_body_id
+            )));
+        }
+        let source = match raw.source.as_str() {
+            "live" => {
+                let listen: SocketAddr = raw.listen.parse().map_err(|e| {
+                    key_err(file, S, "listen")(format!(
+                        "`{}` is not an address:port ({e})",
+                        raw.listen
+                    ))
+                })?;
+                let multicast = if raw.multicast_group.trim().is_empty() {
+                    None
+                } else {
+                    let group: Ipv4Addr = raw.multicast_group.parse().map_err(|e| {
+                        key_err(file, S, "multicast_group")(format!(
+                            "`{}` is not an IPv4 address ({e})",
+                            raw.multicast_group
+                        ))
+                    })?;
+                    if !group.is_multicast() {
+                        return Err(key_err(file, S, "multicast_group")(format!(
+                            "{group} is not a multicast address (224.0.0.0/4)"
+                        )));
+                    }
+                    let iface: Ipv4Addr = raw.multicast_interface.parse().map_err(|e| {
+                        key_err(file, S, "multicast_interface")(format!(
+                            "`{}` is not an IPv4 address ({e})",
+                            raw.multicast_interface
+                        ))
+                    })?;
+                    if !listen.is_ipv4() {
+                        return Err(key_err(file, S, "listen")(
+                            "an IPv4 address is needed to join an IPv4 multicast group".into(),
+                        ));
+                    }
+                    Some((group, iface))
+                };
+                SourceConfig::Live { listen, multicast }
+            }
+            "replay" => {
+                if raw.replay_file.trim().is_empty() {
+                    return Err(key_err(file, S, "replay_file")(
+                        "source is \"replay\" but no capture file is given".into(),
+                    ));
+                }
+                let pace = raw
+                    .replay_pace
+                    .parse()
+                    .map_err(key_err(file, S, "replay_pace"))?;
+                SourceConfig::Replay {
+                    file: resolve(&file.path, &raw.replay_file),
+                    pace,
+                    looping: raw.replay_loop,
+                }
+            }
+            other => {
+                return Err(key_err(file, S, "source")(format!(
+                    "unknown source `{other}`: expected `live` or `replay`"
+                )))
+            }
+        };
+        Ok(Self {
+            source,
+            natnet_version,
+            up_axis,
+            clock_hz: raw.clock_hz,
+            target_body_id: raw.target_body_id,
+            follower_body_id: raw.follower_body_id,
+            rt: raw.rt,
+        })
+    }
+}
+
+/// `p` as given when absolute, else relative to the directory of the config file.
+pub fn resolve(config_path: &Path, p: &str) -> PathBuf {
+    let p = Path::new(p);
+    if p.is_absolute() {
+        return p.to_path_buf();
+    }
+    match config_path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir.join(p),
+        _ => p.to_path_buf(),
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSim {
+    dest: String,
+    #[serde(default = "default_rate")]
+    rate_hz: f64,
+    #[serde(default = "default_clock")]
+    clock_hz: u64,
+    #[serde(default = "default_target_id")]
+    target_body_id: i32,
+    #[serde(default = "default_follower_id")]
+    follower_body_id: i32,
+    #[serde(default = "default_target_ned")]
+    target_ned: [f64; 3],
+    #[serde(default)]
+    sway_m: f64,
+    #[serde(default = "default_period")]
+    sway_period_s: f64,
+    #[serde(default = "default_above")]
+    follower_above_m: f64,
+    #[serde(default)]
+    follower_drift_m: f64,
+}
+
+fn default_rate() -> f64 {
+    100.0
+}
+fn default_clock() -> u64 {
+    10_000_000
+}
+fn default_target_id() -> i32 {
+    1
+}
+fn default_follower_id() -> i32 {
+    2
+}
+fn default_target_ned() -> [f64; 3] {
+    [0.0, 0.0, -1.5]
+}
+fn default_period() -> f64 {
+    4.0
+}
+fn default_above() -> f64 {
+    1.5
+}
+
+/// The checked `[natnet_sim]` section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    /// Where to send.
+    pub dest: SocketAddr,
+    /// Frames per second.
+    pub rate_hz: f64,
+    /// The simulated Motive clock, Hz.
+    pub clock_hz: u64,
+    /// The target's rigid-body id.
+    pub target_body_id: i32,
+    /// The follower's rigid-body id.
+    pub follower_body_id: i32,
+    /// The target's mean position, NED metres.
+    pub target_ned: [f64; 3],
+    /// The target's sway amplitude, metres.
+    pub sway_m: f64,
+    /// The sway period, seconds.
+    pub sway_period_s: f64,
+    /// The follower's height above the target, metres.
+    pub follower_above_m: f64,
+    /// The follower's horizontal drift amplitude, metres.
+    pub follower_drift_m: f64,
+}
+
+impl SimConfig {
+    /// Reads `[natnet_sim]` from the launch file at `path`.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, SectionError> {
+        Self::from_file(&PipelineFile::load(path)?)
+    }
+
+    /// Reads `[natnet_sim]` from a parsed launch file.
+    pub fn from_file(file: &PipelineFile) -> Result<Self, SectionError> {
+        const S: &str = "natnet_sim";
+        let raw: RawSim = file.section(S)?;
+        let dest: SocketAddr = raw.dest.parse().map_err(|e| {
+            key_err(file, S, "dest")(format!("`{}` is not an address:port ({e})", raw.dest))
+        })?;
+        if !(raw.rate_hz.is_finite() && raw.rate_hz > 0.0 && raw.rate_hz <= 10_000.0) {
+            return Err(key_err(file, S, "rate_hz")(format!(
+                "{} is not in (0, 10000]",
+                raw.rate_hz
+            )));
+        }
+        if raw.clock_hz == 0 {
+            return Err(key_err(file, S, "clock_hz")("must be > 0".into()));
+        }
+        if raw.target_body_id == raw.follower_body_id {
+            return Err(key_err(file, S, "follower_body_id")(format!(
+                "the target and the follower are both rigid body {}",
+                raw.target_body_id
+            )));
+        }
+        if !raw.target_ned.iter().all(|v| v.is_finite()) {
+            return Err(key_err(file, S, "target_ned")("must be finite".into()));
+        }
+        for (key, v) in [
+            ("sway_m", raw.sway_m),
+            ("follower_above_m", raw.follower_above_m),
+            ("follower_drift_m", raw.follower_drift_m),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(key_err(file, S, key)(format!(
+                    "{v} must be finite and >= 0"
+                )));
+            }
+        }
+        if !(raw.sway_period_s.is_finite() && raw.sway_period_s > 0.0) {
+            return Err(key_err(file, S, "sway_period_s")(format!(
+                "{} must be > 0",
+                raw.sway_period_s
+            )));
+        }
+        Ok(Self {
+            dest,
+            rate_hz: raw.rate_hz,
+            clock_hz: raw.clock_hz,
+            target_body_id: raw.target_body_id,
+            follower_body_id: raw.follower_body_id,
+            target_ned: raw.target_ned,
+            sway_m: raw.sway_m,
+            sway_period_s: raw.sway_period_s,
+            follower_above_m: raw.follower_above_m,
+            follower_drift_m: raw.follower_drift_m,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(text: &str) -> PipelineFile {
+        PipelineFile::parse(PathBuf::from("/etc/perch/pipeline.toml"), text).expect("toml")
+    }
+
+    #[test]
+    fn the_shipped_pipeline_file_parses() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../pipeline.toml");
+        let f = PipelineFile::load(&path).expect("pipeline.toml");
+        let m = MocapConfig::from_file(&f).expect("[mocap]");
+        assert_eq!(m.natnet_version, NatNetVersion::V3_0);
+        assert_eq!(m.up_axis, UpAxis::Y);
+        assert!(matches!(m.source, SourceConfig::Live { .. }));
+        SimConfig::from_file(&f).expect("[natnet_sim]");
+    }
+
+    #[test]
+    fn replay_file_is_relative_to_the_config() {
+        let m = MocapConfig::from_file(&file(
+            "[mocap]\nsource = \"replay\"\ntarget_body_id = 1\nfollower_body_id = 2\nreplay_file = \"caps/a.pcapng\"\nreplay_pace = \"fast\"\n",
+        ))
+        .expect("valid");
+        assert_eq!(
+            m.source,
+            SourceConfig::Replay {
+                file: PathBuf::from("/etc/perch/caps/a.pcapng"),
+                pace: Pace::Fast,
+                looping: false
+            }
+        );
+    }
+
+    #[test]
+    fn errors_name_file_section_and_key() {
+        let cases = [
+            ("source = \"tcp\"", "`source`"),
+            (
+                "source = \"live\"\nnatnet_version = \"5.2\"",
+                "`natnet_version`",
+            ),
+            ("source = \"live\"\nup_axis = \"x\"", "`up_axis`"),
+            ("source = \"live\"\nlisten = \"nowhere\"", "`listen`"),
+            (
+                "source = \"live\"\nmulticast_group = \"10.0.0.1\"",
+                "`multicast_group`",
+            ),
+            ("source = \"replay\"", "`replay_file`"),
+            (
+                "source = \"replay\"\nreplay_file = \"a\"\nreplay_pace = \"slow\"",
+                "`replay_pace`",
+            ),
+            ("source = \"live\"\ncolour = 3", "colour"),
+        ];
+        for (body, key) in cases {
+            let text = format!("[mocap]\ntarget_body_id = 1\nfollower_body_id = 2\n{body}\n");
+            let e = MocapConfig::from_file(&file(&text))
+                .expect_err(body)
+                .to_string();
+            assert!(e.contains("/etc/perch/pipeline.toml"), "{e}");
+            assert!(e.contains("[mocap]"), "{e}");
+            assert!(e.contains(key), "{body}: {e}");
+        }
+        let e = MocapConfig::from_file(&file(
+            "[mocap]\nsource = \"live\"\ntarget_body_id = 3\nfollower_body_id = 3\n",
+        ))
+        .expect_err("same ids")
+        .to_string();
+        assert!(e.contains("follower_body_id"), "{e}");
+    }
+
+    #[test]
+    fn sim_errors_name_the_key() {
+        for (body, key) in [
+            ("dest = \"x\"", "`dest`"),
+            ("dest = \"127.0.0.1:1\"\nrate_hz = 0", "`rate_hz`"),
+            (
+                "dest = \"127.0.0.1:1\"\nsway_period_s = -1",
+                "`sway_period_s`",
+            ),
+            ("dest = \"127.0.0.1:1\"\nclock_hz = 0", "`clock_hz`"),
+        ] {
+            let e = SimConfig::from_file(&file(&format!("[natnet_sim]\n{body}\n")))
+                .expect_err(body)
+                .to_string();
+            assert!(e.contains("[natnet_sim]") && e.contains(key), "{e}");
+        }
+    }
+}

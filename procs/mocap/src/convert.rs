@@ -1,0 +1,459 @@
+//! From Motive's frame to perch's NED frame, and from a decoded NatNet frame to the
+//! [`MocapFrame`] the pipeline consumes. Pure: no clock, no I/O.
+
+use crate::natnet::{FrameOfData, RigidBody};
+use perch_ipc::{BodyPose, MocapFrame, BODY_FOLLOWER, BODY_TARGET, VEHICLES};
+
+/// Motive's up axis (Motive's streaming setting "Up Axis").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UpAxis {
+    /// Y up (Motive's default): x, y up, z; with Motive's +X north, +Z is east.
+    Y,
+    /// Z up: x, y, z up; with Motive's +X north, +Y is west.
+    Z,
+}
+
+impl std::str::FromStr for UpAxis {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "y" => Ok(UpAxis::Y),
+            "z" => Ok(UpAxis::Z),
+            other => Err(format!("unknown up axis `{other}`: expected `y` or `z`")),
+        }
+    }
+}
+
+/// A Motive position to NED (metres), with Motive's +X pointing north.
+/// Y-up: `NED = (x, z, -y)`. Z-up: `NED = (x, -y, -z)`.
+pub fn position_to_ned(p: [f64; 3], up: UpAxis) -> [f64; 3] {
+    let [x, y, z] = p;
+    match up {
+        UpAxis::Y => [x, z, -y],
+        UpAxis::Z => [x, -y, -z],
+    }
+}
+
+/// The inverse of [`position_to_ned`].
+pub fn position_from_ned(n: [f64; 3], up: UpAxis) -> [f64; 3] {
+    let [north, east, down] = n;
+    match up {
+        UpAxis::Y => [north, -down, east],
+        UpAxis::Z => [north, -east, -down],
+    }
+}
+
+/// A Motive quaternion in NatNet's order `[qx, qy, qz, qw]` to NED `[w, x, y, z]`. The axis
+/// map is the same proper rotation as the positions' (determinant +1), so the vector part
+/// maps like a position: Y-up `(w, qx, qz, -qy)`, Z-up `(w, qx, -qy, -qz)`.
+pub fn quat_to_ned(q_xyzw: [f64; 4], up: UpAxis) -> [f64; 4] {
+    let [x, y, z, w] = q_xyzw;
+    let [vx, vy, vz] = position_to_ned([x, y, z], up);
+    [w, vx, vy, vz]
+}
+
+/// The inverse of [`quat_to_ned`]: NED `[w, x, y, z]` to Motive `[qx, qy, qz, qw]`.
+pub fn quat_from_ned(q_wxyz: [f64; 4], up: UpAxis) -> [f64; 4] {
+    let [w, a, b, c] = q_wxyz;
+    let [x, y, z] = position_from_ned([a, b, c], up);
+    [x, y, z, w]
+}
+
+/// The capture time of a frame: `receive_ns - (transmit - mid_exposure) / clock_hz`, when the
+/// clock is known (`clock_hz > 0`), the frame carries camera ticks (NatNet 3.0+) and they are
+/// ordered and younger than a second; otherwise `receive_ns` (the datagram's arrival is the
+/// best estimate then). The second value says whether the ticks were used.
+///
+/// This takes the transmit-to-receive time (the network) as zero: on a switched LAN it is
+/// tens of microseconds, and NatNet gives no way to measure it without a clock exchange.
+pub fn capture_ns(frame: &FrameOfData, receive_ns: u64, clock_hz: u64) -> (u64, bool) {
+    if clock_hz == 0 {
+        return (receive_ns, false);
+    }
+    let Some(t) = frame.ticks else {
+        return (receive_ns, false);
+    };
+    if t.transmit < t.mid_exposure {
+        return (receive_ns, false);
+    }
+    let age_ns = ((t.transmit - t.mid_exposure) as u128 * 1_000_000_000 / clock_hz as u128) as u64;
+    if age_ns >= 1_000_000_000 || age_ns > receive_ns {
+        return (receive_ns, false);
+    }
+    (receive_ns - age_ns, true)
+}
+
+/// Longest interval over which a finite-difference velocity is still taken (ns).
+pub const MAX_VELOCITY_GAP_NS: u64 = 500_000_000;
+
+/// Turns decoded frames into [`MocapFrame`]s: picks the two configured bodies, converts them
+/// to NED, and estimates their velocities.
+///
+/// - A body missing from the frame, untracked (params bit 0 clear), with non-finite numbers or
+///   a degenerate quaternion has `valid = 0` and an all-zero pose: an old pose is never reused.
+/// - The quaternion is normalised (Motive's are unit to float precision).
+/// - Velocity: the finite difference of the positions of the last two consecutive frames in
+///   which the body was valid, over their capture times. Zero (unknown) for the first valid
+///   frame, after an invalid frame, when the capture times do not increase, or when they are
+///   more than [`MAX_VELOCITY_GAP_NS`] apart. No filtering: Motive's sub-millimetre noise over
+///   10 ms is a few cm/s.
+#[derive(Debug, Clone)]
+pub struct FrameMapper {
+    ids: [i32; VEHICLES],
+    up: UpAxis,
+    clock_hz: u64,
+    last: [Option<(u64, [f64; 3])>; VEHICLES],
+}
+
+impl FrameMapper {
+    /// A mapper for the target and follower rigid-body ids.
+    pub fn new(target_id: i32, follower_id: i32, up: UpAxis, clock_hz: u64) -> Self {
+        let mut ids = [0; VEHICLES];
+        ids[BODY_TARGET] = target_id;
+        ids[BODY_FOLLOWER] = follower_id;
+        Self {
+            ids,
+            up,
+            clock_hz,
+            last: [None; VEHICLES],
+        }
+    }
+    /// The Motive clock used for capture times.
+    pub fn clock_hz(&self) -> u64 {
+        self.clock_hz
+    }
+    /// Changes the Motive clock (e.g. from a SERVERINFO).
+    pub fn set_clock_hz(&mut self, clock_hz: u64) {
+        self.clock_hz = clock_hz;
+    }
+    /// Forgets the velocity history (after the stream restarted).
+    pub fn reset(&mut self) {
+        self.last = [None; VEHICLES];
+    }
+
+    /// Maps one frame received at `receive_ns`. `seq` and `publish_ns` are left 0 for the
+    /// publisher to fill.
+    pub fn map(&mut self, frame: &FrameOfData, receive_ns: u64) -> MocapFrame {
+        let (capture, _) = capture_ns(frame, receive_ns, self.clock_hz);
+        let mut out = MocapFrame {
+            frame_number: frame.frame_number.max(0) as u64,
+            capture_ns: capture,
+            receive_ns,
+            ..Default::default()
+        };
+        for i in 0..VEHICLES {
+            let id = self.ids[i];
+            let pose = frame
+                .rigid_body(id)
+                .and_then(|b| self.pose(b))
+                .map(|(position, quat)| {
+                    let velocity = match self.last[i] {
+                        Some((t0, p0)) if capture > t0 && capture - t0 <= MAX_VELOCITY_GAP_NS => {
+                            let dt = (capture - t0) as f64 * 1e-9;
+                            [
+                                (position[0] - p0[0]) / dt,
+                                (position[1] - p0[1]) / dt,
+                                (position[2] - p0[2]) / dt,
+                            ]
+                        }
+                        _ => [0.0; 3],
+                    };
+                    self.last[i] = Some((capture, position));
+                    BodyPose {
+                        position,
+                        velocity,
+                        quat_wxyz: quat,
+                        mean_error_m: frame.rigid_body(id).map_or(0.0, |b| b.mean_error),
+                        id,
+                        valid: 1,
+                        _pad: [0; 7],
+                    }
+                });
+            out.bodies[i] = match pose {
+                Some(p) => p,
+                None => {
+                    self.last[i] = None;
+                    BodyPose {
+                        id,
+                        ..Default::default()
+                    }
+                }
+            };
+        }
+        out
+    }
+
+    fn pose(&self, b: &RigidBody) -> Option<([f64; 3], [f64; 4])> {
+        if !b.tracking_valid() {
+            return None;
+        }
+        let p = b.position.map(f64::from);
+        let q = b.orientation.map(f64::from);
+        if !p.iter().chain(&q).all(|v| v.is_finite()) {
+            return None;
+        }
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(0.5..=1.5).contains(&norm) {
+            return None;
+        }
+        let q = q.map(|v| v / norm);
+        Some((position_to_ned(p, self.up), quat_to_ned(q, self.up)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::natnet::CameraTicks;
+    use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+    fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
+    }
+
+    #[test]
+    fn y_up_positions_follow_the_formula() {
+        // Motive Y-up: +X north, +Y up, +Z east
+        assert_eq!(position_to_ned([1.0, 0.0, 0.0], UpAxis::Y), [1.0, 0.0, 0.0]);
+        assert_eq!(
+            position_to_ned([0.0, 1.0, 0.0], UpAxis::Y),
+            [0.0, 0.0, -1.0]
+        );
+        assert_eq!(position_to_ned([0.0, 0.0, 1.0], UpAxis::Y), [0.0, 1.0, 0.0]);
+        assert_eq!(
+            position_to_ned([1.0, 2.0, 3.0], UpAxis::Y),
+            [1.0, 3.0, -2.0]
+        );
+    }
+
+    #[test]
+    fn z_up_positions_follow_the_formula() {
+        assert_eq!(
+            position_to_ned([1.0, 2.0, 3.0], UpAxis::Z),
+            [1.0, -2.0, -3.0]
+        );
+        assert_eq!(
+            position_to_ned([0.0, 0.0, 1.0], UpAxis::Z),
+            [0.0, 0.0, -1.0]
+        );
+    }
+
+    #[test]
+    fn quaternions_follow_the_formula() {
+        // (qx, qy, qz, qw) -> (w, qx, qz, -qy) for Y-up, (w, qx, -qy, -qz) for Z-up
+        assert_eq!(
+            quat_to_ned([0.1, 0.2, 0.3, 0.9], UpAxis::Y),
+            [0.9, 0.1, 0.3, -0.2]
+        );
+        assert_eq!(
+            quat_to_ned([0.1, 0.2, 0.3, 0.9], UpAxis::Z),
+            [0.9, 0.1, -0.2, -0.3]
+        );
+    }
+
+    #[test]
+    fn inverses_round_trip() {
+        for up in [UpAxis::Y, UpAxis::Z] {
+            let p = [0.3, -1.2, 2.5];
+            assert!(close(
+                &position_from_ned(position_to_ned(p, up), up),
+                &p,
+                0.0
+            ));
+            let q = [0.1, -0.5, 0.3, 0.8];
+            assert!(close(&quat_from_ned(quat_to_ned(q, up), up), &q, 0.0));
+        }
+    }
+
+    /// The quaternion map must agree with the position map: rotating a vector in Motive and
+    /// mapping it to NED equals mapping the vector and rotating it by the mapped quaternion.
+    #[test]
+    fn quaternion_map_is_consistent_with_position_map() {
+        let qs = [
+            [-0.05459423, 0.5099482, 0.04370357, -0.8573577],
+            [0.0, 0.7071068, 0.0, 0.7071068],
+            [0.3, -0.2, 0.5, 0.7874008],
+        ];
+        let vs = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.2, -0.7, 1.3]];
+        for up in [UpAxis::Y, UpAxis::Z] {
+            for q in qs {
+                let qm = UnitQuaternion::from_quaternion(Quaternion::new(q[3], q[0], q[1], q[2]));
+                let n = quat_to_ned(q, up);
+                let qn = UnitQuaternion::from_quaternion(Quaternion::new(n[0], n[1], n[2], n[3]));
+                for v in vs {
+                    let rotated = qm * Vector3::new(v[0], v[1], v[2]);
+                    let a = position_to_ned([rotated.x, rotated.y, rotated.z], up);
+                    let vn = position_to_ned(v, up);
+                    let b = qn * Vector3::new(vn[0], vn[1], vn[2]);
+                    assert!(close(&a, &[b.x, b.y, b.z], 1e-9), "{up:?} {q:?} {v:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn yaw_in_motive_is_heading_in_ned() {
+        // a +90 degree turn about Motive's up axis (Y) turns +X (north) to -Z (west)
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let q = quat_to_ned([0.0, h, 0.0, h], UpAxis::Y);
+        let qn = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+        let nose = qn * Vector3::new(1.0, 0.0, 0.0);
+        assert!(close(&[nose.x, nose.y, nose.z], &[0.0, -1.0, 0.0], 1e-12));
+        // west is yaw -90 degrees in NED (yaw is about +down)
+        let (_, _, yaw) = qn.euler_angles();
+        assert!((yaw + std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    }
+
+    fn body(id: i32, p: [f32; 3], valid: bool) -> RigidBody {
+        RigidBody {
+            id,
+            position: p,
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            markers: vec![],
+            mean_error: 0.001,
+            params: Some(valid as i16),
+        }
+    }
+
+    fn frame(n: i32, bodies: Vec<RigidBody>, transmit: u64) -> FrameOfData {
+        let mut f = FrameOfData::empty(n);
+        f.rigid_bodies = bodies;
+        f.ticks = Some(CameraTicks {
+            mid_exposure: transmit - 20_000,
+            data_received: transmit - 5_000,
+            transmit,
+        });
+        f
+    }
+
+    #[test]
+    fn capture_time_from_ticks_or_receive_time() {
+        let f = frame(1, vec![], 1_000_000);
+        // 20000 ticks at 10 MHz = 2 ms
+        assert_eq!(capture_ns(&f, 10_000_000, 10_000_000), (8_000_000, true));
+        assert_eq!(capture_ns(&f, 10_000_000, 0), (10_000_000, false));
+        let mut f2 = f.clone();
+        f2.ticks = None;
+        assert_eq!(capture_ns(&f2, 10_000_000, 10_000_000), (10_000_000, false));
+        // the fixture's figures: 18204 ticks at 3312787 Hz
+        let mut f3 = f.clone();
+        f3.ticks = Some(CameraTicks {
+            mid_exposure: 1416497730518,
+            data_received: 1416497745808,
+            transmit: 1416497748722,
+        });
+        let (c, used) = capture_ns(&f3, 1_000_000_000, 3312787);
+        assert!(used);
+        assert!((1_000_000_000 - c).abs_diff(5_495_000) < 1_000, "{c}");
+    }
+
+    #[test]
+    fn maps_bodies_and_differentiates_velocity() {
+        let mut m = FrameMapper::new(1, 2, UpAxis::Y, 10_000_000);
+        // 10 ms apart in receive time, same 2 ms age
+        let a = m.map(
+            &frame(
+                10,
+                vec![
+                    body(1, [0.0, 1.0, 0.0], true),
+                    body(2, [0.0, 2.0, 0.0], true),
+                ],
+                5_000_000,
+            ),
+            100_000_000,
+        );
+        assert_eq!(a.frame_number, 10);
+        assert_eq!(a.capture_ns, 98_000_000);
+        assert!(a.bodies[BODY_TARGET].is_valid() && a.bodies[BODY_FOLLOWER].is_valid());
+        assert_eq!(a.bodies[BODY_TARGET].position, [0.0, 0.0, -1.0]);
+        assert_eq!(a.bodies[BODY_FOLLOWER].position, [0.0, 0.0, -2.0]);
+        assert_eq!(a.bodies[BODY_TARGET].velocity, [0.0; 3]);
+        assert_eq!(a.bodies[BODY_TARGET].quat_wxyz, [1.0, 0.0, 0.0, 0.0]);
+        // the follower descends by 1 cm in 10 ms: +1 m/s down; the target moves 1 cm east
+        let b = m.map(
+            &frame(
+                11,
+                vec![
+                    body(1, [0.0, 1.0, 0.01], true),
+                    body(2, [0.0, 1.99, 0.0], true),
+                ],
+                5_100_000,
+            ),
+            110_000_000,
+        );
+        assert!(close(
+            &b.bodies[BODY_FOLLOWER].velocity,
+            &[0.0, 0.0, 1.0],
+            1e-4
+        ));
+        assert!(close(
+            &b.bodies[BODY_TARGET].velocity,
+            &[0.0, 1.0, 0.0],
+            1e-4
+        ));
+        assert_eq!(b.bodies[BODY_TARGET].id, 1);
+        assert_eq!(b.bodies[BODY_FOLLOWER].id, 2);
+    }
+
+    #[test]
+    fn missing_or_untracked_bodies_are_invalid_and_zero() {
+        let mut m = FrameMapper::new(1, 2, UpAxis::Y, 10_000_000);
+        m.map(
+            &frame(
+                1,
+                vec![
+                    body(1, [1.0, 1.0, 1.0], true),
+                    body(2, [2.0, 2.0, 2.0], true),
+                ],
+                5_000_000,
+            ),
+            100_000_000,
+        );
+        let f = m.map(
+            &frame(2, vec![body(1, [1.0, 1.0, 1.0], false)], 5_100_000),
+            110_000_000,
+        );
+        for i in [BODY_TARGET, BODY_FOLLOWER] {
+            assert!(!f.bodies[i].is_valid());
+            assert_eq!(
+                f.bodies[i].position, [0.0; 3],
+                "an old pose must not be reused"
+            );
+        }
+        assert_eq!(f.bodies[BODY_TARGET].id, 1);
+        assert_eq!(f.bodies[BODY_FOLLOWER].id, 2);
+        // after an invalid frame the velocity is unknown again
+        let g = m.map(
+            &frame(3, vec![body(1, [1.5, 1.0, 1.0], true)], 5_200_000),
+            120_000_000,
+        );
+        assert!(g.bodies[BODY_TARGET].is_valid());
+        assert_eq!(g.bodies[BODY_TARGET].velocity, [0.0; 3]);
+    }
+
+    #[test]
+    fn non_finite_or_degenerate_poses_are_invalid() {
+        let mut m = FrameMapper::new(1, 2, UpAxis::Y, 0);
+        let mut b = body(1, [f32::NAN, 0.0, 0.0], true);
+        let f = m.map(&frame(1, vec![b.clone()], 5_000_000), 1);
+        assert!(!f.bodies[BODY_TARGET].is_valid());
+        b.position = [0.0; 3];
+        b.orientation = [0.0; 4];
+        let f = m.map(&frame(2, vec![b], 5_000_000), 2);
+        assert!(!f.bodies[BODY_TARGET].is_valid());
+    }
+
+    #[test]
+    fn velocity_is_zero_across_long_gaps() {
+        let mut m = FrameMapper::new(1, 2, UpAxis::Y, 0);
+        m.map(
+            &frame(1, vec![body(1, [0.0, 0.0, 0.0], true)], 5_000_000),
+            1_000_000_000,
+        );
+        let f = m.map(
+            &frame(2, vec![body(1, [1.0, 0.0, 0.0], true)], 5_000_000),
+            2_000_000_000,
+        );
+        assert_eq!(f.bodies[BODY_TARGET].velocity, [0.0; 3]);
+    }
+}

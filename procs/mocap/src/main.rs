@@ -1,0 +1,53 @@
+//! `perch-mocap`: NatNet (Motive) frames in, `mocap/frame` out. All logic is in the library.
+
+use clap::Parser;
+use perch_common::{init_logging, PipelineFile, Shutdown};
+use perch_mocap::{run, MocapConfig};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// perch's mocap process: receives OptiTrack Motive (NatNet 2.5-4.1) frames over UDP or
+/// replays a pcap/pcapng capture, and publishes both rigid bodies in NED on mocap/frame.
+#[derive(Debug, Parser)]
+#[command(
+    name = "perch-mocap",
+    version,
+    after_help = "Example:\n  perch-mocap --config pipeline.toml --log-level debug\n\nReads the [mocap] section of the launch file; PERCH_NS overrides [pipeline] namespace."
+)]
+struct Cli {
+    /// The launch file (pipeline.toml).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
+    #[arg(long, value_name = "LEVEL")]
+    log_level: Option<String>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.log_level.as_deref());
+    let file = match PipelineFile::load(&cli.config) {
+        Ok(f) => f,
+        Err(e) => return fail(&e.to_string()),
+    };
+    let cfg = match MocapConfig::from_file(&file) {
+        Ok(c) => c,
+        Err(e) => return fail(&e.to_string()),
+    };
+    let ns = match file.namespace() {
+        Ok(ns) => ns,
+        Err(e) => return fail(&format!("{}: {e}", cli.config.display())),
+    };
+    let shutdown = Shutdown::install();
+    cfg.rt.apply("mocap");
+    match run(&cfg, &ns, &shutdown) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => fail(&e.to_string()),
+    }
+}
+
+fn fail(msg: &str) -> ExitCode {
+    tracing::error!("{msg}");
+    eprintln!("perch-mocap: {msg}");
+    ExitCode::FAILURE
+}

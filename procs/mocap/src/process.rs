@@ -1,0 +1,214 @@
+//! One datagram in, at most one [`MocapFrame`] out: decode, check the frame sequence, map.
+//! Pure (the receive time is an argument), so the live and replay paths, the tests and the
+//! binary all share it.
+
+use crate::convert::FrameMapper;
+use crate::natnet::{self, message_id, DecodeError, Message, NatNetVersion};
+use perch_ipc::MocapFrame;
+
+/// A backwards jump in frame numbers of more than this is a restart of the stream (Motive
+/// restarted, a take looped, a replay looped); smaller ones are late duplicates.
+pub const RESTART_JUMP: i64 = 100;
+
+/// What the processor counted since it started (the `mocap` stats counters).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Datagrams handed in.
+    pub datagrams: u64,
+    /// Frames decoded and published.
+    pub frames: u64,
+    /// Datagrams that did not decode (logged, never fatal).
+    pub malformed: u64,
+    /// Frames missing between consecutive frame numbers (a frame number step of k > 1 counts
+    /// k - 1; Motive's stream decimation shows up here too).
+    pub gaps: u64,
+    /// Frames whose number is not newer than the last one (repeated or late): not published,
+    /// so an older pose never overwrites a newer one on the latest-value topic.
+    pub duplicates: u64,
+    /// Backwards jumps of more than [`RESTART_JUMP`] frames: the velocity history is reset.
+    pub restarts: u64,
+    /// Valid NatNet messages that are not frames (SERVERINFO, MODELDEF, ...): not published.
+    pub other: u64,
+}
+
+impl Counters {
+    /// The counters as the stats message carries them.
+    pub fn as_stats(&self) -> [(&'static str, u64); 7] {
+        [
+            ("datagrams", self.datagrams),
+            ("frames", self.frames),
+            ("malformed", self.malformed),
+            ("gaps", self.gaps),
+            ("duplicates", self.duplicates),
+            ("restarts", self.restarts),
+            ("other", self.other),
+        ]
+    }
+}
+
+/// The outcome of one datagram.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// A frame to publish (`seq` and `publish_ns` still 0).
+    Frame(MocapFrame),
+    /// A frame not newer than the last one: counted, not published.
+    Duplicate {
+        /// Its frame number.
+        frame_number: i32,
+        /// The last frame number published.
+        last: i32,
+    },
+    /// A valid message that is not a frame.
+    Other {
+        /// Its message id.
+        id: u16,
+        /// The server's clock, when the message was a 3.0+ SERVERINFO.
+        clock_hz: Option<u64>,
+    },
+    /// The datagram did not decode.
+    Malformed(DecodeError),
+}
+
+/// Decodes datagrams of one NatNet version and maps their frames.
+#[derive(Debug, Clone)]
+pub struct Processor {
+    version: NatNetVersion,
+    mapper: FrameMapper,
+    last_frame: Option<i32>,
+    counters: Counters,
+}
+
+impl Processor {
+    /// A processor for `version` frames, mapped by `mapper`.
+    pub fn new(version: NatNetVersion, mapper: FrameMapper) -> Self {
+        Self {
+            version,
+            mapper,
+            last_frame: None,
+            counters: Counters::default(),
+        }
+    }
+    /// The counters so far.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+    /// The mapper (to change its clock).
+    pub fn mapper_mut(&mut self) -> &mut FrameMapper {
+        &mut self.mapper
+    }
+
+    /// Handles one datagram received at `receive_ns`.
+    pub fn process(&mut self, datagram: &[u8], receive_ns: u64) -> Outcome {
+        self.counters.datagrams += 1;
+        let frame = if natnet::peek_message_id(datagram) == Some(message_id::FRAMEOFDATA) {
+            natnet::decode_frame(datagram, self.version)
+        } else {
+            match natnet::decode(datagram, self.version) {
+                Ok(Message::FrameOfData(f)) => Ok(f),
+                Ok(m) => {
+                    self.counters.other += 1;
+                    let (id, clock_hz) = match &m {
+                        Message::ServerInfo(s) => (
+                            message_id::SERVERINFO,
+                            s.stream.as_ref().map(|s| s.clock_hz),
+                        ),
+                        Message::Other { id, .. } => (*id, None),
+                        Message::Connect(_) => (message_id::CONNECT, None),
+                        Message::RequestModelDef => (message_id::REQUEST_MODELDEF, None),
+                        Message::ModelDef(_) => (message_id::MODELDEF, None),
+                        Message::EchoRequest { .. } => (message_id::ECHOREQUEST, None),
+                        Message::EchoResponse { .. } => (message_id::ECHORESPONSE, None),
+                        Message::Discovery(_) => (message_id::DISCOVERY, None),
+                        Message::FrameOfData(_) => (message_id::FRAMEOFDATA, None),
+                    };
+                    return Outcome::Other { id, clock_hz };
+                }
+                Err(e) => Err(e),
+            }
+        };
+        let frame = match frame {
+            Ok(f) => f,
+            Err(e) => {
+                self.counters.malformed += 1;
+                return Outcome::Malformed(e);
+            }
+        };
+        let n = frame.frame_number;
+        if let Some(last) = self.last_frame {
+            let step = n as i64 - last as i64;
+            if step <= 0 && -step <= RESTART_JUMP {
+                self.counters.duplicates += 1;
+                return Outcome::Duplicate {
+                    frame_number: n,
+                    last,
+                };
+            }
+            if step < 0 {
+                self.counters.restarts += 1;
+                self.mapper.reset();
+            } else if step > 1 {
+                self.counters.gaps += (step - 1) as u64;
+            }
+        }
+        self.last_frame = Some(n);
+        self.counters.frames += 1;
+        Outcome::Frame(self.mapper.map(&frame, receive_ns))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::convert::UpAxis;
+    use crate::natnet::{encode_frame, FrameOfData};
+
+    fn dgram(n: i32) -> Vec<u8> {
+        encode_frame(&FrameOfData::empty(n), NatNetVersion::V3_0).expect("encodes")
+    }
+
+    #[test]
+    fn counts_gaps_duplicates_restarts_and_malformed() {
+        let mut p = Processor::new(NatNetVersion::V3_0, FrameMapper::new(1, 2, UpAxis::Y, 0));
+        assert!(matches!(p.process(&dgram(100), 1), Outcome::Frame(_)));
+        assert!(matches!(p.process(&dgram(101), 2), Outcome::Frame(_)));
+        assert!(matches!(p.process(&dgram(104), 3), Outcome::Frame(_))); // 2 missing
+        assert!(matches!(
+            p.process(&dgram(104), 4),
+            Outcome::Duplicate { .. }
+        ));
+        assert!(matches!(
+            p.process(&dgram(103), 5),
+            Outcome::Duplicate { .. }
+        ));
+        assert!(matches!(p.process(&[7, 0, 9], 6), Outcome::Malformed(_)));
+        assert!(matches!(p.process(&dgram(1), 7), Outcome::Frame(_))); // restart
+        let c = p.counters();
+        assert_eq!(
+            c,
+            Counters {
+                datagrams: 7,
+                frames: 4,
+                malformed: 1,
+                gaps: 2,
+                duplicates: 2,
+                restarts: 1,
+                other: 0
+            }
+        );
+    }
+
+    #[test]
+    fn other_messages_are_counted_not_published() {
+        let mut p = Processor::new(NatNetVersion::V3_0, FrameMapper::new(1, 2, UpAxis::Y, 0));
+        let echo = natnet::encode_echo_request(5);
+        assert_eq!(
+            p.process(&echo, 1),
+            Outcome::Other {
+                id: message_id::ECHOREQUEST,
+                clock_hz: None
+            }
+        );
+        assert_eq!(p.counters().other, 1);
+        assert_eq!(p.counters().frames, 0);
+    }
+}

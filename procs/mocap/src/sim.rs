@@ -1,0 +1,230 @@
+//! `perch-natnet-sim`: a NatNet 3.0 sender of two moving rigid bodies, streamed in Motive's
+//! Y-up frame like Motive does, a stand-in for the arena until the simulated one lands.
+//!
+//! The motion (NED, `t` seconds since start, `w = 2 pi / sway_period_s`):
+//! - target: `target_ned + sway_m * (sin(w t), sin(w t) cos(w t), 0.25 sin(2 w t))`, a slow
+//!   figure-of-eight with a little heave, level, heading 0;
+//! - follower: the target's position `+ follower_drift_m * (sin(w t / 2), cos(w t / 2) - 1, 0)`
+//!   and `follower_above_m` higher (more negative down), heading `0.1 sin(w t / 2)` rad.
+//!
+//! Camera ticks come from CLOCK_MONOTONIC at `clock_hz`: transmit = now, data received 1 ms
+//! and mid-exposure 2 ms before it, so a receiver on this machine computes a 2 ms age.
+
+use crate::config::SimConfig;
+use crate::convert::{position_from_ned, quat_from_ned, UpAxis};
+use crate::natnet::{
+    encode_frame, CameraTicks, EncodeError, FrameOfData, NatNetVersion, RigidBody,
+};
+use perch_common::{now_ns, PeriodicTimer, Shutdown};
+use std::f64::consts::PI;
+use std::net::UdpSocket;
+use std::time::Duration;
+
+/// The camera mid-exposure precedes the transmit stamp by this (ns).
+pub const SIM_AGE_NS: u64 = 2_000_000;
+
+/// A pose in NED: position (m) and quaternion `[w, x, y, z]`.
+pub type NedPose = ([f64; 3], [f64; 4]);
+
+/// The two bodies' NED poses at `t_s` seconds: `[target, follower]`.
+pub fn scene(cfg: &SimConfig, t_s: f64) -> [NedPose; 2] {
+    let w = 2.0 * PI / cfg.sway_period_s;
+    let s = (w * t_s).sin();
+    let c = (w * t_s).cos();
+    let t = cfg.target_ned;
+    let target = [
+        t[0] + cfg.sway_m * s,
+        t[1] + cfg.sway_m * s * c,
+        t[2] + cfg.sway_m * 0.25 * (2.0 * w * t_s).sin(),
+    ];
+    let half = 0.5 * w * t_s;
+    let follower = [
+        target[0] + cfg.follower_drift_m * half.sin(),
+        target[1] + cfg.follower_drift_m * (half.cos() - 1.0),
+        target[2] - cfg.follower_above_m,
+    ];
+    let yaw = 0.1 * half.sin();
+    let q_follower = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
+    [(target, [1.0, 0.0, 0.0, 0.0]), (follower, q_follower)]
+}
+
+/// Camera ticks for a frame sent at `now_ns` with a clock of `clock_hz`.
+pub fn ticks_at(now_ns: u64, clock_hz: u64) -> CameraTicks {
+    let to_ticks = |ns: u64| (ns as u128 * clock_hz as u128 / 1_000_000_000) as u64;
+    let transmit = to_ticks(now_ns);
+    CameraTicks {
+        mid_exposure: transmit.saturating_sub(to_ticks(SIM_AGE_NS)),
+        data_received: transmit.saturating_sub(to_ticks(SIM_AGE_NS / 2)),
+        transmit,
+    }
+}
+
+/// The frame Motive would send: both bodies in Y-up, tracked, with ticks at `now_ns`.
+pub fn sim_frame(cfg: &SimConfig, frame_number: i32, t_s: f64, now_ns: u64) -> FrameOfData {
+    let poses = scene(cfg, t_s);
+    let mut f = FrameOfData::empty(frame_number);
+    for (id, (p, q)) in [cfg.target_body_id, cfg.follower_body_id]
+        .into_iter()
+        .zip(poses)
+    {
+        f.rigid_bodies.push(RigidBody {
+            id,
+            position: position_from_ned(p, UpAxis::Y).map(|v| v as f32),
+            orientation: quat_from_ned(q, UpAxis::Y).map(|v| v as f32),
+            markers: Vec::new(),
+            mean_error: 0.0002,
+            params: Some(1),
+        });
+    }
+    f.timestamp = Some(t_s);
+    f.ticks = Some(ticks_at(now_ns, cfg.clock_hz));
+    f.params = Some(0);
+    f
+}
+
+/// Sending failed in a way that stops the sender.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The socket could not be created.
+    #[error("cannot open a UDP socket to send to {dest}: {cause}")]
+    Socket {
+        /// The destination.
+        dest: String,
+        /// The OS's reason.
+        cause: std::io::Error,
+    },
+    /// A frame could not be encoded.
+    #[error(transparent)]
+    Encode(#[from] EncodeError),
+}
+
+/// What a run of the sender did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SimSummary {
+    /// Frames sent.
+    pub sent: u64,
+    /// Sends that failed (e.g. nothing listens on loopback yet): logged, not fatal.
+    pub send_errors: u64,
+    /// Timer ticks skipped after a stall.
+    pub skipped: u64,
+}
+
+/// Streams frames to `cfg.dest` at `cfg.rate_hz` on an absolute-deadline timer until
+/// `shutdown` (or `max_frames`, when given).
+pub fn run_sim(
+    cfg: &SimConfig,
+    shutdown: &Shutdown,
+    max_frames: Option<u64>,
+) -> Result<SimSummary, SimError> {
+    let bind = if cfg.dest.is_ipv4() {
+        "0.0.0.0:0"
+    } else {
+        "[::]:0"
+    };
+    let socket = UdpSocket::bind(bind).map_err(|cause| SimError::Socket {
+        dest: cfg.dest.to_string(),
+        cause,
+    })?;
+    let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
+    let mut timer = PeriodicTimer::new(period);
+    let start = now_ns();
+    let mut summary = SimSummary::default();
+    let mut frame_number: i32 = 1;
+    tracing::info!(
+        dest = %cfg.dest,
+        rate_hz = cfg.rate_hz,
+        "streaming NatNet 3.0 frames of rigid bodies {} (target) and {} (follower)",
+        cfg.target_body_id,
+        cfg.follower_body_id
+    );
+    while !shutdown.requested() && max_frames.is_none_or(|m| summary.sent + summary.send_errors < m)
+    {
+        let tick = timer.wait();
+        summary.skipped += tick.skipped;
+        // frame numbers count camera frames: skipped ticks are frames never sent
+        frame_number = frame_number.wrapping_add(tick.skipped as i32);
+        let now = now_ns();
+        let t_s = (tick.deadline_ns.saturating_sub(start)) as f64 * 1e-9;
+        let bytes = encode_frame(&sim_frame(cfg, frame_number, t_s, now), NatNetVersion::V3_0)?;
+        match socket.send_to(&bytes, cfg.dest) {
+            Ok(_) => summary.sent += 1,
+            Err(e) => {
+                summary.send_errors += 1;
+                if summary.send_errors.is_power_of_two() {
+                    tracing::warn!(
+                        "send to {} failed ({} times so far), going on: {e}",
+                        cfg.dest,
+                        summary.send_errors
+                    );
+                }
+            }
+        }
+        frame_number = frame_number.wrapping_add(1);
+    }
+    tracing::info!(
+        sent = summary.sent,
+        send_errors = summary.send_errors,
+        skipped = summary.skipped,
+        "sender stopped"
+    );
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::convert::FrameMapper;
+    use crate::natnet::decode_frame;
+
+    fn cfg() -> SimConfig {
+        SimConfig {
+            dest: "127.0.0.1:9".parse().expect("addr"),
+            rate_hz: 100.0,
+            clock_hz: 10_000_000,
+            target_body_id: 1,
+            follower_body_id: 2,
+            target_ned: [0.5, -0.25, -1.5],
+            sway_m: 0.02,
+            sway_period_s: 4.0,
+            follower_above_m: 1.5,
+            follower_drift_m: 0.05,
+        }
+    }
+
+    #[test]
+    fn scene_keeps_the_follower_above_the_target() {
+        let c = cfg();
+        for i in 0..400 {
+            let [(t, _), (f, _)] = scene(&c, i as f64 * 0.01);
+            // z_r = D_t - D_f = follower_above_m
+            assert!((t[2] - f[2] - 1.5).abs() < 1e-12);
+            let d = ((t[0] - c.target_ned[0]).powi(2) + (t[1] - c.target_ned[1]).powi(2)).sqrt();
+            assert!(d <= c.sway_m + 1e-12);
+        }
+    }
+
+    #[test]
+    fn frames_decode_back_to_the_scene_in_ned() {
+        let c = cfg();
+        let now = 5_000_000_000;
+        let bytes =
+            encode_frame(&sim_frame(&c, 42, 1.3, now), NatNetVersion::V3_0).expect("encode");
+        let f = decode_frame(&bytes, NatNetVersion::V3_0).expect("decode");
+        let mut m = FrameMapper::new(1, 2, UpAxis::Y, c.clock_hz);
+        let out = m.map(&f, now + 100_000);
+        assert_eq!(out.frame_number, 42);
+        // 2 ms of age from the ticks
+        assert!((now + 100_000 - out.capture_ns).abs_diff(SIM_AGE_NS) <= 200);
+        let expect = scene(&c, 1.3);
+        for (i, (p, q)) in expect.iter().enumerate() {
+            let b = out.bodies[i];
+            assert!(b.is_valid());
+            for k in 0..3 {
+                assert!((b.position[k] - p[k]).abs() < 1e-6, "{i} {k}");
+            }
+            for k in 0..4 {
+                assert!((b.quat_wxyz[k] - q[k]).abs() < 1e-6, "{i} {k}");
+            }
+        }
+    }
+}

@@ -1,0 +1,347 @@
+//! Where datagrams come from: a live UDP socket or a recorded capture. Both hand out the same
+//! thing (a datagram and its receive time on CLOCK_MONOTONIC), so the rest of the pipeline
+//! cannot tell them apart. Neither blocks for more than [`POLL`], so the caller can check for
+//! a shutdown between calls.
+
+use crate::capture::{Capture, CaptureError, CaptureStats};
+use crate::natnet::{self, message_id, Message, NatNetVersion, ServerInfo};
+use perch_common::{now_ns, sleep_until_ns};
+use socket2::{Domain, Protocol, Socket, Type};
+use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// The longest a source blocks in one call.
+pub const POLL: Duration = Duration::from_millis(100);
+
+/// NatNet's data port: replay keeps the datagrams from or to it.
+pub const NATNET_DATA_PORT: u16 = 1511;
+/// NatNet's command port (SERVERINFO travels there).
+pub const NATNET_COMMAND_PORT: u16 = 1510;
+
+/// What a source produced.
+#[derive(Debug, PartialEq, Eq)]
+pub enum Event<'a> {
+    /// A datagram and when it was received (CLOCK_MONOTONIC ns).
+    Datagram {
+        /// Its bytes.
+        bytes: &'a [u8],
+        /// Its receive time.
+        receive_ns: u64,
+    },
+    /// Nothing within [`POLL`] (check for shutdown, publish stats, call again).
+    Idle,
+    /// The source has nothing more (a replay without loop came to its end).
+    End,
+}
+
+/// Opening or reading a source failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// The socket could not be set up.
+    #[error("cannot {what} {addr}: {cause}")]
+    Socket {
+        /// What was attempted.
+        what: &'static str,
+        /// The address.
+        addr: String,
+        /// The OS's reason.
+        cause: std::io::Error,
+    },
+    /// The capture could not be read.
+    #[error(transparent)]
+    Capture(#[from] CaptureError),
+    /// The capture has no frame to replay.
+    #[error("{path} holds no NatNet FRAMEOFDATA datagram from or to port {port} ({udp} UDP datagrams in {packets} packets)")]
+    NoFrames {
+        /// The file.
+        path: PathBuf,
+        /// The port looked for.
+        port: u16,
+        /// UDP datagrams in it.
+        udp: usize,
+        /// Packets in it.
+        packets: u64,
+    },
+}
+
+/// A UDP socket bound to the data port, optionally joined to a multicast group.
+#[derive(Debug)]
+pub struct LiveSource {
+    socket: UdpSocket,
+    buf: Vec<u8>,
+    errors: u64,
+}
+
+impl LiveSource {
+    /// Binds `listen` (address reuse on, so other NatNet clients on this machine can share a
+    /// multicast port) and joins `multicast` on the interface `interface` when given. The
+    /// receive timeout is [`POLL`].
+    pub fn bind(
+        listen: SocketAddr,
+        multicast: Option<(Ipv4Addr, Ipv4Addr)>,
+    ) -> Result<Self, SourceError> {
+        let err = |what, addr: String| move |cause| SourceError::Socket { what, addr, cause };
+        let socket = Socket::new(
+            Domain::for_address(listen),
+            Type::DGRAM,
+            Some(Protocol::UDP),
+        )
+        .map_err(err("create a UDP socket for", listen.to_string()))?;
+        socket
+            .set_reuse_address(true)
+            .map_err(err("set SO_REUSEADDR on", listen.to_string()))?;
+        // a burst of big frames must not overflow the default buffer; best effort
+        let _ = socket.set_recv_buffer_size(1 << 20);
+        socket
+            .bind(&listen.into())
+            .map_err(err("bind", listen.to_string()))?;
+        if let Some((group, iface)) = multicast {
+            socket.join_multicast_v4(&group, &iface).map_err(err(
+                "join the multicast group",
+                format!("{group} on {iface}"),
+            ))?;
+        }
+        socket
+            .set_read_timeout(Some(POLL))
+            .map_err(err("set the receive timeout on", listen.to_string()))?;
+        Ok(Self {
+            socket: socket.into(),
+            buf: vec![0u8; 65536],
+            errors: 0,
+        })
+    }
+
+    /// The bound address (the port, when `listen` asked for port 0).
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.socket.local_addr().ok()
+    }
+
+    /// Receive errors other than timeouts so far (logged, never fatal).
+    pub fn errors(&self) -> u64 {
+        self.errors
+    }
+
+    /// Waits up to [`POLL`] for a datagram.
+    pub fn next(&mut self) -> Event<'_> {
+        match self.socket.recv_from(&mut self.buf) {
+            Ok((n, _from)) => {
+                let receive_ns = now_ns();
+                Event::Datagram {
+                    bytes: &self.buf[..n],
+                    receive_ns,
+                }
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                Event::Idle
+            }
+            Err(e) => {
+                self.errors += 1;
+                if self.errors.is_power_of_two() {
+                    tracing::warn!(
+                        "receive failed ({} times so far), going on: {e}",
+                        self.errors
+                    );
+                }
+                Event::Idle
+            }
+        }
+    }
+}
+
+/// How a replay is paced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pace {
+    /// At the capture's own timestamps (the recorded rate and jitter).
+    Recorded,
+    /// As fast as the consumer takes them (no sleep).
+    Fast,
+}
+
+impl std::str::FromStr for Pace {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "recorded" => Ok(Pace::Recorded),
+            "fast" => Ok(Pace::Fast),
+            other => Err(format!(
+                "unknown replay pace `{other}`: expected `recorded` or `fast`"
+            )),
+        }
+    }
+}
+
+/// One datagram to replay and its offset from the first one.
+#[derive(Debug, Clone)]
+struct Recorded {
+    offset_ns: u64,
+    payload: Vec<u8>,
+}
+
+/// Replays the NatNet frames of a pcap or pcapng capture.
+#[derive(Debug)]
+pub struct ReplaySource {
+    path: PathBuf,
+    frames: Vec<Recorded>,
+    server_info: Option<ServerInfo>,
+    stats: CaptureStats,
+    pace: Pace,
+    looping: bool,
+    next: usize,
+    start_ns: Option<u64>,
+    loop_period_ns: u64,
+    loops: u64,
+}
+
+impl ReplaySource {
+    /// Loads `path`: keeps the IPv4/UDP payloads from or to port 1511 whose NatNet message id
+    /// is 7 (FRAMEOFDATA), in file order, and the first SERVERINFO found on port 1510 (to
+    /// learn the capture's clock). `version` decodes that SERVERINFO only.
+    pub fn open(
+        path: impl AsRef<Path>,
+        pace: Pace,
+        looping: bool,
+        version: NatNetVersion,
+    ) -> Result<Self, SourceError> {
+        let path = path.as_ref().to_path_buf();
+        let capture = Capture::read(&path)?;
+        let mut frames = Vec::new();
+        let mut first_ts = None;
+        let mut last_ts = 0;
+        for d in capture.on_port(NATNET_DATA_PORT) {
+            if natnet::peek_message_id(&d.payload) != Some(message_id::FRAMEOFDATA) {
+                continue;
+            }
+            let t0 = *first_ts.get_or_insert(d.ts_ns);
+            // a capture's clock can step back (NTP): keep offsets monotonic
+            let offset_ns = d.ts_ns.saturating_sub(t0).max(last_ts);
+            last_ts = offset_ns;
+            frames.push(Recorded {
+                offset_ns,
+                payload: d.payload.clone(),
+            });
+        }
+        if frames.is_empty() {
+            return Err(SourceError::NoFrames {
+                path,
+                port: NATNET_DATA_PORT,
+                udp: capture.datagrams.len(),
+                packets: capture.stats.packets,
+            });
+        }
+        let server_info = capture
+            .on_port(NATNET_COMMAND_PORT)
+            .filter(|d| natnet::peek_message_id(&d.payload) == Some(message_id::SERVERINFO))
+            .find_map(|d| match natnet::decode(&d.payload, version) {
+                Ok(Message::ServerInfo(s)) => Some(s),
+                _ => None,
+            });
+        // a loop starts one mean frame interval after the last frame
+        let span = frames.last().map_or(0, |f| f.offset_ns);
+        let mean = if frames.len() > 1 {
+            span / (frames.len() as u64 - 1)
+        } else {
+            10_000_000
+        };
+        Ok(Self {
+            path,
+            loop_period_ns: span + mean.max(1),
+            frames,
+            server_info,
+            stats: capture.stats,
+            pace,
+            looping,
+            next: 0,
+            start_ns: None,
+            loops: 0,
+        })
+    }
+
+    /// The capture file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+    /// Frames in the capture.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+    /// True when the capture holds no frame (never, once opened).
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+    /// The capture's duration from its first to its last frame, ns.
+    pub fn span_ns(&self) -> u64 {
+        self.frames.last().map_or(0, |f| f.offset_ns)
+    }
+    /// The SERVERINFO found in the capture, if any.
+    pub fn server_info(&self) -> Option<&ServerInfo> {
+        self.server_info.as_ref()
+    }
+    /// What the capture held besides UDP.
+    pub fn capture_stats(&self) -> CaptureStats {
+        self.stats
+    }
+    /// Completed passes over the capture.
+    pub fn loops(&self) -> u64 {
+        self.loops
+    }
+
+    /// The next frame, once its time has come (at most [`POLL`] of sleep per call).
+    pub fn next(&mut self) -> Event<'_> {
+        if self.next >= self.frames.len() {
+            if !self.looping {
+                return Event::End;
+            }
+            self.next = 0;
+            self.loops += 1;
+            if let Some(s) = self.start_ns.as_mut() {
+                *s += self.loop_period_ns;
+            }
+        }
+        if self.pace == Pace::Recorded {
+            let start = *self.start_ns.get_or_insert_with(now_ns);
+            let due = start + self.frames[self.next].offset_ns;
+            let now = now_ns();
+            if due > now {
+                let poll = POLL.as_nanos() as u64;
+                if due - now > poll {
+                    sleep_until_ns(now + poll);
+                    return Event::Idle;
+                }
+                sleep_until_ns(due);
+            }
+        }
+        let i = self.next;
+        self.next += 1;
+        Event::Datagram {
+            bytes: &self.frames[i].payload,
+            receive_ns: now_ns(),
+        }
+    }
+}
+
+/// A live or replay source behind one interface.
+#[derive(Debug)]
+pub enum Source {
+    /// UDP from Motive or a sender.
+    Live(LiveSource),
+    /// A recorded capture.
+    Replay(ReplaySource),
+}
+
+impl Source {
+    /// The next datagram, [`Event::Idle`] after [`POLL`] without one, or [`Event::End`].
+    pub fn next(&mut self) -> Event<'_> {
+        match self {
+            Source::Live(s) => s.next(),
+            Source::Replay(s) => s.next(),
+        }
+    }
+}
