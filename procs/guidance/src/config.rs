@@ -232,6 +232,7 @@ impl GuidanceConfig {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // exact values are the point
 mod tests {
     use super::*;
 

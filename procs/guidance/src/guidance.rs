@@ -134,7 +134,7 @@ impl Guidance {
             .law_for(law)
             .ok_or(LandRefused::LawUnavailable(law))?;
         let (z_r, dz_r) = self.measured().ok_or(LandRefused::NoFrame)?;
-        if !(z_r >= 0.0) {
+        if z_r.is_nan() || z_r < 0.0 {
             self.counters.starts_refused += 1;
             return Err(LandRefused::BelowTarget(z_r));
         }
@@ -204,12 +204,10 @@ impl Guidance {
         let bounds = self.law.bounds();
         let steps = 1 + tick.skipped;
         match self.phase {
-            Phase::Idle => {
-                if self.cfg.autostart && self.measured().is_some() {
-                    if let Err(e) = self.request_land(self.cfg.law, tick.index) {
-                        if self.counters.starts_refused.is_power_of_two() {
-                            tracing::warn!("landing not started: {e}");
-                        }
+            Phase::Idle if self.cfg.autostart && self.measured().is_some() => {
+                if let Err(e) = self.request_land(self.cfg.law, tick.index) {
+                    if self.counters.starts_refused.is_power_of_two() {
+                        tracing::warn!("landing not started: {e}");
                     }
                 }
             }
@@ -234,7 +232,7 @@ impl Guidance {
             }
             _ => {}
         }
-        if tick.index % self.cfg.setpoint_every != 0 {
+        if !tick.index.is_multiple_of(self.cfg.setpoint_every) {
             return None;
         }
         Some(self.setpoint(tick))

@@ -80,7 +80,7 @@ impl RefState {
         }
         let lo = self.dz_r + bounds.close() * dt;
         let hi = self.dz_r + bounds.brake() * dt;
-        let (u, dz) = if !(dz_want < hi) {
+        let (u, dz) = if dz_want.is_nan() || dz_want >= hi {
             // also a NaN request: brake, the safe side
             (bounds.brake(), hi)
         } else if dz_want <= lo {
@@ -323,7 +323,7 @@ pub fn discrete_stopping_distance(dz: f64, b: f64, h: f64) -> f64 {
 /// The speed `v*` that puts the state on the discrete braking curve after one step from
 /// position `z`: the root of `z + v* h = D(v*)` (see the module docs). 0 at `z <= 0`.
 pub fn curve_velocity(z: f64, b: f64, h: f64) -> f64 {
-    if !(z > 0.0) {
+    if z.is_nan() || z <= 0.0 {
         return 0.0;
     }
     let q = b * h * h;
@@ -334,6 +334,7 @@ pub fn curve_velocity(z: f64, b: f64, h: f64) -> f64 {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // exact values are the point
 mod tests {
     use super::*;
 

@@ -29,7 +29,7 @@ struct Cli {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging(cli.log_level.as_deref());
-    let loaded = PipelineFile::load(&cli.config).and_then(|f| Ok((f.namespace(), f)));
+    let loaded = PipelineFile::load(&cli.config).map(|f| (f.namespace(), f));
     let (ns, file) = match loaded {
         Ok((Ok(ns), f)) => (ns, f),
         Ok((Err(e), f)) => {

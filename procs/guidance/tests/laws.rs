@@ -1,4 +1,6 @@
 //! The laws against their continuous-time optimum: landing, bounds, no chattering, timing.
+// bit-exact comparisons are the point of these tests
+#![allow(clippy::float_cmp)]
 
 use perch_guidance::{
     bang_zero_bang_continuous, discrete_stopping_distance, AnyLaw, BangBang, BangZeroBang, Bounds,
