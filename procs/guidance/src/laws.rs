@@ -188,6 +188,18 @@ impl RefState {
 ///
 /// The result is the discrete-time optimum of the greedy kind (full acceleration for as long as a
 /// full brake can still stop in time), within a tick of the continuous-time optimum (tested).
+///
+/// # Discrete against continuous time
+/// Eq. 18 integrates the position with the *new* speed, `z_k = z_{k-1} + h v_k`, while the exact
+/// integral of a piecewise-constant `u` is `h (v_{k-1} + v_k) / 2`. So `ζ = z - h v / 2` follows the
+/// continuous double integrator exactly, and the reference from `(z_0, v_0)` is the continuous
+/// trajectory from `(z_0 - h v_0 / 2, v_0)`: it leads the continuous one by `h (v - v_0) / 2` in
+/// position (at most 5 mm for `|v| <= 1 m/s`). The landing time of a start at rest is within a tick
+/// of `sqrt(2 z_0 (a + b) / (a b))` (bang-bang); a moving start compares with the continuous
+/// optimum from the shifted start. From Table 1 and `z_0 = 1.5 m` at rest the reference lands
+/// after 5.58 s (bang-bang, optimum 5.586 s, last step at 0.014 m/s) and 7.99 s (bang-zero-bang,
+/// optimum 8.000 s, at 0.001 m/s); the paper flew 6.1 s and 7.5 s (Table 2) with the real vehicles
+/// tracking its reference.
 pub trait Law {
     /// Which law this is, as it travels in the setpoint.
     fn kind(&self) -> WireLaw;

@@ -290,3 +290,150 @@ fn a_bad_config_exits_with_the_file_and_key() {
         .expect("run perch-guidance");
     assert!(String::from_utf8_lossy(&out.stdout).contains("Example"));
 }
+
+/// Without autostart the process waits for the operator's Land; a Hold verdict brings the
+/// reference to rest and holds it; Safe resumes it from there.
+#[test]
+fn the_process_obeys_land_requests_and_verdicts() {
+    use perch_ipc::{Law as WireLaw, OperatorOp, OperatorRequest, SafetyState, Verdict};
+    let ns = unique("tgv");
+    let path = write_config(
+        &ns,
+        "[guidance]\nlaw = \"bang-bang\"\nautostart = false\n\
+         target_hover_ned = [0.0, 0.0, -1.5]\n",
+    );
+    let log = std::env::temp_dir().join(format!("perch-guidance-{ns}.log"));
+    let child = Command::new(BIN)
+        .arg("--config")
+        .arg(&path)
+        .env("PERCH_NS", &ns)
+        .stdin(Stdio::null())
+        .stderr(std::fs::File::create(&log).expect("log file"))
+        .spawn()
+        .expect("start perch-guidance");
+    let _guard = Guard(Some(child), path);
+    let node = PerchNode::new("guidance-test", &ns).expect("node");
+    let mut frames = node
+        .outlet::<MocapFrame>(Topic::Frame)
+        .expect("frame outlet");
+    let mut verdicts = node
+        .outlet::<Verdict>(Topic::Verdict)
+        .expect("verdict outlet");
+    let mut operator = node
+        .outlet::<OperatorRequest>(Topic::Operator)
+        .expect("operator outlet");
+    let mut setpoints = node
+        .inlet_buffered::<Setpoint>(Topic::Setpoint, 256)
+        .expect("setpoint inlet");
+    let mut verdict = |state: SafetyState| {
+        verdicts
+            .publish(|seq, now| Verdict {
+                seq,
+                publish_ns: now,
+                state: state as u8,
+                ..Default::default()
+            })
+            .expect("publish a verdict");
+    };
+
+    #[derive(Debug, PartialEq)]
+    enum Step {
+        Idle,
+        Landing,
+        Holding,
+        Held,
+        Resumed,
+    }
+    let mut step = Step::Idle;
+    let mut idle_seen = 0;
+    let mut held_z = f64::NAN;
+    let mut timer = PeriodicTimer::new(Duration::from_millis(10));
+    let start = Instant::now();
+    let mut mark = Instant::now();
+    // the follower hovers 1.5 m above the target
+    let bodies = [body([0.0, 0.0, -1.5]), body([0.0, 0.0, -3.0])];
+    while step != Step::Resumed {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "stuck in {step:?}; log:\n{}",
+            std::fs::read_to_string(&log).unwrap_or_default()
+        );
+        timer.wait();
+        frames
+            .publish(|seq, now| MocapFrame {
+                seq,
+                capture_ns: now,
+                publish_ns: now,
+                bodies,
+                ..Default::default()
+            })
+            .expect("publish a frame");
+        while let Some(sp) = setpoints.next() {
+            let phase = Phase::try_from(sp.phase).expect("a phase");
+            let r = sp.reference;
+            if step == Step::Idle && phase == Phase::Landing {
+                assert!(idle_seen >= 10, "a landing before the request");
+                assert!((r.z_r - 1.5).abs() < 0.01, "from the measured z_r: {r:?}");
+                step = Step::Landing;
+                mark = Instant::now();
+            }
+            match step {
+                Step::Idle => {
+                    assert_eq!(phase, Phase::Idle, "no landing before the request");
+                    idle_seen += 1;
+                    if idle_seen == 10 {
+                        operator
+                            .publish(|seq, now| OperatorRequest {
+                                id: seq,
+                                publish_ns: now,
+                                op: OperatorOp::Land as u8,
+                                law: WireLaw::BangZeroBang as u8,
+                                ..Default::default()
+                            })
+                            .expect("publish a request");
+                    }
+                    if idle_seen > 30 {
+                        panic!("the Land request was not acted on");
+                    }
+                }
+                Step::Landing if phase == Phase::Idle => {}
+                Step::Landing => {
+                    assert_eq!(phase, Phase::Landing);
+                    assert_eq!(sp.law, WireLaw::BangZeroBang as u8, "the request's law");
+                    if mark.elapsed() > Duration::from_millis(1500) {
+                        verdict(SafetyState::Hold);
+                        step = Step::Holding;
+                    }
+                }
+                Step::Holding => {
+                    if phase == Phase::Hold && r.dz_r == 0.0 {
+                        held_z = r.z_r;
+                        step = Step::Held;
+                        mark = Instant::now();
+                    } else if phase == Phase::Hold {
+                        assert!(r.u > 0.0 && r.dz_r < 0.0, "braking: {r:?}");
+                    }
+                }
+                Step::Held => {
+                    if phase == Phase::Hold {
+                        assert_eq!((r.z_r, r.dz_r), (held_z, 0.0), "held");
+                        if mark.elapsed() > Duration::from_millis(500) {
+                            verdict(SafetyState::Safe);
+                        }
+                    } else {
+                        assert_eq!(phase, Phase::Landing);
+                        // resumed from the held state, no jump
+                        assert!(
+                            r.z_r <= held_z && r.z_r > held_z - 0.001,
+                            "{r:?} vs {held_z}"
+                        );
+                        step = Step::Resumed;
+                    }
+                }
+                Step::Resumed => {}
+            }
+        }
+    }
+    println!("held at z_r^o = {held_z:.4} m, resumed");
+    let _ = std::fs::remove_file(&log);
+}
