@@ -48,7 +48,14 @@
 //! - The follower's N, E come from the last frame in which the target was tracked.
 //! - A frame with NaN or infinite numbers is rejected and counted; a verdict whose state is not a
 //!   [`perch_ipc::SafetyState`] too. Until a verdict arrives, guidance assumes Safe (safety gates
-//!   every setpoint anyway).
+//!   every setpoint anyway); the last verdict stays in force if safety goes silent (the link then
+//!   holds on its own).
+//! - An operator's `Land` request (`perch/v1/<ns>/operator/request`) starts a landing from Idle
+//!   or after an Abort, with the law it names; requests made before the process started (the
+//!   service's history) are ignored. Hold, resume and abort reach guidance through safety's
+//!   verdict.
+//! - Eq. 19 uses the target's *set-point* `D_t^o`, as the paper: the follower's set-point carries
+//!   no mocap noise, but a target that hovers off its set-point offsets the touchdown by as much.
 //!
 //! ## Example
 //! ```
