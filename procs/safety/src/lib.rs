@@ -100,8 +100,11 @@
 //! setpoint cadence; so after the first hold the loop keeps its own absolute grid of
 //! `setpoint_period_ms` (20 ms) as the WaitSet timeout and sends one hold per slot while
 //! guidance stays silent (no extra wake-ups while guidance is healthy, unlike an
-//! `attach_interval`). The epoll behind the WaitSet rounds timeouts up to whole milliseconds, so a
-//! hold slot is served up to ~1 ms late. Frames only update the supervisor. Operator requests are
+//! `attach_interval`). The epoll behind the WaitSet rounds timeouts up to whole milliseconds,
+//! which would settle every slot ~1 ms late; so the loop waits whole milliseconds on the WaitSet
+//! and sleeps the sub-millisecond rest before a slot with an absolute `clock_nanosleep` (inputs
+//! arriving in that last millisecond wait for it; this only happens while guidance is silent).
+//! Frames only update the supervisor. Operator requests are
 //! applied and answered at once, so an abort does not wait for the next setpoint.
 //!
 //! Figures on `safety/stats` at 1 Hz: `gate` (setpoint publish to command publish),

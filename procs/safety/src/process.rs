@@ -4,7 +4,9 @@ use crate::config::{InvalidValue, SafetyConfig};
 use crate::input::Input;
 use crate::supervisor::{Change, Decision, Supervisor};
 use iceoryx2::prelude::CallbackProgression;
-use perch_common::{now_ns, waitset, Figures, NodeError, Outlet, PerchNode, Shutdown, StatsOutlet};
+use perch_common::{
+    now_ns, sleep_until_ns, waitset, Figures, NodeError, Outlet, PerchNode, Shutdown, StatsOutlet,
+};
 use perch_ipc::{
     reason, Command, CommandSource, MocapFrame, OpenError, OperatorRequest, SafetyState, Setpoint,
     Topic, Verdict,
@@ -13,6 +15,8 @@ use std::time::Duration;
 
 /// The longest the loop blocks, so a shutdown request and the 1 Hz stats are seen in time.
 const POLL_NS: u64 = 100_000_000;
+
+const MS: u64 = 1_000_000;
 
 /// Operator requests buffered between two wake-ups (all of them are applied, in order).
 const OPERATOR_BUFFER: usize = 16;
@@ -243,7 +247,19 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
     let mut reaction_pending = false;
     while !shutdown.requested() {
         let now = now_ns();
-        let wait_ns = next_hold.map_or(POLL_NS, |t| t.saturating_sub(now).min(POLL_NS));
+        let wait_ns = match next_hold {
+            None => POLL_NS,
+            Some(t) if t <= now => 0,
+            // epoll (behind the WaitSet) rounds timeouts up to whole milliseconds, which would
+            // serve every slot up to 1 ms late: sleep the sub-millisecond rest on the absolute
+            // clock instead, then only poll the inputs
+            Some(t) if t - now < MS => {
+                sleep_until_ns(t);
+                0
+            }
+            // whole milliseconds, so epoll wakes at the slot or just before it, never after
+            Some(t) => ((t - now) / MS * MS).min(POLL_NS),
+        };
         let mut ev = Events::default();
         ws.wait_and_process_once_with_timeout(
             |id| {

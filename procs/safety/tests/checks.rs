@@ -3,6 +3,9 @@
 //! The limits used here are exact in binary floating point (q = 0.25, margin = 0.0625, limits
 //! of 5 m/s and 5 m/s² reached by 3-4-5 vectors), so "exactly at the bound" is exact.
 
+// exact comparisons are the point here: boundary values and bit-identical passthrough
+#![allow(clippy::float_cmp)]
+
 use perch_common::PipelineFile;
 use perch_ipc::{
     reason, BodyPose, CommandSource, MocapFrame, OperatorOp, OperatorRequest, Phase, SafetyState,
