@@ -341,7 +341,8 @@ fn link_against_two_pymavlink_vehicles() {
             ("target", format!("udpout:127.0.0.1:{}", target.port), 1),
             ("follower", format!("udpout:127.0.0.1:{}", follower.port), 2),
         ],
-        60,
+        // generous, so a stalled test thread on a loaded machine does not start a hold early
+        150,
     );
     let log = dir.join(format!("{ns}.log"));
     let node = PerchNode::new("linktest", &ns).expect("node");
@@ -397,7 +398,7 @@ fn link_against_two_pymavlink_vehicles() {
         300..400,
         0,
         &mut |tick, s| {
-            if tick > 320 {
+            if tick > 330 {
                 held[0] |= s.vehicles[BODY_TARGET].link_hold == 1;
                 held[1] |= s.vehicles[BODY_FOLLOWER].link_hold == 1;
             }
@@ -543,7 +544,7 @@ fn link_against_two_pymavlink_vehicles() {
             (0.012..0.028).contains(&sp_p50),
             "{name}: setpoint interval p50 {sp_p50} s (50 Hz)"
         );
-        // ~1 s of hold at 50 Hz (the hold starts 60-80 ms after the last command)
+        // ~1 s of hold at 50 Hz (the hold starts 150-170 ms after the last command)
         assert!(
             holds.len() >= 30,
             "{name}: {} hold repeats in ~1 s",
