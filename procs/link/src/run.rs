@@ -99,6 +99,7 @@ struct Link {
     vision_sent: [u64; VEHICLES],
     last_follower_write_ns: Option<u64>,
     drop_log: RateLimit,
+    publish_log: RateLimit,
     status: Outlet<VehicleStatus>,
     stats: StatsOutlet,
     last_status: Option<[VehicleState; VEHICLES]>,
@@ -143,6 +144,7 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         vision_sent: [0; VEHICLES],
         last_follower_write_ns: None,
         drop_log: RateLimit::new(Duration::from_secs(1)),
+        publish_log: RateLimit::new(Duration::from_secs(5)),
         status,
         stats,
         last_status: None,
@@ -446,7 +448,9 @@ impl Link {
             publish_ns,
             vehicles: states,
         }) {
-            tracing::warn!("{e}");
+            if let Some(n) = self.publish_log.hit(now) {
+                tracing::warn!("{e} ({n} times since the last report)");
+            }
         }
         self.last_status = Some(states);
         self.last_status_ns = now;
