@@ -202,6 +202,7 @@ impl FrameMapper {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp, clippy::needless_range_loop)] // exact: the maps only permute and negate
 mod tests {
     use super::*;
     use crate::natnet::CameraTicks;
@@ -271,7 +272,7 @@ mod tests {
     fn quaternion_map_is_consistent_with_position_map() {
         let qs = [
             [-0.05459423, 0.5099482, 0.04370357, -0.8573577],
-            [0.0, 0.7071068, 0.0, 0.7071068],
+            [0.0, 0.6, 0.0, 0.8],
             [0.3, -0.2, 0.5, 0.7874008],
         ];
         let vs = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.2, -0.7, 1.3]];

@@ -104,7 +104,7 @@ impl Processor {
             natnet::decode_frame(datagram, self.version)
         } else {
             match natnet::decode(datagram, self.version) {
-                Ok(Message::FrameOfData(f)) => Ok(f),
+                Ok(Message::FrameOfData(f)) => Ok(*f),
                 Ok(m) => {
                     self.counters.other += 1;
                     let (id, clock_hz) = match &m {

@@ -130,7 +130,7 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
     let mut publish_errors = 0u64;
     let mut first = true;
     while !shutdown.requested() {
-        match source.next() {
+        match source.poll() {
             Event::Datagram { bytes, receive_ns } => match processor.process(bytes, receive_ns) {
                 Outcome::Frame(frame) => {
                     let mut publish_ns = 0;

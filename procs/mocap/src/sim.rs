@@ -171,6 +171,7 @@ pub fn run_sim(
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp, clippy::needless_range_loop)] // exact: the maps only permute and negate
 mod tests {
     use super::*;
     use crate::convert::FrameMapper;

@@ -123,7 +123,7 @@ impl LiveSource {
     }
 
     /// Waits up to [`POLL`] for a datagram.
-    pub fn next(&mut self) -> Event<'_> {
+    pub fn poll(&mut self) -> Event<'_> {
         match self.socket.recv_from(&mut self.buf) {
             Ok((n, _from)) => {
                 let receive_ns = now_ns();
@@ -294,7 +294,7 @@ impl ReplaySource {
     }
 
     /// The next frame, once its time has come (at most [`POLL`] of sleep per call).
-    pub fn next(&mut self) -> Event<'_> {
+    pub fn poll(&mut self) -> Event<'_> {
         if self.next >= self.frames.len() {
             if !self.looping {
                 return Event::End;
@@ -338,10 +338,10 @@ pub enum Source {
 
 impl Source {
     /// The next datagram, [`Event::Idle`] after [`POLL`] without one, or [`Event::End`].
-    pub fn next(&mut self) -> Event<'_> {
+    pub fn poll(&mut self) -> Event<'_> {
         match self {
-            Source::Live(s) => s.next(),
-            Source::Replay(s) => s.next(),
+            Source::Live(s) => s.poll(),
+            Source::Replay(s) => s.poll(),
         }
     }
 }

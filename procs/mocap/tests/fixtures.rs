@@ -1,6 +1,8 @@
 //! Conformance: the decoder against packets that real Motive servers sent
 //! (`shared/fixtures/natnet/`, see its README.md for where each value comes from).
 
+#![allow(clippy::float_cmp, clippy::needless_range_loop)] // exact comparisons are intended
+
 use perch_ipc::BODY_FOLLOWER;
 use perch_mocap::{
     capture_ns, decode, decode_frame, message_id, Capture, DataDescription, FrameMapper,
@@ -462,7 +464,7 @@ fn replay_source_reads_the_capture() {
     assert_eq!(clock, Some(3312787));
     let mut n = 0;
     loop {
-        match r.next() {
+        match r.poll() {
             perch_mocap::Event::Datagram { bytes, .. } => {
                 decode_frame(bytes, NatNetVersion::V3_0).expect("decodes");
                 n += 1;

@@ -1,5 +1,7 @@
 //! Replay: pcap as well as pcapng, the recorded pace, looping; and the multicast join.
 
+#![allow(clippy::float_cmp, clippy::needless_range_loop)] // exact comparisons are intended
+
 use pcap_file::pcap::{PcapHeader, PcapPacket, PcapWriter};
 use pcap_file::pcapng::{Block, PcapNgReader};
 use pcap_file::DataLink;
@@ -52,7 +54,7 @@ fn as_pcap() -> PathBuf {
 fn drain(r: &mut ReplaySource, p: &mut Processor, max: usize) -> Vec<(u64, u64)> {
     let mut out = Vec::new();
     while out.len() < max {
-        match r.next() {
+        match r.poll() {
             Event::Datagram { bytes, receive_ns } => {
                 if let Outcome::Frame(f) = p.process(bytes, receive_ns) {
                     out.push((f.frame_number, receive_ns));
@@ -168,7 +170,7 @@ fn multicast_join_receives_group_traffic() {
     while got.is_none() && Instant::now() < deadline {
         tx.send_to(&bytes, (group, port))
             .expect("send to the group");
-        if let Event::Datagram { bytes, receive_ns } = src.next() {
+        if let Event::Datagram { bytes, receive_ns } = src.poll() {
             assert!(receive_ns <= now_ns());
             got = Some(decode_frame(bytes, NatNetVersion::V3_0).expect("decodes"));
         }

@@ -1,6 +1,8 @@
 //! The encoder against the decoder (every version, proptest), and robustness: random bytes,
 //! truncations and mutations of the real fixtures never panic.
 
+#![allow(clippy::float_cmp, clippy::needless_range_loop)] // exact comparisons are intended
+
 use perch_mocap::{
     decode, decode_frame, encode_echo_request, encode_echo_response, encode_frame,
     encode_server_info, AnalogData, CameraTicks, DecodeError, FrameOfData, LabeledMarker,

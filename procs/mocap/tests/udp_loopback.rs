@@ -1,6 +1,8 @@
 //! Real sockets on 127.0.0.1: the sender's frames through the live source, and the two built
 //! binaries end to end over UDP and iceoryx2.
 
+#![allow(clippy::float_cmp, clippy::needless_range_loop)] // exact comparisons are intended
+
 use perch_common::{now_ns, PerchNode, Shutdown};
 use perch_ipc::{MocapFrame, ProcessStats, Topic, BODY_FOLLOWER, BODY_TARGET};
 use perch_mocap::{
@@ -54,7 +56,7 @@ fn receive(
     let deadline = Instant::now() + timeout;
     let mut frames = Vec::new();
     while frames.len() < want && Instant::now() < deadline {
-        if let Event::Datagram { bytes, receive_ns } = src.next() {
+        if let Event::Datagram { bytes, receive_ns } = src.poll() {
             if let Outcome::Frame(f) = p.process(bytes, receive_ns) {
                 frames.push(f);
             }
@@ -114,7 +116,7 @@ fn sent_frames_arrive_as_the_poses_sent_in_ned_and_garbage_is_counted() {
     while p.counters().datagrams < (n_frames + malformed_sent + 1) as u64
         && Instant::now() < deadline
     {
-        if let Event::Datagram { bytes, receive_ns } = src.next() {
+        if let Event::Datagram { bytes, receive_ns } = src.poll() {
             p.process(bytes, receive_ns);
         }
     }

@@ -36,7 +36,7 @@ pub fn decode(datagram: &[u8], version: NatNetVersion) -> Result<Message, Decode
         message_id::SERVERINFO => Message::ServerInfo(server_info(&mut r)?),
         message_id::REQUEST_MODELDEF => Message::RequestModelDef,
         message_id::MODELDEF => Message::ModelDef(model_def(&mut r, version)?),
-        message_id::FRAMEOFDATA => Message::FrameOfData(frame(&mut r, version)?),
+        message_id::FRAMEOFDATA => Message::FrameOfData(Box::new(frame(&mut r, version)?)),
         message_id::ECHOREQUEST => Message::EchoRequest {
             stamp: r.u64("echo request stamp")?,
         },

@@ -597,8 +597,8 @@ pub enum Message {
     RequestModelDef,
     /// MODELDEF (5).
     ModelDef(Vec<DataDescription>),
-    /// FRAMEOFDATA (7).
-    FrameOfData(FrameOfData),
+    /// FRAMEOFDATA (7), boxed: a frame is far bigger than the other messages.
+    FrameOfData(Box<FrameOfData>),
     /// ECHOREQUEST (12): the client's stamp.
     EchoRequest {
         /// The client's stamp.
