@@ -217,6 +217,80 @@ fn a_4_1_section_size_that_lies_is_an_error() {
     );
 }
 
+/// A MODELDEF with one rigid body (two named markers) and, in 4.1, an asset to skip.
+fn model_def(v: NatNetVersion) -> Vec<u8> {
+    let mut body = Vec::new();
+    body.extend_from_slice(b"Carrier\0");
+    body.extend_from_slice(&1i32.to_le_bytes());
+    body.extend_from_slice(&(-1i32).to_le_bytes());
+    for x in [0.0f32, 0.1, 0.2] {
+        body.extend_from_slice(&x.to_le_bytes());
+    }
+    body.extend_from_slice(&2i32.to_le_bytes());
+    for x in [0.5f32, 0.0, 0.0, -0.5, 0.0, 0.0] {
+        body.extend_from_slice(&x.to_le_bytes());
+    }
+    body.extend_from_slice(&0i32.to_le_bytes());
+    body.extend_from_slice(&7i32.to_le_bytes());
+    if v.at_least(4, 0) {
+        body.extend_from_slice(b"M1\0M2\0");
+    }
+    let mut p = Vec::new();
+    let n = if v.has_section_sizes() { 2 } else { 1 };
+    p.extend_from_slice(&(n as i32).to_le_bytes());
+    p.extend_from_slice(&1i32.to_le_bytes());
+    if v.has_section_sizes() {
+        p.extend_from_slice(&(body.len() as i32).to_le_bytes());
+    }
+    p.extend_from_slice(&body);
+    if v.has_section_sizes() {
+        p.extend_from_slice(&6i32.to_le_bytes());
+        p.extend_from_slice(&5i32.to_le_bytes());
+        p.extend_from_slice(&[1, 2, 3, 4, 5]);
+    }
+    let mut d = 5u16.to_le_bytes().to_vec();
+    d.extend_from_slice(&(p.len() as u16).to_le_bytes());
+    d.extend_from_slice(&p);
+    d
+}
+
+#[test]
+fn model_defs_of_3_0_4_0_and_4_1() {
+    use perch_mocap::DataDescription;
+    for v in [
+        NatNetVersion::V3_0,
+        NatNetVersion::V4_0,
+        NatNetVersion::V4_1,
+    ] {
+        let bytes = model_def(v);
+        let Message::ModelDef(d) = decode(&bytes, v).unwrap_or_else(|e| panic!("{v}: {e}")) else {
+            panic!("{v}: not a MODELDEF")
+        };
+        let DataDescription::RigidBody(b) = &d[0] else {
+            panic!("{v}: {d:?}")
+        };
+        assert_eq!((b.name.as_str(), b.id, b.parent_id), ("Carrier", 1, -1));
+        assert_eq!(b.markers.len(), 2);
+        assert_eq!(b.markers[1].active_label, 7);
+        let names: Vec<_> = b.markers.iter().map(|m| m.name.clone()).collect();
+        if v.at_least(4, 0) {
+            assert_eq!(names, vec![Some("M1".to_string()), Some("M2".to_string())]);
+        } else {
+            assert_eq!(names, vec![None, None]);
+        }
+        if v.has_section_sizes() {
+            assert_eq!(d[1], DataDescription::Skipped { kind: 6, bytes: 5 });
+        }
+        // every truncation (header fixed) is an error
+        for cut in 4..bytes.len() {
+            assert!(
+                decode(&fix_header(bytes[..cut].to_vec()), v).is_err(),
+                "{v} cut {cut}"
+            );
+        }
+    }
+}
+
 // ------------------------------------------------------------------ strategies
 
 fn f32s() -> impl Strategy<Value = f32> {
