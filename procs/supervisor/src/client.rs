@@ -106,8 +106,21 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
     let mut sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus).map_err(ipc)?;
     let timeout = Duration::from_millis(1500);
     let sup_status = wait_latest(&mut sup, timeout);
+    // wait for the stats only of the pipeline processes that `perch up` says are running
+    let running: Vec<String> = sup_status
+        .map(|s| {
+            s.processes()
+                .iter()
+                .filter(|p| p.running != 0)
+                .map(|p| p.name.as_str().to_string())
+                .collect()
+        })
+        .unwrap_or_default();
     let mut stats = Vec::new();
-    for p in STATS_PROCESSES {
+    for p in STATS_PROCESSES
+        .iter()
+        .filter(|p| running.iter().any(|r| r == *p))
+    {
         let mut i: Inlet<ProcessStats> = node.inlet(Topic::Stats(p)).map_err(ipc)?;
         stats.push((p, i.latest()));
     }

@@ -53,6 +53,15 @@ impl Proc {
             // its own process group: a terminal's Ctrl-C reaches the supervisor only, which then
             // stops the processes in reverse order
             .process_group(0);
+        // if the supervisor dies (even by SIGKILL) its processes get SIGTERM: no orphaned
+        // pipeline keeps running unsupervised (PX4's offboard-loss failsafe then takes over)
+        // SAFETY: prctl is async-signal-safe and touches no memory of the parent.
+        unsafe {
+            cmd.pre_exec(|| {
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
         match cmd.spawn() {
             Ok(child) => {
                 tracing::info!(process = %self.spec.name, pid = child.id(), "started: {}", argv.join(" "));
