@@ -49,7 +49,7 @@
 //!   ([`capture_ns`]); the network transit (tens of µs on a LAN) is not subtracted. In a
 //!   replay, the capture's SERVERINFO clock wins over `clock_hz`.
 //! - **Frame sequence.** A frame whose number is not newer than the last one published
-//!   (repeated or late, within 100 frames) is counted as a duplicate and not published, so a
+//!   (repeated or late, within 10 frames) is counted as a duplicate and not published, so a
 //!   stale pose never overwrites a newer one on a latest-value topic. A larger backwards jump
 //!   is a restart (a looped take or replay): counted, the velocity history reset, published.
 //!   Missing frame numbers are counted in `gaps` (frames missing, so Motive's stream

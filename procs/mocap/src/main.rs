@@ -47,7 +47,6 @@ fn main() -> ExitCode {
 }
 
 fn fail(msg: &str) -> ExitCode {
-    tracing::error!("{msg}");
     eprintln!("perch-mocap: {msg}");
     ExitCode::FAILURE
 }

@@ -7,8 +7,10 @@ use crate::natnet::{self, message_id, DecodeError, Message, NatNetVersion};
 use perch_ipc::MocapFrame;
 
 /// A backwards jump in frame numbers of more than this is a restart of the stream (Motive
-/// restarted, a take looped, a replay looped); smaller ones are late duplicates.
-pub const RESTART_JUMP: i64 = 100;
+/// or the sender restarted, a take looped, a replay looped); smaller ones are late or repeated
+/// datagrams. UDP reordering on a LAN stays within a frame or two; 10 frames (0.1 s at 100 Hz)
+/// bounds what a restart right after a start can hold back.
+pub const RESTART_JUMP: i64 = 10;
 
 /// What the processor counted since it started (the `mocap` stats counters).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -181,16 +183,20 @@ mod tests {
             Outcome::Duplicate { .. }
         ));
         assert!(matches!(p.process(&[7, 0, 9], 6), Outcome::Malformed(_)));
-        assert!(matches!(p.process(&dgram(1), 7), Outcome::Frame(_))); // restart
+        assert!(matches!(
+            p.process(&dgram(94), 7),
+            Outcome::Duplicate { .. }
+        )); // 10 back
+        assert!(matches!(p.process(&dgram(1), 8), Outcome::Frame(_))); // restart
         let c = p.counters();
         assert_eq!(
             c,
             Counters {
-                datagrams: 7,
+                datagrams: 8,
                 frames: 4,
                 malformed: 1,
                 gaps: 2,
-                duplicates: 2,
+                duplicates: 3,
                 restarts: 1,
                 other: 0
             }

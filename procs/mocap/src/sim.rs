@@ -8,7 +8,9 @@
 //!   and `follower_above_m` higher (more negative down), heading `0.1 sin(w t / 2)` rad.
 //!
 //! Camera ticks come from CLOCK_MONOTONIC at `clock_hz`: transmit = now, data received 1 ms
-//! and mid-exposure 2 ms before it, so a receiver on this machine computes a 2 ms age.
+//! and mid-exposure 2 ms before it, so a receiver on this machine computes a 2 ms age. Frame
+//! numbers are the timer's deadline over its period (mod 2^31), a camera-frame count on
+//! CLOCK_MONOTONIC: a restarted sender goes on counting up, and skipped ticks are gaps.
 
 use crate::config::SimConfig;
 use crate::convert::{position_from_ned, quat_from_ned, UpAxis};
@@ -129,7 +131,6 @@ pub fn run_sim(
     let mut timer = PeriodicTimer::new(period);
     let start = now_ns();
     let mut summary = SimSummary::default();
-    let mut frame_number: i32 = 1;
     tracing::info!(
         dest = %cfg.dest,
         rate_hz = cfg.rate_hz,
@@ -141,8 +142,8 @@ pub fn run_sim(
     {
         let tick = timer.wait();
         summary.skipped += tick.skipped;
-        // frame numbers count camera frames: skipped ticks are frames never sent
-        frame_number = frame_number.wrapping_add(tick.skipped as i32);
+        // frame numbers count camera frames on the monotonic clock
+        let frame_number = ((tick.deadline_ns / timer.period_ns()) % (i32::MAX as u64)) as i32;
         let now = now_ns();
         let t_s = (tick.deadline_ns.saturating_sub(start)) as f64 * 1e-9;
         let bytes = encode_frame(&sim_frame(cfg, frame_number, t_s, now), NatNetVersion::V3_0)?;
@@ -159,7 +160,6 @@ pub fn run_sim(
                 }
             }
         }
-        frame_number = frame_number.wrapping_add(1);
     }
     tracing::info!(
         sent = summary.sent,

@@ -39,7 +39,6 @@ fn main() -> ExitCode {
 }
 
 fn fail(msg: &str) -> ExitCode {
-    tracing::error!("{msg}");
     eprintln!("perch-natnet-sim: {msg}");
     ExitCode::FAILURE
 }
