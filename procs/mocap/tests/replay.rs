@@ -94,6 +94,7 @@ fn a_classic_pcap_replays_like_the_pcapng() {
     assert_eq!(na.last(), Some(&163251));
     assert_eq!(pa.counters().gaps, 0);
     assert_eq!(pa.counters().malformed, 0);
+    let _ = std::fs::remove_file(&pcap);
 }
 
 #[test]
@@ -145,6 +146,7 @@ fn a_capture_without_frames_is_a_clear_error() {
     let e = ReplaySource::open(temp("absent.pcap"), Pace::Fast, false, NatNetVersion::V3_0)
         .expect_err("no file");
     assert!(e.to_string().contains("absent.pcap"), "{e}");
+    let _ = std::fs::remove_file(&path);
 }
 
 #[test]

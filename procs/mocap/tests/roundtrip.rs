@@ -237,7 +237,7 @@ fn model_def(v: NatNetVersion) -> Vec<u8> {
     }
     let mut p = Vec::new();
     let n = if v.has_section_sizes() { 2 } else { 1 };
-    p.extend_from_slice(&(n as i32).to_le_bytes());
+    p.extend_from_slice(&n.to_le_bytes());
     p.extend_from_slice(&1i32.to_le_bytes());
     if v.has_section_sizes() {
         p.extend_from_slice(&(body.len() as i32).to_le_bytes());
