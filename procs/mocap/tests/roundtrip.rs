@@ -236,7 +236,7 @@ fn model_def(v: NatNetVersion) -> Vec<u8> {
         body.extend_from_slice(b"M1\0M2\0");
     }
     let mut p = Vec::new();
-    let n = if v.has_section_sizes() { 2 } else { 1 };
+    let n: i32 = if v.has_section_sizes() { 2 } else { 1 };
     p.extend_from_slice(&n.to_le_bytes());
     p.extend_from_slice(&1i32.to_le_bytes());
     if v.has_section_sizes() {
