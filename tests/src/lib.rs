@@ -1,1 +1,344 @@
+//! # perch-tests: the harness of the cross-process tests
+//!
+//! The tests in `tests/tests/` run the real binaries of `target/release` (built by
+//! `./perch test`, or `cargo build --release --workspace --bins`): `perch up` on an isolated copy
+//! of `pipeline.toml` (its own namespace and UDP ports, so tests run in parallel and beside a
+//! user's pipeline), independent MAVLink peers written on pymavlink, and UDP taps on the vehicle
+//! ports. Nothing here is mocked: processes are real, sockets are real, kills are SIGKILL.
+//!
+//! ```no_run
+//! let up = perch_tests::Pipeline::up("doc");
+//! let status = up.status();
+//! assert!(status["processes"].is_array());
+//! ```
 
+use perch_supervisor::IsolatedPorts;
+use serde_json::Value;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
+/// A release binary of the workspace; panics with what to do when it was not built.
+pub fn bin(name: &str) -> PathBuf {
+    let p = root().join("target/release").join(name);
+    assert!(
+        p.is_file(),
+        "{} is missing: run `./perch test` (or `cargo build --release --workspace --bins`) first",
+        p.display()
+    );
+    p
+}
+
+/// The Python with pymavlink: `PERCH_PYTHON`, else `.venv/bin/python`.
+pub fn python() -> PathBuf {
+    let p = std::env::var_os("PERCH_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join(".venv/bin/python"));
+    assert!(
+        p.is_file(),
+        "no Python with pymavlink at {}: run `./perch test`, or `python3 -m venv .venv && .venv/bin/pip install -r tests/requirements.txt`",
+        p.display()
+    );
+    p
+}
+
+/// True when the long campaigns should run (`./perch test --long`, as CI does).
+pub fn long() -> bool {
+    std::env::var("PERCH_LONG").is_ok_and(|v| v == "1")
+}
+
+static COUNTER: AtomicUsize = AtomicUsize::new(0);
+
+/// A namespace no other test or pipeline uses.
+pub fn unique_ns(tag: &str) -> String {
+    format!(
+        "t{}{}{}",
+        std::process::id(),
+        tag,
+        COUNTER.fetch_add(1, Ordering::SeqCst)
+    )
+}
+
+/// A `perch up` of an isolated copy of `pipeline.toml`.
+#[derive(Debug)]
+pub struct Pipeline {
+    child: Child,
+    /// Its namespace.
+    pub ns: String,
+    /// Its launch file.
+    pub config: PathBuf,
+    /// Its UDP ports.
+    pub ports: IsolatedPorts,
+    /// Its scratch directory (the log of `perch up` is `up.log` there).
+    pub dir: PathBuf,
+}
+
+impl Pipeline {
+    /// Starts the pipeline and waits until every process is running and the link publishes.
+    pub fn up(tag: &str) -> Pipeline {
+        Self::up_with(tag, |_| {})
+    }
+
+    /// Like [`up`](Self::up), with the launch file edited by `edit` first.
+    pub fn up_with(tag: &str, edit: impl FnOnce(&mut String)) -> Pipeline {
+        let ns = unique_ns(tag);
+        let dir = std::env::temp_dir().join(format!("perch-test-{ns}"));
+        let (config, ports) =
+            perch_supervisor::write_isolated(&root().join("pipeline.toml"), &dir, &ns)
+                .unwrap_or_else(|e| panic!("cannot write the isolated launch file: {e}"));
+        let mut text = std::fs::read_to_string(&config).unwrap_or_default();
+        edit(&mut text);
+        std::fs::write(&config, text).unwrap_or_else(|e| panic!("{e}"));
+        let log = std::fs::File::create(dir.join("up.log")).unwrap_or_else(|e| panic!("{e}"));
+        let child = Command::new(bin("perch"))
+            .args(["up", "--config"])
+            .arg(&config)
+            .stdout(log.try_clone().unwrap_or_else(|e| panic!("{e}")))
+            .stderr(log)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start perch up: {e}"));
+        let p = Pipeline {
+            child,
+            ns,
+            config,
+            ports,
+            dir,
+        };
+        p.wait_all_running(Duration::from_secs(20));
+        p
+    }
+
+    /// Runs `perch --ns NS ARGS...` and returns its exit code and stdout.
+    pub fn perch(&self, args: &[&str]) -> (i32, String) {
+        let out = Command::new(bin("perch"))
+            .args(["--ns", &self.ns, "--config"])
+            .arg(&self.config)
+            .args(args)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+        )
+    }
+
+    /// `perch status --json`.
+    pub fn status(&self) -> Value {
+        let (_, out) = self.perch(&["status", "--json"]);
+        serde_json::from_str(&out).unwrap_or(Value::Null)
+    }
+
+    /// The pid of a running process (None while it is down).
+    pub fn pid(&self, name: &str) -> Option<u64> {
+        let s = self.status();
+        let p = s["processes"]
+            .as_array()?
+            .iter()
+            .find(|p| p["name"] == name)?
+            .clone();
+        (p["running"] == true).then(|| p["pid"].as_u64()).flatten()
+    }
+
+    /// Waits until every process of the launch file runs and has its iceoryx2 node.
+    pub fn wait_all_running(&self, timeout: Duration) {
+        let t0 = Instant::now();
+        loop {
+            let s = self.status();
+            let procs = s["processes"].as_array().cloned().unwrap_or_default();
+            let ok = !procs.is_empty()
+                && procs.iter().all(|p| p["running"] == true)
+                && procs
+                    .iter()
+                    .filter(|p| p["name"] != "natnet-sim")
+                    .all(|p| p["node_alive"] == true);
+            if ok {
+                return;
+            }
+            assert!(
+                t0.elapsed() < timeout,
+                "the pipeline did not come up within {timeout:?}: {s}\nlog:\n{}",
+                self.log()
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+
+    /// The log of `perch up` and its processes so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(self.dir.join("up.log")).unwrap_or_default()
+    }
+
+    /// The pipeline's launch file with `f` applied, written beside it as `name`.
+    pub fn variant(&self, name: &str, f: impl FnOnce(&str) -> String) -> PathBuf {
+        let text = std::fs::read_to_string(&self.config).unwrap_or_default();
+        let p = self.dir.join(name);
+        std::fs::write(&p, f(&text)).unwrap_or_else(|e| panic!("{e}"));
+        p
+    }
+}
+
+impl Drop for Pipeline {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child: perch up then stops its processes in reverse order
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let t0 = Instant::now();
+        while matches!(self.child.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(15) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        } else {
+            eprintln!("kept {} for inspection", self.dir.display());
+        }
+    }
+}
+
+/// A pymavlink vehicle peer (`tests/py/mav_peer.py`) on a UDP port.
+#[derive(Debug)]
+pub struct Peer {
+    child: Child,
+}
+
+impl Peer {
+    /// Starts a peer on `port` as system `sysid`, for `seconds`, with extra arguments.
+    pub fn spawn(port: u16, sysid: u8, seconds: f64, extra: &[&str]) -> Peer {
+        let mut child = Command::new(python())
+            .arg(root().join("tests/py/mav_peer.py"))
+            .args([
+                "--port",
+                &port.to_string(),
+                "--sysid",
+                &sysid.to_string(),
+                "--duration",
+                &seconds.to_string(),
+            ])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start the pymavlink peer: {e}"));
+        // the first line says the port is bound
+        use std::io::BufRead;
+        let out = child.stdout.take().unwrap_or_else(|| panic!("no stdout"));
+        let mut reader = std::io::BufReader::new(out);
+        let mut line = String::new();
+        let _ = reader.read_line(&mut line);
+        assert!(line.contains("port"), "the peer did not start: {line}");
+        child.stdout = Some(reader.into_inner());
+        Peer { child }
+    }
+
+    /// Waits for the peer to finish and returns its JSON summary.
+    pub fn finish(mut self) -> Value {
+        use std::io::Read;
+        let mut s = String::new();
+        if let Some(mut out) = self.child.stdout.take() {
+            let _ = out.read_to_string(&mut s);
+        }
+        let _ = self.child.wait();
+        let last = s
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .unwrap_or("null");
+        serde_json::from_str(last).unwrap_or_else(|e| panic!("bad peer summary ({e}): {last}"))
+    }
+}
+
+/// Arrival times (CLOCK_MONOTONIC ns) of the MAVLink setpoints at a vehicle port, taken by a
+/// thread until dropped.
+#[derive(Debug)]
+pub struct SetpointTap {
+    times: Arc<Mutex<Vec<u64>>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl SetpointTap {
+    /// Binds `127.0.0.1:port` and starts recording.
+    pub fn bind(port: u16) -> SetpointTap {
+        let sock = UdpSocket::bind(("127.0.0.1", port))
+            .unwrap_or_else(|e| panic!("cannot bind the tap on {port}: {e}"));
+        let _ = sock.set_read_timeout(Some(Duration::from_millis(50)));
+        let times = Arc::new(Mutex::new(Vec::new()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (t, s) = (times.clone(), stop.clone());
+        let thread = std::thread::spawn(move || {
+            let mut buf = [0u8; 2048];
+            while !s.load(Ordering::SeqCst) {
+                let Ok(n) = sock.recv(&mut buf) else { continue };
+                let now = perch_common::now_ns();
+                let k = perch_supervisor::mavlink2_ids(&buf[..n])
+                    .iter()
+                    .filter(|id| **id == 84)
+                    .count();
+                if let Ok(mut v) = t.lock() {
+                    v.extend(std::iter::repeat_n(now, k));
+                }
+            }
+        });
+        SetpointTap {
+            times,
+            stop,
+            thread: Some(thread),
+        }
+    }
+    /// The arrival times so far.
+    pub fn times(&self) -> Vec<u64> {
+        self.times.lock().map(|v| v.clone()).unwrap_or_default()
+    }
+    /// The largest gap between setpoints arriving within `[from_ns, to_ns]`, ns (including the
+    /// gap from the last one before `from_ns`).
+    pub fn largest_gap(&self, from_ns: u64, to_ns: u64) -> u64 {
+        let t = self.times();
+        let mut prev = t
+            .iter()
+            .rev()
+            .find(|x| **x < from_ns)
+            .copied()
+            .unwrap_or(from_ns);
+        let mut gap = 0;
+        for x in t.iter().filter(|x| **x >= from_ns && **x <= to_ns) {
+            gap = gap.max(x - prev);
+            prev = *x;
+        }
+        gap.max(to_ns.saturating_sub(prev))
+    }
+    /// Setpoints that arrived within `[from_ns, to_ns]`.
+    pub fn count(&self, from_ns: u64, to_ns: u64) -> usize {
+        self.times()
+            .iter()
+            .filter(|x| **x >= from_ns && **x <= to_ns)
+            .count()
+    }
+}
+
+impl Drop for SetpointTap {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Waits until `cond` holds, polling every 50 ms; panics with `what` after `timeout`.
+pub fn wait_until(timeout: Duration, what: &str, mut cond: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !cond() {
+        assert!(t0.elapsed() < timeout, "{what}: not within {timeout:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
