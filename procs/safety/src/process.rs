@@ -345,8 +345,10 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
                         hold_wake.miss(behind);
                         t + (behind + 1) * period_ns
                     }
-                    Some(t) if !first_silent => t,
-                    _ => now + period_ns,
+                    // an extra output between two slots (operator, stale setpoint): grid stands
+                    Some(t) => t,
+                    // the first hold of a silence: the grid starts here
+                    None => now + period_ns,
                 });
             } else {
                 next_hold = None;

@@ -113,9 +113,12 @@ struct World {
     tick: u64,
     /// Guidance publishes while true.
     guidance: bool,
+    /// Mocap publishes while true.
+    mocap: bool,
     /// The follower's measured offset north of the target, m.
     follower_dn: f64,
     sent: HashMap<u64, Setpoint>,
+    sent_ns: Vec<u64>,
     last_setpoint_ns: u64,
     got: Vec<Command>,
     verdicts_got: Vec<Verdict>,
@@ -147,8 +150,10 @@ impl World {
             timer: PeriodicTimer::new(Duration::from_millis(10)),
             tick: 0,
             guidance: true,
+            mocap: true,
             follower_dn: 0.0,
             sent: HashMap::new(),
+            sent_ns: Vec::new(),
             last_setpoint_ns: 0,
             got: Vec::new(),
             verdicts_got: Vec::new(),
@@ -164,16 +169,18 @@ impl World {
             TARGET_SEEN[1],
             TARGET_SEEN[2] - 1.0,
         ];
-        self.frames
-            .publish(|seq, now| MocapFrame {
-                seq,
-                frame_number: seq,
-                capture_ns: now - 2 * MS,
-                receive_ns: now - MS / 2,
-                publish_ns: now,
-                bodies: [body(TARGET_SEEN), body(f)],
-            })
-            .expect("publish frame");
+        if self.mocap {
+            self.frames
+                .publish(|seq, now| MocapFrame {
+                    seq,
+                    frame_number: seq,
+                    capture_ns: now - 2 * MS,
+                    receive_ns: now - MS / 2,
+                    publish_ns: now,
+                    bodies: [body(TARGET_SEEN), body(f)],
+                })
+                .expect("publish frame");
+        }
         if self.guidance && self.tick & 1 == 0 {
             let mut sp = Setpoint {
                 tick: self.tick,
@@ -209,6 +216,7 @@ impl World {
                 })
                 .expect("publish setpoint");
             self.last_setpoint_ns = sent.publish_ns;
+            self.sent_ns.push(sent.publish_ns);
             self.sent.insert(sent.seq, sent);
         }
         while let Some(c) = self.commands.next() {
@@ -229,6 +237,46 @@ impl World {
             self.step();
         }
         (self.got[c0..].to_vec(), self.verdicts_got[v0..].to_vec())
+    }
+
+    /// The longest gap in this test's own setpoint stream since `from_ns` (counting from the
+    /// last setpoint before it): over the 25 ms deadline, safety rightly says guidance-silent.
+    fn longest_gap_since(&self, from_ns: u64) -> u64 {
+        let start = self
+            .sent_ns
+            .partition_point(|&t| t < from_ns)
+            .saturating_sub(1);
+        self.sent_ns[start..]
+            .windows(2)
+            .map(|p| p[1] - p[0])
+            .chain([now_ns().saturating_sub(*self.sent_ns.last().unwrap_or(&0))])
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Checks that the verdicts since `from_ns` that `expected` rejects are only guidance-silent
+    /// ones caused by a real pause of this test's own setpoint stream (a VM hiccup), and says so.
+    fn only_hiccups(
+        &self,
+        from_ns: u64,
+        verdicts: &[Verdict],
+        expected: impl Fn(&Verdict) -> bool,
+    ) {
+        let odd: Vec<_> = verdicts.iter().filter(|v| !expected(v)).collect();
+        if odd.is_empty() {
+            return;
+        }
+        let gap = self.longest_gap_since(from_ns);
+        assert!(
+            gap > 25 * MS && odd.iter().all(|v| v.reasons & reason::GUIDANCE_SILENT != 0),
+            "unexpected verdicts {odd:?} (longest pause of the test's setpoints {gap} ns)"
+        );
+        println!(
+            "note: this test's setpoint stream paused {:.1} ms (a hiccup of the test process): \
+             {} guidance-silent verdicts, rightly",
+            gap as f64 / 1e6,
+            odd.len()
+        );
     }
 
     /// Steps until `pred` holds for a received verdict (at most `ms`); the verdict if it did.
@@ -288,25 +336,57 @@ fn gate_hold_resume_cone_abort() {
     let mut w = World::new(&node);
     let mut safety = Safety::start(&ns, &config, &dir);
 
-    // ---- start-up: the first approved setpoint
-    let first = w.until(5000, |v| is(v, SafetyState::Safe));
-    assert!(first.is_some(), "no Safe verdict within 5 s");
+    // ---- start-up with nothing: Hold verdicts at the setpoint cadence, and no command at all
+    w.guidance = false;
+    w.mocap = false;
+    let v = w
+        .until(5000, |_| true)
+        .expect("no verdict within 5 s of starting");
+    assert!(is(&v, SafetyState::Hold));
+    assert_eq!(v.reasons, reason::GUIDANCE_SILENT | reason::MOCAP_STALE);
+    assert_eq!((v.frame_age_ns, v.setpoint_age_ns), (u64::MAX, u64::MAX));
+    let (cmds, verdicts) = w.run_ms(300);
+    assert!(cmds.is_empty(), "a command made of nothing: {cmds:?}");
+    assert!(verdicts.len() >= 8, "{} verdicts in 300 ms", verdicts.len());
+
+    // ---- mocap alone: holds computed by safety, without guidance, at the setpoint cadence
+    w.mocap = true;
+    w.until(1000, |v| v.reasons == reason::GUIDANCE_SILENT)
+        .expect("mocap not seen");
+    let (cmds, _) = w.run_ms(400);
+    assert!(cmds.len() >= 12, "{} holds in 400 ms", cmds.len());
+    for c in &cmds {
+        assert_eq!(c.source, CommandSource::SafetyHold as u8);
+        // the target holds where it was seen, the follower at the measured z_r (1 m) above it
+        assert_eq!(c.vehicles[BODY_TARGET].position, TARGET_SEEN);
+        let f = c.vehicles[BODY_FOLLOWER].position;
+        assert_eq!((f[0], f[1]), (TARGET_SEEN[0], TARGET_SEEN[1]));
+        assert!((f[2] - (TARGET_SEEN[2] - 1.0)).abs() < 1e-9, "{f:?}");
+    }
+
+    // ---- guidance starts: the first approved setpoint
+    w.guidance = true;
+    let first = w.until(1000, |v| is(v, SafetyState::Safe));
+    assert!(
+        first.is_some(),
+        "no Safe verdict within 1 s of guidance starting"
+    );
 
     // ---- safe passthrough, bit-identical
+    let t0 = now_ns();
     let (cmds, verdicts) = w.run_ms(600);
-    assert!(
-        verdicts.iter().all(|v| is(v, SafetyState::Safe)),
-        "{verdicts:?}"
-    );
+    w.only_hiccups(t0, &verdicts, |v| is(v, SafetyState::Safe));
     let guided: Vec<_> = cmds
         .iter()
         .filter(|c| c.source == CommandSource::Guidance as u8)
         .collect();
-    assert_eq!(
-        guided.len(),
-        cmds.len(),
-        "only guidance commands while safe"
-    );
+    if verdicts.iter().all(|v| is(v, SafetyState::Safe)) {
+        assert_eq!(
+            guided.len(),
+            cmds.len(),
+            "only guidance commands while safe"
+        );
+    }
     assert!(guided.len() >= 15, "{} commands in 600 ms", guided.len());
     for c in &guided {
         let sp = w.sent.get(&c.setpoint_seq).expect("a setpoint we sent");
@@ -417,10 +497,14 @@ fn gate_hold_resume_cone_abort() {
         "back to safe {:.1} ms after guidance resumed",
         (now_ns() - t) as f64 / 1e6
     );
-    let (cmds, _) = w.run_ms(200);
-    assert!(cmds
-        .iter()
-        .all(|c| c.source == CommandSource::Guidance as u8));
+    let t0 = now_ns();
+    let (cmds, verdicts) = w.run_ms(200);
+    w.only_hiccups(t0, &verdicts, |v| is(v, SafetyState::Safe));
+    if verdicts.iter().all(|v| is(v, SafetyState::Safe)) {
+        assert!(cmds
+            .iter()
+            .all(|c| c.source == CommandSource::Guidance as u8));
+    }
 
     // ---- the follower leaves the cone (z_r = 1: H_b = 0.5 * 1 + 0.1 = 0.6)
     w.follower_dn = 0.8;
@@ -431,10 +515,12 @@ fn gate_hold_resume_cone_abort() {
         (v.h_tf - 0.8).abs() < 1e-9 && (v.h_b - 0.6).abs() < 1e-9,
         "{v:?}"
     );
+    let t0 = now_ns();
     let (cmds, verdicts) = w.run_ms(300);
     assert!(verdicts
         .iter()
-        .all(|v| is(v, SafetyState::Hold) && v.reasons == reason::CONE));
+        .all(|v| is(v, SafetyState::Hold) && v.reasons & reason::CONE != 0));
+    w.only_hiccups(t0, &verdicts, |v| v.reasons == reason::CONE);
     assert!(cmds.len() >= 10, "{} hold commands in 300 ms", cmds.len());
     for c in &cmds {
         assert_eq!(c.source, CommandSource::SafetyHold as u8);
@@ -498,7 +584,8 @@ fn gate_hold_resume_cone_abort() {
         .find_loop("hold-reaction")
         .expect("hold-reaction figures");
     assert!(reaction.count >= 1);
-    assert!(s1.counter("holds").unwrap_or(0) >= 15);
+    assert!(s1.counter("holds").unwrap_or(0) >= 30);
+    assert!(s1.counter("no-command").unwrap_or(0) >= 8);
     assert!(s1.counter("aborts").unwrap_or(0) >= 1);
     assert!(s1.counter("state-changes").unwrap_or(0) >= 7);
 
