@@ -27,8 +27,8 @@ fn vehicles_see_heartbeats_setpoints_and_vision_and_only_approved_setpoints() {
     let (ns, s2) = (up.ns.clone(), stop.clone());
     let collector = std::thread::spawn(move || {
         let node = PerchNode::new("test-commands", &ns).expect("node");
-        let mut inlet: Inlet<Command> = node.inlet_buffered(Topic::Command, 256).expect("inlet");
-        let mut vehicles: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles).expect("inlet");
+        let inlet: Inlet<Command> = node.inlet_buffered(Topic::Command, 256).expect("inlet");
+        let vehicles: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles).expect("inlet");
         let mut approved = [HashSet::new(), HashSet::new()];
         let mut last_status = None;
         while !s2.load(Ordering::SeqCst) {

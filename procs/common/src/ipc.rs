@@ -36,6 +36,9 @@ impl PerchNode {
     /// Creates the node `perch-<process>` in namespace `ns`, with iceoryx2's signal handling
     /// off (perch installs its own, see [`crate::Shutdown`]).
     pub fn new(process: &str, ns: &str) -> Result<Self, NodeError> {
+        // iceoryx2's own log: errors only unless IOX2_LOG_LEVEL says otherwise (its warning
+        // that no config file was loaded is expected: perch uses iceoryx2's defaults)
+        iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let name = format!("perch-{ns}-{process}");
         let err = |cause: String| NodeError {
             name: name.clone(),
@@ -152,7 +155,7 @@ pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Subscriber<Ipc, T, ()>,
     /// The listener, to attach to a WaitSet or wait on.
     pub listener: Listener<Ipc>,
-    errors: u64,
+    errors: std::cell::Cell<u64>,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
@@ -172,25 +175,27 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
         Ok(Self {
             subscriber,
             listener,
-            errors: 0,
+            errors: std::cell::Cell::new(0),
         })
     }
     /// The next buffered sample, if any (errors are counted and logged, and read as none).
-    pub fn next(&mut self) -> Option<T> {
+    /// Takes `&self`, so it can be called while a WaitSet guard borrows the listener.
+    pub fn next(&self) -> Option<T> {
         match self.subscriber.receive() {
             Ok(Some(s)) => Some(*s.payload()),
             Ok(None) => None,
             Err(e) => {
-                self.errors += 1;
-                if self.errors.is_power_of_two() {
-                    tracing::warn!("receive failed ({} times so far): {e:?}", self.errors);
+                let n = self.errors.get() + 1;
+                self.errors.set(n);
+                if n.is_power_of_two() {
+                    tracing::warn!("receive failed ({n} times so far): {e:?}");
                 }
                 None
             }
         }
     }
     /// The newest sample, draining older ones.
-    pub fn latest(&mut self) -> Option<T> {
+    pub fn latest(&self) -> Option<T> {
         let mut last = None;
         while let Some(s) = self.next() {
             last = Some(s);
@@ -207,7 +212,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     }
     /// Receive errors counted so far.
     pub fn errors(&self) -> u64 {
-        self.errors
+        self.errors.get()
     }
 }
 

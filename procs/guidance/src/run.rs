@@ -50,9 +50,9 @@ pub fn run(
 ) -> Result<RunSummary, RunError> {
     cfg.rt.apply(PROCESS);
     let node = PerchNode::new(PROCESS, ns)?;
-    let mut frames = node.inlet::<MocapFrame>(Topic::Frame)?;
-    let mut verdicts = node.inlet::<Verdict>(Topic::Verdict)?;
-    let mut operator = node.inlet_buffered::<OperatorRequest>(Topic::Operator, 16)?;
+    let frames = node.inlet::<MocapFrame>(Topic::Frame)?;
+    let verdicts = node.inlet::<Verdict>(Topic::Verdict)?;
+    let operator = node.inlet_buffered::<OperatorRequest>(Topic::Operator, 16)?;
     let mut setpoints = node.outlet::<Setpoint>(Topic::Setpoint)?;
     let mut stats = StatsOutlet::new(&node, PROCESS)?;
 

@@ -85,10 +85,10 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
     let mut frames = node
         .outlet::<MocapFrame>(Topic::Frame)
         .expect("frame outlet");
-    let mut setpoints = node
+    let setpoints = node
         .inlet_buffered::<Setpoint>(Topic::Setpoint, 256)
         .expect("setpoint inlet");
-    let mut stats = node
+    let stats = node
         .inlet::<ProcessStats>(Topic::Stats("guidance"))
         .expect("stats inlet");
 
@@ -322,7 +322,7 @@ fn the_process_obeys_land_requests_and_verdicts() {
     let mut operator = node
         .outlet::<OperatorRequest>(Topic::Operator)
         .expect("operator outlet");
-    let mut setpoints = node
+    let setpoints = node
         .inlet_buffered::<Setpoint>(Topic::Setpoint, 256)
         .expect("setpoint inlet");
     let mut verdict = |state: SafetyState| {

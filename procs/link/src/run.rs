@@ -110,8 +110,8 @@ struct Link {
 /// Runs the link until `shutdown` is requested.
 pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunError> {
     let node = PerchNode::new("link", &settings.namespace)?;
-    let mut commands: Inlet<Command> = node.inlet(Topic::Command)?;
-    let mut frames: Inlet<MocapFrame> = node.inlet(Topic::Frame)?;
+    let commands: Inlet<Command> = node.inlet(Topic::Command)?;
+    let frames: Inlet<MocapFrame> = node.inlet(Topic::Frame)?;
     let status = node.outlet::<VehicleStatus>(Topic::Vehicles)?;
     let stats = StatsOutlet::new(&node, "link")?;
     let mut vehicles = Vec::new();

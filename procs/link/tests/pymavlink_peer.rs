@@ -351,7 +351,7 @@ fn link_against_two_pymavlink_vehicles() {
     let mut status_in = node
         .inlet::<VehicleStatus>(Topic::Vehicles)
         .expect("vehicles");
-    let mut stats_in = node
+    let stats_in = node
         .inlet::<ProcessStats>(Topic::Stats("link"))
         .expect("stats");
     let mut link = spawn_link(&config, &ns, &log);

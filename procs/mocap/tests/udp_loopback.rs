@@ -299,8 +299,8 @@ fn the_binaries_stream_frames_to_iceoryx_end_to_end() {
     let config = write_config(&dir, port, "");
     let ns = unique("tm");
     let node = PerchNode::new("mocap-e2e-test", &ns).expect("node");
-    let mut frames_in = node.inlet::<MocapFrame>(Topic::Frame).expect("frame inlet");
-    let mut stats_in = node
+    let frames_in = node.inlet::<MocapFrame>(Topic::Frame).expect("frame inlet");
+    let stats_in = node
         .inlet::<ProcessStats>(Topic::Stats("mocap"))
         .expect("stats inlet");
     let mocap_log = dir.join("mocap.log");
@@ -488,7 +488,7 @@ fn the_binary_replays_the_real_capture_fast_and_exits() {
     std::fs::write(&config, text).expect("write");
     let ns = unique("tr");
     let node = PerchNode::new("mocap-replay-test", &ns).expect("node");
-    let mut stats_in = node
+    let stats_in = node
         .inlet::<ProcessStats>(Topic::Stats("mocap"))
         .expect("stats inlet");
     let out = Command::new(env!("CARGO_BIN_EXE_perch-mocap"))

@@ -74,7 +74,7 @@ fn wire_json(f: &LoopFigures) -> Value {
 fn baseline(seconds: f64, shutdown: &Shutdown) -> Result<(Figures, Figures), BenchError> {
     let ns = format!("bench{}b", std::process::id());
     let node = PerchNode::new("bench", &ns).map_err(setup)?;
-    let mut inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16).map_err(setup)?;
+    let inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16).map_err(setup)?;
     let exe = std::env::current_exe().map_err(setup)?;
     let mut sender = Command::new(exe)
         .args(["__hop-sender", "--seconds", &seconds.to_string()])

@@ -121,12 +121,12 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
         .iter()
         .filter(|p| running.iter().any(|r| r == *p))
     {
-        let mut i: Inlet<ProcessStats> = node.inlet(Topic::Stats(p)).map_err(ipc)?;
+        let i: Inlet<ProcessStats> = node.inlet(Topic::Stats(p)).map_err(ipc)?;
         stats.push((p, i.latest()));
     }
-    let mut vi: Inlet<Verdict> = node.inlet(Topic::Verdict).map_err(ipc)?;
-    let mut ve: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles).map_err(ipc)?;
-    let mut se: Inlet<Setpoint> = node.inlet(Topic::Setpoint).map_err(ipc)?;
+    let vi: Inlet<Verdict> = node.inlet(Topic::Verdict).map_err(ipc)?;
+    let ve: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles).map_err(ipc)?;
+    let se: Inlet<Setpoint> = node.inlet(Topic::Setpoint).map_err(ipc)?;
     // stats come at 1 Hz: give the rest one more period to arrive
     let until = now_ns() + 1_100_000_000;
     let (mut verdict, mut vehicles, mut setpoint) = (vi.latest(), ve.latest(), se.latest());
@@ -139,7 +139,7 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
         setpoint = se.latest().or(setpoint);
         for (p, s) in stats.iter_mut() {
             if s.is_none() {
-                if let Ok(mut i) = node.inlet::<ProcessStats>(Topic::Stats(p)) {
+                if let Ok(i) = node.inlet::<ProcessStats>(Topic::Stats(p)) {
                     *s = i.latest();
                 }
             }
@@ -277,7 +277,7 @@ pub fn echo(
     let mut printed = 0u64;
     macro_rules! run {
         ($t:ty, $topic:expr, $to_json:expr) => {{
-            let mut inlet: Inlet<$t> = node.inlet_buffered($topic, 64).map_err(ipc)?;
+            let inlet: Inlet<$t> = node.inlet_buffered($topic, 64).map_err(ipc)?;
             while !shutdown.requested() && count.is_none_or(|c| printed < c) {
                 inlet.wait_event(Duration::from_millis(100));
                 while let Some(m) = inlet.next() {

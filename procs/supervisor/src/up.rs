@@ -167,7 +167,7 @@ pub fn run(launch: LaunchFile, shutdown: &Shutdown) -> Result<i32, UpError> {
     let mut status_out = node
         .outlet::<SupervisorStatus>(Topic::SupervisorStatus)
         .map_err(|e| UpError::Ipc(e.to_string()))?;
-    let mut control_in = node
+    let control_in = node
         .inlet_buffered::<SupervisorControl>(Topic::SupervisorControl, 16)
         .map_err(|e| UpError::Ipc(e.to_string()))?;
     let mut procs: Vec<Proc> = launch
