@@ -673,6 +673,11 @@ wire_enum!(
         Hold = 2 => "hold",
         /// Resume after an operator hold.
         Resume = 3 => "resume",
+        /// Start a flight: the link streams, requests OFFBOARD and arms both vehicles; guidance
+        /// takes off and positions them (idle -> positioning -> ready).
+        Start = 4 => "start",
+        /// End a flight: both vehicles land where they are and are disarmed.
+        Stop = 5 => "stop",
     }
 );
 
@@ -716,4 +721,58 @@ impl Default for SupervisorControl {
             argv: [0; CONTROL_ARGV_BYTES],
         }
     }
+}
+
+/// One vehicle's true state in the simulated arena.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[repr(C)]
+pub struct TrueBody {
+    /// True position of the rigid-body origin, NED, metres.
+    pub position: [f64; 3],
+    /// True velocity, NED, m/s.
+    pub velocity: [f64; 3],
+    /// True acceleration, NED, m/s².
+    pub accel: [f64; 3],
+    /// True attitude `[w, x, y, z]`, body FRD to NED.
+    pub quat_wxyz: [f64; 4],
+    /// Collective thrust, newtons.
+    pub thrust_n: f64,
+    /// Armed (1) or not (0).
+    pub armed: u8,
+    /// PX4 main mode of the simulated autopilot (custom_mode >> 16 & 0xff).
+    pub main_mode: u8,
+    /// 1 while a failsafe (offboard loss, vision loss) is active.
+    pub failsafe: u8,
+    /// MAV_LANDED_STATE of the simulated land detector.
+    pub landed_state: u8,
+    /// Explicit padding, always 0.
+    pub _pad: [u8; 4],
+}
+
+/// `perch/v1/<ns>/arena/truth`: the simulated arena's ground truth (for tests and recording;
+/// the pipeline itself never reads it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("perch.v1.ArenaTruth")]
+#[repr(C)]
+pub struct ArenaTruth {
+    /// This publisher's sequence number.
+    pub seq: u64,
+    /// When this sample was published, CLOCK_MONOTONIC ns.
+    pub publish_ns: u64,
+    /// Simulated time since the arena started, ns.
+    pub sim_ns: u64,
+    /// `[target, follower]`.
+    pub bodies: [TrueBody; VEHICLES],
+    /// Simulated time of the first touchdown of the follower on the platform, ns (0: none yet).
+    pub touchdown_sim_ns: u64,
+    /// Relative vertical speed at that touchdown, dz_r = dD_t - dD_f, m/s (negative when closing).
+    pub touchdown_dz_r: f64,
+    /// Horizontal offset of the follower from the platform centre at touchdown, metres.
+    pub touchdown_offset_m: f64,
+    /// 1 while the follower's gear rests on the platform.
+    pub in_contact: u8,
+    /// 1 if the follower touched the platform's edge or missed it (fell past it).
+    pub off_platform: u8,
+    /// Explicit padding, always 0.
+    pub _pad: [u8; 6],
 }

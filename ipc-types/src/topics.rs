@@ -36,6 +36,8 @@ pub enum Topic {
     Stats(&'static str),
     /// [`crate::BenchHop`] of `perch bench`'s bare baseline.
     BenchHop,
+    /// [`crate::ArenaTruth`] from the simulated arena.
+    Truth,
 }
 
 /// The stats topics of the pipeline's processes, in pipeline order.
@@ -85,6 +87,7 @@ impl Topic {
             Topic::SupervisorControl => "supervisor/control".to_string(),
             Topic::Stats(p) => format!("{p}/stats"),
             Topic::BenchHop => "bench/hop".to_string(),
+            Topic::Truth => "arena/truth".to_string(),
         };
         format!("perch/{CONTRACT}/{ns}/{tail}")
     }

@@ -174,6 +174,10 @@ fn handle_request(g: &mut Guidance, req: &OperatorRequest, tick: u64) -> Result<
             tracing::info!(id = req.id, %law, "landing started by the operator");
             Ok(())
         }
-        OperatorOp::Abort | OperatorOp::Hold | OperatorOp::Resume => Ok(()),
+        OperatorOp::Abort
+        | OperatorOp::Hold
+        | OperatorOp::Resume
+        | OperatorOp::Start
+        | OperatorOp::Stop => Ok(()),
     }
 }

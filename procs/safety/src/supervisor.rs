@@ -165,7 +165,7 @@ impl Supervisor {
                     });
                 }
             }
-            OperatorOp::Land => {}
+            OperatorOp::Land | OperatorOp::Start | OperatorOp::Stop => {}
         }
         Ok(op)
     }

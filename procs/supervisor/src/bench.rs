@@ -71,7 +71,11 @@ fn wire_json(f: &LoopFigures) -> Value {
 }
 
 /// The bare baseline: timer lateness and hop latency, measured at the same time.
-fn baseline(seconds: f64, shutdown: &Shutdown) -> Result<(Figures, Figures), BenchError> {
+fn baseline(
+    seconds: f64,
+    rt: perch_common::RtConfig,
+    shutdown: &Shutdown,
+) -> Result<(Figures, Figures), BenchError> {
     let ns = format!("bench{}b", std::process::id());
     let node = PerchNode::new("bench", &ns).map_err(setup)?;
     let inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16).map_err(setup)?;
@@ -82,6 +86,8 @@ fn baseline(seconds: f64, shutdown: &Shutdown) -> Result<(Figures, Figures), Ben
         .spawn()
         .map_err(setup)?;
     let timer_thread = std::thread::spawn(move || {
+        // the same real-time settings as the guidance loop, so the two are comparable
+        rt.apply("bench-bare-timer");
         let mut f = Figures::new("bare-timer", 10_000_000);
         let mut t = PeriodicTimer::new(Duration::from_millis(10));
         for _ in 0..(seconds * 100.0) as u64 {
@@ -213,8 +219,16 @@ const BENCH_PROCESSES: &[&str] = &["natnet-sim", "mocap", "guidance", "safety", 
 
 /// Runs the bench and returns its report as JSON.
 pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, BenchError> {
-    eprintln!("bench: bare timer loop and bare iceoryx2 hop for {seconds} s ...");
-    let (timer, hop) = baseline(seconds, shutdown)?;
+    let rt = perch_common::PipelineFile::load(config)
+        .and_then(|f| f.section::<toml::Table>("guidance"))
+        .ok()
+        .and_then(|v| v.get("rt").cloned())
+        .and_then(|v| v.try_into::<perch_common::RtConfig>().ok())
+        .unwrap_or_default();
+    eprintln!(
+        "bench: bare timer loop (rt as guidance: {rt:?}) and bare iceoryx2 hop for {seconds} s ..."
+    );
+    let (timer, hop) = baseline(seconds, rt, shutdown)?;
     let ns = format!("bench{}p", std::process::id());
     let dir = std::env::temp_dir().join(format!("perch-bench-{}", std::process::id()));
     let (path, ports) = write_isolated(config, &dir, &ns).map_err(setup)?;
@@ -326,7 +340,9 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
 }
 
 /// Prints the bench report as the jitter table.
-pub fn print_table(r: &Value) {
+pub fn print_table(r: &Value, to_stderr: bool) {
+    let mut out = String::new();
+    macro_rules! println { ($($a:tt)*) => {{ out.push_str(&format!($($a)*)); out.push('\n'); }} }
     println!(
         "perch bench over {} s (times in microseconds)",
         r["seconds"]
@@ -394,5 +410,10 @@ pub fn print_table(r: &Value) {
     println!("cpu (of one core): {}", cpu.join(", "));
     if let Some(d) = r["processes_died"].as_array().filter(|d| !d.is_empty()) {
         println!("processes that died during the bench: {d:?}");
+    }
+    if to_stderr {
+        eprint!("{out}");
+    } else {
+        print!("{out}");
     }
 }

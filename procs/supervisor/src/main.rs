@@ -129,10 +129,10 @@ fn run(cli: Cli) -> Result<i32, String> {
         Cmd::Bench { seconds, json } => {
             let r = perch_supervisor::bench(&cli.config, *seconds, &shutdown)
                 .map_err(|e| e.to_string())?;
+            // the table always (on stderr with --json, so stdout stays one JSON object)
+            perch_supervisor::print_bench_table(&r, *json);
             if *json {
                 println!("{r}");
-            } else {
-                perch_supervisor::print_bench_table(&r);
             }
             Ok(0)
         }
