@@ -150,6 +150,30 @@ wire_enum!(
 );
 
 wire_enum!(
+    /// Where the link's offboard protocol stands with one vehicle.
+    FlightState {
+        /// Nothing requested: the link streams (if it has approved setpoints) and waits.
+        Idle = 0 => "idle",
+        /// Streaming setpoints before asking for OFFBOARD (PX4 wants proof of life first).
+        Streaming = 1 => "streaming",
+        /// OFFBOARD requested (MAV_CMD_DO_SET_MODE), waiting for the ACK and the heartbeat.
+        RequestingOffboard = 2 => "requesting-offboard",
+        /// Arming requested (MAV_CMD_COMPONENT_ARM_DISARM), waiting for the ACK and the heartbeat.
+        Arming = 3 => "arming",
+        /// Armed and in OFFBOARD: the vehicle flies the setpoints.
+        Flying = 4 => "flying",
+        /// Disarm (or land) requested after touchdown or a stop.
+        Disarming = 5 => "disarming",
+        /// Disarmed after a flight.
+        Done = 6 => "done",
+        /// The vehicle left OFFBOARD on its own (pilot, failsafe): reported, not taken back.
+        LeftOffboard = 7 => "left-offboard",
+        /// The vehicle refused (ACK denied) after every retry.
+        Refused = 8 => "refused",
+    }
+);
+
+wire_enum!(
     /// Where a command's setpoints came from.
     CommandSource {
         /// The guidance setpoint, approved unchanged.
@@ -431,8 +455,8 @@ pub struct VehicleState {
     pub link_ok: u8,
     /// 1 when the link is repeating its last approved position because commands stopped.
     pub link_hold: u8,
-    /// Explicit padding, always 0.
-    pub _pad: [u8; 1],
+    /// [`FlightState`] of the link's offboard protocol for this vehicle, as u8.
+    pub flight: u8,
 }
 
 /// `perch/v1/<ns>/link/vehicles`: both vehicles' status.

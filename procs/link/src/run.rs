@@ -432,7 +432,7 @@ impl Link {
                 landed_state: t.landed_state,
                 link_ok: u8::from(t.link_ok(now, timeout_ns)),
                 link_hold: u8::from(self.stream.holding_vehicle(i)),
-                _pad: [0; 1],
+                flight: perch_ipc::FlightState::Idle as u8,
             };
         }
         self.counters.heartbeats_in = hb;

@@ -1,0 +1,1 @@
+//! placeholder: the arena helper writes this crate
