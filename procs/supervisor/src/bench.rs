@@ -240,16 +240,25 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         .collect::<Result<_, _>>()
         .map_err(setup)?;
     let mut children = Vec::new();
+    // the two-body NatNet sender stands in for Motive (whatever the launch file uses)
+    let sender = vec![
+        "perch-natnet-sim".to_string(),
+        "--config".into(),
+        "{config}".into(),
+    ];
     for name in BENCH_PROCESSES {
-        let spec = launch.process(name).ok_or_else(|| {
-            setup(format!(
-                "the launch file has no process `{name}` for the bench"
-            ))
-        })?;
-        let argv = resolve_command(&spec.cmd, &path);
+        let argv = if *name == "natnet-sim" {
+            resolve_command(&sender, &path)
+        } else {
+            let spec = launch.process(name).ok_or_else(|| {
+                setup(format!(
+                    "the launch file has no process `{name}` for the bench"
+                ))
+            })?;
+            resolve_command(&spec.cmd, &path)
+        };
         let child = Command::new(&argv[0])
             .args(&argv[1..])
-            .envs(&spec.env)
             .env(perch_ipc::NAMESPACE_ENV, &ns)
             .process_group(0)
             .spawn()

@@ -228,10 +228,35 @@ pub fn isolate(
         "dest",
         format!("127.0.0.1:{natnet}").into(),
     );
+    set(
+        &mut t,
+        "arena",
+        "natnet_dest",
+        format!("127.0.0.1:{natnet}").into(),
+    );
+    // the link's vehicles and the arena's PX4s, matched by name
+    let mut by_name = std::collections::BTreeMap::new();
     if let Some(toml::Value::Array(vs)) = t.get_mut("link").and_then(|l| l.get_mut("vehicle")) {
         for (v, port) in vs.iter_mut().zip(&ports[1..]) {
             if let toml::Value::Table(v) = v {
                 v.insert("url".into(), format!("udpout:127.0.0.1:{port}").into());
+                if let Some(n) = v.get("name").and_then(|n| n.as_str()) {
+                    by_name.insert(n.to_string(), *port);
+                }
+            }
+        }
+    }
+    if let Some(toml::Value::Array(vs)) = t.get_mut("arena").and_then(|l| l.get_mut("vehicle")) {
+        for v in vs.iter_mut() {
+            if let toml::Value::Table(v) = v {
+                let port = v
+                    .get("name")
+                    .and_then(|n| n.as_str())
+                    .and_then(|n| by_name.get(n))
+                    .copied();
+                if let Some(port) = port {
+                    v.insert("listen".into(), format!("127.0.0.1:{port}").into());
+                }
             }
         }
     }

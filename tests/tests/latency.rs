@@ -1,0 +1,105 @@
+//! The latency and jitter test: `perch bench` in one run (the bare timer loop and the bare
+//! iceoryx2 hop as the machine's baseline, then the pipeline), its table printed. Only generous
+//! sanity bounds are asserted: this machine is shared, so tight wall-clock bounds would be noise.
+//! `./perch test --long` (CI) runs it for 60 s instead of 10 s.
+
+use perch_tests::{bin, long, root};
+use serde_json::Value;
+use std::process::Command;
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+#[test]
+fn bench_pipeline_against_the_bare_baseline() {
+    let seconds = if long() { 60 } else { 10 };
+    let out = Command::new(bin("perch"))
+        .args([
+            "bench",
+            "--seconds",
+            &seconds.to_string(),
+            "--json",
+            "--log-level",
+            "warn",
+            "--config",
+        ])
+        .arg(root().join("pipeline.toml"))
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run perch bench: {e}"));
+    // the jitter table (bench prints it on stderr with --json)
+    eprintln!(
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+            .lines()
+            .filter(|l| !l.contains("WARN"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    assert!(
+        out.status.success(),
+        "perch bench failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("bad bench JSON: {e}"));
+    println!("{}", serde_json::to_string(&r).unwrap_or_default());
+
+    assert_eq!(
+        r["processes_died"],
+        serde_json::json!([]),
+        "a process died during the bench"
+    );
+    // the baseline was measured
+    assert!(
+        r["bare_timer_lateness"]["count"].as_u64().unwrap_or(0) as f64
+            > 0.9 * 100.0 * seconds as f64
+    );
+    assert!(
+        r["bare_hop_latency"]["count"].as_u64().unwrap_or(0) as f64 > 0.9 * 100.0 * seconds as f64
+    );
+    // 50 Hz setpoints to both vehicles, no gap over 100 ms
+    for v in r["vehicles"].as_array().into_iter().flatten() {
+        let rate = f(&v["setpoint_rate_hz"]);
+        assert!(
+            (45.0..55.0).contains(&rate),
+            "vehicle {}: {rate:.1} Hz",
+            v["vehicle"]
+        );
+        let max_ms = f(&v["interval"]["max_us"]) / 1e3;
+        assert!(
+            max_ms < 100.0,
+            "vehicle {}: a setpoint gap of {max_ms:.1} ms",
+            v["vehicle"]
+        );
+        assert!(
+            v["vision"].as_u64().unwrap_or(0) > 0,
+            "no vision at vehicle {}",
+            v["vehicle"]
+        );
+        assert!(v["heartbeats"].as_u64().unwrap_or(0) as f64 >= 0.8 * seconds as f64);
+    }
+    // generous sanity bounds relative to what a 2-core VM does (figures: see the table)
+    let wake = &r["guidance_wake_lateness"];
+    assert!(
+        f(&wake["p50_us"]) < 2_000.0,
+        "guidance wakes {} us late at p50",
+        wake["p50_us"]
+    );
+    assert!(f(&wake["p50_us"]) < 20.0 * f(&r["bare_timer_lateness"]["p50_us"]).max(50.0));
+    let sp = &r["setpoint_latency"];
+    assert!(
+        f(&sp["p50_us"]) < 5_000.0,
+        "setpoint latency p50 {} us",
+        sp["p50_us"]
+    );
+    assert!(f(&r["vision_latency"]["p50_us"]) < 5_000.0);
+    for c in r["cpu"].as_array().into_iter().flatten() {
+        let pct = f(&c["cpu_percent"]);
+        assert!(
+            pct < 25.0,
+            "{} uses {pct:.1}% of a core: spinning?",
+            c["process"]
+        );
+    }
+}
