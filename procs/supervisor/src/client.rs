@@ -122,7 +122,8 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
         .filter(|p| running.iter().any(|r| r == *p))
     {
         let i: Inlet<ProcessStats> = node.inlet(Topic::Stats(p)).map_err(ipc)?;
-        stats.push((p, i.latest()));
+        let first = i.latest();
+        stats.push((i, first));
     }
     let vi: Inlet<Verdict> = node.inlet(Topic::Verdict).map_err(ipc)?;
     let ve: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles).map_err(ipc)?;
@@ -137,12 +138,8 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
         verdict = vi.latest().or(verdict);
         vehicles = ve.latest().or(vehicles);
         setpoint = se.latest().or(setpoint);
-        for (p, s) in stats.iter_mut() {
-            if s.is_none() {
-                if let Ok(i) = node.inlet::<ProcessStats>(Topic::Stats(p)) {
-                    *s = i.latest();
-                }
-            }
+        for (i, s) in stats.iter_mut() {
+            *s = i.latest().or(*s);
         }
     }
     let nodes = alive_nodes();
