@@ -25,15 +25,19 @@
 
 mod bench;
 mod client;
+mod demo;
 mod launch;
+mod operator;
 mod up;
 
 pub use bench::{
     hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError,
 };
 pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
+pub use demo::{run as demo, DemoOptions};
 pub use launch::{
     free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts, LaunchError,
     LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
+pub use operator::{land, paper_row, print_reports, report, simple as operator, Recording, Watch};
 pub use up::{run as up, UpError, STOP_GRACE};

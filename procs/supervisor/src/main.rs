@@ -75,6 +75,40 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Start a flight: the link arms both vehicles in OFFBOARD, guidance takes off and positions.
+    Start,
+    /// Land from `ready` with a law (refused with the reason when not ready).
+    Land {
+        /// bang-bang (paper eq. 11), bang-zero-bang (eqs. 13-16) or jerk-limited.
+        #[arg(long, default_value = "bang-zero-bang")]
+        law: perch_ipc::Law,
+        /// Block until landed or aborted and print the report.
+        #[arg(long)]
+        wait: bool,
+        /// The report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Abort the landing: the follower climbs to a safe separation above the carrier and holds.
+    Abort,
+    /// Hold: the reference comes to rest and z_r^o is held.
+    Hold,
+    /// Resume after an operator hold (or clear an abort).
+    Resume,
+    /// End the flight: both vehicles land where they are and disarm.
+    Stop,
+    /// The main job: a complete simulated landing with each law, reported beside the paper.
+    Demo {
+        /// A law, or `all` (bang-bang, bang-zero-bang, jerk-limited in turn).
+        #[arg(long, default_value = "all")]
+        law: String,
+        /// One JSON object per law.
+        #[arg(long)]
+        json: bool,
+        /// Keep the launch file, logs and reports in this directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// (internal) the sending half of bench's bare hop.
     #[command(name = "__hop-sender", hide = true)]
     HopSender {
@@ -135,6 +169,33 @@ fn run(cli: Cli) -> Result<i32, String> {
                 println!("{r}");
             }
             Ok(0)
+        }
+        Cmd::Start => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Start)
+            .map_err(|e| e.to_string()),
+        Cmd::Abort => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Abort)
+            .map_err(|e| e.to_string()),
+        Cmd::Hold => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Hold)
+            .map_err(|e| e.to_string()),
+        Cmd::Resume => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Resume)
+            .map_err(|e| e.to_string()),
+        Cmd::Stop => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Stop)
+            .map_err(|e| e.to_string()),
+        Cmd::Land { law, wait, json } => {
+            perch_supervisor::land(&namespace(&cli)?, *law, *wait, *json).map_err(|e| e.to_string())
+        }
+        Cmd::Demo { law, json, out } => {
+            let laws = if law == "all" {
+                perch_ipc::Law::ALL.to_vec()
+            } else {
+                vec![law.parse::<perch_ipc::Law>()?]
+            };
+            let opts = perch_supervisor::DemoOptions {
+                config: cli.config.clone(),
+                laws,
+                out: out.clone(),
+                json: *json,
+            };
+            perch_supervisor::demo(&opts, &shutdown).map_err(|e| e.to_string())
         }
         Cmd::HopSender { seconds } => {
             perch_supervisor::hop_sender(&namespace(&cli)?, *seconds).map_err(|e| e.to_string())

@@ -1,0 +1,185 @@
+//! `perch demo`: the main job. A complete simulated air-to-air landing, with each chosen law in
+//! turn, reported beside the paper's Table 2.
+//!
+//! It runs an isolated copy of the launch file (its own namespace and UDP ports, so it never
+//! meets a pipeline already running), with guidance's `autostart` off, under a `perch up` child;
+//! asks for a flight (`start`: the link arms both vehicles in OFFBOARD, guidance takes off and
+//! positions them), lands with each law from `ready`, re-positions in between, then stops
+//! everything. Exit status 0 only if every landing touched down on the platform with no abort.
+
+use crate::client::ClientError;
+use crate::launch::write_isolated;
+use crate::operator::{land_once, print_reports, send, Watch};
+use perch_common::{now_ns, PerchNode, Shutdown};
+use perch_ipc::{Law, OperatorOp, Phase};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::time::Duration;
+
+/// What `perch demo` should do.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// The launch file to copy.
+    pub config: PathBuf,
+    /// The laws, in order.
+    pub laws: Vec<Law>,
+    /// Where the launch file copy, the logs and the reports go (a temporary directory if none).
+    pub out: Option<PathBuf>,
+    /// One JSON object per law on stdout instead of the table.
+    pub json: bool,
+}
+
+struct UpChild(Child);
+
+impl Drop for UpChild {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child: perch up stops its processes in reverse order
+        unsafe { libc::kill(self.0.id() as libc::pid_t, libc::SIGTERM) };
+        let until = now_ns() + 15_000_000_000;
+        while matches!(self.0.try_wait(), Ok(None)) && now_ns() < until {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn say(msg: &str) {
+    eprintln!("[demo] {msg}");
+}
+
+fn wait_phase(
+    watch: &mut Watch,
+    want: Phase,
+    timeout: Duration,
+    shutdown: &Shutdown,
+) -> Result<(), ClientError> {
+    let mut last = None;
+    let ok = watch.wait(timeout, false, |w| {
+        let p = w.phase();
+        if p != last {
+            if let Some(p) = p {
+                say(&format!("phase {p}"));
+            }
+            last = p;
+        }
+        p == Some(want) || shutdown.requested()
+    });
+    if shutdown.requested() {
+        return Err(ClientError::Refused("interrupted".into()));
+    }
+    if !ok {
+        return Err(ClientError::Refused(format!(
+            "phase `{want}` not reached within {timeout:?} (phase `{}`)",
+            watch.phase().map_or("none", |p| p.as_str())
+        )));
+    }
+    Ok(())
+}
+
+/// Runs the demo; returns the exit status (0: every landing landed).
+pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> {
+    let tmp;
+    let dir: &Path = match &opts.out {
+        Some(d) => d,
+        None => {
+            tmp = std::env::temp_dir().join(format!("perch-demo-{}", std::process::id()));
+            &tmp
+        }
+    };
+    let ns = format!("demo{}", std::process::id());
+    let (path, _ports) =
+        write_isolated(&opts.config, dir, &ns).map_err(|e| ClientError::Usage(e.to_string()))?;
+    // guidance waits for the operator (this demo) instead of landing from the first frames
+    let mut text = std::fs::read_to_string(&path).map_err(|e| ClientError::Usage(e.to_string()))?;
+    text = text.replace("autostart = true", "autostart = false");
+    std::fs::write(&path, &text).map_err(|e| ClientError::Usage(e.to_string()))?;
+    let log =
+        std::fs::File::create(dir.join("up.log")).map_err(|e| ClientError::Usage(e.to_string()))?;
+    let exe = std::env::current_exe().map_err(|e| ClientError::Usage(e.to_string()))?;
+    say(&format!(
+        "starting the pipeline with the simulated arena ({}; log {})",
+        path.display(),
+        dir.join("up.log").display()
+    ));
+    let child = Command::new(exe)
+        .args(["up", "--config"])
+        .arg(&path)
+        .stdout(
+            log.try_clone()
+                .map_err(|e| ClientError::Usage(e.to_string()))?,
+        )
+        .stderr(log)
+        .spawn()
+        .map_err(|e| ClientError::Usage(format!("cannot start perch up: {e}")))?;
+    let _up = UpChild(child);
+    let node = PerchNode::new("demo", &ns).map_err(|e| ClientError::Ipc(e.to_string()))?;
+    let mut watch = Watch::new(&node)?;
+    if !watch.wait(Duration::from_secs(20), false, |w| {
+        w.last_setpoint.is_some()
+    }) {
+        return Err(ClientError::Refused(format!(
+            "no setpoints within 20 s: see {}",
+            dir.join("up.log").display()
+        )));
+    }
+    let mut reports: Vec<Value> = Vec::new();
+    for (i, law) in opts.laws.iter().enumerate() {
+        say(&format!(
+            "flight {}: arm, take off and position (law {law} next)",
+            i + 1
+        ));
+        send(&node, OperatorOp::Start, *law)?;
+        wait_phase(&mut watch, Phase::Ready, Duration::from_secs(90), shutdown)?;
+        say(&format!("landing with {law}"));
+        let r = land_once(&node, &mut watch, *law, true)?.unwrap_or(Value::Null);
+        say(&format!(
+            "{law}: landed {} in {} s, touchdown {} m/s",
+            r["landed"],
+            r["t_land_s"]
+                .as_f64()
+                .map_or("-".into(), |t| format!("{t:.2}")),
+            r["touchdown_speed_mps"]
+                .as_f64()
+                .or(r["touchdown_speed_mocap_mps"].as_f64())
+                .map_or("-".into(), |t| format!("{t:.3}"))
+        ));
+        let landed = r["landed"] == true;
+        reports.push(r);
+        if !landed {
+            break;
+        }
+        // the follower is disarmed on the platform before the next flight
+        let _ = wait_phase(&mut watch, Phase::Landed, Duration::from_secs(10), shutdown);
+    }
+    say("stopping: both vehicles land and disarm");
+    let _ = send(&node, OperatorOp::Stop, Law::BangZeroBang);
+    watch.wait(Duration::from_secs(2), false, |_| false);
+    let _ = std::fs::write(
+        dir.join("reports.json"),
+        reports
+            .iter()
+            .map(|r| r.to_string())
+            .collect::<Vec<_>>()
+            .join("\n")
+            + "\n",
+    );
+    if opts.json {
+        for r in &reports {
+            println!("{r}");
+        }
+    } else {
+        print_reports(&reports);
+    }
+    let all = reports.len() == opts.laws.len() && reports.iter().all(|r| r["landed"] == true);
+    if opts.out.is_none() {
+        let _ = std::fs::remove_dir_all(dir);
+    } else {
+        say(&format!(
+            "reports, launch file and logs in {}",
+            dir.display()
+        ));
+    }
+    Ok(if all { 0 } else { 1 })
+}

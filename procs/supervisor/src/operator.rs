@@ -1,0 +1,381 @@
+//! The operator's commands (`start`, `land`, `abort`, `hold`, `resume`, `stop`), the landing
+//! report computed from the pipeline's topics, and `perch demo`, the main job.
+
+use crate::client::{wait_latest, ClientError};
+use perch_common::{now_ns, Inlet, PerchNode};
+use perch_ipc::*;
+use serde_json::{json, Value};
+use std::time::Duration;
+
+fn ipc<E: std::fmt::Display>(e: E) -> ClientError {
+    ClientError::Ipc(e.to_string())
+}
+
+/// The paper's Table 2 for a law: (t_l - t_0 in s, dz_r(t_l) in m/s), flown in FlyART.
+pub fn paper_row(law: Law) -> Option<(f64, f64)> {
+    match law {
+        Law::BangBang => Some((6.1, -0.49)),
+        Law::BangZeroBang => Some((7.5, -0.088)),
+        Law::JerkLimited => None,
+    }
+}
+
+/// Publishes one operator request.
+pub fn send(node: &PerchNode, op: OperatorOp, law: Law) -> Result<u64, ClientError> {
+    let mut out = node
+        .outlet::<OperatorRequest>(Topic::Operator)
+        .map_err(ipc)?;
+    let id = now_ns();
+    out.publish(|_, now| OperatorRequest {
+        id,
+        publish_ns: now,
+        op: op as u8,
+        law: law as u8,
+        _pad: [0; 6],
+    })
+    .map_err(ipc)?;
+    Ok(id)
+}
+
+/// Everything a landing report is computed from, as it streams.
+#[derive(Debug)]
+pub struct Watch {
+    frames: Inlet<MocapFrame>,
+    setpoints: Inlet<Setpoint>,
+    verdicts: Inlet<Verdict>,
+    commands: Inlet<Command>,
+    truth: Inlet<ArenaTruth>,
+    /// The newest setpoint seen.
+    pub last_setpoint: Option<Setpoint>,
+    /// The newest vehicle status seen.
+    pub vehicles: Option<VehicleStatus>,
+    vehicles_in: Inlet<VehicleStatus>,
+    rec: Recording,
+}
+
+/// The samples of one landing.
+#[derive(Debug, Default, Clone)]
+pub struct Recording {
+    /// Frames (receive order).
+    pub frames: Vec<MocapFrame>,
+    /// Setpoints.
+    pub setpoints: Vec<Setpoint>,
+    /// Verdicts.
+    pub verdicts: Vec<Verdict>,
+    /// Commands.
+    pub commands: Vec<Command>,
+    /// Ground truth (arena only).
+    pub truth: Vec<ArenaTruth>,
+}
+
+impl Watch {
+    /// Subscribes to every topic a report needs (buffered: every sample is kept).
+    pub fn new(node: &PerchNode) -> Result<Self, ClientError> {
+        Ok(Self {
+            frames: node.inlet_buffered(Topic::Frame, 256).map_err(ipc)?,
+            setpoints: node.inlet_buffered(Topic::Setpoint, 256).map_err(ipc)?,
+            verdicts: node.inlet_buffered(Topic::Verdict, 256).map_err(ipc)?,
+            commands: node.inlet_buffered(Topic::Command, 256).map_err(ipc)?,
+            truth: node.inlet_buffered(Topic::Truth, 256).map_err(ipc)?,
+            vehicles_in: node.inlet(Topic::Vehicles).map_err(ipc)?,
+            last_setpoint: None,
+            vehicles: None,
+            rec: Recording::default(),
+        })
+    }
+    /// Drains every subscriber; records when `record` is true.
+    pub fn poll(&mut self, record: bool) {
+        while let Some(s) = self.setpoints.next() {
+            self.last_setpoint = Some(s);
+            if record {
+                self.rec.setpoints.push(s);
+            }
+        }
+        macro_rules! drain {
+            ($i:ident, $v:ident) => {
+                while let Some(x) = self.$i.next() {
+                    if record {
+                        self.rec.$v.push(x);
+                    }
+                }
+            };
+        }
+        drain!(frames, frames);
+        drain!(verdicts, verdicts);
+        drain!(commands, commands);
+        drain!(truth, truth);
+        self.vehicles = self.vehicles_in.latest().or(self.vehicles);
+    }
+    /// The current phase (from the newest setpoint).
+    pub fn phase(&self) -> Option<Phase> {
+        self.last_setpoint
+            .and_then(|s| Phase::try_from(s.phase).ok())
+    }
+    /// Polls every 5 ms until `done` or `timeout`; returns true when `done` held.
+    pub fn wait(
+        &mut self,
+        timeout: Duration,
+        record: bool,
+        mut done: impl FnMut(&Watch) -> bool,
+    ) -> bool {
+        let until = now_ns() + timeout.as_nanos() as u64;
+        while now_ns() < until {
+            self.poll(record);
+            if done(self) {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        false
+    }
+    /// Takes the recording so far, leaving it empty.
+    pub fn take(&mut self) -> Recording {
+        std::mem::take(&mut self.rec)
+    }
+}
+
+/// Computes the landing report from the samples of one landing.
+///
+/// - t_0 is the tick of the first setpoint in phase `landing`, z0 its reference z_r (eq. 21);
+///   t_l the tick of the first setpoint in phase `touchdown` (guidance's contact detection).
+/// - The touchdown speed from mocap is dz_r = dD_t - dD_f (mocap's finite-difference velocities)
+///   averaged over the 3 frames before the follower first came within 1 cm of its lowest
+///   measured z_r around t_l; from the truth, the arena's own record at the physical contact.
+/// - The largest H_tf (eq. 27) during the landing is given with the cone H_b (eq. 28) then.
+pub fn report(law: Law, rec: &Recording) -> Value {
+    let phase_of = |s: &Setpoint| Phase::try_from(s.phase).ok();
+    let t0s = rec
+        .setpoints
+        .iter()
+        .find(|s| phase_of(s) == Some(Phase::Landing));
+    let tls = rec
+        .setpoints
+        .iter()
+        .find(|s| phase_of(s) == Some(Phase::Touchdown));
+    let aborted = rec
+        .setpoints
+        .iter()
+        .any(|s| phase_of(s) == Some(Phase::Abort))
+        || rec
+            .verdicts
+            .iter()
+            .any(|v| v.state == SafetyState::Abort as u8);
+    let t0 = t0s.map(|s| s.tick_ns);
+    let tl = tls.map(|s| s.tick_ns);
+    let within = |t: u64| t0.is_some_and(|a| t >= a) && tl.is_none_or(|b| t <= b);
+    let z0 = t0s.map(|s| s.reference.z_r);
+    let t_land = t0.zip(tl).map(|(a, b)| (b - a) as f64 / 1e9);
+    // mocap touchdown speed
+    let z_r =
+        |f: &MocapFrame| f.bodies[BODY_TARGET].position[2] - f.bodies[BODY_FOLLOWER].position[2];
+    let dz_r =
+        |f: &MocapFrame| f.bodies[BODY_TARGET].velocity[2] - f.bodies[BODY_FOLLOWER].velocity[2];
+    let valid = |f: &&MocapFrame| f.bodies.iter().all(|b| b.is_valid());
+    let mocap_speed = tl.and_then(|tl| {
+        let win: Vec<&MocapFrame> = rec
+            .frames
+            .iter()
+            .filter(valid)
+            .filter(|f| f.capture_ns + 2_000_000_000 >= tl && f.capture_ns <= tl + 500_000_000)
+            .collect();
+        let lowest = win.iter().map(|f| z_r(f)).fold(f64::INFINITY, f64::min);
+        let i = win.iter().position(|f| z_r(f) <= lowest + 0.01)?;
+        let before = &win[i.saturating_sub(3)..i.max(1)];
+        Some(before.iter().map(|f| dz_r(f)).sum::<f64>() / before.len() as f64)
+    });
+    let truth_td = rec.truth.iter().find(|t| t.touchdown_sim_ns != 0);
+    let off_platform = rec.truth.iter().any(|t| t.off_platform != 0);
+    let (max_h, h_b_then) = rec
+        .verdicts
+        .iter()
+        .filter(|v| within(v.publish_ns) && v.h_tf.is_finite())
+        .fold((0.0f64, f64::NAN), |(m, hb), v| {
+            if v.h_tf > m {
+                (v.h_tf, v.h_b)
+            } else {
+                (m, hb)
+            }
+        });
+    let mut holds = 0;
+    let mut prev = SafetyState::Safe as u8;
+    for v in rec.verdicts.iter().filter(|v| within(v.publish_ns)) {
+        if v.state == SafetyState::Hold as u8 && prev != SafetyState::Hold as u8 {
+            holds += 1;
+        }
+        prev = v.state;
+    }
+    // tracking: the follower's measured D against its set-point, at each setpoint of the landing
+    let mut max_err = 0.0f64;
+    let mut fi = 0;
+    for s in rec
+        .setpoints
+        .iter()
+        .filter(|s| within(s.tick_ns) && phase_of(s) == Some(Phase::Landing))
+    {
+        while fi + 1 < rec.frames.len() && rec.frames[fi + 1].capture_ns <= s.tick_ns {
+            fi += 1;
+        }
+        if let Some(f) = rec
+            .frames
+            .get(fi)
+            .filter(|f| f.bodies[BODY_FOLLOWER].is_valid())
+        {
+            max_err = max_err.max(
+                (f.bodies[BODY_FOLLOWER].position[2] - s.vehicles[BODY_FOLLOWER].position[2]).abs(),
+            );
+        }
+    }
+    let sent = rec.commands.iter().filter(|c| within(c.publish_ns)).count();
+    let landed =
+        tl.is_some() && !aborted && !off_platform && (rec.truth.is_empty() || truth_td.is_some());
+    let paper = paper_row(law);
+    json!({
+        "law": law.as_str(),
+        "z0_m": z0,
+        "t_land_s": t_land,
+        "touchdown_speed_mps": truth_td.map(|t| t.touchdown_dz_r),
+        "touchdown_speed_mocap_mps": mocap_speed,
+        "touchdown_offset_m": truth_td.map(|t| t.touchdown_offset_m),
+        "max_h_tf_m": max_h,
+        "h_b_at_max_m": if h_b_then.is_finite() { json!(h_b_then) } else { Value::Null },
+        "holds": holds,
+        "aborts": u32::from(aborted),
+        "max_tracking_error_m": max_err,
+        "setpoints_sent": sent,
+        "landed": landed,
+        "off_platform": off_platform,
+        "paper_t_land_s": paper.map(|p| p.0),
+        "paper_touchdown_speed_mps": paper.map(|p| p.1),
+    })
+}
+
+fn fmt(v: &Value, prec: usize) -> String {
+    v.as_f64().map_or("-".into(), |x| format!("{x:.prec$}"))
+}
+
+/// Prints reports beside the paper's Table 2.
+pub fn print_reports(reports: &[Value]) {
+    println!(
+        "{:<15} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} | {:>8} {:>9}",
+        "law",
+        "z0_m",
+        "t_land_s",
+        "dz_r_true",
+        "dz_r_mocap",
+        "max_H_tf_m",
+        "H_b_m",
+        "track_m",
+        "holds",
+        "aborts",
+        "setpts",
+        "landed",
+        "paper_t",
+        "paper_dzr"
+    );
+    for r in reports {
+        println!(
+            "{:<15} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} | {:>8} {:>9}",
+            r["law"].as_str().unwrap_or("?"),
+            fmt(&r["z0_m"], 2),
+            fmt(&r["t_land_s"], 2),
+            fmt(&r["touchdown_speed_mps"], 3),
+            fmt(&r["touchdown_speed_mocap_mps"], 3),
+            fmt(&r["max_h_tf_m"], 3),
+            fmt(&r["h_b_at_max_m"], 3),
+            fmt(&r["max_tracking_error_m"], 3),
+            r["holds"],
+            r["aborts"],
+            r["setpoints_sent"],
+            r["landed"],
+            fmt(&r["paper_t_land_s"], 1),
+            fmt(&r["paper_touchdown_speed_mps"], 3),
+        );
+    }
+}
+
+/// `perch start|abort|hold|resume|stop`: one request, then the phase it led to.
+pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
+    let node = PerchNode::new(&format!("op-{}", std::process::id()), ns).map_err(ipc)?;
+    let mut sp: Inlet<Setpoint> = node.inlet(Topic::Setpoint).map_err(ipc)?;
+    if wait_latest(&mut sp, Duration::from_millis(1500)).is_none() {
+        return Err(ClientError::Refused(format!(
+            "no guidance is publishing setpoints in namespace `{ns}`"
+        )));
+    }
+    send(&node, op, Law::BangZeroBang)?;
+    std::thread::sleep(Duration::from_millis(300));
+    let phase = sp.latest().and_then(|s| Phase::try_from(s.phase).ok());
+    println!(
+        "{op}: sent; phase now {}",
+        phase.map_or("?", |p| p.as_str())
+    );
+    Ok(0)
+}
+
+/// `perch land`: starts a landing from `ready`; with `wait`, blocks until it ends and prints
+/// the report.
+pub fn land(ns: &str, law: Law, wait: bool, as_json: bool) -> Result<i32, ClientError> {
+    let node = PerchNode::new(&format!("land-{}", std::process::id()), ns).map_err(ipc)?;
+    let mut watch = Watch::new(&node)?;
+    watch.wait(Duration::from_millis(1500), false, |w| {
+        w.last_setpoint.is_some()
+    });
+    let phase = watch.phase().ok_or_else(|| {
+        ClientError::Refused(format!(
+            "no guidance is publishing setpoints in namespace `{ns}`"
+        ))
+    })?;
+    if phase != Phase::Ready {
+        return Err(ClientError::Refused(format!(
+            "the vehicles are not ready (phase `{phase}`): start a flight with `perch start` and wait for `ready`"
+        )));
+    }
+    let report = land_once(&node, &mut watch, law, wait)?;
+    match report {
+        None => {
+            println!("land ({law}): started");
+            Ok(0)
+        }
+        Some(r) => {
+            if as_json {
+                println!("{r}");
+            } else {
+                print_reports(std::slice::from_ref(&r));
+            }
+            Ok(if r["landed"] == true { 0 } else { 1 })
+        }
+    }
+}
+
+/// Sends Land and, with `wait`, records until touchdown (or abort) and a second after.
+pub fn land_once(
+    node: &PerchNode,
+    watch: &mut Watch,
+    law: Law,
+    wait: bool,
+) -> Result<Option<Value>, ClientError> {
+    watch.poll(false);
+    let _ = watch.take();
+    send(node, OperatorOp::Land, law)?;
+    if !watch.wait(Duration::from_secs(2), true, |w| {
+        w.phase() == Some(Phase::Landing)
+    }) {
+        return Err(ClientError::Refused(format!(
+            "guidance did not start the landing (phase `{}`)",
+            watch.phase().map_or("?", |p| p.as_str())
+        )));
+    }
+    if !wait {
+        return Ok(None);
+    }
+    let ended = |w: &Watch| {
+        matches!(
+            w.phase(),
+            Some(Phase::Touchdown | Phase::Landed | Phase::Abort)
+        )
+    };
+    watch.wait(Duration::from_secs(60), true, ended);
+    // a second more: the contact, the truth's touchdown record, the disarm
+    watch.wait(Duration::from_secs(1), true, |_| false);
+    Ok(Some(report(law, &watch.take())))
+}
