@@ -24,6 +24,24 @@ pub struct LinkConfig {
     /// new one. Optional, 100 ms by default.
     #[serde(default = "default_vision_max_age_ms")]
     pub vision_max_age_ms: u64,
+    /// Retransmissions of a COMMAND_LONG (OFFBOARD, arm, disarm, land, message intervals)
+    /// after its first send, until COMMAND_ACK accepts and the heartbeat shows it. Optional, 8.
+    #[serde(default = "default_command_retries")]
+    pub command_retries: u32,
+    /// Between two sends of a COMMAND_LONG, ms. Optional, 500.
+    #[serde(default = "default_command_retry_ms")]
+    pub command_retry_ms: u64,
+    /// Approved setpoints must have flowed this long before OFFBOARD is requested (PX4 wants
+    /// the stream first), ms. Optional, 1000.
+    #[serde(default = "default_stream_before_offboard_ms")]
+    pub stream_before_offboard_ms: u64,
+    /// TIMESYNC requests to each vehicle this often, ms (to measure offset and round trip).
+    /// Optional, 1000.
+    #[serde(default = "default_timesync_period_ms")]
+    pub timesync_period_ms: u64,
+    /// Rates asked of PX4 with MAV_CMD_SET_MESSAGE_INTERVAL once its heartbeat is seen.
+    #[serde(default)]
+    pub message_interval_hz: MessageRates,
     /// Real-time settings of the sending thread (see [`RtConfig`]).
     #[serde(default)]
     pub rt: RtConfig,
@@ -34,6 +52,47 @@ pub struct LinkConfig {
 
 fn default_vision_max_age_ms() -> u64 {
     100
+}
+fn default_command_retries() -> u32 {
+    8
+}
+fn default_command_retry_ms() -> u64 {
+    500
+}
+fn default_stream_before_offboard_ms() -> u64 {
+    1000
+}
+fn default_timesync_period_ms() -> u64 {
+    1000
+}
+
+/// `[link] message_interval_hz = { extended_sys_state = 5.0, local_position_ned = 30.0 }`:
+/// the rates (Hz) asked of each vehicle; 0 leaves the vehicle's own rate.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MessageRates {
+    /// EXTENDED_SYS_STATE (landed state), Hz. Optional, 5.
+    #[serde(default = "default_extended_sys_state_hz")]
+    pub extended_sys_state: f64,
+    /// LOCAL_POSITION_NED (the vehicle's estimate), Hz. Optional, 30.
+    #[serde(default = "default_local_position_hz")]
+    pub local_position_ned: f64,
+}
+
+fn default_extended_sys_state_hz() -> f64 {
+    5.0
+}
+fn default_local_position_hz() -> f64 {
+    30.0
+}
+
+impl Default for MessageRates {
+    fn default() -> Self {
+        Self {
+            extended_sys_state: default_extended_sys_state_hz(),
+            local_position_ned: default_local_position_hz(),
+        }
+    }
 }
 
 /// `[[link.vehicle]]`: one vehicle and the connection to it.
@@ -117,6 +176,14 @@ pub enum LinkConfigError {
         /// The key.
         key: &'static str,
     },
+    /// A message rate that is negative, not finite or above 1 kHz.
+    #[error("[link] message_interval_hz.{key}: {value} is not a rate (expected 0 to leave the vehicle's own rate, or 0 < Hz <= 1000)")]
+    BadRate {
+        /// The key.
+        key: &'static str,
+        /// The value given (as text, so the error stays `Eq`).
+        value: String,
+    },
 }
 
 /// Loading the link's configuration failed.
@@ -173,6 +240,32 @@ impl LinkConfig {
             return Err(LinkConfigError::ZeroTimeout {
                 key: "vision_max_age_ms",
             });
+        }
+        for (key, v) in [
+            ("command_retry_ms", self.command_retry_ms),
+            ("stream_before_offboard_ms", self.stream_before_offboard_ms),
+            ("timesync_period_ms", self.timesync_period_ms),
+        ] {
+            if v == 0 {
+                return Err(LinkConfigError::ZeroTimeout { key });
+            }
+        }
+        for (key, value) in [
+            (
+                "extended_sys_state",
+                self.message_interval_hz.extended_sys_state,
+            ),
+            (
+                "local_position_ned",
+                self.message_interval_hz.local_position_ned,
+            ),
+        ] {
+            if !value.is_finite() || !(0.0..=1000.0).contains(&value) {
+                return Err(LinkConfigError::BadRate {
+                    key,
+                    value: value.to_string(),
+                });
+            }
         }
         if self.gcs_system_id == 0 {
             return Err(LinkConfigError::ZeroSystemId {

@@ -3,12 +3,13 @@
 
 use crate::config::VehicleSpec;
 use crate::telemetry::{Incoming, Telemetry};
-use mavlink::dialects::common::MavMessage;
+use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, TIMESYNC_DATA};
 use mavlink::error::MessageReadError;
 use mavlink::{Connectable, ConnectionAddress, MavConnection, MavHeader};
 use perch_common::now_ns;
 use std::io::ErrorKind;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::Duration;
@@ -59,6 +60,31 @@ pub struct OpenLinkError {
     pub cause: std::io::Error,
 }
 
+/// A TIMESYNC answer older than this is not one of ours (we ask at 1 Hz).
+const TIMESYNC_MAX_RTT_NS: i64 = 5_000_000_000;
+
+/// What the receiver thread hands to the main thread, in order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RxEvent {
+    /// A COMMAND_ACK of the autopilot for us.
+    Ack {
+        /// The command.
+        command: MavCmd,
+        /// The result.
+        result: MavResult,
+    },
+    /// A TIMESYNC round trip completed: our request time `ts1` came back.
+    TimeSync {
+        /// Round trip, ns.
+        rtt_ns: u64,
+        /// The vehicle's clock minus ours at the midpoint of the round trip, ns
+        /// (`(2 tc1 - ts1 - now) / 2`, as PX4 computes it).
+        offset_ns: i64,
+    },
+    /// A TIMESYNC request of the vehicle was answered.
+    TimeSyncAnswered,
+}
+
 /// What became of one send.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Sent {
@@ -80,6 +106,7 @@ pub struct VehicleLink {
     telemetry: Arc<Mutex<Telemetry>>,
     stop: Arc<AtomicBool>,
     receiver: Option<JoinHandle<()>>,
+    events: Receiver<RxEvent>,
     header: MavHeader,
     send_errors: u64,
     no_peer: u64,
@@ -123,17 +150,30 @@ impl VehicleLink {
         conn.set_protocol_version(mavlink::MavlinkVersion::V2);
         conn.set_allow_recv_any_version(false);
         let conn = Arc::new(conn);
-        let telemetry = Arc::new(Mutex::new(Telemetry::new(
-            spec.config.system_id,
-            spec.config.component_id,
-        )));
+        let mut t = Telemetry::new(spec.config.system_id, spec.config.component_id);
+        t.gcs_system_id = gcs_system_id;
+        let telemetry = Arc::new(Mutex::new(t));
         let stop = Arc::new(AtomicBool::new(false));
+        let header = MavHeader {
+            system_id: u32::from(gcs_system_id),
+            component_id: gcs_component_id,
+            sequence: 0,
+        };
+        let (tx, events) = channel();
         let receiver = {
             let (conn, telemetry, stop) = (conn.clone(), telemetry.clone(), stop.clone());
             let name = spec.config.name.clone();
+            let rx = RxThread {
+                conn,
+                telemetry,
+                stop,
+                name,
+                header,
+                events: tx,
+            };
             std::thread::Builder::new()
-                .name(format!("rx-{name}"))
-                .spawn(move || receive_loop(&conn, &telemetry, &stop, &name))
+                .name(format!("rx-{}", spec.config.name))
+                .spawn(move || rx.run())
                 .map_err(err)?
         };
         Ok(Self {
@@ -142,11 +182,8 @@ impl VehicleLink {
             telemetry,
             stop,
             receiver: Some(receiver),
-            header: MavHeader {
-                system_id: u32::from(gcs_system_id),
-                component_id: gcs_component_id,
-                sequence: 0,
-            },
+            events,
+            header,
             send_errors: 0,
             no_peer: 0,
             error_log: RateLimit::new(Duration::from_secs(1)),
@@ -183,6 +220,11 @@ impl VehicleLink {
         }
     }
 
+    /// The next event of the receiver thread, if any.
+    pub fn next_event(&self) -> Option<RxEvent> {
+        self.events.try_recv().ok()
+    }
+
     /// A copy of the vehicle's telemetry.
     pub fn telemetry(&self) -> Telemetry {
         *lock(&self.telemetry)
@@ -216,64 +258,117 @@ impl Drop for VehicleLink {
     }
 }
 
-/// The receiver thread: `recv` in a loop. A frame that does not decode (CRC-valid with a bad
-/// enum, an unknown id) is counted and the loop goes on; a timeout is the stop-flag poll; any
-/// other error is logged (rate-limited) and retried after a short back-off.
-fn receive_loop(conn: &Conn, telemetry: &Mutex<Telemetry>, stop: &AtomicBool, name: &str) {
-    let mut parse_log = RateLimit::new(Duration::from_secs(5));
-    let mut io_log = RateLimit::new(Duration::from_secs(5));
-    let mut reject_log = RateLimit::new(Duration::from_secs(5));
-    while !stop.load(Ordering::Relaxed) {
-        match conn.recv() {
-            Ok((header, msg)) => {
-                let now = now_ns();
-                let outcome = lock(telemetry).on_message(&header, &msg, now);
-                match outcome {
-                    Incoming::Rejected { system_id } => {
-                        if let Some(n) = reject_log.hit(now) {
-                            tracing::warn!(
+/// What the receiver thread owns.
+struct RxThread {
+    conn: Arc<Conn>,
+    telemetry: Arc<Mutex<Telemetry>>,
+    stop: Arc<AtomicBool>,
+    name: String,
+    header: MavHeader,
+    events: Sender<RxEvent>,
+}
+
+impl RxThread {
+    /// The receiver thread: `recv` in a loop. A frame that does not decode (CRC-valid with a bad
+    /// enum, an unknown id) is counted and the loop goes on; a timeout is the stop-flag poll; any
+    /// other error is logged (rate-limited) and retried after a short back-off. TIMESYNC
+    /// requests are answered here at once (the answer's `tc1` is then closest to the arrival).
+    fn run(self) {
+        let name = self.name.as_str();
+        let telemetry = &*self.telemetry;
+        let mut parse_log = RateLimit::new(Duration::from_secs(5));
+        let mut io_log = RateLimit::new(Duration::from_secs(5));
+        let mut reject_log = RateLimit::new(Duration::from_secs(5));
+        let mut position_log = RateLimit::new(Duration::from_secs(1));
+        while !self.stop.load(Ordering::Relaxed) {
+            match self.conn.recv() {
+                Ok((header, msg)) => {
+                    let now = now_ns();
+                    let outcome = lock(telemetry).on_message(&header, &msg, now);
+                    match outcome {
+                        Incoming::Rejected { system_id } => {
+                            if let Some(n) = reject_log.hit(now) {
+                                tracing::warn!(
+                                    vehicle = name,
+                                    "dropped {n} message(s) from system id {system_id} (not this vehicle's; last: {})",
+                                    message_name(&msg)
+                                );
+                            }
+                        }
+                        Incoming::Heartbeat { changed: true } => {
+                            let t = *lock(telemetry);
+                            tracing::info!(
                                 vehicle = name,
-                                "dropped {n} message(s) from system id {system_id} (not this vehicle's; last: {})",
-                                message_name(&msg)
+                                armed = t.armed,
+                                custom_mode = t.custom_mode,
+                                base_mode = t.base_mode,
+                                system_status = t.system_status,
+                                "heartbeat changed"
                             );
                         }
+                        Incoming::StatusText => {
+                            if let MavMessage::STATUSTEXT(s) = &msg {
+                                let text = s.text.to_str().unwrap_or("<not UTF-8>");
+                                tracing::info!(vehicle = name, severity = ?s.severity, "STATUSTEXT: {text}");
+                            }
+                        }
+                        Incoming::Ack { command, result } => {
+                            let _ = self.events.send(RxEvent::Ack { command, result });
+                        }
+                        Incoming::TimeSyncRequest { ts1 } => {
+                            let answer = MavMessage::TIMESYNC(TIMESYNC_DATA {
+                                tc1: now_ns() as i64,
+                                ts1,
+                                target_system: header.system_id as u8,
+                                target_component: header.component_id,
+                            });
+                            if self.conn.send(&self.header, &answer).is_ok() {
+                                let _ = self.events.send(RxEvent::TimeSyncAnswered);
+                            }
+                        }
+                        Incoming::TimeSyncAnswer { tc1, ts1 } => {
+                            let now = now as i64;
+                            let rtt = now - ts1;
+                            if ts1 > 0 && (0..TIMESYNC_MAX_RTT_NS).contains(&rtt) {
+                                let offset_ns = (tc1.saturating_mul(2) - ts1 - now) / 2;
+                                let _ = self.events.send(RxEvent::TimeSync {
+                                    rtt_ns: rtt as u64,
+                                    offset_ns,
+                                });
+                            }
+                        }
+                        Incoming::LocalPosition => {
+                            if position_log.hit(now).is_some() {
+                                let p = lock(telemetry).local_position;
+                                tracing::debug!(
+                                    vehicle = name,
+                                    "LOCAL_POSITION_NED: position {:?} m, velocity {:?} m/s (time_boot_ms {})",
+                                    p.position,
+                                    p.velocity,
+                                    p.time_boot_ms
+                                );
+                            }
+                        }
+                        _ => {}
                     }
-                    Incoming::Heartbeat { changed: true } => {
-                        let t = *lock(telemetry);
-                        tracing::info!(
+                }
+                Err(MessageReadError::Io(e))
+                    if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
+                Err(MessageReadError::Parse(e)) => {
+                    lock(telemetry).on_undecodable();
+                    if let Some(n) = parse_log.hit(now_ns()) {
+                        tracing::warn!(
                             vehicle = name,
-                            armed = t.armed,
-                            custom_mode = t.custom_mode,
-                            base_mode = t.base_mode,
-                            system_status = t.system_status,
-                            "heartbeat changed"
+                            "{n} undecodable frame(s) dropped (last: {e})"
                         );
                     }
-                    Incoming::StatusText => {
-                        if let MavMessage::STATUSTEXT(s) = &msg {
-                            let text = s.text.to_str().unwrap_or("<not UTF-8>");
-                            tracing::info!(vehicle = name, severity = ?s.severity, "STATUSTEXT: {text}");
-                        }
+                }
+                Err(MessageReadError::Io(e)) => {
+                    if let Some(n) = io_log.hit(now_ns()) {
+                        tracing::warn!(vehicle = name, "receive failed ({n} times): {e}");
                     }
-                    _ => {}
+                    std::thread::sleep(RECV_ERROR_BACKOFF);
                 }
-            }
-            Err(MessageReadError::Io(e))
-                if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
-            Err(MessageReadError::Parse(e)) => {
-                lock(telemetry).on_undecodable();
-                if let Some(n) = parse_log.hit(now_ns()) {
-                    tracing::warn!(
-                        vehicle = name,
-                        "{n} undecodable frame(s) dropped (last: {e})"
-                    );
-                }
-            }
-            Err(MessageReadError::Io(e)) => {
-                if let Some(n) = io_log.hit(now_ns()) {
-                    tracing::warn!(vehicle = name, "receive failed ({n} times): {e}");
-                }
-                std::thread::sleep(RECV_ERROR_BACKOFF);
             }
         }
     }

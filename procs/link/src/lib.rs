@@ -92,18 +92,24 @@
 mod config;
 mod conn;
 mod encode;
+mod offboard;
 mod run;
 mod stream;
 mod telemetry;
 
 pub use config::{
-    vehicle_name, LinkConfig, LinkConfigError, LinkSettings, LoadError, VehicleConfig, VehicleSpec,
+    vehicle_name, LinkConfig, LinkConfigError, LinkSettings, LoadError, MessageRates,
+    VehicleConfig, VehicleSpec,
 };
-pub use conn::{OpenLinkError, RateLimit, Sent, VehicleLink};
+pub use conn::{OpenLinkError, RateLimit, RxEvent, Sent, VehicleLink};
 pub use encode::{
     check_setpoint, gcs_heartbeat, hold_of, quat_to_euler, setpoint_message, type_mask,
     vision_message, EncodeError, Target, TYPE_MASK_FULL, TYPE_MASK_POSITION,
 };
+pub use offboard::{
+    is_offboard, Flight, FlightConfig, FlightOut, HeartbeatView, Pending, Poll, Request, RetryRule,
+    Setup, SetupOut, Transition, PX4_CUSTOM_MODE_AUTO_LAND, PX4_CUSTOM_MODE_OFFBOARD,
+};
 pub use run::{missed_periods, run, Counters, LinkFigures, RunError, TICK};
 pub use stream::{CommandOutcome, SetpointStream, Slot, TickOutcome};
-pub use telemetry::{Incoming, Telemetry};
+pub use telemetry::{Incoming, LocalPosition, Telemetry};

@@ -1,15 +1,16 @@
 //! The process: iceoryx2 in, MAVLink out, in one event-driven main thread.
 
 use crate::config::{vehicle_name, LinkSettings};
-use crate::conn::{OpenLinkError, RateLimit, Sent, VehicleLink};
+use crate::conn::{OpenLinkError, RateLimit, RxEvent, Sent, VehicleLink};
 use crate::encode::{gcs_heartbeat, setpoint_message, vision_message, Target};
+use crate::offboard::{Flight, FlightConfig, FlightOut, HeartbeatView, Request, RetryRule, Setup};
 use crate::stream::{CommandOutcome, SetpointStream, Slot};
 use iceoryx2::prelude::*;
-use mavlink::dialects::common::MavMessage;
+use mavlink::dialects::common::{MavCmd, MavMessage, TIMESYNC_DATA};
 use perch_common::{now_ns, waitset, Figures, Inlet, Outlet, PerchNode, Shutdown, StatsOutlet};
 use perch_ipc::{
-    Command, MocapFrame, Topic, VehicleSetpoint, VehicleState, VehicleStatus, BODY_FOLLOWER,
-    VEHICLES,
+    Command, FlightState, MocapFrame, OperatorOp, OperatorRequest, Phase, Topic, VehicleSetpoint,
+    VehicleState, VehicleStatus, BODY_FOLLOWER, VEHICLES,
 };
 use std::time::Duration;
 
@@ -18,6 +19,13 @@ pub const TICK: Duration = Duration::from_millis(20);
 const TICK_NS: u64 = 20_000_000;
 const HEARTBEAT_NS: u64 = 1_000_000_000;
 const STATUS_NS: u64 = 100_000_000;
+/// An operator request older than this on arrival is not acted on (the history sample a
+/// restarted link would otherwise replay: a stale Start must never start a flight).
+const OPERATOR_MAX_AGE_NS: u64 = 2_000_000_000;
+/// EXTENDED_SYS_STATE's message id.
+const MSG_EXTENDED_SYS_STATE: u32 = 245;
+/// LOCAL_POSITION_NED's message id.
+const MSG_LOCAL_POSITION_NED: u32 = 32;
 
 /// Running the link failed.
 #[derive(Debug, thiserror::Error)]
@@ -67,6 +75,8 @@ pub struct LinkFigures {
     /// Between consecutive setpoint writes to the follower (period 20 ms; an interval over 30 ms
     /// misses `round(interval / 20 ms) - 1`).
     pub setpoint_interval: Figures,
+    /// TIMESYNC round trips, both vehicles.
+    pub timesync_rtt: Figures,
 }
 
 impl Default for LinkFigures {
@@ -75,6 +85,7 @@ impl Default for LinkFigures {
             setpoint_latency: Figures::new("setpoint-latency", 0),
             vision_latency: Figures::new("vision-latency", 0),
             setpoint_interval: Figures::new("setpoint-interval", TICK_NS),
+            timesync_rtt: Figures::new("timesync-rtt", 0),
         }
     }
 }
@@ -105,6 +116,21 @@ struct Link {
     last_status: Option<[VehicleState; VEHICLES]>,
     last_status_ns: u64,
     next_heartbeat_ns: u64,
+    /// Per vehicle (by position in `vehicles`): the offboard protocol.
+    flights: Vec<Flight>,
+    /// Per vehicle: the SET_MESSAGE_INTERVAL requests.
+    setups: Vec<Setup>,
+    /// Per vehicle: the heartbeat was fresh at the last tick.
+    link_was_ok: Vec<bool>,
+    /// Per vehicle: the last TIMESYNC offset (vehicle minus ours), ns, and how many were measured.
+    offsets: Vec<(i64, u64)>,
+    rule: RetryRule,
+    next_timesync_ns: u64,
+    last_operator_id: Option<u64>,
+    /// COMMAND_LONGs sent (retries included), ACKs received, TIMESYNC requests answered.
+    commands_sent: u64,
+    acks: u64,
+    timesync_answered: u64,
 }
 
 /// Runs the link until `shutdown` is requested.
@@ -112,6 +138,7 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
     let node = PerchNode::new("link", &settings.namespace)?;
     let commands: Inlet<Command> = node.inlet(Topic::Command)?;
     let frames: Inlet<MocapFrame> = node.inlet(Topic::Frame)?;
+    let operator: Inlet<OperatorRequest> = node.inlet(Topic::Operator)?;
     let status = node.outlet::<VehicleStatus>(Topic::Vehicles)?;
     let stats = StatsOutlet::new(&node, "link")?;
     let mut vehicles = Vec::new();
@@ -133,7 +160,27 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
     // After the receiver threads exist: only this (sending) thread gets the real-time settings.
     settings.config.rt.apply("link");
     let start_ns = now_ns();
+    let c = &settings.config;
+    let rule = RetryRule {
+        retries: c.command_retries,
+        retry_ns: c.command_retry_ms * 1_000_000,
+    };
+    let flight_config = FlightConfig {
+        rule,
+        stream_before_ns: c.stream_before_offboard_ms * 1_000_000,
+    };
+    let n = vehicles.len();
     let mut link = Link {
+        flights: vec![Flight::new(flight_config); n],
+        setups: vec![Setup::default(); n],
+        link_was_ok: vec![false; n],
+        offsets: vec![(0, 0); n],
+        rule,
+        next_timesync_ns: start_ns,
+        last_operator_id: None,
+        commands_sent: 0,
+        acks: 0,
+        timesync_answered: 0,
         stream: SetpointStream::new(settings.config.command_timeout_ms * 1_000_000),
         settings,
         start_ns,
@@ -158,7 +205,8 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         .map_err(|e| RunError::WaitSet(format!("cannot attach the 20 ms interval: {e:?}")))?;
     link.on_tick(now_ns());
     while !shutdown.requested() {
-        let (mut got_tick, mut got_command, mut got_frame) = (false, false, false);
+        let (mut got_tick, mut got_command, mut got_frame, mut got_operator) =
+            (false, false, false, false);
         {
             // The notification guards borrow the inlets' listeners, and reading an inlet needs it
             // mutably: they are attached for one wait at a time (the interval stays attached, so
@@ -169,6 +217,9 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
             let gf = ws.attach_notification(&frames.listener).map_err(|e| {
                 RunError::WaitSet(format!("cannot attach the frame listener: {e:?}"))
             })?;
+            let go = ws.attach_notification(&operator.listener).map_err(|e| {
+                RunError::WaitSet(format!("cannot attach the operator listener: {e:?}"))
+            })?;
             ws.wait_and_process_once_with_timeout(
                 |id| {
                     if id.has_event_from(&tick) {
@@ -177,6 +228,8 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
                         got_command = true;
                     } else if id.has_event_from(&gf) {
                         got_frame = true;
+                    } else if id.has_event_from(&go) {
+                        got_operator = true;
                     }
                     CallbackProgression::Continue
                 },
@@ -190,6 +243,12 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         if got_frame {
             frames.drain_events();
         }
+        if got_operator {
+            operator.drain_events();
+        }
+        while let Some(req) = operator.next() {
+            link.on_operator(&req);
+        }
         while let Some(cmd) = commands.next() {
             link.on_command(&cmd);
         }
@@ -200,7 +259,14 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
             link.on_tick(now_ns());
         }
     }
-    tracing::info!("stopping: {:?}", link.counters);
+    tracing::info!(
+        "stopping: {:?}; COMMAND_LONGs sent {}, ACKs {}, TIMESYNC requests answered {}; flight states [{}]",
+        link.counters,
+        link.commands_sent,
+        link.acks,
+        link.timesync_answered,
+        link.flight_summary()
+    );
     link.publish_stats();
     for v in &mut link.vehicles {
         v.close();
@@ -249,6 +315,7 @@ impl Link {
         let written = now_ns();
         self.counters.setpoints += 1;
         self.setpoints_sent[index] += 1;
+        self.flights[k].on_setpoint(written);
         if index == BODY_FOLLOWER {
             if let Some(last) = self.last_follower_write_ns {
                 let interval = written.saturating_sub(last);
@@ -282,6 +349,9 @@ impl Link {
                 ));
             }
             CommandOutcome::Fresh { slots, resumed } => {
+                if cmd.phase == Phase::Touchdown as u8 {
+                    self.on_touchdown(now);
+                }
                 if resumed {
                     tracing::info!(
                         "approved commands are back (command {}): hold ended",
@@ -388,14 +458,16 @@ impl Link {
                 self.next_heartbeat_ns = now + HEARTBEAT_NS;
             }
         }
+        // The offboard protocol, the set-up commands and TIMESYNC.
+        self.protocol_tick(now);
         // Status at 10 Hz and on every change.
         let states = self.states(now);
         let changed = self.last_status.is_some_and(|last| {
             last.iter().zip(&states).any(|(a, b)| {
                 (a.armed, a.custom_mode, a.base_mode, a.system_status)
                     != (b.armed, b.custom_mode, b.base_mode, b.system_status)
-                    || (a.landed_state, a.link_ok, a.link_hold)
-                        != (b.landed_state, b.link_ok, b.link_hold)
+                    || (a.landed_state, a.link_ok, a.link_hold, a.flight)
+                        != (b.landed_state, b.link_ok, b.link_hold, b.flight)
             })
         });
         if changed
@@ -432,8 +504,11 @@ impl Link {
                 landed_state: t.landed_state,
                 link_ok: u8::from(t.link_ok(now, timeout_ns)),
                 link_hold: u8::from(self.stream.holding_vehicle(i)),
-                flight: perch_ipc::FlightState::Idle as u8,
+                flight: FlightState::Idle as u8,
             };
+        }
+        for (k, v) in self.vehicles.iter().enumerate() {
+            out[v.spec.index].flight = self.flights[k].state() as u8;
         }
         self.counters.heartbeats_in = hb;
         self.counters.rejected = rej;
@@ -474,7 +549,12 @@ impl Link {
         let counters = self.counter_list();
         let f = &self.figures;
         self.stats.maybe_publish(
-            &[&f.setpoint_latency, &f.vision_latency, &f.setpoint_interval],
+            &[
+                &f.setpoint_latency,
+                &f.vision_latency,
+                &f.setpoint_interval,
+                &f.timesync_rtt,
+            ],
             &counters,
         );
     }
@@ -483,8 +563,255 @@ impl Link {
         let counters = self.counter_list();
         let f = &self.figures;
         self.stats.publish(
-            &[&f.setpoint_latency, &f.vision_latency, &f.setpoint_interval],
+            &[
+                &f.setpoint_latency,
+                &f.vision_latency,
+                &f.setpoint_interval,
+                &f.timesync_rtt,
+            ],
             &counters,
         );
+    }
+
+    fn flight_summary(&self) -> String {
+        self.vehicles
+            .iter()
+            .zip(&self.flights)
+            .map(|(v, f)| format!("{}: {}", v.spec.config.name, f.state()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    fn heartbeat_view(&self, k: usize, now: u64) -> HeartbeatView {
+        let t = self.vehicles[k].telemetry();
+        HeartbeatView {
+            link_ok: t.link_ok(now, self.settings.config.heartbeat_timeout_ms * 1_000_000),
+            armed: t.armed,
+            custom_mode: t.custom_mode,
+        }
+    }
+
+    fn log_transition(&self, k: usize, out: &FlightOut) {
+        let Some(t) = &out.transition else {
+            return;
+        };
+        let name = &self.vehicles[k].spec.config.name;
+        match t.to {
+            FlightState::Refused => {
+                tracing::error!(vehicle = %name, "flight {} -> {}: {}", t.from, t.to, t.why)
+            }
+            FlightState::LeftOffboard => {
+                tracing::warn!(vehicle = %name, "flight {} -> {}: {}", t.from, t.to, t.why)
+            }
+            _ => tracing::info!(vehicle = %name, "flight {} -> {}: {}", t.from, t.to, t.why),
+        }
+    }
+
+    fn on_operator(&mut self, req: &OperatorRequest) {
+        let now = now_ns();
+        if self.last_operator_id == Some(req.id) {
+            return;
+        }
+        self.last_operator_id = Some(req.id);
+        let op = match OperatorOp::try_from(req.op) {
+            Ok(op) => op,
+            Err(e) => {
+                self.dropped(format_args!("operator request {}: {e}", req.id));
+                return;
+            }
+        };
+        if !matches!(op, OperatorOp::Start | OperatorOp::Stop) {
+            return; // land, abort, hold, resume are guidance's and safety's
+        }
+        let age = now.saturating_sub(req.publish_ns);
+        if age > OPERATOR_MAX_AGE_NS {
+            self.dropped(format_args!(
+                "operator {op} request {} is {:.1} s old: not acted on",
+                req.id,
+                age as f64 / 1e9
+            ));
+            return;
+        }
+        tracing::info!("operator request {}: {op}", req.id);
+        for k in 0..self.vehicles.len() {
+            let hb = self.heartbeat_view(k, now);
+            let t = match op {
+                OperatorOp::Start => {
+                    let t = self.flights[k].start();
+                    if t.is_none() {
+                        tracing::warn!(
+                            vehicle = %self.vehicles[k].spec.config.name,
+                            "operator Start ignored: the flight is {}",
+                            self.flights[k].state()
+                        );
+                    }
+                    t
+                }
+                _ => self.flights[k].stop(now, &hb),
+            };
+            let out = FlightOut {
+                send: None,
+                transition: t,
+            };
+            self.log_transition(k, &out);
+        }
+    }
+
+    fn on_touchdown(&mut self, now: u64) {
+        for k in 0..self.vehicles.len() {
+            if self.vehicles[k].spec.index == BODY_FOLLOWER {
+                let out = FlightOut {
+                    send: None,
+                    transition: self.flights[k].touchdown(now),
+                };
+                self.log_transition(k, &out);
+            }
+        }
+    }
+
+    fn send_request(&mut self, k: usize, request: Request, confirmation: u8) {
+        let v = &self.vehicles[k];
+        let msg = request.message(
+            v.spec.config.system_id,
+            v.spec.config.component_id,
+            confirmation,
+        );
+        let level_retry = confirmation > 0;
+        if level_retry {
+            tracing::info!(
+                vehicle = %v.spec.config.name,
+                "{}: retry {confirmation}",
+                request.name()
+            );
+        } else {
+            tracing::info!(vehicle = %v.spec.config.name, "{}: sent", request.name());
+        }
+        self.commands_sent += 1;
+        self.write(k, &msg);
+    }
+
+    fn protocol_tick(&mut self, now: u64) {
+        let timesync_due = now >= self.next_timesync_ns;
+        if timesync_due {
+            self.next_timesync_ns += self.settings.config.timesync_period_ms * 1_000_000;
+            if self.next_timesync_ns <= now {
+                self.next_timesync_ns = now + self.settings.config.timesync_period_ms * 1_000_000;
+            }
+        }
+        for k in 0..self.vehicles.len() {
+            self.drain_events(k);
+            let hb = self.heartbeat_view(k, now);
+            let name = self.vehicles[k].spec.config.name.clone();
+            // Heartbeat loss and recovery.
+            if hb.link_ok != self.link_was_ok[k] {
+                self.link_was_ok[k] = hb.link_ok;
+                if hb.link_ok {
+                    tracing::info!(vehicle = %name, "heartbeat seen: asking for the message rates");
+                    let requests = self.message_requests();
+                    self.setups[k].begin(&requests);
+                } else if self.flights[k].engaged() {
+                    tracing::error!(
+                        vehicle = %name,
+                        "vehicle LOST while {}: no heartbeat for {} ms",
+                        self.flights[k].state(),
+                        self.settings.config.heartbeat_timeout_ms
+                    );
+                } else if self.vehicles[k].telemetry().heartbeats > 0 {
+                    tracing::warn!(
+                        vehicle = %name,
+                        "vehicle lost: no heartbeat for {} ms",
+                        self.settings.config.heartbeat_timeout_ms
+                    );
+                }
+            }
+            // The offboard protocol.
+            let out = self.flights[k].tick(now, &hb);
+            self.log_transition(k, &out);
+            if let Some((r, c)) = out.send {
+                self.send_request(k, r, c);
+            }
+            // The message rates.
+            if hb.link_ok {
+                let s = self.setups[k].tick(now, &hb, self.rule);
+                if let Some((r, c)) = s.send {
+                    self.send_request(k, r, c);
+                }
+                if let Some(r) = s.accepted {
+                    tracing::info!(vehicle = %name, "{r:?} accepted");
+                }
+                if let Some((_, why)) = s.refused {
+                    tracing::warn!(vehicle = %name, "{why}: the vehicle keeps its own rate");
+                }
+            }
+            // Our TIMESYNC request (tc1 = 0, ts1 = our time).
+            if timesync_due && hb.link_ok {
+                let v = &self.vehicles[k];
+                let msg = MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: 0,
+                    ts1: now_ns() as i64,
+                    target_system: v.spec.config.system_id,
+                    target_component: v.spec.config.component_id,
+                });
+                self.write(k, &msg);
+            }
+        }
+    }
+
+    fn message_requests(&self) -> Vec<Request> {
+        let r = self.settings.config.message_interval_hz;
+        [
+            (MSG_EXTENDED_SYS_STATE, r.extended_sys_state),
+            (MSG_LOCAL_POSITION_NED, r.local_position_ned),
+        ]
+        .into_iter()
+        .filter(|(_, hz)| *hz > 0.0)
+        .map(|(message_id, hz)| Request::MessageInterval {
+            message_id,
+            interval_us: (1e6 / hz) as f32,
+        })
+        .collect()
+    }
+
+    fn drain_events(&mut self, k: usize) {
+        while let Some(e) = self.vehicles[k].next_event() {
+            match e {
+                RxEvent::Ack { command, result } => {
+                    self.acks += 1;
+                    let name = &self.vehicles[k].spec.config.name;
+                    tracing::info!(vehicle = %name, "COMMAND_ACK {command:?}: {result:?}");
+                    let used = if command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL {
+                        self.setups[k].on_ack(command, result)
+                    } else {
+                        self.flights[k].on_ack(command, result)
+                    };
+                    if !used {
+                        tracing::debug!(vehicle = %name, "COMMAND_ACK {command:?} for nothing pending");
+                    }
+                }
+                RxEvent::TimeSync { rtt_ns, offset_ns } => {
+                    self.figures.timesync_rtt.record(rtt_ns);
+                    let (last, n) = &mut self.offsets[k];
+                    *last = offset_ns;
+                    *n += 1;
+                    let name = &self.vehicles[k].spec.config.name;
+                    if *n == 1 || *n % 30 == 0 {
+                        tracing::info!(
+                            vehicle = %name,
+                            "TIMESYNC: vehicle clock - ours = {:.3} ms, round trip {:.3} ms",
+                            offset_ns as f64 / 1e6,
+                            rtt_ns as f64 / 1e6
+                        );
+                    } else {
+                        tracing::debug!(
+                            vehicle = %name,
+                            "TIMESYNC: offset {:.3} ms, round trip {:.3} ms",
+                            offset_ns as f64 / 1e6,
+                            rtt_ns as f64 / 1e6
+                        );
+                    }
+                }
+                RxEvent::TimeSyncAnswered => self.timesync_answered += 1,
+            }
+        }
     }
 }

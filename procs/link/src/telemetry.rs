@@ -1,10 +1,10 @@
 //! What a vehicle tells the link: pure state, fed by the receiver thread.
 
-use mavlink::dialects::common::{MavMessage, MavModeFlag};
+use mavlink::dialects::common::{MavCmd, MavMessage, MavModeFlag, MavResult};
 use mavlink::MavHeader;
 
 /// What became of one incoming message.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Incoming {
     /// A HEARTBEAT of the vehicle's autopilot; `changed` when armed, mode, base mode or system
     /// status differ from the previous one (or it is the first).
@@ -19,6 +19,27 @@ pub enum Incoming {
     },
     /// A STATUSTEXT of the vehicle (to log).
     StatusText,
+    /// A COMMAND_ACK of the autopilot addressed to us (or to everyone).
+    Ack {
+        /// The command acknowledged.
+        command: MavCmd,
+        /// Its result.
+        result: MavResult,
+    },
+    /// A TIMESYNC request of the autopilot (`tc1 == 0`): answer it.
+    TimeSyncRequest {
+        /// The requester's time, to echo.
+        ts1: i64,
+    },
+    /// A TIMESYNC answer to one of our requests: `ts1` is our request time, `tc1` the vehicle's.
+    TimeSyncAnswer {
+        /// The vehicle's time when it answered, ns.
+        tc1: i64,
+        /// Our time when we asked, ns (CLOCK_MONOTONIC).
+        ts1: i64,
+    },
+    /// A LOCAL_POSITION_NED of the autopilot (kept in [`Telemetry::local_position`]).
+    LocalPosition,
     /// From a system id other than the vehicle's: dropped and counted.
     Rejected {
         /// The sender's system id.
@@ -29,8 +50,21 @@ pub enum Incoming {
     Ignored,
 }
 
+/// The vehicle's own LOCAL_POSITION_NED (its EKF2 estimate), kept for the logs and checks.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LocalPosition {
+    /// When it arrived, CLOCK_MONOTONIC ns (0: never).
+    pub received_ns: u64,
+    /// The vehicle's time stamp, ms since its boot.
+    pub time_boot_ms: u32,
+    /// NED position, m.
+    pub position: [f32; 3],
+    /// NED velocity, m/s.
+    pub velocity: [f32; 3],
+}
+
 /// One vehicle's state as its messages describe it.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Telemetry {
     /// The configured system id: messages from any other are rejected.
     pub system_id: u8,
@@ -54,6 +88,11 @@ pub struct Telemetry {
     pub rejected: u64,
     /// Frames that failed to decode (CRC-valid but with a bad enum value or an unknown id).
     pub undecodable: u64,
+    /// The last LOCAL_POSITION_NED of the autopilot.
+    pub local_position: LocalPosition,
+    /// The ground station's system id: COMMAND_ACKs addressed to another system are ignored
+    /// (0: accept any).
+    pub gcs_system_id: u8,
 }
 
 impl Telemetry {
@@ -102,6 +141,36 @@ impl Telemetry {
                 Incoming::LandedState { changed }
             }
             MavMessage::STATUSTEXT(_) => Incoming::StatusText,
+            MavMessage::COMMAND_ACK(a)
+                if autopilot
+                    && (a.target_system == 0
+                        || self.gcs_system_id == 0
+                        || a.target_system == self.gcs_system_id) =>
+            {
+                Incoming::Ack {
+                    command: a.command,
+                    result: a.result,
+                }
+            }
+            MavMessage::TIMESYNC(t) if autopilot => {
+                if t.tc1 == 0 {
+                    Incoming::TimeSyncRequest { ts1: t.ts1 }
+                } else {
+                    Incoming::TimeSyncAnswer {
+                        tc1: t.tc1,
+                        ts1: t.ts1,
+                    }
+                }
+            }
+            MavMessage::LOCAL_POSITION_NED(p) if autopilot => {
+                self.local_position = LocalPosition {
+                    received_ns: now_ns,
+                    time_boot_ms: p.time_boot_ms,
+                    position: [p.x, p.y, p.z],
+                    velocity: [p.vx, p.vy, p.vz],
+                };
+                Incoming::LocalPosition
+            }
             _ => Incoming::Ignored,
         }
     }
