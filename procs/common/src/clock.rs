@@ -58,6 +58,7 @@ pub struct PeriodicTimer {
     start_ns: u64,
     next: u64,
     max_catch_up: u64,
+    spin_lead_ns: u64,
 }
 
 impl PeriodicTimer {
@@ -73,7 +74,13 @@ impl PeriodicTimer {
             start_ns: start_ns + period_ns,
             next: 0,
             max_catch_up: 10,
+            spin_lead_ns: 0,
         }
+    }
+    /// Wakes `lead` before each deadline and spins to it (see [`crate::RtConfig::poll_lead_us`]).
+    pub fn with_spin_lead(mut self, lead: Duration) -> Self {
+        self.spin_lead_ns = (lead.as_nanos() as u64).min(self.period_ns / 2);
+        self
     }
     /// The period, ns.
     pub fn period_ns(&self) -> u64 {
@@ -94,7 +101,12 @@ impl PeriodicTimer {
             self.next += behind;
         }
         let deadline = self.next_deadline_ns();
-        sleep_until_ns(deadline);
+        if self.spin_lead_ns > 0 {
+            sleep_until_ns(deadline - self.spin_lead_ns);
+            spin_until(|| (now_ns() >= deadline).then_some(()), deadline);
+        } else {
+            sleep_until_ns(deadline);
+        }
         let woke = now_ns();
         let tick = Tick {
             index: self.next,
@@ -104,5 +116,26 @@ impl PeriodicTimer {
         };
         self.next += 1;
         tick
+    }
+}
+
+/// Spin-polls `poll` until it returns a value or CLOCK_MONOTONIC passes `until_ns`. Yields the
+/// CPU every few microseconds so that a spinning process never keeps a real-time loop off a core.
+pub fn spin_until<T>(mut poll: impl FnMut() -> Option<T>, until_ns: u64) -> Option<T> {
+    let mut last_yield = now_ns();
+    loop {
+        if let Some(v) = poll() {
+            return Some(v);
+        }
+        let now = now_ns();
+        if now >= until_ns {
+            return None;
+        }
+        if now - last_yield > 5_000 {
+            std::thread::yield_now();
+            last_yield = now;
+        } else {
+            std::hint::spin_loop();
+        }
     }
 }

@@ -245,6 +245,10 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
     // the current silence is still to go out (its reaction time is then recorded).
     let mut was_silent = false;
     let mut reaction_pending = false;
+    // phase-locked polling (rt.poll_lead_us): the next setpoint is due one period after the
+    // last; from `lead` before that, spin-poll for it instead of waiting for the event
+    let lead_ns = cfg.rt.poll_lead_us * 1000;
+    let mut poll_at: Option<u64> = None;
     while !shutdown.requested() {
         let now = now_ns();
         let wait_ns = match next_hold {
@@ -259,6 +263,12 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
             }
             // whole milliseconds, so epoll wakes at the slot or just before it, never after
             Some(t) => ((t - now) / MS * MS).min(POLL_NS),
+        };
+        // wake in time for the poll window (whole ms before it, see above)
+        let wait_ns = match poll_at {
+            Some(p) if p > now => wait_ns.min((p - now) / MS * MS),
+            Some(_) => 0,
+            None => wait_ns,
         };
         let mut ev = Events::default();
         ws.wait_and_process_once_with_timeout(
@@ -277,7 +287,7 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
             Duration::from_nanos(wait_ns),
         )
         .map_err(|e| RunError::WaitSet(format!("waiting on the WaitSet failed: {e:?}")))?;
-        let now = now_ns();
+        let mut now = now_ns();
 
         let mut applied = false;
         if ev.operator {
@@ -302,12 +312,27 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
             }
         }
         let mut fresh = None;
+        if let Some(p) = poll_at.filter(|p| !ev.setpoint && now + MS >= *p) {
+            // the window opens within the millisecond: sleep to it, then spin for the setpoint
+            sleep_until_ns(p);
+            if let Some(s) =
+                perch_common::spin_until(|| setpoints.latest(), p + 2 * lead_ns + 200_000)
+            {
+                now = now_ns();
+                sup.on_setpoint(s, now);
+                fresh = Some(s);
+            }
+            poll_at = None;
+        }
         if ev.setpoint {
             setpoints.drain_events();
             if let Some(s) = setpoints.latest() {
                 sup.on_setpoint(s, now);
                 fresh = Some(s);
             }
+        }
+        if let (Some(s), true) = (fresh, lead_ns > 0) {
+            poll_at = Some(s.publish_ns + period_ns - lead_ns);
         }
 
         let hold_due = next_hold.is_some_and(|t| now >= t);
