@@ -90,6 +90,42 @@ impl Pipeline {
         Self::up_with(tag, |_| {})
     }
 
+    /// The backbone: the launch file's pipeline fed by the two-body NatNet sender instead of the
+    /// simulated arena, with nothing on the vehicle ports, so a test can be the vehicles there
+    /// (pymavlink peers, UDP taps).
+    pub fn up_backbone(tag: &str) -> Pipeline {
+        Self::up_with(tag, |text| {
+            let Ok(mut t) = text.parse::<toml::Table>() else {
+                return;
+            };
+            if let Some(toml::Value::Array(procs)) = t.get_mut("process") {
+                procs.retain(|p| p.get("name").and_then(|n| n.as_str()) != Some("arena"));
+                if !procs
+                    .iter()
+                    .any(|p| p.get("name").and_then(|n| n.as_str()) == Some("natnet-sim"))
+                {
+                    let mut sim = toml::Table::new();
+                    sim.insert("name".into(), "natnet-sim".into());
+                    sim.insert(
+                        "cmd".into(),
+                        toml::Value::Array(vec![
+                            "perch-natnet-sim".into(),
+                            "--config".into(),
+                            "{config}".into(),
+                        ]),
+                    );
+                    sim.insert("restart".into(), "always".into());
+                    procs.insert(0, toml::Value::Table(sim));
+                }
+            }
+            // the backbone lands the reference from the first frames (no operator in these tests)
+            if let Some(toml::Value::Table(g)) = t.get_mut("guidance") {
+                g.insert("autostart".into(), true.into());
+            }
+            *text = toml::to_string(&t).unwrap_or_default();
+        })
+    }
+
     /// Like [`up`](Self::up), with the launch file edited by `edit` first.
     pub fn up_with(tag: &str, edit: impl FnOnce(&mut String)) -> Pipeline {
         let ns = unique_ns(tag);
