@@ -203,7 +203,7 @@ class FakePx4:
                 self.on_command(sock, m, src)
         elif kind == "TIMESYNC":
             if m.tc1 == 0:
-                self.send(sock, self.mav.timesync_encode(self.clock(), m.ts1, src[0], src[1]))
+                self.send(sock, self.mav.timesync_encode(self.clock(), m.ts1))
                 self.ts_answers_sent += 1
             else:
                 rtt = self.clock() - m.ts1
@@ -283,7 +283,7 @@ def main():
                 heartbeats += 1
         if t >= next_ts:
             next_ts += 1_000_000_000
-            px4.send(sock, px4.mav.timesync_encode(0, px4.clock(), 0, 0))
+            px4.send(sock, px4.mav.timesync_encode(0, px4.clock()))
         px4.periodic(sock)
         try:
             ready, _, _ = select.select([sock], [], [], 0.005)
