@@ -144,4 +144,55 @@ fn vehicles_see_heartbeats_setpoints_and_vision_and_only_approved_setpoints() {
         "wrong sysid not rejected: {:?}",
         status.vehicles[1]
     );
+
+    // the operator's view of the same pipeline: status and echo
+    let st = up.status();
+    let stats: Vec<&str> = st["stats"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|s| s["process"].as_str())
+        .collect();
+    for p in ["mocap", "guidance", "safety", "link"] {
+        assert!(stats.contains(&p), "status lacks the stats of {p}: {st}");
+    }
+    let wake = st["stats"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .find(|s| s["process"] == "guidance")
+        .and_then(|g| {
+            g["loops"]
+                .as_array()
+                .and_then(|l| l.iter().find(|l| l["name"] == "wake").cloned())
+        });
+    let wake = wake.expect("guidance wake figures");
+    assert!(wake["count"].as_u64().unwrap_or(0) > 300, "{wake}");
+    for k in ["p50_us", "p99_us", "p999_us", "max_us", "missed"] {
+        assert!(!wake[k].is_null(), "{k} missing: {wake}");
+    }
+    assert!(st["safety"]["state"].is_string(), "{st}");
+    assert_eq!(st["vehicles"].as_array().map(|v| v.len()), Some(2), "{st}");
+    for topic in [
+        "frame",
+        "setpoint",
+        "verdict",
+        "command",
+        "vehicles",
+        "stats:link",
+    ] {
+        let (code, out) = up.perch(&["echo", topic, "--count", "2", "--json"]);
+        assert_eq!(code, 0, "echo {topic}: {out}");
+        let lines: Vec<serde_json::Value> = out
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect();
+        assert_eq!(lines.len(), 2, "echo {topic} printed: {out}");
+        assert!(
+            lines.iter().all(|l| l.get("seq").is_some()),
+            "echo {topic}: {out}"
+        );
+    }
+    let (code, _) = up.perch(&["echo", "nonsense", "--count", "1"]);
+    assert_ne!(code, 0, "an unknown topic must be refused");
 }
