@@ -1,5 +1,6 @@
 //! The `[guidance]` section of the launch file.
 
+use crate::jerk::{JerkLimited, JerkLimits};
 use crate::laws::{AnyLaw, BangBang, BangZeroBang, Bounds};
 use perch_common::{ConfigError, PipelineFile, RtConfig};
 use perch_ipc::Law as WireLaw;
@@ -13,7 +14,8 @@ pub const SECTION: &str = "guidance";
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GuidanceConfig {
-    /// `"bang-bang"` (eq. 11) or `"bang-zero-bang"` (eqs. 13-16).
+    /// `"bang-bang"` (eq. 11), `"bang-zero-bang"` (eqs. 13-16) or `"jerk-limited"`: the law of
+    /// an autostart landing and of a Land request that names none.
     #[serde(deserialize_with = "de_law")]
     pub law: WireLaw,
     /// Integration period (the paper's dt), ms. Default 10 (100 Hz).
@@ -24,9 +26,35 @@ pub struct GuidanceConfig {
     pub autostart: bool,
     /// The target's hover set-point `(N_t^o, E_t^o, D_t^o)`, NED metres (eqs. 22-24).
     pub target_hover_ned: [f64; 3],
-    /// MAVLink POSITION_TARGET_TYPEMASK of both vehicles' setpoints (2552 position only, 2048
-    /// with velocity and acceleration feed-forward).
+    /// MAVLink POSITION_TARGET_TYPEMASK of the landing setpoints of bang-bang and
+    /// bang-zero-bang (2552 position only, as the paper flew; 2048 with velocity and
+    /// acceleration feed-forward). Default 2552. The jerk-limited law has its own
+    /// (`jerk_limited.type_mask`, 2048); every other phase sends 2048 (its feed-forward is the
+    /// smooth ramp's, zero at rest).
     pub type_mask: u16,
+    /// What the relative reference is relative to: `"measured"` (the target's measured position,
+    /// low-pass filtered with `target_filter_s`, on all three axes) or `"setpoint"` (the paper:
+    /// eq. 19 with the target's set-point `D_t^o`, eqs. 25-26 with its raw measured N, E).
+    /// Default `"measured"`: the touchdown is relative to where the platform really is (a carrier
+    /// pushed down by the follower's downwash, or hovering a few cm off its set-point, would
+    /// otherwise leave the reference ending above or inside the platform).
+    pub reference_target: ReferenceTarget,
+    /// Time constant of the low-pass filter on the target's measured position, s. Default 0.2.
+    pub target_filter_s: f64,
+    /// Height of the landing platform's surface above the carrier's rigid-body origin, m
+    /// (>= 0). Default 0 (the paper's point bodies): set it to the vehicles' geometry.
+    pub platform_height_m: f64,
+    /// Depth of the follower's landing gear below its rigid-body origin, m (>= 0). Default 0.
+    /// `z_r` is measured gear to platform: `z_r = D_t - D_f - platform_height_m - gear_offset_m`.
+    pub gear_offset_m: f64,
+    /// An abort climbs the follower to this height above the platform, m. Default 1.5.
+    pub abort_separation_m: f64,
+    /// `[guidance.positioning]`.
+    pub positioning: PositioningConfig,
+    /// `[guidance.touchdown]`.
+    pub touchdown: TouchdownConfig,
+    /// `[guidance.jerk_limited]`.
+    pub jerk_limited: JerkLimitedConfig,
     /// Heading set-point of both vehicles, radians from north.
     pub yaw_rad: f64,
     /// Real-time settings.
@@ -35,6 +63,112 @@ pub struct GuidanceConfig {
     pub bang_bang: BangBangConfig,
     /// `[guidance.bang_zero_bang]`.
     pub bang_zero_bang: BangZeroBangConfig,
+}
+
+/// `reference_target`: see [`GuidanceConfig::reference_target`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ReferenceTarget {
+    /// The target's measured position, low-pass filtered.
+    Measured,
+    /// The target's set-point (eq. 19 as the paper).
+    Setpoint,
+}
+
+/// `[guidance.positioning]`: take-off and positioning before a landing.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PositioningConfig {
+    /// `z_r(t_0)`: the gap above the platform a landing starts from, m. Default 1.5 (the paper).
+    pub z0_m: f64,
+    /// Speed limit of the vertical set-point ramps, m/s. Default 0.5.
+    pub climb_speed: f64,
+    /// Speed limit of the horizontal set-point ramps, m/s. Default 0.5.
+    pub horizontal_speed: f64,
+    /// Acceleration limit of the ramps, m/s². Default 0.5.
+    pub accel: f64,
+    /// Ready: each vehicle within this of its set-point, m. Default 0.05.
+    pub position_tolerance_m: f64,
+    /// Ready: each vehicle slower than this, m/s. Default 0.05.
+    pub speed_tolerance_mps: f64,
+    /// Ready: both within tolerance for this long, s. Default 1.0.
+    pub settle_s: f64,
+    /// The follower leaves its climb for the move above the target once within this of the
+    /// climb height, m. Default 0.15.
+    pub leg_tolerance_m: f64,
+}
+
+impl Default for PositioningConfig {
+    fn default() -> Self {
+        Self {
+            z0_m: 1.5,
+            climb_speed: 0.5,
+            horizontal_speed: 0.5,
+            accel: 0.5,
+            position_tolerance_m: 0.05,
+            speed_tolerance_mps: 0.05,
+            settle_s: 1.0,
+            leg_tolerance_m: 0.15,
+        }
+    }
+}
+
+/// `[guidance.touchdown]`: contact detection and what follows.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TouchdownConfig {
+    /// Contact: the measured gap `z_r` within this of 0, m. Default 0.03.
+    pub contact_tolerance_m: f64,
+    /// Contact: the measured `|dz_r|` below this, m/s. Default 0.15.
+    pub contact_speed_mps: f64,
+    /// Contact: for this many consecutive frames. Default 5.
+    pub contact_frames: u32,
+    /// After contact the follower's set-point is this far below the platform (pressing gently
+    /// down until it is disarmed), m. Default 0.05.
+    pub press_m: f64,
+}
+
+impl Default for TouchdownConfig {
+    fn default() -> Self {
+        Self {
+            contact_tolerance_m: 0.03,
+            contact_speed_mps: 0.15,
+            contact_frames: 5,
+            press_m: 0.05,
+        }
+    }
+}
+
+/// `[guidance.jerk_limited]`: the jerk-limited law's limits (see [`JerkLimited`]).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JerkLimitedConfig {
+    /// Largest relative jerk, m/s³. Default 2.0.
+    pub jerk: f64,
+    /// Largest closing (downward) relative acceleration, m/s². Default 1.0.
+    pub acc_down: f64,
+    /// Largest braking (upward) relative acceleration, m/s². Default 1.0.
+    pub acc_up: f64,
+    /// Largest closing speed, m/s. Default 0.8.
+    pub vmax: f64,
+    /// Closing speed at contact, m/s. Default 0.03.
+    pub touchdown_speed: f64,
+    /// POSITION_TARGET_TYPEMASK of its landing setpoints. Default 2048 (feed-forward: the law is
+    /// smooth so that PX4 can track it with its velocity and acceleration feed-forward).
+    pub type_mask: u16,
+}
+
+impl Default for JerkLimitedConfig {
+    fn default() -> Self {
+        Self {
+            jerk: 2.0,
+            acc_down: 1.0,
+            acc_up: 1.0,
+            vmax: 0.8,
+            touchdown_speed: 0.03,
+            type_mask: 2048,
+        }
+    }
 }
 
 /// `[guidance.bang_bang]`: Table 1's bang-bang column by default.
@@ -87,6 +221,14 @@ impl Default for GuidanceConfig {
             autostart: true,
             target_hover_ned: [0.0, 0.0, -1.5],
             type_mask: 2552,
+            reference_target: ReferenceTarget::Measured,
+            target_filter_s: 0.2,
+            platform_height_m: 0.0,
+            gear_offset_m: 0.0,
+            abort_separation_m: 1.5,
+            positioning: PositioningConfig::default(),
+            touchdown: TouchdownConfig::default(),
+            jerk_limited: JerkLimitedConfig::default(),
             yaw_rad: 0.0,
             rt: RtConfig::default(),
             bang_bang: BangBangConfig::default(),
@@ -143,13 +285,6 @@ impl GuidanceConfig {
     /// finite set-points and an implemented law.
     pub fn validate(&self) -> Result<(), InvalidConfig> {
         let bad = |key, value: String, why| Err(InvalidConfig { key, value, why });
-        if self.law == WireLaw::JerkLimited {
-            return bad(
-                "law",
-                format!("\"{}\"", self.law),
-                "not implemented by this guidance build: use \"bang-bang\" or \"bang-zero-bang\"",
-            );
-        }
         if self.period_ms == 0 || self.period_ms > 1000 {
             return bad("period_ms", self.period_ms.to_string(), "must be 1 to 1000");
         }
@@ -192,7 +327,112 @@ impl GuidanceConfig {
                 "must be > 0 and finite (the relative speed bound, paper eq. 13)",
             );
         }
+        let j = &self.jerk_limited;
+        let pos_why = "must be > 0 and finite";
+        for (key, v) in [
+            ("jerk_limited.jerk", j.jerk),
+            ("jerk_limited.acc_down", j.acc_down),
+            ("jerk_limited.acc_up", j.acc_up),
+            ("jerk_limited.vmax", j.vmax),
+            ("positioning.z0_m", self.positioning.z0_m),
+            ("positioning.climb_speed", self.positioning.climb_speed),
+            (
+                "positioning.horizontal_speed",
+                self.positioning.horizontal_speed,
+            ),
+            ("positioning.accel", self.positioning.accel),
+            (
+                "positioning.position_tolerance_m",
+                self.positioning.position_tolerance_m,
+            ),
+            (
+                "positioning.speed_tolerance_mps",
+                self.positioning.speed_tolerance_mps,
+            ),
+            (
+                "positioning.leg_tolerance_m",
+                self.positioning.leg_tolerance_m,
+            ),
+            (
+                "touchdown.contact_tolerance_m",
+                self.touchdown.contact_tolerance_m,
+            ),
+            (
+                "touchdown.contact_speed_mps",
+                self.touchdown.contact_speed_mps,
+            ),
+            ("abort_separation_m", self.abort_separation_m),
+        ] {
+            if !pos(v) {
+                return bad(key, v.to_string(), pos_why);
+            }
+        }
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        for (key, v) in [
+            ("positioning.settle_s", self.positioning.settle_s),
+            ("touchdown.press_m", self.touchdown.press_m),
+            ("target_filter_s", self.target_filter_s),
+            ("platform_height_m", self.platform_height_m),
+            ("gear_offset_m", self.gear_offset_m),
+        ] {
+            if !nonneg(v) {
+                return bad(key, v.to_string(), "must be >= 0 and finite");
+            }
+        }
+        if !(j.touchdown_speed.is_finite()
+            && j.touchdown_speed >= 0.0
+            && j.touchdown_speed < j.vmax)
+        {
+            return bad(
+                "jerk_limited.touchdown_speed",
+                j.touchdown_speed.to_string(),
+                "must be >= 0 and below jerk_limited.vmax",
+            );
+        }
+        if self.touchdown.contact_frames == 0 {
+            return bad("touchdown.contact_frames", "0".into(), "must be at least 1");
+        }
+        for (key, m) in [
+            ("type_mask", self.type_mask),
+            ("jerk_limited.type_mask", j.type_mask),
+        ] {
+            if m != 2048 && m != 2552 {
+                return bad(
+                    key,
+                    m.to_string(),
+                    "must be 2552 (position only) or 2048 (with velocity and acceleration feed-forward)",
+                );
+            }
+        }
         Ok(())
+    }
+
+    /// The gap `z_r` at contact measured between the rigid-body origins: `platform_height_m +
+    /// gear_offset_m`.
+    pub fn contact_offset(&self) -> f64 {
+        self.platform_height_m + self.gear_offset_m
+    }
+
+    /// The jerk-limited law with `[guidance.jerk_limited]`'s limits.
+    pub fn jerk_limited_law(&self) -> JerkLimited {
+        let j = &self.jerk_limited;
+        JerkLimited {
+            limits: JerkLimits {
+                jerk: j.jerk,
+                acc_down: j.acc_down,
+                acc_up: j.acc_up,
+                vmax: j.vmax,
+                touchdown_speed: j.touchdown_speed,
+            },
+        }
+    }
+
+    /// The type_mask of the landing setpoints of `law`.
+    pub fn landing_type_mask(&self, law: WireLaw) -> u16 {
+        match law {
+            WireLaw::JerkLimited => self.jerk_limited.type_mask,
+            _ => self.type_mask,
+        }
     }
 
     /// The integration step dt, seconds.
@@ -226,7 +466,7 @@ impl GuidanceConfig {
         match law {
             WireLaw::BangBang => Some(AnyLaw::BangBang(self.bang_bang_law())),
             WireLaw::BangZeroBang => Some(AnyLaw::BangZeroBang(self.bang_zero_bang_law())),
-            WireLaw::JerkLimited => None,
+            WireLaw::JerkLimited => Some(AnyLaw::JerkLimited(self.jerk_limited_law())),
         }
     }
 }
@@ -275,8 +515,17 @@ mod tests {
             s.contains("test.toml") && s.contains("bang_bang.dec = 2.5"),
             "{s}"
         );
-        let e = parse("[guidance]\nlaw = \"jerk-limited\"\n").expect_err("jerk");
-        assert!(e.to_string().contains("not implemented"), "{e}");
+        let c = parse("[guidance]\nlaw = \"jerk-limited\"\n").expect("jerk-limited");
+        assert_eq!(c.law, WireLaw::JerkLimited);
+        let e = parse("[guidance.jerk_limited]\ntouchdown_speed = 0.9\n").expect_err("td");
+        assert!(
+            e.to_string().contains("jerk_limited.touchdown_speed"),
+            "{e}"
+        );
+        let e = parse("[guidance]\nreference_target = \"moon\"\n").expect_err("target");
+        assert!(e.to_string().contains("reference_target"), "{e}");
+        let e = parse("[guidance]\ntype_mask = 7\n").expect_err("mask");
+        assert!(e.to_string().contains("type_mask = 7"), "{e}");
         let e = parse("[guidance]\nsetpoint_every = 0\n").expect_err("divider");
         assert!(e.to_string().contains("setpoint_every"), "{e}");
     }

@@ -1,13 +1,21 @@
-//! The guidance state machine: frames and verdicts in, setpoints out. Pure and deterministic:
-//! no clock, no I/O; the same frames, verdicts and ticks give bit-identical setpoints.
+//! The guidance state machine: frames, verdicts, vehicle status and operator requests in,
+//! setpoints out. Pure and deterministic: no clock, no I/O; the same inputs and ticks give
+//! bit-identical setpoints.
 
-use crate::config::GuidanceConfig;
-use crate::laws::{AnyLaw, Law, RefState};
+use crate::config::{GuidanceConfig, ReferenceTarget};
+use crate::laws::{curve_velocity, AnyLaw, Law, RefState};
 use perch_common::Tick;
 use perch_ipc::{
-    BadWireValue, Law as WireLaw, MocapFrame, Phase, Reference, SafetyState, Setpoint,
-    VehicleSetpoint, Verdict, BODY_FOLLOWER, BODY_TARGET,
+    BadWireValue, FlightState, Law as WireLaw, MocapFrame, OperatorOp, Phase, Reference,
+    SafetyState, Setpoint, VehicleSetpoint, VehicleStatus, Verdict, BODY_FOLLOWER, BODY_TARGET,
 };
+
+/// MAV_LANDED_STATE_ON_GROUND.
+const LANDED_ON_GROUND: u8 = 1;
+/// MAV_LANDED_STATE_IN_AIR.
+const LANDED_IN_AIR: u8 = 2;
+/// The type_mask of every phase but the landing (position with the ramps' feed-forward).
+const MASK_FEED_FORWARD: u16 = 2048;
 
 /// Counts of what the state machine rejected or refused.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -22,9 +30,13 @@ pub struct GuidanceCounters {
     pub starts_refused: u64,
     /// Ticks spent in Hold.
     pub hold_ticks: u64,
+    /// Operator requests refused.
+    pub requests_refused: u64,
+    /// Landings that touched down.
+    pub landings: u64,
 }
 
-/// Why a landing did not start.
+/// Why an operator request was refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum LandRefused {
     /// No frame with both bodies tracked yet.
@@ -33,6 +45,12 @@ pub enum LandRefused {
     /// A landing already runs or has touched down.
     #[error("a landing is already in phase {0}")]
     Busy(Phase),
+    /// A landing starts only from Ready.
+    #[error("the vehicles are not ready (phase {0}): a landing starts only from phase ready")]
+    NotReady(Phase),
+    /// Nothing to do in this phase.
+    #[error("{0} does nothing in phase {1}")]
+    NotNow(OperatorOp, Phase),
     /// The follower is not above the target.
     #[error("the follower is {0:.3} m above the target: it must be above it (paper eq. 2)")]
     BelowTarget(f64),
@@ -41,7 +59,101 @@ pub enum LandRefused {
     LawUnavailable(WireLaw),
 }
 
-/// The guidance of one landing: see the crate docs for the phases.
+/// The figures of one landing (Table 2 of the paper and more), logged at the touchdown.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LandingReport {
+    /// The law flown.
+    pub law: WireLaw,
+    /// `z_r^o(t_0)`, the gap the reference started from, m.
+    pub z0_m: f64,
+    /// `t_l - t_0`: from the landing's start to the detected touchdown (holds included), s.
+    pub t_land_s: f64,
+    /// `dz_r` measured by mocap at the first contact frame, m/s (negative when closing).
+    pub touchdown_dz_r_mocap: f64,
+    /// `dz_r^o` of the reference when it reached 0 (0 if it had not), m/s.
+    pub touchdown_dz_r_reference: f64,
+    /// The largest distance between the follower's measured position and its set-point during
+    /// the landing, m.
+    pub max_tracking_error_m: f64,
+    /// Holds during the landing.
+    pub holds: u32,
+    /// True when the touchdown came from the follower's landed state rather than mocap.
+    pub from_landed_state: bool,
+}
+
+/// A smooth set-point ramp: position, velocity and acceleration (the feed-forward).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Ramp {
+    p: [f64; 3],
+    v: [f64; 3],
+    a: [f64; 3],
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+impl Ramp {
+    fn at(p: [f64; 3]) -> Self {
+        Self {
+            p,
+            ..Default::default()
+        }
+    }
+
+    /// One step towards `goal` along the straight line, with the speed limited to `vh`
+    /// horizontally and `vv` vertically and the acceleration to `acc`; braking on the discrete
+    /// braking curve of eqs. 17-18 ([`curve_velocity`]) so it arrives without overshoot. With
+    /// `held` it brakes to rest where it is.
+    fn step(&mut self, goal: [f64; 3], vh: f64, vv: f64, acc: f64, dt: f64, held: bool) {
+        let e = sub(goal, self.p);
+        let d = norm(e);
+        let mut want = [0.0; 3];
+        if !held && d > 0.0 {
+            let eh = (e[0] * e[0] + e[1] * e[1]).sqrt();
+            let mut lim = -curve_velocity(d, acc, dt);
+            if eh > 0.0 {
+                lim = lim.min(vh * d / eh);
+            }
+            if e[2] != 0.0 {
+                lim = lim.min(vv * d / e[2].abs());
+            }
+            want = [e[0] / d * lim, e[1] / d * lim, e[2] / d * lim];
+        }
+        let mut dv = sub(want, self.v);
+        let n = norm(dv);
+        if n > acc * dt {
+            let k = acc * dt / n;
+            dv = [dv[0] * k, dv[1] * k, dv[2] * k];
+        }
+        for i in 0..3 {
+            self.v[i] += dv[i];
+            self.p[i] += self.v[i] * dt;
+            self.a[i] = dv[i] / dt;
+        }
+        if !held && norm(sub(goal, self.p)) < 1e-6 && norm(self.v) <= acc * dt {
+            *self = Self::at(goal);
+        }
+        if held && norm(self.v) == 0.0 {
+            self.a = [0.0; 3];
+        }
+    }
+}
+
+/// Where the follower's positioning stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Leg {
+    /// Climbing at its own N, E to the start height.
+    Climb,
+    /// Moving above the target at the start height.
+    Across,
+}
+
+/// The guidance of the manoeuvre: see the crate docs for the phases.
 #[derive(Debug, Clone)]
 pub struct Guidance {
     cfg: GuidanceConfig,
@@ -50,16 +162,33 @@ pub struct Guidance {
     phase: Phase,
     state: RefState,
     frame: Option<MocapFrame>,
+    new_frame: bool,
     target_ne: Option<[f64; 2]>,
+    target_filtered: Option<[f64; 3]>,
     safety: SafetyState,
+    operator_hold: bool,
+    vehicles: Option<VehicleStatus>,
+    start_requested: bool,
+    pending_land: Option<WireLaw>,
+    ramps: Option<[Ramp; 2]>,
+    leg: Leg,
+    climb_goal: [f64; 3],
+    settle_ticks: u64,
+    contact_streak: u32,
+    contact_dz: f64,
+    seen_in_air: bool,
+    was_held: bool,
     start_tick: Option<u64>,
     touchdown_tick: Option<u64>,
+    z0: f64,
+    max_err: f64,
+    holds: u32,
+    report: Option<LandingReport>,
     counters: GuidanceCounters,
 }
 
 impl Guidance {
-    /// A guidance in phase Idle. The config must have passed [`GuidanceConfig::validate`]; a law
-    /// this build does not fly falls back to bang-zero-bang (validation refuses it first).
+    /// A guidance in phase Idle. The config must have passed [`GuidanceConfig::validate`].
     pub fn new(cfg: &GuidanceConfig) -> Self {
         let law = cfg
             .law_for(cfg.law)
@@ -71,10 +200,28 @@ impl Guidance {
             phase: Phase::Idle,
             state: RefState::initial(0.0, 0.0),
             frame: None,
+            new_frame: false,
             target_ne: None,
+            target_filtered: None,
             safety: SafetyState::Safe,
+            operator_hold: false,
+            vehicles: None,
+            start_requested: false,
+            pending_land: None,
+            ramps: None,
+            leg: Leg::Climb,
+            climb_goal: [0.0; 3],
+            settle_ticks: 0,
+            contact_streak: 0,
+            contact_dz: 0.0,
+            seen_in_air: false,
+            was_held: false,
             start_tick: None,
             touchdown_tick: None,
+            z0: 0.0,
+            max_err: 0.0,
+            holds: 0,
+            report: None,
             counters: GuidanceCounters::default(),
         }
     }
@@ -83,7 +230,7 @@ impl Guidance {
     pub fn phase(&self) -> Phase {
         self.phase
     }
-    /// The reference state `(z_r^o, dz_r^o, u)`.
+    /// The reference state `(z_r^o, dz_r^o, u)` of the landing.
     pub fn reference(&self) -> &RefState {
         &self.state
     }
@@ -99,7 +246,12 @@ impl Guidance {
     pub fn counters(&self) -> GuidanceCounters {
         self.counters
     }
-    /// `t_l - t_0` of the reference (Table 2), seconds, once it touched down (hold time included).
+    /// The report of the last landing that touched down.
+    pub fn last_report(&self) -> Option<&LandingReport> {
+        self.report.as_ref()
+    }
+    /// `t_l - t_0` of the reference (Table 2), seconds, once it reached `z_r^o = 0` (hold time
+    /// included).
     pub fn landing_time_s(&self) -> Option<f64> {
         match (self.start_tick, self.touchdown_tick) {
             (Some(s), Some(t)) => Some((t - s) as f64 * self.dt),
@@ -108,8 +260,8 @@ impl Guidance {
     }
 
     /// Takes safety's verdict into account from the next tick on. A Hold brings the reference to
-    /// rest and holds it; Safe resumes the law from there; Abort does the same as Hold but is
-    /// latched (phase Abort until a new landing is requested).
+    /// rest and holds it; Safe resumes the law from there; Abort climbs the follower away
+    /// (latched until a new Start or Land).
     pub fn on_verdict(&mut self, v: &Verdict) -> Result<SafetyState, BadWireValue> {
         match SafetyState::try_from(v.state) {
             Ok(s) => {
@@ -123,33 +275,134 @@ impl Guidance {
         }
     }
 
-    /// Starts a landing with `law` from the last frame (eqs. 20-21), as an operator's Land.
-    /// Allowed from Idle and after an Abort.
-    pub fn request_land(&mut self, law: WireLaw, tick: u64) -> Result<(), LandRefused> {
-        if !matches!(self.phase, Phase::Idle | Phase::Abort) {
-            return Err(LandRefused::Busy(self.phase));
+    /// The link's vehicle status (armed, landed state, its offboard protocol).
+    pub fn on_vehicles(&mut self, v: &VehicleStatus) {
+        if v.vehicles[BODY_FOLLOWER].landed_state == LANDED_IN_AIR {
+            self.seen_in_air = true;
         }
+        self.vehicles = Some(*v);
+    }
+
+    fn flying(&self, i: usize) -> bool {
+        self.vehicles.as_ref().is_some_and(|v| {
+            v.vehicles[i].armed != 0 && v.vehicles[i].flight == FlightState::Flying as u8
+        })
+    }
+
+    fn follower_disarmed(&self) -> bool {
+        self.vehicles.as_ref().is_some_and(|v| {
+            let f = &v.vehicles[BODY_FOLLOWER];
+            f.armed == 0 || f.flight == FlightState::Done as u8
+        })
+    }
+
+    /// An operator request (`law` for Land). Start: take off and position once both vehicles
+    /// fly (from Idle, Landed or Abort). Land: only from Ready (after an Abort it re-positions and
+    /// lands when ready). Hold / Resume: freeze and resume the landing. Abort: climb away. Stop:
+    /// back to Idle (the link lands and disarms).
+    pub fn request(&mut self, op: OperatorOp, law: WireLaw, tick: u64) -> Result<(), LandRefused> {
+        let r = self.request_inner(op, law, tick);
+        if r.is_err() {
+            self.counters.requests_refused += 1;
+        }
+        r
+    }
+
+    fn request_inner(
+        &mut self,
+        op: OperatorOp,
+        law: WireLaw,
+        tick: u64,
+    ) -> Result<(), LandRefused> {
+        match op {
+            OperatorOp::Land => self.request_land(law, tick),
+            OperatorOp::Start => match self.phase {
+                Phase::Idle | Phase::Landed | Phase::Abort => {
+                    self.start_requested = true;
+                    self.pending_land = None;
+                    Ok(())
+                }
+                p => Err(LandRefused::NotNow(op, p)),
+            },
+            OperatorOp::Hold => {
+                self.operator_hold = true;
+                Ok(())
+            }
+            OperatorOp::Resume => {
+                self.operator_hold = false;
+                Ok(())
+            }
+            OperatorOp::Abort => match self.phase {
+                Phase::Idle | Phase::Landed => Err(LandRefused::NotNow(op, self.phase)),
+                _ => {
+                    self.enter_abort("the operator");
+                    Ok(())
+                }
+            },
+            OperatorOp::Stop => {
+                self.enter_idle();
+                Ok(())
+            }
+        }
+    }
+
+    /// Starts a landing with `law`: from Ready (the reference starts from the follower's
+    /// set-point, `z_r^o(t_0) = z0`), or with `autostart` from Idle (from the measured
+    /// `z_r(t_0), dz_r(t_0)`, eqs. 20-21). After an Abort or a landing it re-positions first.
+    pub fn request_land(&mut self, law: WireLaw, tick: u64) -> Result<(), LandRefused> {
         let l = self
             .cfg
             .law_for(law)
             .ok_or(LandRefused::LawUnavailable(law))?;
-        let (z_r, dz_r) = self.measured().ok_or(LandRefused::NoFrame)?;
-        if z_r.is_nan() || z_r < 0.0 {
-            self.counters.starts_refused += 1;
-            return Err(LandRefused::BelowTarget(z_r));
+        match self.phase {
+            Phase::Ready => {
+                let ramps = self.ramps.ok_or(LandRefused::NoFrame)?;
+                let f = ramps[BODY_FOLLOWER];
+                let z = self.ref_d() - self.cfg.contact_offset() - f.p[2];
+                self.begin_landing(l, z, 0.0 - f.v[2], tick);
+                Ok(())
+            }
+            Phase::Idle if self.cfg.autostart => {
+                let (z_r, dz_r) = self.measured().ok_or(LandRefused::NoFrame)?;
+                if z_r.is_nan() || z_r < 0.0 {
+                    self.counters.starts_refused += 1;
+                    return Err(LandRefused::BelowTarget(z_r));
+                }
+                self.begin_landing(l, z_r, dz_r, tick);
+                Ok(())
+            }
+            Phase::Abort | Phase::Landed => {
+                self.start_requested = true;
+                self.pending_land = Some(law);
+                Ok(())
+            }
+            Phase::Landing | Phase::Hold | Phase::Touchdown => Err(LandRefused::Busy(self.phase)),
+            p => Err(LandRefused::NotReady(p)),
         }
-        self.law = l;
-        self.state = RefState::initial(z_r, dz_r);
-        self.start_tick = Some(tick);
-        self.touchdown_tick = None;
-        self.phase = Phase::Landing;
-        if self.state.landed {
-            self.touch_down(tick);
-        }
-        Ok(())
     }
 
-    /// The measured `(z_r, dz_r)` of the last frame, when both bodies are tracked.
+    fn begin_landing(&mut self, l: AnyLaw, z_r: f64, dz_r: f64, tick: u64) {
+        self.law = l;
+        self.state = RefState::initial(z_r.max(0.0), dz_r);
+        self.start_tick = Some(tick);
+        self.touchdown_tick = None;
+        self.z0 = z_r;
+        self.max_err = 0.0;
+        self.holds = 0;
+        self.contact_streak = 0;
+        self.was_held = false;
+        self.phase = Phase::Landing;
+        tracing::info!(
+            law = %l.kind(),
+            "landing starts: z_r^o(t_0) = {z_r:.3} m, dz_r^o(t_0) = {dz_r:.3} m/s"
+        );
+        if self.state.landed {
+            self.touchdown_tick = Some(tick);
+        }
+    }
+
+    /// The measured gap `(z_r, dz_r)` of the last frame (gear to platform, see
+    /// [`GuidanceConfig::contact_offset`]), when both bodies are tracked.
     pub fn measured(&self) -> Option<(f64, f64)> {
         let f = self.frame.as_ref()?;
         let (t, fo) = (&f.bodies[BODY_TARGET], &f.bodies[BODY_FOLLOWER]);
@@ -157,7 +410,7 @@ impl Guidance {
             return None;
         }
         Some((
-            t.position[2] - fo.position[2],
+            t.position[2] - fo.position[2] - self.cfg.contact_offset(),
             t.velocity[2] - fo.velocity[2],
         ))
     }
@@ -176,21 +429,107 @@ impl Guidance {
         }
         self.counters.frames += 1;
         self.frame = Some(*f);
+        self.new_frame = true;
         let t = &f.bodies[BODY_TARGET];
         if t.is_valid() {
             self.target_ne = Some([t.position[0], t.position[1]]);
+            let k = self.dt / (self.cfg.target_filter_s + self.dt);
+            self.target_filtered = Some(match self.target_filtered {
+                None => t.position,
+                Some(p) => [
+                    p[0] + k * (t.position[0] - p[0]),
+                    p[1] + k * (t.position[1] - p[1]),
+                    p[2] + k * (t.position[2] - p[2]),
+                ],
+            });
         }
     }
 
-    fn touch_down(&mut self, tick: u64) {
-        self.phase = Phase::Touchdown;
-        self.touchdown_tick = Some(tick);
-        tracing::info!(
-            law = %self.law.kind(),
-            "touchdown of the reference: t_l - t_0 = {:.2} s, dz_r^o(t_l) = {:.4} m/s",
-            self.landing_time_s().unwrap_or(0.0),
-            self.state.touchdown_dz_r
-        );
+    fn measured_pos(&self, i: usize) -> Option<([f64; 3], [f64; 3])> {
+        let b = &self.frame.as_ref()?.bodies[i];
+        b.is_valid().then_some((b.position, b.velocity))
+    }
+
+    /// The reference N, E of the follower (eqs. 25-26): the target's measured N, E, filtered
+    /// with `reference_target = "measured"`.
+    fn ref_ne(&self) -> [f64; 2] {
+        let hover = self.cfg.target_hover_ned;
+        match (
+            self.cfg.reference_target,
+            self.target_filtered,
+            self.target_ne,
+        ) {
+            (ReferenceTarget::Measured, Some(p), _) => [p[0], p[1]],
+            (ReferenceTarget::Setpoint, _, Some(ne)) => ne,
+            _ => [hover[0], hover[1]],
+        }
+    }
+
+    /// The reference D of eq. 19: the target's filtered measured D or its set-point `D_t^o`.
+    fn ref_d(&self) -> f64 {
+        match (self.cfg.reference_target, self.target_filtered) {
+            (ReferenceTarget::Measured, Some(p)) => p[2],
+            _ => self.cfg.target_hover_ned[2],
+        }
+    }
+
+    fn follower_start_goal(&self) -> [f64; 3] {
+        let [n, e] = self.ref_ne();
+        let d = self.ref_d() - self.cfg.contact_offset() - self.cfg.positioning.z0_m;
+        [n, e, d]
+    }
+
+    fn enter_idle(&mut self) {
+        self.phase = Phase::Idle;
+        self.start_requested = false;
+        self.pending_land = None;
+        self.operator_hold = false;
+        self.ramps = None;
+    }
+
+    fn enter_abort(&mut self, by: &str) {
+        if self.phase == Phase::Abort {
+            return;
+        }
+        tracing::warn!("abort by {by} in phase {}: climbing away", self.phase);
+        // the ramps start from the set-points being sent (continuity)
+        let ramps = self.current_ramps();
+        self.ramps = ramps;
+        self.phase = Phase::Abort;
+        self.start_requested = false;
+        self.pending_land = None;
+        self.operator_hold = false;
+    }
+
+    /// The set-points being sent, as ramp states.
+    fn current_ramps(&self) -> Option<[Ramp; 2]> {
+        match self.phase {
+            Phase::Landing | Phase::Hold | Phase::Touchdown => {
+                let (p, v, a) = self.follower_landing();
+                Some([Ramp::at(self.cfg.target_hover_ned), Ramp { p, v, a }])
+            }
+            _ => self.ramps,
+        }
+    }
+
+    /// The follower's landing set-point (eq. 19): position, velocity and acceleration.
+    fn follower_landing(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
+        let [n, e] = self.ref_ne();
+        let s = &self.state;
+        let d = self.ref_d() - self.cfg.contact_offset();
+        match self.phase {
+            Phase::Touchdown => ([n, e, d + self.cfg.touchdown.press_m], [0.0; 3], [0.0; 3]),
+            // (0.0 - x, not -x: a zero stays +0.0)
+            _ => (
+                [n, e, d - s.z_r],
+                [0.0, 0.0, 0.0 - s.dz_r],
+                [0.0, 0.0, 0.0 - s.u],
+            ),
+        }
+    }
+
+    fn held(&self) -> bool {
+        self.operator_hold || self.safety == SafetyState::Hold
     }
 
     /// One tick of the 100 Hz loop: `frame` is the frame newly received since the last tick
@@ -198,44 +537,278 @@ impl Guidance {
     /// period, skipped ticks included) and returns the setpoint on every `setpoint_every`-th tick
     /// of the grid (`seq` and `publish_ns` are left 0 for the publisher).
     pub fn tick(&mut self, frame: Option<&MocapFrame>, tick: &Tick) -> Option<Setpoint> {
+        self.new_frame = false;
         if let Some(f) = frame {
             self.accept(f);
         }
-        let bounds = self.law.bounds();
         let steps = 1 + tick.skipped;
+        if self.safety == SafetyState::Abort
+            && !matches!(self.phase, Phase::Idle | Phase::Landed | Phase::Abort)
+        {
+            self.enter_abort("safety");
+        }
         match self.phase {
-            Phase::Idle if self.cfg.autostart && self.measured().is_some() => {
-                if let Err(e) = self.request_land(self.cfg.law, tick.index) {
-                    if self.counters.starts_refused.is_power_of_two() {
-                        tracing::warn!("landing not started: {e}");
+            Phase::Idle => {
+                if self.ramps.is_none() {
+                    // hold each vehicle where it is at idle entry
+                    if let (Some((t, _)), Some((f, _))) = (
+                        self.measured_pos(BODY_TARGET),
+                        self.measured_pos(BODY_FOLLOWER),
+                    ) {
+                        self.ramps = Some([Ramp::at(t), Ramp::at(f)]);
                     }
                 }
-            }
-            Phase::Landing | Phase::Hold | Phase::Abort => {
-                self.phase = match (self.phase, self.safety) {
-                    (Phase::Abort, _) | (_, SafetyState::Abort) => Phase::Abort,
-                    (_, SafetyState::Hold) => Phase::Hold,
-                    (_, SafetyState::Safe) => Phase::Landing,
-                };
-                for _ in 0..steps {
-                    if self.phase == Phase::Landing {
-                        self.law.step(&mut self.state, self.dt);
-                    } else {
-                        self.counters.hold_ticks += 1;
-                        self.state.step_hold(&bounds, self.dt);
+                if self.cfg.autostart && self.measured().is_some() {
+                    if let Err(e) = self.request_land(self.cfg.law, tick.index) {
+                        if self.counters.starts_refused.is_power_of_two() {
+                            tracing::warn!("landing not started: {e}");
+                        }
                     }
-                    if self.state.landed {
-                        self.touch_down(tick.index);
-                        break;
-                    }
+                } else {
+                    self.maybe_position();
                 }
             }
-            _ => {}
+            Phase::Landed | Phase::Abort => {
+                if self.phase == Phase::Abort {
+                    self.step_abort(steps);
+                }
+                self.maybe_position();
+            }
+            Phase::Positioning | Phase::Ready => self.step_positioning(steps, tick.index),
+            Phase::Landing | Phase::Hold => self.step_landing(steps, tick.index),
+            Phase::Touchdown => {
+                if self.follower_disarmed() {
+                    tracing::info!("the follower is disarmed on the platform: landed");
+                    let (mut p, _, _) = self.follower_landing();
+                    p[2] -= self.cfg.touchdown.press_m;
+                    self.ramps = Some([Ramp::at(self.cfg.target_hover_ned), Ramp::at(p)]);
+                    self.phase = Phase::Landed;
+                }
+            }
         }
         if !tick.index.is_multiple_of(self.cfg.setpoint_every) {
             return None;
         }
         Some(self.setpoint(tick))
+    }
+
+    /// Positioning starts once a Start was requested and both vehicles fly.
+    fn maybe_position(&mut self) {
+        if !(self.start_requested && self.flying(BODY_TARGET) && self.flying(BODY_FOLLOWER)) {
+            return;
+        }
+        let Some(r) = self.current_ramps() else {
+            return; // no frame yet to start from
+        };
+        self.ramps = Some(r);
+        self.start_requested = false;
+        self.leg = Leg::Climb;
+        let f = r[BODY_FOLLOWER].p;
+        self.climb_goal = [f[0], f[1], self.follower_start_goal()[2]];
+        self.settle_ticks = 0;
+        self.phase = Phase::Positioning;
+        tracing::info!(
+            "positioning: target to {:?}, follower up to D = {:.2} m then above the target",
+            self.cfg.target_hover_ned,
+            self.climb_goal[2]
+        );
+    }
+
+    fn step_abort(&mut self, steps: u64) {
+        let p = self.cfg.positioning;
+        let [n, e] = self.ref_ne();
+        let goal = [
+            n,
+            e,
+            self.ref_d() - self.cfg.contact_offset() - self.cfg.abort_separation_m,
+        ];
+        let hover = self.cfg.target_hover_ned;
+        if let Some(r) = self.ramps.as_mut() {
+            for _ in 0..steps {
+                r[BODY_TARGET].step(
+                    hover,
+                    p.horizontal_speed,
+                    p.climb_speed,
+                    p.accel,
+                    self.dt,
+                    false,
+                );
+                r[BODY_FOLLOWER].step(
+                    goal,
+                    p.horizontal_speed,
+                    p.climb_speed,
+                    p.accel,
+                    self.dt,
+                    false,
+                );
+            }
+        }
+    }
+
+    fn step_positioning(&mut self, steps: u64, tick: u64) {
+        let p = self.cfg.positioning;
+        let held = self.held();
+        let hover = self.cfg.target_hover_ned;
+        let across = self.follower_start_goal();
+        let Some(mut r) = self.ramps else {
+            return;
+        };
+        for _ in 0..steps {
+            let goal = match self.leg {
+                Leg::Climb => self.climb_goal,
+                Leg::Across => across,
+            };
+            r[BODY_TARGET].step(
+                hover,
+                p.horizontal_speed,
+                p.climb_speed,
+                p.accel,
+                self.dt,
+                held,
+            );
+            r[BODY_FOLLOWER].step(
+                goal,
+                p.horizontal_speed,
+                p.climb_speed,
+                p.accel,
+                self.dt,
+                held,
+            );
+        }
+        self.ramps = Some(r);
+        let f_meas = self.measured_pos(BODY_FOLLOWER);
+        if self.leg == Leg::Climb
+            && r[BODY_FOLLOWER].p == self.climb_goal
+            && f_meas.is_some_and(|(fp, _)| (fp[2] - self.climb_goal[2]).abs() < p.leg_tolerance_m)
+        {
+            tracing::info!("the follower is at its start height: moving above the target");
+            self.leg = Leg::Across;
+        }
+        // ready: both within tolerance of their goals, slow, for settle_s
+        let (Some((tp, tv)), Some((fp, fv))) = (self.measured_pos(BODY_TARGET), f_meas) else {
+            self.settle_ticks = 0;
+            return;
+        };
+        let scale = if self.phase == Phase::Ready { 2.0 } else { 1.0 };
+        let tol = p.position_tolerance_m * scale;
+        let vtol = p.speed_tolerance_mps * scale;
+        let ok = self.leg == Leg::Across
+            && norm(sub(r[BODY_FOLLOWER].p, across)) < tol
+            && norm(sub(tp, hover)) < tol
+            && norm(sub(fp, across)) < tol
+            && norm(tv) < vtol
+            && norm(fv) < vtol;
+        match (self.phase, ok) {
+            (Phase::Positioning, true) => {
+                self.settle_ticks += steps;
+                if self.settle_ticks as f64 * self.dt >= p.settle_s {
+                    self.phase = Phase::Ready;
+                    tracing::info!("ready: both vehicles settled for {} s", p.settle_s);
+                    if let Some(law) = self.pending_land.take() {
+                        if let Err(e) = self.request_land(law, tick) {
+                            tracing::warn!("pending landing refused: {e}");
+                        }
+                    }
+                }
+            }
+            (Phase::Positioning, false) => self.settle_ticks = 0,
+            (Phase::Ready, false) => {
+                tracing::warn!("no longer settled: positioning again");
+                self.phase = Phase::Positioning;
+                self.settle_ticks = 0;
+            }
+            _ => {}
+        }
+    }
+
+    fn step_landing(&mut self, steps: u64, tick: u64) {
+        let held = self.held();
+        if held && !self.was_held {
+            self.holds += 1;
+        }
+        self.was_held = held;
+        self.phase = if held { Phase::Hold } else { Phase::Landing };
+        for _ in 0..steps {
+            if self.state.landed {
+                break;
+            }
+            if held {
+                self.counters.hold_ticks += 1;
+                self.law.hold(&mut self.state, self.dt);
+            } else {
+                self.law.step(&mut self.state, self.dt);
+            }
+            if self.state.landed && self.touchdown_tick.is_none() {
+                self.touchdown_tick = Some(tick);
+                tracing::info!(
+                    law = %self.law.kind(),
+                    "the reference reached z_r^o = 0: t = {:.2} s, dz_r^o = {:.4} m/s",
+                    self.landing_time_s().unwrap_or(0.0),
+                    self.state.touchdown_dz_r
+                );
+            }
+        }
+        // tracking error and contact, on new frames
+        if !self.new_frame {
+            return;
+        }
+        let (sp, _, _) = self.follower_landing();
+        if let Some((fp, _)) = self.measured_pos(BODY_FOLLOWER) {
+            self.max_err = self.max_err.max(norm(sub(fp, sp)));
+        }
+        let td = &self.cfg.touchdown;
+        match self.measured() {
+            Some((z, dz))
+                if z.abs() <= td.contact_tolerance_m && dz.abs() <= td.contact_speed_mps =>
+            {
+                if self.contact_streak == 0 {
+                    self.contact_dz = dz;
+                }
+                self.contact_streak += 1;
+            }
+            _ => self.contact_streak = 0,
+        }
+        let landed_state = self.seen_in_air
+            && self
+                .vehicles
+                .as_ref()
+                .is_some_and(|v| v.vehicles[BODY_FOLLOWER].landed_state == LANDED_ON_GROUND);
+        if self.contact_streak >= td.contact_frames || landed_state {
+            if self.contact_streak == 0 {
+                self.contact_dz = self.measured().map_or(0.0, |m| m.1);
+            }
+            self.touch_down(tick, self.contact_streak < td.contact_frames);
+        }
+    }
+
+    fn touch_down(&mut self, tick: u64, from_landed_state: bool) {
+        let t0 = self.start_tick.unwrap_or(tick);
+        let r = LandingReport {
+            law: self.law.kind(),
+            z0_m: self.z0,
+            t_land_s: (tick - t0) as f64 * self.dt,
+            touchdown_dz_r_mocap: self.contact_dz,
+            touchdown_dz_r_reference: self.state.touchdown_dz_r,
+            max_tracking_error_m: self.max_err,
+            holds: self.holds,
+            from_landed_state,
+        };
+        tracing::info!(
+            law = %r.law,
+            "touchdown ({}): z_r(t_0) = {:.2} m, t_l - t_0 = {:.2} s, dz_r(t_l) = {:.3} m/s \
+             (mocap), reference {:.3} m/s, max tracking error {:.3} m, {} holds",
+            if from_landed_state { "landed state" } else { "mocap" },
+            r.z0_m,
+            r.t_land_s,
+            r.touchdown_dz_r_mocap,
+            r.touchdown_dz_r_reference,
+            r.max_tracking_error_m,
+            r.holds
+        );
+        self.report = Some(r);
+        self.counters.landings += 1;
+        self.phase = Phase::Touchdown;
+        self.state = RefState::initial(0.0, self.state.touchdown_dz_r);
     }
 
     fn setpoint(&self, tick: &Tick) -> Setpoint {
@@ -250,38 +823,64 @@ impl Guidance {
             sp.frame_seq = f.seq;
             sp.frame_capture_ns = f.capture_ns;
         }
-        let ne = match (self.phase, self.target_ne) {
-            (Phase::Idle, _) | (_, None) => return sp,
-            (_, Some(ne)) => ne,
-        };
-        let s = &self.state;
-        let [n_t, e_t, d_t] = self.cfg.target_hover_ned;
         let common = VehicleSetpoint {
             yaw: self.cfg.yaw_rad,
-            type_mask: self.cfg.type_mask,
             valid: 1,
             ..Default::default()
         };
-        // eqs. 22-24: the target holds its hover set-point
-        sp.vehicles[BODY_TARGET] = VehicleSetpoint {
-            position: [n_t, e_t, d_t],
-            ..common
-        };
-        // eqs. 25-26: the follower's horizontal set-point is the target's measured N, E;
-        // eq. 19: D_f^o = D_t^o - z_r^o; feed-forward dD_f^o = -dz_r^o, ddD_f^o = -u (eq. 6)
-        sp.vehicles[BODY_FOLLOWER] = VehicleSetpoint {
-            position: [ne[0], ne[1], d_t - s.z_r],
-            // (0.0 - x, not -x: a zero stays +0.0)
-            velocity: [0.0, 0.0, 0.0 - s.dz_r],
-            accel: [0.0, 0.0, 0.0 - s.u],
-            ..common
-        };
-        sp.reference = Reference {
-            z_r: s.z_r,
-            dz_r: s.dz_r,
-            u: s.u,
-            jerk: 0.0,
-        };
+        match self.phase {
+            Phase::Landing | Phase::Hold | Phase::Touchdown => {
+                if self.target_ne.is_none() {
+                    return sp;
+                }
+                let mask = self.cfg.landing_type_mask(self.law.kind());
+                // eqs. 22-24: the target holds its hover set-point
+                sp.vehicles[BODY_TARGET] = VehicleSetpoint {
+                    position: self.cfg.target_hover_ned,
+                    type_mask: mask,
+                    ..common
+                };
+                // eqs. 25-26 and 19, feed-forward dD_f^o = -dz_r^o, ddD_f^o = -u (eq. 6)
+                let (position, velocity, accel) = self.follower_landing();
+                sp.vehicles[BODY_FOLLOWER] = VehicleSetpoint {
+                    position,
+                    velocity,
+                    accel,
+                    type_mask: mask,
+                    ..common
+                };
+                let s = &self.state;
+                sp.reference = Reference {
+                    z_r: s.z_r,
+                    dz_r: s.dz_r,
+                    u: s.u,
+                    jerk: s.jerk,
+                };
+            }
+            _ => {
+                let Some(r) = self.ramps else {
+                    return sp; // idle without a frame: nothing valid to send
+                };
+                for (i, ramp) in r.iter().enumerate() {
+                    sp.vehicles[i] = VehicleSetpoint {
+                        position: ramp.p,
+                        velocity: ramp.v,
+                        accel: ramp.a,
+                        type_mask: MASK_FEED_FORWARD,
+                        ..common
+                    };
+                }
+                // the follower set-point's gap above the platform (clamped at 0: safety reads
+                // z_r^o < 0 as eq. 2 violated)
+                let f = &r[BODY_FOLLOWER];
+                sp.reference = Reference {
+                    z_r: (self.ref_d() - self.cfg.contact_offset() - f.p[2]).max(0.0),
+                    dz_r: 0.0 - f.v[2],
+                    u: 0.0 - f.a[2],
+                    jerk: 0.0,
+                };
+            }
+        }
         sp
     }
 }

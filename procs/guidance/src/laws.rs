@@ -1,6 +1,7 @@
 //! The guidance laws of the paper (sections 3-4), pure: no I/O, no clock, no allocation.
 //! The derivations are in the docs of [`Law`].
 
+use crate::jerk::JerkLimited;
 use perch_ipc::Law as WireLaw;
 
 /// A step that reaches `z_r^o <= TOUCHDOWN_EPS` (metres) is the touchdown.
@@ -39,6 +40,9 @@ pub struct RefState {
     pub dz_r: f64,
     /// `u`, the relative acceleration of the last step, m/s².
     pub u: f64,
+    /// The relative jerk of the last step (its mean over the tick), m/s³; 0 for the laws of the
+    /// paper.
+    pub jerk: f64,
     /// True once `z_r^o` reached 0: the state is then `(0, 0, 0)` for good.
     pub landed: bool,
     /// `dz_r^o` on the tick `z_r^o` reached 0, before it was set to 0 (0 until then).
@@ -53,6 +57,7 @@ impl RefState {
             z_r,
             dz_r,
             u: 0.0,
+            jerk: 0.0,
             landed: false,
             touchdown_dz_r: 0.0,
         };
@@ -62,10 +67,11 @@ impl RefState {
         s
     }
 
-    fn touch_down(&mut self, dz_r: f64) {
+    pub(crate) fn touch_down(&mut self, dz_r: f64) {
         self.z_r = 0.0;
         self.dz_r = 0.0;
         self.u = 0.0;
+        self.jerk = 0.0;
         self.landed = true;
         self.touchdown_dz_r = dz_r;
     }
@@ -213,6 +219,29 @@ pub trait Law {
         let want = self.want(s, dt);
         s.step_towards(want, &self.bounds(), dt)
     }
+    /// One tick of a hold: the reference comes to rest without a jump and `z_r^o` is held.
+    fn hold(&self, s: &mut RefState, dt: f64) -> f64 {
+        s.step_hold(&self.bounds(), dt)
+    }
+}
+
+impl Law for JerkLimited {
+    fn kind(&self) -> WireLaw {
+        WireLaw::JerkLimited
+    }
+    fn bounds(&self) -> Bounds {
+        JerkLimited::bounds(self)
+    }
+    fn want(&self, s: &RefState, dt: f64) -> f64 {
+        let s0 = (s.z_r, s.dz_r, s.u);
+        self.plan(s0).eval(s0, dt).1
+    }
+    fn step(&self, s: &mut RefState, dt: f64) -> f64 {
+        JerkLimited::step(self, s, dt)
+    }
+    fn hold(&self, s: &mut RefState, dt: f64) -> f64 {
+        JerkLimited::hold(self, s, dt)
+    }
 }
 
 /// Bang-bang (eq. 11, with its switching curve corrected; see the module docs).
@@ -262,6 +291,8 @@ pub enum AnyLaw {
     BangBang(BangBang),
     /// Bang-zero-bang.
     BangZeroBang(BangZeroBang),
+    /// Jerk-limited time-optimal (beyond the paper).
+    JerkLimited(JerkLimited),
 }
 
 impl Law for AnyLaw {
@@ -269,18 +300,35 @@ impl Law for AnyLaw {
         match self {
             AnyLaw::BangBang(l) => l.kind(),
             AnyLaw::BangZeroBang(l) => l.kind(),
+            AnyLaw::JerkLimited(l) => l.kind(),
         }
     }
     fn bounds(&self) -> Bounds {
         match self {
             AnyLaw::BangBang(l) => l.bounds(),
-            AnyLaw::BangZeroBang(l) => l.bounds(),
+            AnyLaw::BangZeroBang(l) => Law::bounds(l),
+            AnyLaw::JerkLimited(l) => Law::bounds(l),
         }
     }
     fn want(&self, s: &RefState, dt: f64) -> f64 {
         match self {
             AnyLaw::BangBang(l) => l.want(s, dt),
             AnyLaw::BangZeroBang(l) => l.want(s, dt),
+            AnyLaw::JerkLimited(l) => l.want(s, dt),
+        }
+    }
+    fn step(&self, s: &mut RefState, dt: f64) -> f64 {
+        match self {
+            AnyLaw::BangBang(l) => l.step(s, dt),
+            AnyLaw::BangZeroBang(l) => l.step(s, dt),
+            AnyLaw::JerkLimited(l) => Law::step(l, s, dt),
+        }
+    }
+    fn hold(&self, s: &mut RefState, dt: f64) -> f64 {
+        match self {
+            AnyLaw::BangBang(l) => l.hold(s, dt),
+            AnyLaw::BangZeroBang(l) => l.hold(s, dt),
+            AnyLaw::JerkLimited(l) => Law::hold(l, s, dt),
         }
     }
 }

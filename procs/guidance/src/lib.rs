@@ -75,13 +75,16 @@
 
 mod config;
 mod guidance;
+mod jerk;
 mod laws;
 mod run;
 
 pub use config::{
-    BangBangConfig, BangZeroBangConfig, GuidanceConfig, InvalidConfig, LoadConfigError, SECTION,
+    BangBangConfig, BangZeroBangConfig, GuidanceConfig, InvalidConfig, JerkLimitedConfig,
+    LoadConfigError, PositioningConfig, ReferenceTarget, TouchdownConfig, SECTION,
 };
-pub use guidance::{Guidance, GuidanceCounters, LandRefused};
+pub use guidance::{Guidance, GuidanceCounters, LandRefused, LandingReport};
+pub use jerk::{integrate, velocity_change, JerkLimited, JerkLimits, Phase as JerkPhase, Profile};
 pub use laws::{
     bang_bang_continuous, bang_zero_bang_continuous, curve_velocity, discrete_stopping_distance,
     predicted_rest_position, stopping_distance, AnyLaw, BangBang, BangZeroBang, Bounds, Law,

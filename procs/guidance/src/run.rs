@@ -2,11 +2,13 @@
 
 use crate::config::GuidanceConfig;
 use crate::guidance::Guidance;
+use crate::laws::Law;
 use perch_common::{
     now_ns, Figures, NodeError, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
 };
 use perch_ipc::{
-    Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest, Setpoint, Topic, Verdict,
+    Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest, Setpoint, Topic,
+    VehicleStatus, Verdict,
 };
 use std::time::Duration;
 
@@ -52,6 +54,7 @@ pub fn run(
     let node = PerchNode::new(PROCESS, ns)?;
     let frames = node.inlet::<MocapFrame>(Topic::Frame)?;
     let verdicts = node.inlet::<Verdict>(Topic::Verdict)?;
+    let vehicles = node.inlet::<VehicleStatus>(Topic::Vehicles)?;
     let operator = node.inlet_buffered::<OperatorRequest>(Topic::Operator, 16)?;
     let mut setpoints = node.outlet::<Setpoint>(Topic::Setpoint)?;
     let mut stats = StatsOutlet::new(&node, PROCESS)?;
@@ -88,7 +91,11 @@ pub fn run(
 
         frames.drain_events();
         verdicts.drain_events();
+        vehicles.drain_events();
         operator.drain_events();
+        if let Some(v) = vehicles.latest() {
+            g.on_vehicles(&v);
+        }
         if let Some(v) = verdicts.latest() {
             let before = g.safety();
             match g.on_verdict(&v) {
@@ -109,7 +116,12 @@ pub fn run(
             }
         }
         let frame = frames.latest();
-        if let Some(sp) = g.tick(frame.as_ref(), &tick) {
+        let phase = g.phase();
+        let sp = g.tick(frame.as_ref(), &tick);
+        if g.phase() != phase {
+            tracing::info!("phase: {phase} -> {}", g.phase());
+        }
+        if let Some(sp) = sp {
             match publish(&mut setpoints, sp) {
                 Ok(_) => published += 1,
                 Err(e) => {
@@ -165,19 +177,17 @@ fn publish(out: &mut perch_common::Outlet<Setpoint>, sp: Setpoint) -> Result<u64
     })
 }
 
-/// Guidance acts on `Land`; hold, resume and abort reach it through safety's verdict.
+/// Every operator request goes to the state machine (hold, resume and abort also reach it
+/// through safety's verdict).
 fn handle_request(g: &mut Guidance, req: &OperatorRequest, tick: u64) -> Result<(), String> {
-    match OperatorOp::try_from(req.op).map_err(|e| e.to_string())? {
-        OperatorOp::Land => {
-            let law = WireLaw::try_from(req.law).map_err(|e| e.to_string())?;
-            g.request_land(law, tick).map_err(|e| e.to_string())?;
-            tracing::info!(id = req.id, %law, "landing started by the operator");
-            Ok(())
-        }
-        OperatorOp::Abort
-        | OperatorOp::Hold
-        | OperatorOp::Resume
-        | OperatorOp::Start
-        | OperatorOp::Stop => Ok(()),
-    }
+    let op = OperatorOp::try_from(req.op).map_err(|e| e.to_string())?;
+    let law = if op == OperatorOp::Land {
+        WireLaw::try_from(req.law).map_err(|e| e.to_string())?
+    } else {
+        g.law().kind()
+    };
+    let before = g.phase();
+    g.request(op, law, tick).map_err(|e| e.to_string())?;
+    tracing::info!(id = req.id, %op, %law, "operator request accepted in phase {before}");
+    Ok(())
 }
