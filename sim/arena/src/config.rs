@@ -1,0 +1,479 @@
+//! The `[arena]` section of the launch file. Every sub-table and key has a default, so a
+//! missing key never breaks a launch file; an unknown key is an error naming the key.
+
+use serde::Deserialize;
+use std::net::SocketAddr;
+
+/// `[arena]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArenaConfig {
+    /// Where NatNet frames go (= `[mocap] listen`).
+    pub natnet_dest: String,
+    /// NatNet version of the frames: "3.0" or "4.1".
+    pub natnet_version: String,
+    /// Mocap frames per second (Motive's camera rate).
+    pub rate_hz: f64,
+    /// Seed of every random draw (noise, dropouts, network, turbulence).
+    pub seed: u64,
+    /// Motive's high-resolution clock (SERVERINFO), ticks per second.
+    pub clock_hz: u64,
+    /// The NatNet command port (CONNECT, REQUEST_MODELDEF, KEEPALIVE); "" for none.
+    pub natnet_command: String,
+    /// Physics step, seconds (1 ms = 1 kHz).
+    pub physics_dt_s: f64,
+    /// Wake-up period of the process, seconds: each wake runs the physics steps due and
+    /// serves the sockets.
+    pub tick_s: f64,
+    /// The two vehicles.
+    pub vehicle: Vec<VehicleConfig>,
+    /// Proximity aerodynamics and contact.
+    pub physics: PhysicsConfig,
+    /// Motion-capture imperfections.
+    pub mocap: MocapNoiseConfig,
+    /// MAVLink network impairments (both directions).
+    pub network: NetworkConfig,
+    /// PX4 parameters (both vehicles).
+    pub px4: Px4Params,
+    /// Real-time settings of the process.
+    pub rt: perch_common::RtConfig,
+}
+
+impl Default for ArenaConfig {
+    fn default() -> Self {
+        Self {
+            natnet_dest: "127.0.0.1:15511".into(),
+            natnet_version: "3.0".into(),
+            rate_hz: 100.0,
+            seed: 1,
+            clock_hz: 10_000_000,
+            natnet_command: "".into(),
+            physics_dt_s: 0.001,
+            tick_s: 0.005,
+            vehicle: vec![VehicleConfig::target(), VehicleConfig::follower()],
+            physics: PhysicsConfig::default(),
+            mocap: MocapNoiseConfig::default(),
+            network: NetworkConfig::default(),
+            px4: Px4Params::default(),
+            rt: perch_common::RtConfig::default(),
+        }
+    }
+}
+
+/// `[[arena.vehicle]]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// "target" or "follower".
+    pub name: String,
+    /// The UDP address this vehicle's PX4 listens on (udpin-like: it replies to the last sender).
+    pub listen: String,
+    /// MAV_SYS_ID.
+    pub system_id: u8,
+    /// Motive rigid-body id.
+    pub body_id: i32,
+    /// "CARRIER-1" or "ANT-R".
+    pub preset: String,
+    /// Initial rigid-body origin, NED (m); lifted so the gear is not below the floor.
+    pub start_ned: [f64; 3],
+    /// Initial heading, rad.
+    #[serde(default)]
+    pub start_yaw: f64,
+}
+
+impl VehicleConfig {
+    /// The default target: CARRIER-1, system 1, body 1, UDP 14540, at the origin.
+    pub fn target() -> Self {
+        Self {
+            name: "target".into(),
+            listen: "127.0.0.1:14540".into(),
+            system_id: 1,
+            body_id: 1,
+            preset: "CARRIER-1".into(),
+            start_ned: [0.0, 0.0, 0.0],
+            start_yaw: 0.0,
+        }
+    }
+    /// The default follower: ANT-R, system 2, body 2, UDP 14541, 2 m east of the target.
+    pub fn follower() -> Self {
+        Self {
+            name: "follower".into(),
+            listen: "127.0.0.1:14541".into(),
+            system_id: 2,
+            body_id: 2,
+            preset: "ANT-R".into(),
+            start_ned: [0.0, 2.0, 0.0],
+            start_yaw: 0.0,
+        }
+    }
+}
+
+/// `[arena.physics]`: the proximity models and contact (see the crate docs for each model).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PhysicsConfig {
+    /// Cheeseman-Bennett ground effect on the follower over the platform (and on both over
+    /// the floor).
+    pub ground_effect: bool,
+    /// The follower's wake pushing the carrier's platform down.
+    pub downwash: bool,
+    /// Turbulence on the follower near the carrier (and the wake's unsteadiness on the carrier).
+    pub turbulence: bool,
+    /// Turbulence: force standard deviation at zero separation, as a fraction of the follower's
+    /// weight.
+    pub turbulence_sigma: f64,
+    /// Turbulence: e-folding distance of its intensity with the vertical separation, m.
+    pub turbulence_scale_m: f64,
+    /// Turbulence: correlation time (Ornstein-Uhlenbeck), s.
+    pub turbulence_tau_s: f64,
+    /// Downwash: spreading half-angle of the follower's wake, degrees.
+    pub wake_spread_deg: f64,
+    /// Ground effect: largest thrust ratio T_IGE / T_OGE (the model diverges at z = R/4).
+    pub ground_effect_max: f64,
+    /// A steady wind on both vehicles (NED, m/s), felt through the linear drag.
+    pub wind_ned: [f64; 3],
+    /// Floor height, NED D (m).
+    pub floor_d: f64,
+    /// Contact stiffness per kg of the lighter body, N/m/kg (with critical damping).
+    pub contact_stiffness: f64,
+    /// Coulomb friction coefficient of the gear on the platform and the floor.
+    pub friction: f64,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        Self {
+            ground_effect: true,
+            downwash: true,
+            turbulence: true,
+            turbulence_sigma: 0.03,
+            turbulence_scale_m: 0.5,
+            turbulence_tau_s: 0.2,
+            wake_spread_deg: 12.0,
+            ground_effect_max: 1.5,
+            wind_ned: [0.0; 3],
+            floor_d: 0.0,
+            contact_stiffness: 3000.0,
+            friction: 0.6,
+        }
+    }
+}
+
+/// `[arena.mocap]`: what Motive adds.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MocapNoiseConfig {
+    /// Position noise, standard deviation per axis, m (Motive with a good calibration:
+    /// sub-millimetre).
+    pub position_sigma_m: f64,
+    /// Orientation noise, standard deviation per axis, rad.
+    pub attitude_sigma_rad: f64,
+    /// Probability that a whole frame is not sent.
+    pub frame_drop_prob: f64,
+    /// Motive's system latency (mid-exposure to transmit), s.
+    pub latency_s: f64,
+    /// Tracking-lost intervals `[body_id, start_s, end_s]` (sim time): the body is sent with
+    /// the tracking-valid bit clear.
+    pub tracking_lost: Vec<[f64; 3]>,
+}
+
+impl Default for MocapNoiseConfig {
+    fn default() -> Self {
+        Self {
+            position_sigma_m: 0.0003,
+            attitude_sigma_rad: 0.001,
+            frame_drop_prob: 0.0,
+            latency_s: 0.003,
+            tracking_lost: Vec::new(),
+        }
+    }
+}
+
+/// `[arena.network]`: MAVLink impairments; `up` = ground station to vehicle, `down` = back.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworkConfig {
+    /// Ground station to vehicle.
+    pub up: LinkImpairment,
+    /// Vehicle to ground station.
+    pub down: LinkImpairment,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            up: LinkImpairment::wifi(),
+            down: LinkImpairment::wifi(),
+        }
+    }
+}
+
+/// One direction's latency, jitter and loss.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkImpairment {
+    /// Fixed one-way latency, ms.
+    pub latency_ms: f64,
+    /// Jitter: |N(0, jitter)| added to each datagram, ms (datagrams may reorder, as UDP can).
+    pub jitter_ms: f64,
+    /// Probability that a datagram is lost.
+    pub loss: f64,
+}
+
+impl LinkImpairment {
+    /// Wi-Fi-like (an uncongested 5 GHz lab network, engineering estimate): 3 ms one way,
+    /// 1.5 ms jitter, 0.5 % loss.
+    pub fn wifi() -> Self {
+        Self {
+            latency_ms: 3.0,
+            jitter_ms: 1.5,
+            loss: 0.005,
+        }
+    }
+    /// No impairment.
+    pub fn none() -> Self {
+        Self {
+            latency_ms: 0.0,
+            jitter_ms: 0.0,
+            loss: 0.0,
+        }
+    }
+}
+
+impl Default for LinkImpairment {
+    fn default() -> Self {
+        Self::wifi()
+    }
+}
+
+/// `[arena.px4]`: PX4 parameters, PX4's defaults (v1.14) unless stated.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+#[allow(non_snake_case)]
+pub struct Px4Params {
+    /// Position P gain, horizontal, 1/s.
+    pub MPC_XY_P: f64,
+    /// Position P gain, vertical, 1/s.
+    pub MPC_Z_P: f64,
+    /// Velocity P gain, horizontal, (m/s²)/(m/s).
+    pub MPC_XY_VEL_P_ACC: f64,
+    /// Velocity I gain, horizontal.
+    pub MPC_XY_VEL_I_ACC: f64,
+    /// Velocity D gain, horizontal.
+    pub MPC_XY_VEL_D_ACC: f64,
+    /// Velocity P gain, vertical.
+    pub MPC_Z_VEL_P_ACC: f64,
+    /// Velocity I gain, vertical.
+    pub MPC_Z_VEL_I_ACC: f64,
+    /// Velocity D gain, vertical.
+    pub MPC_Z_VEL_D_ACC: f64,
+    /// Largest horizontal velocity, m/s.
+    pub MPC_XY_VEL_MAX: f64,
+    /// Largest upward velocity, m/s.
+    pub MPC_Z_VEL_MAX_UP: f64,
+    /// Largest downward velocity, m/s.
+    pub MPC_Z_VEL_MAX_DN: f64,
+    /// Horizontal acceleration of the auto modes (hold, land), m/s² (not applied to offboard
+    /// setpoints, as in PX4).
+    pub MPC_ACC_HOR: f64,
+    /// Largest tilt in the air, degrees.
+    pub MPC_TILTMAX_AIR: f64,
+    /// Least collective thrust, normalised.
+    pub MPC_THR_MIN: f64,
+    /// Largest collective thrust, normalised.
+    pub MPC_THR_MAX: f64,
+    /// Descent speed of AUTO.LAND, m/s.
+    pub MPC_LAND_SPEED: f64,
+    /// Yaw P gain (attitude loop), 1/s.
+    pub MC_YAW_P: f64,
+    /// Largest yaw rate, deg/s.
+    pub MC_YAWRATE_MAX: f64,
+    /// Offboard loss timeout, s.
+    pub COM_OF_LOSS_T: f64,
+    /// Failsafe reaction delay (hold before the action), s.
+    pub COM_FAIL_ACT_T: f64,
+    /// Disarm this long after a landing, s.
+    pub COM_DISARM_LAND: f64,
+    /// Disarm this long after arming without a take-off, s.
+    pub COM_DISARM_PRFLT: f64,
+    /// External vision delay that EKF2 assumes, ms.
+    pub EKF2_EV_DELAY: f64,
+    /// Vision older than this makes the local position invalid, s (engineering estimate of
+    /// EKF2's dead-reckoning with a lost vision aid).
+    pub EKF2_EV_TIMEOUT: f64,
+    /// Land detector: largest vertical speed when landed, m/s.
+    pub LNDMC_Z_VEL_MAX: f64,
+    /// Land detector: time the landed conditions must hold, s.
+    pub LNDMC_TRIG_TIME: f64,
+}
+
+impl Default for Px4Params {
+    fn default() -> Self {
+        Self {
+            MPC_XY_P: 0.95,
+            MPC_Z_P: 1.0,
+            MPC_XY_VEL_P_ACC: 1.8,
+            MPC_XY_VEL_I_ACC: 0.4,
+            MPC_XY_VEL_D_ACC: 0.2,
+            MPC_Z_VEL_P_ACC: 4.0,
+            MPC_Z_VEL_I_ACC: 2.0,
+            MPC_Z_VEL_D_ACC: 0.0,
+            MPC_XY_VEL_MAX: 12.0,
+            MPC_Z_VEL_MAX_UP: 3.0,
+            MPC_Z_VEL_MAX_DN: 1.5,
+            MPC_ACC_HOR: 3.0,
+            MPC_TILTMAX_AIR: 45.0,
+            MPC_THR_MIN: 0.12,
+            MPC_THR_MAX: 1.0,
+            MPC_LAND_SPEED: 0.7,
+            MC_YAW_P: 2.8,
+            MC_YAWRATE_MAX: 200.0,
+            COM_OF_LOSS_T: 1.0,
+            COM_FAIL_ACT_T: 5.0,
+            COM_DISARM_LAND: 2.0,
+            COM_DISARM_PRFLT: 10.0,
+            EKF2_EV_DELAY: 5.0,
+            EKF2_EV_TIMEOUT: 0.3,
+            LNDMC_Z_VEL_MAX: 0.25,
+            LNDMC_TRIG_TIME: 1.0,
+        }
+    }
+}
+
+/// The `[arena]` section is not usable.
+#[derive(Debug, thiserror::Error)]
+pub enum ArenaConfigError {
+    /// A key's value is out of range or malformed.
+    #[error("[arena] {key}: {why}")]
+    Bad {
+        /// The key.
+        key: String,
+        /// Why.
+        why: String,
+    },
+}
+
+fn bad(key: impl Into<String>, why: impl Into<String>) -> ArenaConfigError {
+    ArenaConfigError::Bad {
+        key: key.into(),
+        why: why.into(),
+    }
+}
+
+impl ArenaConfig {
+    /// Checks the values that serde cannot: ranges, names, addresses, the two vehicles.
+    pub fn validate(&self) -> Result<(), ArenaConfigError> {
+        if !(self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
+            return Err(bad("rate_hz", "must be in (0, 1000]"));
+        }
+        if !(self.physics_dt_s > 0.0 && self.physics_dt_s <= 0.001) {
+            return Err(bad("physics_dt_s", "must be in (0, 0.001] (1 kHz or finer)"));
+        }
+        if !(self.tick_s >= self.physics_dt_s && self.tick_s <= 0.05) {
+            return Err(bad("tick_s", "must be in [physics_dt_s, 0.05]"));
+        }
+        if self.natnet_version_parsed().is_none() {
+            return Err(bad("natnet_version", "must be \"3.0\" or \"4.1\""));
+        }
+        self.natnet_dest
+            .parse::<SocketAddr>()
+            .map_err(|e| bad("natnet_dest", format!("`{}`: {e}", self.natnet_dest)))?;
+        if !self.natnet_command.is_empty() {
+            self.natnet_command
+                .parse::<SocketAddr>()
+                .map_err(|e| bad("natnet_command", format!("`{}`: {e}", self.natnet_command)))?;
+        }
+        if self.vehicle.len() != 2 {
+            return Err(bad("vehicle", "exactly two [[arena.vehicle]] entries are needed"));
+        }
+        for (i, name) in ["target", "follower"].iter().enumerate() {
+            let v = &self.vehicle[i];
+            let key = |k: &str| format!("vehicle[{i}].{k}");
+            if v.name != *name {
+                return Err(bad(
+                    key("name"),
+                    format!("entry {i} must be \"{name}\" (target first, follower second)"),
+                ));
+            }
+            v.listen
+                .parse::<SocketAddr>()
+                .map_err(|e| bad(key("listen"), format!("`{}`: {e}", v.listen)))?;
+            if v.system_id == 0 {
+                return Err(bad(key("system_id"), "must be 1..=255"));
+            }
+            crate::preset::Preset::by_name(&v.preset).ok_or_else(|| {
+                bad(
+                    key("preset"),
+                    format!("unknown preset `{}`: CARRIER-1 or ANT-R", v.preset),
+                )
+            })?;
+            if v.start_ned.iter().any(|x| !x.is_finite()) {
+                return Err(bad(key("start_ned"), "must be finite"));
+            }
+        }
+        if self.vehicle[0].system_id == self.vehicle[1].system_id {
+            return Err(bad("vehicle", "the two system ids must differ"));
+        }
+        if self.vehicle[0].body_id == self.vehicle[1].body_id {
+            return Err(bad("vehicle", "the two body ids must differ"));
+        }
+        for (k, p) in [
+            ("mocap.frame_drop_prob", self.mocap.frame_drop_prob),
+            ("network.up.loss", self.network.up.loss),
+            ("network.down.loss", self.network.down.loss),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(bad(k, "must be a probability in [0, 1]"));
+            }
+        }
+        for (k, v) in [
+            ("mocap.position_sigma_m", self.mocap.position_sigma_m),
+            ("mocap.attitude_sigma_rad", self.mocap.attitude_sigma_rad),
+            ("mocap.latency_s", self.mocap.latency_s),
+            ("network.up.latency_ms", self.network.up.latency_ms),
+            ("network.up.jitter_ms", self.network.up.jitter_ms),
+            ("network.down.latency_ms", self.network.down.latency_ms),
+            ("network.down.jitter_ms", self.network.down.jitter_ms),
+            ("physics.turbulence_sigma", self.physics.turbulence_sigma),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(bad(k, "must be finite and >= 0"));
+            }
+        }
+        if !(self.physics.turbulence_tau_s > 0.0 && self.physics.turbulence_scale_m > 0.0) {
+            return Err(bad(
+                "physics.turbulence_tau_s/turbulence_scale_m",
+                "must be > 0",
+            ));
+        }
+        if !(self.physics.contact_stiffness > 0.0) {
+            return Err(bad("physics.contact_stiffness", "must be > 0"));
+        }
+        if self.physics.ground_effect_max < 1.0 {
+            return Err(bad("physics.ground_effect_max", "must be >= 1"));
+        }
+        Ok(())
+    }
+
+    /// The NatNet version of the frames, if supported ("3.0" or "4.1").
+    pub fn natnet_version_parsed(&self) -> Option<perch_mocap::NatNetVersion> {
+        match self.natnet_version.as_str() {
+            "3.0" => Some(perch_mocap::NatNetVersion::V3_0),
+            "4.1" => Some(perch_mocap::NatNetVersion::V4_1),
+            _ => None,
+        }
+    }
+
+    /// The same configuration with every imperfection off: no noise, no drops, no network
+    /// impairment, no turbulence (proximity forces stay as configured). For step tests.
+    pub fn ideal(mut self) -> Self {
+        self.mocap.position_sigma_m = 0.0;
+        self.mocap.attitude_sigma_rad = 0.0;
+        self.mocap.frame_drop_prob = 0.0;
+        self.mocap.tracking_lost.clear();
+        self.network.up = LinkImpairment::none();
+        self.network.down = LinkImpairment::none();
+        self.physics.turbulence = false;
+        self
+    }
+}

@@ -1,0 +1,68 @@
+//! The simulated PX4 controller's step responses and hover band.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+use common::*;
+use perch_arena::{Arena, ArenaConfig, BODY_FOLLOWER, BODY_TARGET};
+
+fn takeoff(a: &mut Arena, i: usize, hover: [f64; 3]) {
+    let sys = a.px4(i).system_id;
+    offboard_and_arm(a, i);
+    stream(a, i, 8.0, |_| pos_sp(sys, hover), |_, _| {});
+}
+
+#[test]
+fn altitude_step_of_one_metre() {
+    let mut a = ideal_arena(1);
+    let i = BODY_FOLLOWER;
+    let sys = a.px4(i).system_id;
+    let p0 = a.bodies()[i].p;
+    takeoff(&mut a, i, [p0.x, p0.y, -1.5]);
+    let z0 = a.bodies()[i].p.z;
+    assert!((z0 + 1.5).abs() < 0.02, "hover at -1.5, got {z0}");
+    let mut zs = Vec::new();
+    stream(&mut a, i, 10.0, |_| pos_sp(sys, [p0.x, p0.y, -2.5]), |a, _| zs.push(a.bodies()[i].p.z));
+    let f = step_figures(&zs, 0.001, -1.5, -2.5, 0.05);
+    println!("altitude step 1 m (ANT-R): rise 10-90 % {:.2} s, overshoot {:.1} %, settling (5 %) {:.2} s", f.rise_s, f.overshoot_pct, f.settle_s);
+    // PX4's cascade: MPC_Z_P = 1 1/s plus the velocity PI: first-order-like, rise ~ 1.6 s
+    assert!((1.0..3.0).contains(&f.rise_s), "{f:?}");
+    assert!(f.overshoot_pct < 10.0, "{f:?}");
+    assert!(f.settle_s < 5.0, "{f:?}");
+}
+
+#[test]
+fn horizontal_step_of_one_metre() {
+    let mut a = ideal_arena(2);
+    let i = BODY_TARGET;
+    let sys = a.px4(i).system_id;
+    let p0 = a.bodies()[i].p;
+    takeoff(&mut a, i, [p0.x, p0.y, -1.5]);
+    let x0 = a.bodies()[i].p.x;
+    let mut xs = Vec::new();
+    stream(&mut a, i, 10.0, |_| pos_sp(sys, [x0 + 1.0, p0.y, -1.5]), |a, _| xs.push(a.bodies()[i].p.x));
+    let f = step_figures(&xs, 0.001, x0, x0 + 1.0, 0.05);
+    println!("horizontal step 1 m (CARRIER-1): rise 10-90 % {:.2} s, overshoot {:.1} %, settling (5 %) {:.2} s", f.rise_s, f.overshoot_pct, f.settle_s);
+    // MPC_XY_P = 0.95 1/s with the velocity PID (I and D): rise ~ 1.5 s, a little overshoot
+    assert!((1.0..3.0).contains(&f.rise_s), "{f:?}");
+    assert!(f.overshoot_pct < 15.0, "{f:?}");
+    assert!(f.settle_s < 6.0, "{f:?}");
+}
+
+#[test]
+fn hover_band_with_noise() {
+    let mut a = Arena::new(ArenaConfig::default(), 3).unwrap();
+    a.set_vision_loopback(Some(8_000_000));
+    a.run_for(0.3);
+    let i = BODY_TARGET;
+    let sys = a.px4(i).system_id;
+    let p0 = a.bodies()[i].p;
+    takeoff(&mut a, i, [p0.x, p0.y, -1.5]);
+    let mut worst: f64 = 0.0;
+    stream(&mut a, i, 20.0, |_| pos_sp(sys, [p0.x, p0.y, -1.5]), |a, _| {
+        let p = a.bodies()[i].p;
+        let e = ((p.x - p0.x).powi(2) + (p.y - p0.y).powi(2) + (p.z + 1.5).powi(2)).sqrt();
+        worst = worst.max(e);
+    });
+    println!("hover with mocap noise: largest 3-D error over 20 s = {:.1} mm", worst * 1e3);
+    assert!(worst < 0.02, "hover band 20 mm, got {worst}");
+}
