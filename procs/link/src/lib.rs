@@ -18,7 +18,15 @@
 //!   status), EXTENDED_SYS_STATE (landed state), STATUSTEXT (logged); everything from a system id
 //!   other than the vehicle's is dropped and counted;
 //! - publishes [`perch_ipc::VehicleStatus`] (`link/vehicles`) at 10 Hz and on every change, and
-//!   its [`perch_ipc::ProcessStats`] (`link/stats`) at 1 Hz.
+//!   its [`perch_ipc::ProcessStats`] (`link/stats`) at 1 Hz;
+//! - runs PX4's **offboard protocol** per vehicle ([`Flight`], published as
+//!   [`perch_ipc::VehicleState::flight`]) on the operator's Start and Stop
+//!   (`operator/request`): stream, OFFBOARD, arm, fly; disarm the follower after touchdown;
+//!   land both on Stop (see the module `offboard` and the decisions below);
+//! - asks each vehicle for EXTENDED_SYS_STATE and LOCAL_POSITION_NED at set rates
+//!   (MAV_CMD_SET_MESSAGE_INTERVAL) once its heartbeat is seen, and again when it comes back;
+//! - answers the vehicles' TIMESYNC requests and sends its own at 1 Hz: the round trip is the
+//!   `timesync-rtt` figure, the offset (vehicle clock minus ours) is logged.
 //!
 //! ```
 //! use perch_ipc::VehicleSetpoint;
@@ -83,6 +91,43 @@
 //!   `udpbcast:` always, `serial:DEVICE:BAUD` with this crate's `serial` feature (it pulls the
 //!   `serialport` crate). UDP receives time out every 200 ms to see the stop flag. On serial,
 //!   rust-mavlink retries every read error itself, so undecodable frames are not counted there.
+//! - **Offboard protocol.** Start is taken in Idle, Done, LeftOffboard and Refused (so a new
+//!   Start may take back a vehicle that left OFFBOARD; nothing else does) and ignored (logged)
+//!   while a flight runs. Streaming waits for approved setpoints: the link never makes one up,
+//!   so OFFBOARD is asked only after `stream_before_offboard_ms` of the approved stream (link
+//!   holds count: they repeat an approved position), with no gap over 500 ms (PX4's 2 Hz),
+//!   and only while the vehicle's heartbeat is fresh. A command (OFFBOARD 176 with param1 = 1,
+//!   param2 = 6; arm 400 param1 = 1; disarm 400 param1 = 0, not forced; land 21) is complete
+//!   when one COMMAND_ACK said ACCEPTED *and* the heartbeat shows it (custom_mode OFFBOARD,
+//!   armed, disarmed, AUTO.LAND or disarmed); until then it is resent every
+//!   `command_retry_ms` with `confirmation` = the number of earlier sends, up to
+//!   `command_retries` resends; any other result (DENIED, TEMPORARILY_REJECTED, FAILED...) or
+//!   silence is retried the same way, and when the last resend's window ends the state is
+//!   Refused, logged at error with the last result. While Flying, a heartbeat whose main mode
+//!   is not OFFBOARD means the vehicle left on its own (pilot, failsafe): LeftOffboard, logged
+//!   at warn, never requested again; a vehicle that disarms on its own while Flying is Done.
+//!   A lost heartbeat is not a mode change: the state stays, and the loss of a vehicle in
+//!   RequestingOffboard, Arming, Flying or Disarming is logged once at error per loss.
+//!   An approved command whose phase is Touchdown disarms the follower (Flying only).
+//!   Stop sends NAV_LAND to every armed vehicle (also one that left OFFBOARD: Stop is the
+//!   operator's explicit order) and waits, without resending after the ACK, for PX4's own
+//!   disarm after landing (COM_DISARM_LAND) to say Done; a vehicle not armed is Done at once,
+//!   one already disarming after touchdown goes on. Operator requests older than 2 s on
+//!   arrival (the history sample a restarted link would replay) are not acted on, and each
+//!   request id is acted on once.
+//! - **Message rates.** SET_MESSAGE_INTERVAL for EXTENDED_SYS_STATE (245) and
+//!   LOCAL_POSITION_NED (32) follow the same retry rule, complete on an ACCEPTED ACK; a refusal
+//!   is logged at warn and the vehicle keeps its own rate. LOCAL_POSITION_NED is kept in
+//!   [`Telemetry::local_position`] and logged at debug (1 Hz); it is not in the contract.
+//! - **TIMESYNC.** Requests (`tc1 == 0`) are answered in the receiver thread as they arrive
+//!   (`tc1` = our CLOCK_MONOTONIC ns, `ts1` echoed, addressed to the sender), so the answer
+//!   is stamped closest to the arrival. Our requests carry `ts1` = our time; an answer whose
+//!   `ts1` is ours from the last 5 s gives the round trip (`timesync-rtt`) and the offset
+//!   `(2 tc1 - ts1 - now) / 2` (vehicle minus ours; PX4's formula), logged at info on the first
+//!   and every 30th sample, at debug otherwise.
+//! - **Counters.** [`perch_ipc::ProcessStats`] holds 8 counters and the link already uses 8, so
+//!   COMMAND_LONGs sent, ACKs received and TIMESYNC requests answered are in the logs (and the
+//!   final "stopping" line) rather than in the stats.
 //! - **Figures.** `setpoint-latency` = datagram written minus `Command::origin_ns` (the guidance
 //!   tick deadline); `vision-latency` = written minus `MocapFrame::receive_ns`;
 //!   `setpoint-interval` = between consecutive writes to the follower (commands and holds),

@@ -16,7 +16,10 @@ use std::process::ExitCode;
     version,
     after_help = "Example:\n  perch-link --config pipeline.toml --log-level debug\n\n\
 Reads the [link] section (gcs_system_id, gcs_component_id, command_timeout_ms,\n\
-heartbeat_timeout_ms, rt, [[link.vehicle]] name/url/system_id/component_id).\n\
+heartbeat_timeout_ms, vision_max_age_ms, command_retries, command_retry_ms,\n\
+stream_before_offboard_ms, timesync_period_ms, message_interval_hz, rt,\n\
+[[link.vehicle]] name/url/system_id/component_id).\n\
+Operator Start/Stop (perch/v1/<ns>/operator/request) run the PX4 offboard protocol.\n\
 The namespace comes from PERCH_NS, else [pipeline] namespace."
 )]
 struct Cli {
