@@ -85,9 +85,8 @@ impl Arena {
     pub fn new(mut cfg: ArenaConfig, seed: u64) -> Result<Self, ArenaConfigError> {
         cfg.seed = seed;
         cfg.validate()?;
-        let presets = [0, 1].map(|i| {
-            Preset::by_name(&cfg.vehicle[i].preset).unwrap_or(crate::preset::CARRIER_1)
-        });
+        let presets = [0, 1]
+            .map(|i| Preset::by_name(&cfg.vehicle[i].preset).unwrap_or(crate::preset::CARRIER_1));
         let bodies = [0, 1].map(|i| {
             let v = &cfg.vehicle[i];
             let mut p = Vector3::from(v.start_ned);

@@ -367,7 +367,10 @@ impl ArenaConfig {
             return Err(bad("rate_hz", "must be in (0, 1000]"));
         }
         if !(self.physics_dt_s > 0.0 && self.physics_dt_s <= 0.001) {
-            return Err(bad("physics_dt_s", "must be in (0, 0.001] (1 kHz or finer)"));
+            return Err(bad(
+                "physics_dt_s",
+                "must be in (0, 0.001] (1 kHz or finer)",
+            ));
         }
         if !(self.tick_s >= self.physics_dt_s && self.tick_s <= 0.05) {
             return Err(bad("tick_s", "must be in [physics_dt_s, 0.05]"));
@@ -384,7 +387,10 @@ impl ArenaConfig {
                 .map_err(|e| bad("natnet_command", format!("`{}`: {e}", self.natnet_command)))?;
         }
         if self.vehicle.len() != 2 {
-            return Err(bad("vehicle", "exactly two [[arena.vehicle]] entries are needed"));
+            return Err(bad(
+                "vehicle",
+                "exactly two [[arena.vehicle]] entries are needed",
+            ));
         }
         for (i, name) in ["target", "follower"].iter().enumerate() {
             let v = &self.vehicle[i];

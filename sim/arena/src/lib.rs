@@ -36,14 +36,13 @@ pub const G: f64 = 9.80665;
 
 pub use arena::{Arena, MocapBody, MocapSample, ProximityForces};
 pub use config::{
-    ArenaConfig, ArenaConfigError, LinkImpairment, MocapNoiseConfig, NetworkConfig,
-    PhysicsConfig, Px4Params, VehicleConfig,
-};
-pub use physics::{
-    attitude_of, cheeseman_bennett, friction, normal_force, overlap, wake_fraction, Actuation,
-    Body,
+    ArenaConfig, ArenaConfigError, LinkImpairment, MocapNoiseConfig, NetworkConfig, PhysicsConfig,
+    Px4Params, VehicleConfig,
 };
 pub use perch_ipc::{ArenaTruth, BODY_FOLLOWER, BODY_TARGET};
+pub use physics::{
+    attitude_of, cheeseman_bennett, friction, normal_force, overlap, wake_fraction, Actuation, Body,
+};
 pub use preset::{contact_z_r, Preset, ANT_R, CARRIER_1};
 pub use px4::{
     auto_mode, landed_state, main_mode, Failsafe, HeartbeatFields, Mode, OffboardSetpoint, Px4,

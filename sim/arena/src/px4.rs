@@ -457,7 +457,10 @@ impl Px4 {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
         if want == Mode::Offboard && !self.offboard_stream_alive() {
-            self.text(3, "Switching to Offboard is currently not possible: no setpoint stream");
+            self.text(
+                3,
+                "Switching to Offboard is currently not possible: no setpoint stream",
+            );
             return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
         }
         if !self.est.valid {
@@ -733,8 +736,8 @@ impl Px4 {
         self.ctl.vel_sp = vel_sp;
         // take-off / landed handling (mc_pos_control's takeoff state)
         if !self.ctl.flying {
-            let wants_up = pos_sp[2].is_some_and(|z| z < pos.z - TAKEOFF_ALT_M)
-                || vel_sp.z < -TAKEOFF_VEL;
+            let wants_up =
+                pos_sp[2].is_some_and(|z| z < pos.z - TAKEOFF_ALT_M) || vel_sp.z < -TAKEOFF_VEL;
             if wants_up && self.mode != Mode::Land {
                 self.ctl.flying = true;
                 self.ctl.vel_int = Vector3::zeros();
@@ -818,9 +821,7 @@ impl Px4 {
         let candidate = still && (low_thrust || hit_ground);
         if candidate {
             let since = *self.land_candidate_ns.get_or_insert(self.now_ns);
-            if !self.landed
-                && self.now_ns.saturating_sub(since) as f64 >= p.LNDMC_TRIG_TIME * 1e9
-            {
+            if !self.landed && self.now_ns.saturating_sub(since) as f64 >= p.LNDMC_TRIG_TIME * 1e9 {
                 self.landed = true;
                 self.landed_ns = self.now_ns;
                 self.ctl.flying = false;

@@ -21,7 +21,13 @@ fn altitude_step_of_one_metre() {
     let z0 = a.bodies()[i].p.z;
     assert!((z0 + 1.5).abs() < 0.02, "hover at -1.5, got {z0}");
     let mut zs = Vec::new();
-    stream(&mut a, i, 10.0, |_| pos_sp(sys, [p0.x, p0.y, -2.5]), |a, _| zs.push(a.bodies()[i].p.z));
+    stream(
+        &mut a,
+        i,
+        10.0,
+        |_| pos_sp(sys, [p0.x, p0.y, -2.5]),
+        |a, _| zs.push(a.bodies()[i].p.z),
+    );
     let f = step_figures(&zs, 0.001, -1.5, -2.5, 0.05);
     println!("altitude step 1 m (ANT-R): rise 10-90 % {:.2} s, overshoot {:.1} %, settling (5 %) {:.2} s", f.rise_s, f.overshoot_pct, f.settle_s);
     // PX4's cascade: MPC_Z_P = 1 1/s plus the velocity PI: first-order-like, rise ~ 1.6 s
@@ -39,7 +45,13 @@ fn horizontal_step_of_one_metre() {
     takeoff(&mut a, i, [p0.x, p0.y, -1.5]);
     let x0 = a.bodies()[i].p.x;
     let mut xs = Vec::new();
-    stream(&mut a, i, 10.0, |_| pos_sp(sys, [x0 + 1.0, p0.y, -1.5]), |a, _| xs.push(a.bodies()[i].p.x));
+    stream(
+        &mut a,
+        i,
+        10.0,
+        |_| pos_sp(sys, [x0 + 1.0, p0.y, -1.5]),
+        |a, _| xs.push(a.bodies()[i].p.x),
+    );
     let f = step_figures(&xs, 0.001, x0, x0 + 1.0, 0.05);
     println!("horizontal step 1 m (CARRIER-1): rise 10-90 % {:.2} s, overshoot {:.1} %, settling (5 %) {:.2} s", f.rise_s, f.overshoot_pct, f.settle_s);
     // MPC_XY_P = 0.95 1/s with the velocity PID (I and D): rise ~ 1.5 s, a little overshoot
@@ -58,11 +70,20 @@ fn hover_band_with_noise() {
     let p0 = a.bodies()[i].p;
     takeoff(&mut a, i, [p0.x, p0.y, -1.5]);
     let mut worst: f64 = 0.0;
-    stream(&mut a, i, 20.0, |_| pos_sp(sys, [p0.x, p0.y, -1.5]), |a, _| {
-        let p = a.bodies()[i].p;
-        let e = ((p.x - p0.x).powi(2) + (p.y - p0.y).powi(2) + (p.z + 1.5).powi(2)).sqrt();
-        worst = worst.max(e);
-    });
-    println!("hover with mocap noise: largest 3-D error over 20 s = {:.1} mm", worst * 1e3);
+    stream(
+        &mut a,
+        i,
+        20.0,
+        |_| pos_sp(sys, [p0.x, p0.y, -1.5]),
+        |a, _| {
+            let p = a.bodies()[i].p;
+            let e = ((p.x - p0.x).powi(2) + (p.y - p0.y).powi(2) + (p.z + 1.5).powi(2)).sqrt();
+            worst = worst.max(e);
+        },
+    );
+    println!(
+        "hover with mocap noise: largest 3-D error over 20 s = {:.1} mm",
+        worst * 1e3
+    );
     assert!(worst < 0.02, "hover band 20 mm, got {worst}");
 }

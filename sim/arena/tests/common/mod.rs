@@ -13,7 +13,13 @@ pub fn params(p1: f32, p2: f32) -> [f32; 7] {
     [p1, p2, 0.0, 0.0, 0.0, 0.0, 0.0]
 }
 
-pub fn setpoint(system: u8, pos: [f64; 3], vel: [f64; 3], acc: [f64; 3], mask: u16) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
+pub fn setpoint(
+    system: u8,
+    pos: [f64; 3],
+    vel: [f64; 3],
+    acc: [f64; 3],
+    mask: u16,
+) -> SET_POSITION_TARGET_LOCAL_NED_DATA {
     SET_POSITION_TARGET_LOCAL_NED_DATA {
         time_boot_ms: 0,
         x: pos[0] as f32,
@@ -75,10 +81,14 @@ pub fn offboard_and_arm(a: &mut Arena, i: usize) {
     let p = a.bodies()[i].p;
     stream(a, i, 1.0, |_| pos_sp(sys, [p.x, p.y, p.z]), |_, _| {});
     assert_eq!(
-        a.px4(i).command_long(SET_MODE, params(1.0, main_mode::OFFBOARD as f32)),
+        a.px4(i)
+            .command_long(SET_MODE, params(1.0, main_mode::OFFBOARD as f32)),
         MavResult::MAV_RESULT_ACCEPTED
     );
-    assert_eq!(a.px4(i).command_long(ARM, params(1.0, 0.0)), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        a.px4(i).command_long(ARM, params(1.0, 0.0)),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
 }
 
 /// Step-response figures of `y` (samples at `dt`) from `y0` to `y1`.
@@ -95,10 +105,93 @@ pub fn step_figures(y: &[f64], dt: f64, y0: f64, y1: f64, band: f64) -> StepFigu
     let t10 = y.iter().position(|v| frac(*v) >= 0.1).unwrap_or(y.len()) as f64 * dt;
     let t90 = y.iter().position(|v| frac(*v) >= 0.9).unwrap_or(y.len()) as f64 * dt;
     let peak = y.iter().map(|v| frac(*v)).fold(f64::MIN, f64::max);
-    let last_out = y.iter().rposition(|v| (v - y1).abs() > band * d.abs()).map_or(0, |k| k + 1);
+    let last_out = y
+        .iter()
+        .rposition(|v| (v - y1).abs() > band * d.abs())
+        .map_or(0, |k| k + 1);
     StepFigures {
         rise_s: t90 - t10,
         overshoot_pct: (peak - 1.0).max(0.0) * 100.0,
         settle_s: last_out as f64 * dt,
     }
+}
+
+/// Streams to both vehicles at 50 Hz: `sp(i, t)` gives vehicle `i`'s setpoint.
+pub fn stream2(
+    a: &mut Arena,
+    secs: f64,
+    mut sp: impl FnMut(usize, f64) -> SET_POSITION_TARGET_LOCAL_NED_DATA,
+    mut each: impl FnMut(&Arena, f64),
+) {
+    let start = a.sim_ns();
+    let end = start + (secs * 1e9) as u64;
+    let mut next_sp = start;
+    while a.sim_ns() < end {
+        let t = (a.sim_ns() - start) as f64 * 1e-9;
+        if a.sim_ns() >= next_sp {
+            for i in 0..2 {
+                let m = sp(i, t);
+                a.px4(i).set_position_target(&m).unwrap();
+            }
+            next_sp += 20_000_000;
+        }
+        a.step();
+        each(a, t);
+    }
+}
+
+/// Both vehicles in OFFBOARD and armed, the carrier hovering at D = -1.5 and the follower
+/// `above` metres over its platform's centre (z_r = contact_z_r + above), after `settle` s.
+pub fn stack(a: &mut Arena, above: f64, settle: f64) {
+    let hold = |a: &Arena, i: usize| {
+        let p = a.bodies()[i].p;
+        [p.x, p.y, p.z]
+    };
+    let h = [hold(a, 0), hold(a, 1)];
+    stream2(a, 1.0, |i, _| pos_sp(i as u8 + 1, h[i]), |_, _| {});
+    for i in 0..2 {
+        assert_eq!(
+            a.px4(i)
+                .command_long(SET_MODE, params(1.0, main_mode::OFFBOARD as f32)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            a.px4(i).command_long(ARM, params(1.0, 0.0)),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+    }
+    let zc = a.contact_z_r();
+    // the follower climbs first, then moves over the carrier, then the carrier climbs
+    let ft = [0.0, 0.0, -1.5];
+    let ff = [0.0, 0.0, -1.5 - zc - above];
+    stream2(
+        a,
+        4.0,
+        |i, _| {
+            if i == 0 {
+                pos_sp(1, h[0])
+            } else {
+                pos_sp(2, [h[1][0], h[1][1], -2.5])
+            }
+        },
+        |_, _| {},
+    );
+    stream2(
+        a,
+        5.0,
+        |i, _| {
+            if i == 0 {
+                pos_sp(1, h[0])
+            } else {
+                pos_sp(2, [0.0, 0.0, -2.5])
+            }
+        },
+        |_, _| {},
+    );
+    stream2(
+        a,
+        settle,
+        |i, _| if i == 0 { pos_sp(1, ft) } else { pos_sp(2, ff) },
+        |_, _| {},
+    );
 }
