@@ -337,17 +337,15 @@ impl RxThread {
                                 });
                             }
                         }
-                        Incoming::LocalPosition => {
-                            if position_log.hit(now).is_some() {
-                                let p = lock(telemetry).local_position;
-                                tracing::debug!(
+                        Incoming::LocalPosition if position_log.hit(now).is_some() => {
+                            let p = lock(telemetry).local_position;
+                            tracing::debug!(
                                     vehicle = name,
                                     "LOCAL_POSITION_NED: position {:?} m, velocity {:?} m/s (time_boot_ms {})",
                                     p.position,
                                     p.velocity,
                                     p.time_boot_ms
                                 );
-                            }
                         }
                         _ => {}
                     }

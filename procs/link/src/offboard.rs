@@ -416,17 +416,17 @@ impl Flight {
     pub fn tick(&mut self, now_ns: u64, hb: &HeartbeatView) -> FlightOut {
         let mut out = FlightOut::default();
         match self.state {
-            FlightState::Streaming => {
-                if hb.link_ok && self.streamed_ns(now_ns) >= self.config.stream_before_ns {
-                    out.transition = self.go(
-                        FlightState::RequestingOffboard,
-                        format!(
-                            "approved setpoints flowed for {:.1} s: requesting OFFBOARD",
-                            self.streamed_ns(now_ns) as f64 / 1e9
-                        ),
-                    );
-                    self.pending = Some(Pending::new(Request::SetOffboard, now_ns));
-                }
+            FlightState::Streaming
+                if hb.link_ok && self.streamed_ns(now_ns) >= self.config.stream_before_ns =>
+            {
+                out.transition = self.go(
+                    FlightState::RequestingOffboard,
+                    format!(
+                        "approved setpoints flowed for {:.1} s: requesting OFFBOARD",
+                        self.streamed_ns(now_ns) as f64 / 1e9
+                    ),
+                );
+                self.pending = Some(Pending::new(Request::SetOffboard, now_ns));
             }
             FlightState::Flying => {
                 if hb.link_ok && !is_offboard(hb.custom_mode) {

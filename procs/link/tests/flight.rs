@@ -329,3 +329,119 @@ fn setup_sends_each_rate_until_accepted_and_skips_a_refused_one() {
     assert_eq!(s.tick(1040 * MS, &view, rule).accepted, Some(b));
     assert!(s.idle());
 }
+
+#[test]
+fn offboard_config_keys_default_and_are_checked() {
+    use perch_common::PipelineFile;
+    use perch_link::{LinkConfigError, LinkSettings, LoadError};
+    let base = "[link]\ngcs_system_id = 255\ngcs_component_id = 190\ncommand_timeout_ms = 60\n\
+                heartbeat_timeout_ms = 3000\n";
+    let vehicle = "\n[[link.vehicle]]\nname = \"target\"\nurl = \"udpout:127.0.0.1:14540\"\n\
+                   system_id = 1\ncomponent_id = 1\n";
+    let load = |extra: &str| {
+        let text = format!("{base}{extra}{vehicle}");
+        let f = PipelineFile::parse("/x/t.toml".into(), &text).expect("toml");
+        LinkSettings::from_file(&f)
+    };
+    let c = load("").expect("defaults").config;
+    assert_eq!(
+        (
+            c.command_retries,
+            c.command_retry_ms,
+            c.stream_before_offboard_ms,
+            c.timesync_period_ms
+        ),
+        (8, 500, 1000, 1000)
+    );
+    assert_eq!(
+        (
+            c.message_interval_hz.extended_sys_state,
+            c.message_interval_hz.local_position_ned
+        ),
+        (5.0, 30.0)
+    );
+    let c = load("message_interval_hz = { local_position_ned = 0.0 }\ncommand_retries = 0\n")
+        .expect("0 Hz leaves PX4's rate; 0 retries is one send")
+        .config;
+    assert_eq!(
+        (c.message_interval_hz.local_position_ned, c.command_retries),
+        (0.0, 0)
+    );
+    match load("command_retry_ms = 0\n") {
+        Err(LoadError::Invalid { cause, .. }) => assert_eq!(
+            cause,
+            LinkConfigError::ZeroTimeout {
+                key: "command_retry_ms"
+            }
+        ),
+        other => panic!("{other:?}"),
+    }
+    match load("message_interval_hz = { extended_sys_state = -1.0 }\n") {
+        Err(LoadError::Invalid { cause, .. }) => {
+            assert!(cause
+                .to_string()
+                .contains("message_interval_hz.extended_sys_state"))
+        }
+        other => panic!("{other:?}"),
+    }
+    let e = load("message_interval_hz = { extended = 1.0 }\n").unwrap_err();
+    assert!(e.to_string().contains("/x/t.toml"), "{e}");
+}
+
+#[test]
+fn offboard_config_keys_default_and_are_checked() {
+    use perch_common::PipelineFile;
+    use perch_link::{LinkConfigError, LinkSettings, LoadError};
+    let base = "[link]\ngcs_system_id = 255\ngcs_component_id = 190\ncommand_timeout_ms = 60\n\
+                heartbeat_timeout_ms = 3000\n";
+    let vehicle = "\n[[link.vehicle]]\nname = \"target\"\nurl = \"udpout:127.0.0.1:14540\"\n\
+                   system_id = 1\ncomponent_id = 1\n";
+    let load = |extra: &str| {
+        let text = format!("{base}{extra}{vehicle}");
+        let f = PipelineFile::parse("/x/t.toml".into(), &text).expect("toml");
+        LinkSettings::from_file(&f)
+    };
+    let c = load("").expect("defaults").config;
+    assert_eq!(
+        (
+            c.command_retries,
+            c.command_retry_ms,
+            c.stream_before_offboard_ms,
+            c.timesync_period_ms
+        ),
+        (8, 500, 1000, 1000)
+    );
+    assert_eq!(
+        (
+            c.message_interval_hz.extended_sys_state,
+            c.message_interval_hz.local_position_ned
+        ),
+        (5.0, 30.0)
+    );
+    let c = load("message_interval_hz = { local_position_ned = 0.0 }\ncommand_retries = 0\n")
+        .expect("0 Hz leaves PX4's rate; 0 retries is one send")
+        .config;
+    assert_eq!(
+        (c.message_interval_hz.local_position_ned, c.command_retries),
+        (0.0, 0)
+    );
+    match load("command_retry_ms = 0\n") {
+        Err(LoadError::Invalid { cause, .. }) => assert_eq!(
+            cause,
+            LinkConfigError::ZeroTimeout {
+                key: "command_retry_ms"
+            }
+        ),
+        other => panic!("{other:?}"),
+    }
+    match load("message_interval_hz = { extended_sys_state = -1.0 }\n") {
+        Err(LoadError::Invalid { cause, .. }) => {
+            assert!(cause
+                .to_string()
+                .contains("message_interval_hz.extended_sys_state"))
+        }
+        other => panic!("{other:?}"),
+    }
+    let e = load("message_interval_hz = { extended = 1.0 }\n").unwrap_err();
+    assert!(e.to_string().contains("/x/t.toml"), "{e}");
+}
