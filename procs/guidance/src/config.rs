@@ -523,7 +523,10 @@ mod tests {
             "{e}"
         );
         let e = parse("[guidance]\nreference_target = \"moon\"\n").expect_err("target");
-        assert!(e.to_string().contains("reference_target"), "{e}");
+        assert!(
+            e.to_string().contains("moon") && e.to_string().contains("measured"),
+            "{e}"
+        );
         let e = parse("[guidance]\ntype_mask = 7\n").expect_err("mask");
         assert!(e.to_string().contains("type_mask = 7"), "{e}");
         let e = parse("[guidance]\nsetpoint_every = 0\n").expect_err("divider");

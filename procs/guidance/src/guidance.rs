@@ -742,7 +742,7 @@ impl Guidance {
                 self.touchdown_tick = Some(tick);
                 tracing::info!(
                     law = %self.law.kind(),
-                    "the reference reached z_r^o = 0: t = {:.2} s, dz_r^o = {:.4} m/s",
+                    "touchdown of the reference (z_r^o = 0): t = {:.2} s, dz_r^o = {:.4} m/s",
                     self.landing_time_s().unwrap_or(0.0),
                     self.state.touchdown_dz_r
                 );

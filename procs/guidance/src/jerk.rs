@@ -252,6 +252,9 @@ impl JerkLimited {
         }
         let v_stop = (s.1 + s.2 * s.2.abs() / (2.0 * l.jerk)).clamp(lo, vf);
         let stop_ok = self.through(s, v_stop).1 >= 0.0;
+        if !stop_ok && s.1 < lo {
+            return self.soft_brake(s);
+        }
         if !stop_ok && s.2 > 0.0 {
             return self.delayed_brake(s);
         }
@@ -269,6 +272,39 @@ impl JerkLimited {
             }
         }
         self.through(s, b).0
+    }
+
+    /// Closing faster than `vmax` with room to spare but none to stop at `vmax` first: brake
+    /// straight to `v_f` with the braking acceleration capped at the `a_c ∈ (0, acc_up]` that
+    /// uses the room exactly (bisection; the plateau at `a_c` is re-found on every tick).
+    fn soft_brake(&self, s: (f64, f64, f64)) -> Profile {
+        let l = &self.limits;
+        let vf = -l.touchdown_speed;
+        let end = |cap: f64| {
+            let ph = velocity_change(s.1, s.2, vf, cap, l.acc_down, l.jerk);
+            let mut e = s;
+            for p in ph {
+                e = integrate(e, p.jerk, p.duration);
+            }
+            (ph, e.0)
+        };
+        let (mut a, mut b) = (1e-6 * l.acc_up, l.acc_up);
+        for _ in 0..64 {
+            let m = 0.5 * (a + b);
+            if m <= a || m >= b {
+                break;
+            }
+            if end(m).1 >= 0.0 {
+                b = m;
+            } else {
+                a = m;
+            }
+        }
+        let mut p = Profile::default();
+        for ph in end(b).0 {
+            p.push(ph);
+        }
+        p
     }
 
     /// Braking (`a > 0`) with room to spare but not enough to speed up again: ease the braking

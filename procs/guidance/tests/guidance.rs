@@ -66,6 +66,8 @@ fn cfg(law: WireLaw) -> GuidanceConfig {
         target_hover_ned: [0.5, -0.25, -1.5],
         type_mask: 2048,
         yaw_rad: 0.3,
+        // the paper's eq. 19 (these tests check its setpoints bit for bit)
+        reference_target: perch_guidance::ReferenceTarget::Setpoint,
         ..Default::default()
     }
 }
@@ -155,24 +157,32 @@ fn both_laws_touch_down_and_stay_down() {
     ] {
         let mut g = Guidance::new(&cfg(law));
         let f = frame(1, [0.0, 0.0, -1.5], 1.5, 0.0, [0.0; 2]);
-        let sps = land(&mut g, 0, 1200, &f);
-        assert_eq!(g.phase(), Phase::Touchdown);
+        land(&mut g, 0, 1200, &f);
+        assert!(g.reference().landed);
+        assert_eq!(g.phase(), Phase::Landing, "no contact in the frames yet");
         let t = g.landing_time_s().expect("landed");
         println!("{law}: t_l - t_0 = {t:.2} s (continuous optimum {t_opt:.3} s)");
         assert!((t - t_opt).abs() <= DT + 1e-6, "{t} vs {t_opt}");
+        // contact: z_r = 0 in 5 consecutive frames
+        let c = frame(2, [0.0, 0.0, -1.5], 0.0, 0.0, [0.0; 2]);
+        let sps = land(&mut g, 1200, 1220, &c);
+        assert_eq!(g.phase(), Phase::Touchdown);
         let down: Vec<_> = sps
             .iter()
             .skip_while(|s| s.phase != Phase::Touchdown as u8)
             .collect();
-        assert!(down.len() > 10);
+        assert!(down.len() > 3);
         for s in down {
-            assert_eq!(s.phase, Phase::Touchdown as u8);
             assert_eq!(
                 (s.reference.z_r, s.reference.dz_r, s.reference.u),
                 (0.0, 0.0, 0.0)
             );
-            assert_eq!(s.vehicles[BODY_FOLLOWER].position[2], -1.5);
+            // pressing gently down on the platform
+            assert_eq!(s.vehicles[BODY_FOLLOWER].position[2], -1.5 + 0.05);
         }
+        let r = g.last_report().expect("a report");
+        assert_eq!(r.law, law);
+        assert!(r.t_land_s > t);
         // a hold after the touchdown changes nothing
         g.on_verdict(&verdict(SafetyState::Hold)).expect("verdict");
         land(&mut g, 1200, 1210, &f);
@@ -246,7 +256,7 @@ fn hold_brings_the_reference_to_rest_and_safe_resumes_it() {
     let s = step(&mut g, &mut k, &mut prev);
     assert_eq!(g.phase(), Phase::Landing);
     assert_eq!(s.u, -b.acc);
-    while g.phase() != Phase::Touchdown {
+    while !g.reference().landed {
         step(&mut g, &mut k, &mut prev);
         assert!(k < 5000);
     }
@@ -256,59 +266,60 @@ fn hold_brings_the_reference_to_rest_and_safe_resumes_it() {
 }
 
 #[test]
-fn abort_latches_until_a_new_land_request() {
+fn abort_climbs_away_and_latches_until_a_new_land_request() {
     let mut g = Guidance::new(&cfg(WireLaw::BangBang));
     let f = frame(1, [0.0, 0.0, -1.5], 1.5, 0.0, [0.0; 2]);
     land(&mut g, 0, 100, &f);
     g.on_verdict(&verdict(SafetyState::Abort)).expect("verdict");
-    land(&mut g, 100, 200, &f);
+    let sps = land(&mut g, 100, 1000, &f);
     assert_eq!(g.phase(), Phase::Abort);
-    assert_eq!(g.reference().dz_r, 0.0);
+    // the follower climbs to abort_separation_m (1.5) above the platform, smoothly
+    let last = sps.last().expect("setpoints");
+    assert!((last.vehicles[BODY_FOLLOWER].position[2] - (-1.5 - 1.5)).abs() < 1e-9);
     g.on_verdict(&verdict(SafetyState::Safe)).expect("verdict");
-    land(&mut g, 200, 210, &f);
+    land(&mut g, 1000, 1010, &f);
     assert_eq!(g.phase(), Phase::Abort, "abort is latched");
-    // the operator lands again from the measured state (the follower climbed to 2 m)
-    let f2 = frame(2, [0.0, 0.0, -1.5], 2.0, 0.0, [0.0; 2]);
-    g.tick(Some(&f2), &tick(210));
-    g.request_land(WireLaw::BangZeroBang, 211).expect("land");
-    assert_eq!(g.phase(), Phase::Landing);
-    assert_eq!(g.reference().z_r, 2.0);
-    assert_eq!(g.law().kind(), WireLaw::BangZeroBang);
+    // Land after an abort re-positions (and lands once ready)
+    g.request_land(WireLaw::BangZeroBang, 1011).expect("land");
     assert_eq!(
-        g.request_land(WireLaw::BangBang, 212),
-        Err(LandRefused::Busy(Phase::Landing))
+        g.phase(),
+        Phase::Abort,
+        "positions only once both vehicles fly"
+    );
+    assert_eq!(
+        g.request_land(WireLaw::JerkLimited, 1012),
+        Ok(()),
+        "the pending law is replaced"
     );
 }
 
 #[test]
-fn without_autostart_it_waits_for_land() {
+fn without_autostart_land_is_refused_until_ready() {
     let c = GuidanceConfig {
         autostart: false,
         ..cfg(WireLaw::BangBang)
     };
     let mut g = Guidance::new(&c);
-    assert_eq!(
-        g.request_land(WireLaw::BangBang, 0),
-        Err(LandRefused::NoFrame)
-    );
-    // the follower below the target (eq. 2 violated): refused
-    let below = frame(1, [0.0, 0.0, -1.5], -0.2, 0.0, [0.0; 2]);
-    g.tick(Some(&below), &tick(0));
-    assert!(matches!(
-        g.request_land(WireLaw::BangBang, 1),
-        Err(LandRefused::BelowTarget(_))
-    ));
-    assert_eq!(
-        g.request_land(WireLaw::JerkLimited, 1),
-        Err(LandRefused::LawUnavailable(WireLaw::JerkLimited))
-    );
     let f = frame(2, [0.0, 0.0, -1.5], 1.5, 0.0, [0.0; 2]);
     for k in 1..50 {
         g.tick(Some(&f), &tick(k));
     }
     assert_eq!(g.phase(), Phase::Idle);
-    g.request_land(WireLaw::BangBang, 50).expect("land");
-    assert_eq!(g.phase(), Phase::Landing);
+    assert_eq!(
+        g.request_land(WireLaw::BangBang, 50),
+        Err(LandRefused::NotReady(Phase::Idle))
+    );
+    // idle: valid setpoints holding each vehicle where it was
+    let sp = g.tick(Some(&f), &tick(50)).expect("tick 50");
+    assert_eq!(
+        sp.vehicles[BODY_FOLLOWER].position,
+        f.bodies[BODY_FOLLOWER].position
+    );
+    assert_eq!(
+        sp.vehicles[BODY_TARGET].position,
+        f.bodies[BODY_TARGET].position
+    );
+    assert_eq!(sp.vehicles[0].valid + sp.vehicles[1].valid, 2);
 }
 
 #[test]
@@ -369,11 +380,12 @@ fn deterministic() {
                 out.push(format!("{sp:?}"));
             }
         }
+        assert!(g.reference().landed);
         (out, g.phase())
     };
     let (a, pa) = run();
     let (b, pb) = run();
-    assert_eq!(pa, Phase::Touchdown);
+    assert_eq!(pa, Phase::Landing);
     assert_eq!(pb, pa);
     assert_eq!(a.len(), 750);
     assert_eq!(a, b);

@@ -110,6 +110,7 @@ fn check(law: &AnyLaw, z0: f64, dz0: f64) -> (f64, f64) {
     let w = match law {
         AnyLaw::BangBang(_) => f64::INFINITY,
         AnyLaw::BangZeroBang(l) => l.vmax,
+        AnyLaw::JerkLimited(_) => unreachable!("tests/jerk.rs tests the jerk-limited law"),
     };
     let (t_opt, v_td) = optimum(z0, dz0, a, br, w);
     let budget = ((t_opt * 2.0 + 5.0) / DT) as usize;

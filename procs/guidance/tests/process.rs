@@ -64,7 +64,7 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
     let path = write_config(
         &ns,
         &format!(
-            "[pipeline]\nnamespace = \"{ns}\"\n\n[guidance]\nlaw = \"bang-bang\"\n\
+            "[pipeline]\nnamespace = \"{ns}\"\n\n[guidance]\nlaw = \"bang-bang\"\nreference_target = \"setpoint\"\n\
              target_hover_ned = [{}, {}, {}]\ntype_mask = 2048\nrt = {{ timer_slack_ns = 1 }}\n",
             hover[0], hover[1], hover[2]
         ),
@@ -204,7 +204,9 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
         z_prev = sp.reference.z_r;
     }
     let last = got.last().expect("setpoints");
-    assert_eq!(last.phase, Phase::Touchdown as u8, "landed within 4 s");
+    // the reference reached 0 within 4 s; the touchdown itself needs contact in the frames,
+    // which this test's static follower never makes
+    assert_eq!(last.phase, Phase::Landing as u8);
     assert_eq!(last.reference.z_r, 0.0);
     println!(
         "tick deadline to publish: p50 {} us, p99 {} us, max {} us",
@@ -299,7 +301,7 @@ fn the_process_obeys_land_requests_and_verdicts() {
     let ns = unique("tgv");
     let path = write_config(
         &ns,
-        "[guidance]\nlaw = \"bang-bang\"\nautostart = false\n\
+        "[guidance]\nlaw = \"bang-bang\"\nautostart = false\nreference_target = \"setpoint\"\n\
          target_hover_ned = [0.0, 0.0, -1.5]\n",
     );
     let log = std::env::temp_dir().join(format!("perch-guidance-{ns}.log"));
@@ -346,6 +348,15 @@ fn the_process_obeys_land_requests_and_verdicts() {
     }
     let mut step = Step::Idle;
     let mut idle_seen = 0;
+    let mut vehicles = node
+        .outlet::<perch_ipc::VehicleStatus>(Topic::Vehicles)
+        .expect("vehicles outlet");
+    let mut flying = perch_ipc::VehicleStatus::default();
+    for v in flying.vehicles.iter_mut() {
+        v.armed = 1;
+        v.flight = perch_ipc::FlightState::Flying as u8;
+    }
+    let mut land_sent = false;
     let mut held_z = f64::NAN;
     let mut timer = PeriodicTimer::new(Duration::from_millis(10));
     let start = Instant::now();
@@ -359,6 +370,14 @@ fn the_process_obeys_land_requests_and_verdicts() {
             std::fs::read_to_string(&log).unwrap_or_default()
         );
         timer.wait();
+        vehicles
+            .publish(|seq, now| {
+                let mut v = flying;
+                v.seq = seq;
+                v.publish_ns = now;
+                v
+            })
+            .expect("publish the vehicles");
         frames
             .publish(|seq, now| MocapFrame {
                 seq,
@@ -372,6 +391,7 @@ fn the_process_obeys_land_requests_and_verdicts() {
             let phase = Phase::try_from(sp.phase).expect("a phase");
             let r = sp.reference;
             if step == Step::Idle && phase == Phase::Landing {
+                assert!(land_sent, "a landing before the Land request");
                 assert!(idle_seen >= 10, "a landing before the request");
                 assert!((r.z_r - 1.5).abs() < 0.01, "from the measured z_r: {r:?}");
                 step = Step::Landing;
@@ -379,24 +399,36 @@ fn the_process_obeys_land_requests_and_verdicts() {
             }
             match step {
                 Step::Idle => {
-                    assert_eq!(phase, Phase::Idle, "no landing before the request");
+                    // Start (both vehicles fly) -> positioning -> ready, then Land
+                    assert!(
+                        matches!(phase, Phase::Idle | Phase::Positioning | Phase::Ready),
+                        "no landing before the request: {phase}"
+                    );
                     idle_seen += 1;
-                    if idle_seen == 10 {
+                    let op = if idle_seen == 10 {
+                        Some(OperatorOp::Start)
+                    } else if phase == Phase::Ready && !land_sent {
+                        land_sent = true;
+                        Some(OperatorOp::Land)
+                    } else {
+                        None
+                    };
+                    if let Some(op) = op {
                         operator
                             .publish(|seq, now| OperatorRequest {
                                 id: seq,
                                 publish_ns: now,
-                                op: OperatorOp::Land as u8,
+                                op: op as u8,
                                 law: WireLaw::BangZeroBang as u8,
                                 ..Default::default()
                             })
                             .expect("publish a request");
                     }
-                    if idle_seen > 30 {
-                        panic!("the Land request was not acted on");
+                    if idle_seen > 400 {
+                        panic!("the Start and Land requests were not acted on");
                     }
                 }
-                Step::Landing if phase == Phase::Idle => {}
+                Step::Landing if phase == Phase::Ready => {}
                 Step::Landing => {
                     assert_eq!(phase, Phase::Landing);
                     assert_eq!(sp.law, WireLaw::BangZeroBang as u8, "the request's law");
