@@ -15,14 +15,36 @@
 //!   give bit-identical setpoints).
 //! - [`run`]: the process loop (iceoryx2 in and out, the drift-free 100 Hz timer, stats).
 //!
-//! ## Phases
-//! `Idle` (no frame with both bodies tracked yet, or waiting for an operator's Land without
-//! `autostart`; vehicles `valid = 0`, so safety holds) → `Landing` (from the measured
-//! `z_r(t_0), dz_r(t_0)`, eqs. 20-21) ⇄ `Hold` (safety's verdict is Hold: the reference brakes to
-//! rest at the law's braking bound and `z_r^o` is held; Safe resumes the law from the held state)
-//! → `Touchdown` (`z_r^o` reached 0; the reference stays at 0). A verdict Abort brings the
-//! reference to rest like a Hold and latches phase `Abort` until an operator's Land starts a new
-//! landing from the measured state.
+//! ## Phases (issue 4's manoeuvre; [`Guidance`])
+//! `Idle` (valid setpoints holding each vehicle where it was at idle entry, so the link can
+//! stream before OFFBOARD) → on an operator `Start`, once both vehicles report `armed` and
+//! `FlightState::Flying`: `Positioning` (the target ramps to `target_hover_ned`; the follower
+//! climbs at its own N, E to `z0_m` above the platform, then moves above the target; straight,
+//! speed- and acceleration-limited ramps with feed-forward) → `Ready` (both within
+//! `position_tolerance_m` / `speed_tolerance_mps` for `settle_s`) → `Land{law}` (refused with
+//! [`LandRefused::NotReady`] otherwise) → `Landing` ⇄ `Hold` (a Hold verdict or an operator
+//! Hold: the law's own stop, jerk-limited for the jerk-limited law; Safe / Resume resumes) →
+//! `Touchdown` (mocap: the gear-to-platform gap within `contact_tolerance_m`, `|dz_r|` below
+//! `contact_speed_mps`, for `contact_frames` frames; or the follower's landed state after it was
+//! seen in the air; the follower is then pressed `press_m` down) → `Landed` (the follower
+//! reported disarmed). `Abort` (verdict or operator) ramps the follower to
+//! `abort_separation_m` above the platform and holds, latched until a `Start` or `Land`, which
+//! re-position (a Land then lands once ready). `Start` after `Landed` re-positions for the next
+//! law. With `autostart` (the backbone tests) a landing starts from the first frames with both
+//! bodies tracked, as before. Every touchdown logs a [`LandingReport`].
+//!
+//! ## Decisions (issue 4)
+//! - `z_r` is gear to platform: `D_t - D_f - platform_height_m - gear_offset_m`, so
+//!   `z_r^o = 0` is contact and `z_r(t_0) = z0_m` is the paper's start gap.
+//! - `reference_target = "measured"` by default (see [`GuidanceConfig::reference_target`]).
+//! - `type_mask` 2552 stays the default for bang-bang and bang-zero-bang (the paper flew position
+//!   only; bang-bang's acceleration feed-forward steps by 2.6 m/s²); the jerk-limited law sends
+//!   2048 (`jerk_limited.type_mask`); the other phases send 2048 with their ramps' feed-forward.
+//! - A landing from Ready starts from the follower's set-point (no jump), not from the
+//!   measurement; autostart keeps eqs. 20-21 (measured).
+//! - Jerk-limited defaults: J 2 m/s³, acc_down 1, acc_up 1 m/s², vmax 0.8 m/s, touchdown speed
+//!   0.03 m/s: from 1.5 m at rest the reference lands in 3.14 s at -0.03 m/s (PX4's defaults allow
+//!   3 m/s² down, 4 up, 1.5 m/s down: a wide tracking margin with feed-forward).
 //!
 //! ## Setpoints (every `setpoint_every`-th tick of the grid: tick index % N == 0)
 //! - target: `target_hover_ned` (eqs. 22-24), zero feed-forward;
