@@ -27,9 +27,13 @@
 
 mod arena;
 mod config;
+mod mav;
+mod natnet;
+mod net;
 mod physics;
 mod preset;
 mod px4;
+mod run;
 
 /// Standard gravity, m/s².
 pub const G: f64 = 9.80665;
@@ -39,6 +43,9 @@ pub use config::{
     ArenaConfig, ArenaConfigError, LinkImpairment, MocapNoiseConfig, NetworkConfig, PhysicsConfig,
     Px4Params, VehicleConfig,
 };
+pub use mav::{MavCounters, MavVehicle, DEFAULT_INTERVAL_US, STREAMS};
+pub use natnet::{encode_sample, frame_of, model_def, server_info};
+pub use net::DelayLine;
 pub use perch_ipc::{ArenaTruth, BODY_FOLLOWER, BODY_TARGET};
 pub use physics::{
     attitude_of, cheeseman_bennett, friction, normal_force, overlap, wake_fraction, Actuation, Body,
@@ -48,3 +55,4 @@ pub use px4::{
     auto_mode, landed_state, main_mode, Failsafe, HeartbeatFields, Mode, OffboardSetpoint, Px4,
     SetpointRejected,
 };
+pub use run::{parse_datagram, run, RunError, RunSummary, PROCESS};

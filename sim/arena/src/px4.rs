@@ -372,7 +372,7 @@ impl Px4 {
                     return MavResult::MAV_RESULT_DENIED;
                 }
                 let id = id as u32;
-                if ![30u32, 32, 245, 111, 31, 83].contains(&id) {
+                if !crate::mav::STREAMS.contains(&id) {
                     return MavResult::MAV_RESULT_UNSUPPORTED;
                 }
                 let us = params[1].round() as i64;

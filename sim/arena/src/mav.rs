@@ -1,0 +1,216 @@
+//! The MAVLink 2 adapter of one simulated PX4: decoded messages in, replies and telemetry out.
+//! Thin on purpose: every rule lives in [`crate::Px4`]. No sockets here (see `run`).
+
+use crate::physics::Body;
+use crate::px4::Px4;
+use mavlink::dialects::common::{
+    MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavSeverity, MavState, MavType,
+    MavVtolState, ATTITUDE_DATA, COMMAND_ACK_DATA, EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA,
+    LOCAL_POSITION_NED_DATA, STATUSTEXT_DATA, TIMESYNC_DATA,
+};
+use mavlink::dialects::common::{MavEstimatorType, MavFrame};
+use mavlink::MavHeader;
+use rand_distr::num_traits::FromPrimitive;
+
+/// Message ids whose rate MAV_CMD_SET_MESSAGE_INTERVAL may set: ATTITUDE (30),
+/// LOCAL_POSITION_NED (32), EXTENDED_SYS_STATE (245).
+pub const STREAMS: [u32; 3] = [30, 32, 245];
+/// Default intervals of the streams, µs: ATTITUDE 50 Hz, LOCAL_POSITION_NED 30 Hz,
+/// EXTENDED_SYS_STATE 5 Hz (engineering choice, near PX4's onboard-link defaults).
+pub const DEFAULT_INTERVAL_US: [i64; 3] = [20_000, 33_333, 200_000];
+
+/// What the adapter counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MavCounters {
+    /// Messages handled.
+    pub received: u64,
+    /// Setpoints refused by the autopilot (wrong target, frame, mask, NaN).
+    pub setpoints_rejected: u64,
+    /// Commands addressed to another system.
+    pub not_for_me: u64,
+    /// Vision messages used.
+    pub vision: u64,
+    /// ODOMETRY refused (not VISION/VIO, or a frame other than LOCAL_NED/LOCAL_FRD).
+    pub odometry_rejected: u64,
+}
+
+/// The MAVLink side of one vehicle.
+#[derive(Debug, Clone)]
+pub struct MavVehicle {
+    next_hb_ns: u64,
+    next_stream_ns: [u64; 3],
+    /// Counters.
+    pub counters: MavCounters,
+}
+
+impl Default for MavVehicle {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl MavVehicle {
+    /// A fresh adapter.
+    pub fn new() -> Self {
+        Self {
+            next_hb_ns: 0,
+            next_stream_ns: [0; 3],
+            counters: MavCounters::default(),
+        }
+    }
+
+    /// Handles one message from the ground station; returns the replies (COMMAND_ACK,
+    /// TIMESYNC).
+    pub fn handle(
+        &mut self,
+        px4: &mut Px4,
+        header: MavHeader,
+        msg: &MavMessage,
+    ) -> Vec<MavMessage> {
+        self.counters.received += 1;
+        let mut out = Vec::new();
+        let for_me = |sys: u8, comp: u8| {
+            (sys == px4.system_id || sys == 0) && (comp == px4.component_id || comp == 0)
+        };
+        match msg {
+            MavMessage::COMMAND_LONG(c) => {
+                if !for_me(c.target_system, c.target_component) {
+                    self.counters.not_for_me += 1;
+                    return out;
+                }
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                let result = px4.command_long(c.command, p);
+                out.push(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                    command: c.command,
+                    result,
+                    progress: 0,
+                    result_param2: 0,
+                    target_system: header.system_id as u8,
+                    target_component: header.component_id,
+                }));
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => {
+                if px4.set_position_target(m).is_err() {
+                    self.counters.setpoints_rejected += 1;
+                }
+            }
+            MavMessage::VISION_POSITION_ESTIMATE(v) => {
+                if px4.vision([v.x as f64, v.y as f64, v.z as f64], v.yaw as f64) {
+                    self.counters.vision += 1;
+                }
+            }
+            MavMessage::ODOMETRY(o) => {
+                let est_ok = matches!(
+                    o.estimator_type,
+                    MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION
+                        | MavEstimatorType::MAV_ESTIMATOR_TYPE_VIO
+                );
+                let frame_ok = matches!(
+                    o.frame_id,
+                    MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_FRD
+                );
+                if !(est_ok && frame_ok) {
+                    self.counters.odometry_rejected += 1;
+                    return out;
+                }
+                let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    o.q[0] as f64,
+                    o.q[1] as f64,
+                    o.q[2] as f64,
+                    o.q[3] as f64,
+                ));
+                if px4.vision([o.x as f64, o.y as f64, o.z as f64], q.euler_angles().2) {
+                    self.counters.vision += 1;
+                }
+            }
+            MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
+                out.push(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: px4.now_ns() as i64,
+                    ts1: t.ts1,
+                    target_system: header.system_id as u8,
+                    target_component: header.component_id,
+                }));
+            }
+            _ => {}
+        }
+        out
+    }
+
+    /// The telemetry due at the autopilot's current time: HEARTBEAT at 1 Hz, the streams at
+    /// their intervals, and pending STATUSTEXTs.
+    pub fn poll(&mut self, px4: &mut Px4, body: &Body) -> Vec<MavMessage> {
+        let now = px4.now_ns();
+        let mut out = Vec::new();
+        if now >= self.next_hb_ns {
+            self.next_hb_ns = now + 1_000_000_000;
+            let hb = px4.heartbeat();
+            out.push(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                custom_mode: hb.custom_mode,
+                mavtype: MavType::from_u8(hb.mav_type).unwrap_or(MavType::MAV_TYPE_QUADROTOR),
+                autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                base_mode: MavModeFlag::from_bits_truncate(hb.base_mode),
+                system_status: MavState::from_u8(hb.system_status)
+                    .unwrap_or(MavState::MAV_STATE_STANDBY),
+                mavlink_version: 3,
+            }));
+        }
+        let ms = (now / 1_000_000) as u32;
+        for (k, id) in STREAMS.iter().enumerate() {
+            let interval = px4
+                .message_interval_us(*id)
+                .unwrap_or(DEFAULT_INTERVAL_US[k]);
+            if interval < 0 || now < self.next_stream_ns[k] {
+                continue;
+            }
+            self.next_stream_ns[k] = now + interval.max(1000) as u64 * 1000;
+            match id {
+                30 => {
+                    let (r, p, y) = body.attitude().euler_angles();
+                    out.push(MavMessage::ATTITUDE(ATTITUDE_DATA {
+                        time_boot_ms: ms,
+                        roll: r as f32,
+                        pitch: p as f32,
+                        yaw: y as f32,
+                        rollspeed: 0.0,
+                        pitchspeed: 0.0,
+                        yawspeed: body.yaw_rate as f32,
+                    }));
+                }
+                32 if px4.position_valid() => {
+                    let (p, v, _) = px4.estimate();
+                    out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                        time_boot_ms: ms,
+                        x: p.x as f32,
+                        y: p.y as f32,
+                        z: p.z as f32,
+                        vx: v.x as f32,
+                        vy: v.y as f32,
+                        vz: v.z as f32,
+                    }));
+                }
+                245 => {
+                    out.push(MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                        vtol_state: MavVtolState::MAV_VTOL_STATE_MC,
+                        landed_state: MavLandedState::from_u8(px4.landed_state())
+                            .unwrap_or(MavLandedState::MAV_LANDED_STATE_UNDEFINED),
+                    }));
+                }
+                _ => {}
+            }
+        }
+        for (sev, text) in px4.take_texts() {
+            let mut bytes = [0u8; 50];
+            let n = text.len().min(50);
+            bytes[..n].copy_from_slice(&text.as_bytes()[..n]);
+            out.push(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                severity: MavSeverity::from_u8(sev).unwrap_or(MavSeverity::MAV_SEVERITY_INFO),
+                text: bytes.into(),
+                id: 0,
+                chunk_seq: 0,
+            }));
+        }
+        out
+    }
+}

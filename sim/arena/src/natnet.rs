@@ -1,0 +1,91 @@
+//! What Motive sends: frames of both rigid bodies in its Y-up frame, SERVERINFO and MODELDEF.
+//! Frames and SERVERINFO use perch-mocap's encoder; MODELDEF (rigid bodies only) is encoded
+//! here, in the layout perch-mocap's decoder reads.
+
+use crate::arena::MocapSample;
+use perch_mocap::{
+    encode_frame, encode_server_info, position_from_ned, quat_from_ned, CameraTicks, EncodeError,
+    FrameOfData, NatNetVersion, RigidBody, Sender, ServerInfo, ServerStream, UpAxis,
+};
+
+/// The FRAMEOFDATA of a sample: Y-up, tracking bit per body, camera ticks on the arena clock
+/// (`clock_hz`): mid-exposure at the sample's time, transmit `latency_ns` later, data received
+/// half-way.
+pub fn frame_of(sample: &MocapSample, clock_hz: u64, latency_ns: u64) -> FrameOfData {
+    let ticks = |ns: u64| (ns as u128 * clock_hz as u128 / 1_000_000_000) as u64;
+    let mut f = FrameOfData::empty(sample.frame_number);
+    for b in &sample.bodies {
+        f.rigid_bodies.push(RigidBody {
+            id: b.id,
+            position: position_from_ned(b.position, UpAxis::Y).map(|v| v as f32),
+            orientation: quat_from_ned(b.quat_wxyz, UpAxis::Y).map(|v| v as f32),
+            markers: Vec::new(),
+            mean_error: if b.tracked { 0.0002 } else { 0.0 },
+            params: Some(b.tracked as i16),
+        });
+    }
+    f.timestamp = Some(sample.sim_ns as f64 * 1e-9);
+    f.ticks = Some(CameraTicks {
+        mid_exposure: ticks(sample.sim_ns),
+        data_received: ticks(sample.sim_ns + latency_ns / 2),
+        transmit: ticks(sample.sim_ns + latency_ns),
+    });
+    f.params = Some(0);
+    f
+}
+
+/// Encodes a frame in `version`.
+pub fn encode_sample(
+    sample: &MocapSample,
+    version: NatNetVersion,
+    clock_hz: u64,
+    latency_ns: u64,
+) -> Result<Vec<u8>, EncodeError> {
+    encode_frame(&frame_of(sample, clock_hz, latency_ns), version)
+}
+
+/// SERVERINFO of the arena: application "Motive" 3.1 (NatNet `version`), clock and data port.
+pub fn server_info(
+    version: NatNetVersion,
+    clock_hz: u64,
+    data_port: u16,
+) -> Result<Vec<u8>, EncodeError> {
+    encode_server_info(&ServerInfo {
+        sender: Sender {
+            app_name: "Motive".into(),
+            app_version: [3, 1, 0, 0],
+            natnet_version: [version.major, version.minor, 0, 0],
+        },
+        stream: Some(ServerStream {
+            clock_hz,
+            data_port,
+            multicast: false,
+            multicast_group: std::net::Ipv4Addr::new(239, 255, 42, 99),
+        }),
+    })
+}
+
+/// MODELDEF (id 5) with one rigid-body description per `(name, id)`, no markers.
+pub fn model_def(version: NatNetVersion, bodies: &[(&str, i32)]) -> Vec<u8> {
+    let mut b: Vec<u8> = vec![5, 0, 0, 0];
+    b.extend_from_slice(&(bodies.len() as i32).to_le_bytes());
+    for (name, id) in bodies {
+        let mut d = Vec::new();
+        d.extend_from_slice(name.replace('\0', "").as_bytes());
+        d.push(0);
+        d.extend_from_slice(&id.to_le_bytes());
+        d.extend_from_slice(&(-1i32).to_le_bytes()); // parent
+        d.extend_from_slice(&[0u8; 12]); // offset
+        if version.at_least(3, 0) {
+            d.extend_from_slice(&0i32.to_le_bytes()); // markers
+        }
+        b.extend_from_slice(&1i32.to_le_bytes()); // type: rigid body
+        if version.has_section_sizes() {
+            b.extend_from_slice(&(d.len() as i32).to_le_bytes());
+        }
+        b.extend_from_slice(&d);
+    }
+    let len = (b.len() - 4) as u16;
+    b[2..4].copy_from_slice(&len.to_le_bytes());
+    b
+}

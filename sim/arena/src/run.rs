@@ -1,0 +1,312 @@
+//! The `perch-arena` process: the arena paced in real time on absolute deadlines, MAVLink per
+//! vehicle over UDP (udpin-like), NatNet frames to `natnet_dest`, ground truth on iceoryx2.
+
+use crate::arena::Arena;
+use crate::config::ArenaConfig;
+use crate::mav::MavVehicle;
+use crate::natnet;
+use crate::net::DelayLine;
+use mavlink::dialects::common::MavMessage;
+use mavlink::{MavHeader, MavlinkReader};
+use perch_common::{now_ns, Figures, PerchNode, PeriodicTimer, Shutdown, StatsOutlet};
+use perch_ipc::{ArenaTruth, Topic, VEHICLES};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Duration;
+
+/// The process's name (node and stats service).
+pub const PROCESS: &str = "arena";
+
+/// The process could not start or had to stop.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The configuration is not usable.
+    #[error(transparent)]
+    Config(#[from] crate::config::ArenaConfigError),
+    /// A socket could not be opened.
+    #[error("cannot bind UDP {addr} ({what}): {cause}")]
+    Bind {
+        /// The address.
+        addr: String,
+        /// What it is for.
+        what: String,
+        /// The OS's reason.
+        cause: std::io::Error,
+    },
+    /// iceoryx2 failed.
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RunSummary {
+    /// Simulated time at the end, ns.
+    pub sim_ns: u64,
+    /// NatNet frames sent.
+    pub frames_sent: u64,
+    /// MAVLink datagrams received / sent, both vehicles.
+    pub mav_in: u64,
+    /// Datagrams sent to the ground station.
+    pub mav_out: u64,
+    /// Datagrams lost by the network model.
+    pub lost: u64,
+    /// Undecodable MAVLink frames.
+    pub undecodable: u64,
+}
+
+fn bind(addr: &str, what: &str) -> Result<UdpSocket, RunError> {
+    let err = |cause| RunError::Bind {
+        addr: addr.into(),
+        what: what.into(),
+        cause,
+    };
+    let s = UdpSocket::bind(addr).map_err(err)?;
+    s.set_nonblocking(true).map_err(err)?;
+    Ok(s)
+}
+
+/// Parses every MAVLink message of a datagram; returns how many frames were undecodable.
+pub fn parse_datagram(bytes: &[u8], mut f: impl FnMut(MavHeader, MavMessage)) -> u64 {
+    let mut reader = MavlinkReader::new(bytes);
+    let mut bad = 0;
+    for _ in 0..64 {
+        match reader.read_any_message::<MavMessage>() {
+            Ok((h, m)) => f(h, m),
+            Err(mavlink::error::MessageReadError::Io(_)) => break,
+            Err(_) => bad += 1,
+        }
+    }
+    bad
+}
+
+/// Runs the arena until `shutdown` (or `max_sim_s` of simulated time).
+pub fn run(
+    cfg: &ArenaConfig,
+    ns: &str,
+    shutdown: &Shutdown,
+    max_sim_s: Option<f64>,
+) -> Result<RunSummary, RunError> {
+    let mut arena = Arena::new(cfg.clone(), cfg.seed)?;
+    let version = cfg
+        .natnet_version_parsed()
+        .unwrap_or(perch_mocap::NatNetVersion::V3_0);
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_ba11_0000_0001);
+    let socks: Vec<UdpSocket> = cfg
+        .vehicle
+        .iter()
+        .map(|v| bind(&v.listen, &format!("MAVLink of {}", v.name)))
+        .collect::<Result<_, _>>()?;
+    let dest: SocketAddr = cfg.natnet_dest.parse().map_err(|e| RunError::Bind {
+        addr: cfg.natnet_dest.clone(),
+        what: "natnet_dest".into(),
+        cause: std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("{e}")),
+    })?;
+    let data = bind(
+        if dest.is_ipv4() {
+            "0.0.0.0:0"
+        } else {
+            "[::]:0"
+        },
+        "NatNet data",
+    )?;
+    let command = if cfg.natnet_command.is_empty() {
+        None
+    } else {
+        Some(bind(&cfg.natnet_command, "NatNet command")?)
+    };
+    let node = PerchNode::new(PROCESS, ns).map_err(|e| RunError::Ipc(e.to_string()))?;
+    let mut truth_out = node
+        .outlet::<ArenaTruth>(Topic::Truth)
+        .map_err(|e| RunError::Ipc(e.to_string()))?;
+    let mut stats = StatsOutlet::new(&node, PROCESS).map_err(|e| RunError::Ipc(e.to_string()))?;
+    let applied = cfg.rt.apply(PROCESS);
+    for r in &applied.refused {
+        tracing::warn!("real-time setting refused: {r}");
+    }
+    let mut up: Vec<DelayLine<Vec<u8>>> = (0..VEHICLES)
+        .map(|_| DelayLine::new(cfg.network.up))
+        .collect();
+    let mut down: Vec<DelayLine<Vec<u8>>> = (0..VEHICLES)
+        .map(|_| DelayLine::new(cfg.network.down))
+        .collect();
+    let mut mav: Vec<MavVehicle> = (0..VEHICLES).map(|_| MavVehicle::new()).collect();
+    let mut peers: [Option<SocketAddr>; VEHICLES] = [None; VEHICLES];
+    let mut seq = [0u8; VEHICLES];
+    let mut mocap_q: VecDeque<(u64, Vec<u8>)> = VecDeque::new();
+    let mut clients: Vec<(SocketAddr, u64)> = Vec::new();
+    let latency_ns = (cfg.mocap.latency_s * 1e9) as u64;
+    let names: Vec<(&str, i32)> = cfg
+        .vehicle
+        .iter()
+        .map(|v| (v.name.as_str(), v.body_id))
+        .collect();
+    let mut sum = RunSummary::default();
+    let mut wake = Figures::new("wake", (cfg.tick_s * 1e9) as u64);
+    let mut work = Figures::new("tick-work", 0);
+    let mut buf = vec![0u8; 65536];
+    let mut timer = PeriodicTimer::new(Duration::from_secs_f64(cfg.tick_s));
+    let start = now_ns();
+    tracing::info!(
+        natnet = %cfg.natnet_dest, version = %version, rate_hz = cfg.rate_hz,
+        target = %cfg.vehicle[0].listen, follower = %cfg.vehicle[1].listen,
+        "arena running (seed {})", cfg.seed
+    );
+    let encode = |sys: u8, seq: &mut u8, m: &MavMessage| -> Vec<u8> {
+        let mut out = Vec::with_capacity(64);
+        let h = MavHeader {
+            system_id: sys as _,
+            component_id: 1,
+            sequence: *seq,
+        };
+        *seq = seq.wrapping_add(1);
+        let _ = mavlink::write_v2_msg(&mut out, h, m);
+        out
+    };
+    while !shutdown.requested() {
+        if max_sim_s.is_some_and(|m| arena.sim_ns() as f64 * 1e-9 >= m) {
+            break;
+        }
+        let tick = timer.wait();
+        wake.record(tick.lateness_ns);
+        wake.miss(tick.skipped);
+        let t0 = now_ns();
+        let wall_sim = t0.saturating_sub(start);
+        // MAVLink in
+        for i in 0..VEHICLES {
+            loop {
+                match socks[i].recv_from(&mut buf) {
+                    Ok((n, src)) => {
+                        peers[i] = Some(src);
+                        sum.mav_in += 1;
+                        if !up[i].push(arena.sim_ns(), buf[..n].to_vec(), &mut rng) {
+                            sum.lost += 1;
+                        }
+                    }
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                    Err(e) => {
+                        tracing::debug!("recv on {}: {e}", cfg.vehicle[i].listen);
+                        break;
+                    }
+                }
+            }
+        }
+        // NatNet commands
+        if let Some(cmd) = &command {
+            while let Ok((n, src)) = cmd.recv_from(&mut buf) {
+                let id = perch_mocap::peek_message_id(&buf[..n]);
+                let reply = match id {
+                    Some(0) => {
+                        if !clients.iter().any(|c| c.0 == src) {
+                            clients.push((src, t0));
+                        }
+                        natnet::server_info(version, cfg.clock_hz, dest.port()).ok()
+                    }
+                    Some(4) => Some(natnet::model_def(version, &names)),
+                    Some(10) => {
+                        for c in clients.iter_mut().filter(|c| c.0 == src) {
+                            c.1 = t0;
+                        }
+                        None
+                    }
+                    Some(9) => {
+                        clients.retain(|c| c.0 != src);
+                        None
+                    }
+                    _ => None,
+                };
+                if let Some(r) = reply {
+                    let _ = cmd.send_to(&r, src);
+                }
+            }
+            clients.retain(|c| t0.saturating_sub(c.1) < 30_000_000_000);
+        }
+        // physics up to the wall clock
+        while arena.sim_ns() + arena.dt_ns() <= wall_sim {
+            let now = arena.sim_ns();
+            for i in 0..VEHICLES {
+                while let Some(d) = up[i].pop_due(now) {
+                    let mut replies = Vec::new();
+                    sum.undecodable += parse_datagram(&d, |h, m| {
+                        replies.extend(mav[i].handle(arena.px4(i), h, &m));
+                    });
+                    for r in replies {
+                        let b = encode(cfg.vehicle[i].system_id, &mut seq[i], &r);
+                        if !down[i].push(now, b, &mut rng) {
+                            sum.lost += 1;
+                        }
+                    }
+                }
+            }
+            arena.step();
+            for f in arena.take_frames() {
+                match natnet::encode_sample(&f, version, cfg.clock_hz, latency_ns) {
+                    Ok(b) => mocap_q.push_back((f.sim_ns + latency_ns, b)),
+                    Err(e) => tracing::warn!("cannot encode a frame: {e}"),
+                }
+                let truth = arena.truth();
+                let _ = truth_out.publish(|s, p| {
+                    let mut t = truth;
+                    t.seq = s;
+                    t.publish_ns = p;
+                    t
+                });
+            }
+            for i in 0..VEHICLES {
+                let body = arena.bodies()[i];
+                let out = mav[i].poll(arena.px4(i), &body);
+                let now = arena.sim_ns();
+                for m in out {
+                    let b = encode(cfg.vehicle[i].system_id, &mut seq[i], &m);
+                    if !down[i].push(now, b, &mut rng) {
+                        sum.lost += 1;
+                    }
+                }
+            }
+        }
+        // out: MAVLink to the last sender of each vehicle, frames to the mocap
+        let now = arena.sim_ns();
+        for i in 0..VEHICLES {
+            while let Some(b) = down[i].pop_due(now) {
+                if let Some(p) = peers[i] {
+                    if socks[i].send_to(&b, p).is_ok() {
+                        sum.mav_out += 1;
+                    }
+                }
+            }
+        }
+        while mocap_q.front().is_some_and(|(due, _)| *due <= now) {
+            let Some((_, b)) = mocap_q.pop_front() else {
+                break;
+            };
+            if data.send_to(&b, dest).is_ok() {
+                sum.frames_sent += 1;
+            }
+            for c in &clients {
+                let _ = data.send_to(&b, c.0);
+            }
+        }
+        work.record(now_ns().saturating_sub(t0));
+        let px = arena.px4s();
+        stats.maybe_publish(
+            &[&wake, &work],
+            &[
+                ("sim-ms", arena.sim_ns() / 1_000_000),
+                ("frames", sum.frames_sent),
+                ("mav-in", sum.mav_in),
+                ("mav-out", sum.mav_out),
+                ("lost", sum.lost),
+                ("undecodable", sum.undecodable),
+                (
+                    "setpoints-rejected",
+                    px[0].rejected_setpoints + px[1].rejected_setpoints,
+                ),
+            ],
+        );
+    }
+    sum.sim_ns = arena.sim_ns();
+    tracing::info!(?sum, "arena stopped");
+    Ok(sum)
+}
