@@ -28,6 +28,7 @@ mod client;
 mod demo;
 mod launch;
 mod operator;
+mod top;
 mod up;
 
 pub use bench::{
@@ -40,4 +41,5 @@ pub use launch::{
     LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
 pub use operator::{land, paper_row, print_reports, report, simple as operator, Recording, Watch};
+pub use top::run as top;
 pub use up::{run as up, UpError, STOP_GRACE};

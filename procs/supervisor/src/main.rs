@@ -109,6 +109,13 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The live view: processes, loops, phase and law, z_r against its reference, the cone, the
+    /// verdict, the vehicles. q or Ctrl-C quits.
+    Top {
+        /// Stop after N refreshes (0: until q).
+        #[arg(long, default_value_t = 0)]
+        frames: u64,
+    },
     /// (internal) the sending half of bench's bare hop.
     #[command(name = "__hop-sender", hide = true)]
     HopSender {
@@ -196,6 +203,9 @@ fn run(cli: Cli) -> Result<i32, String> {
                 json: *json,
             };
             perch_supervisor::demo(&opts, &shutdown).map_err(|e| e.to_string())
+        }
+        Cmd::Top { frames } => {
+            perch_supervisor::top(&namespace(&cli)?, &shutdown, *frames).map_err(|e| e.to_string())
         }
         Cmd::HopSender { seconds } => {
             perch_supervisor::hop_sender(&namespace(&cli)?, *seconds).map_err(|e| e.to_string())
