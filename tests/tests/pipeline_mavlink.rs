@@ -195,8 +195,8 @@ fn vehicles_see_heartbeats_setpoints_and_vision_and_only_approved_setpoints() {
     }
     let (code, _) = up.perch(&["echo", "nonsense", "--count", "1"]);
     assert_ne!(code, 0, "an unknown topic must be refused");
-    // the live view draws the same pipeline and exits by itself after two refreshes
-    let (code, out) = up.perch(&["top", "--frames", "2"]);
+    // the live view draws the same pipeline and exits by itself after eight refreshes (2 s: stats come at 1 Hz)
+    let (code, out) = up.perch(&["top", "--frames", "8"]);
     assert_eq!(code, 0, "{out}");
     for want in ["guidance", "wake", "phase", "safety", "follower", "H_tf"] {
         assert!(out.contains(want), "perch top lacks `{want}`: {out}");
