@@ -58,8 +58,24 @@ struct RawMocap {
     multicast_interface: String,
     #[serde(default)]
     clock_hz: u64,
-    target_body_id: i32,
-    follower_body_id: i32,
+    #[serde(default)]
+    target_body_id: Option<i32>,
+    #[serde(default)]
+    follower_body_id: Option<i32>,
+    #[serde(default)]
+    target_body_name: String,
+    #[serde(default)]
+    follower_body_name: String,
+    #[serde(default)]
+    server: String,
+    #[serde(default = "default_command_port")]
+    command_port: u16,
+    #[serde(default = "default_keepalive")]
+    keepalive_ms: u64,
+    #[serde(default = "default_echo")]
+    echo_period_ms: u64,
+    #[serde(default = "default_time_source")]
+    time_source: String,
     #[serde(default)]
     replay_file: String,
     #[serde(default = "default_pace")]
@@ -85,16 +101,61 @@ fn default_iface() -> String {
 fn default_pace() -> String {
     "recorded".into()
 }
+fn default_command_port() -> u16 {
+    crate::source::NATNET_COMMAND_PORT
+}
+fn default_keepalive() -> u64 {
+    1000
+}
+fn default_echo() -> u64 {
+    1000
+}
+fn default_time_source() -> String {
+    "echo".into()
+}
+
+/// A rigid body chosen by its Motive id or by its name (mapped to an id by MODELDEF).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BodyRef {
+    /// Motive's streaming id.
+    Id(i32),
+    /// The rigid body's name in Motive (exact match).
+    Name(String),
+}
+
+/// How capture times are found when both ways are possible.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimeChoice {
+    /// Mid-exposure ticks + the echo clock offset once one is known; the latency method
+    /// before that, without a command channel, or when the offset gives an implausible time.
+    Echo,
+    /// Always receive time - reported latency (no echo requests are sent).
+    Latency,
+}
+
+/// The command channel to Motive (live source with `server` set).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CommandConfig {
+    /// Motive's command address (`server`:`command_port`).
+    pub server: SocketAddr,
+    /// KEEPALIVE period, ms.
+    pub keepalive_ms: u64,
+    /// ECHOREQUEST period, ms (0 = none).
+    pub echo_period_ms: u64,
+}
 
 /// Where the frames come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SourceConfig {
-    /// UDP on `listen`, joined to `multicast` = (group, interface) when set.
+    /// UDP on `listen`, joined to `multicast` = (group, interface) when set, and/or the
+    /// command channel to `command.server` (unicast frames arrive on its socket).
     Live {
-        /// The address to bind.
-        listen: SocketAddr,
+        /// The address to bind (`None`: `listen = ""`, frames only on the command socket).
+        listen: Option<SocketAddr>,
         /// Multicast group and interface address.
         multicast: Option<(Ipv4Addr, Ipv4Addr)>,
+        /// The command channel (`server = ""`: none, just listen).
+        command: Option<CommandConfig>,
     },
     /// A pcap/pcapng capture.
     Replay {
@@ -112,16 +173,18 @@ pub enum SourceConfig {
 pub struct MocapConfig {
     /// Live or replay.
     pub source: SourceConfig,
-    /// The NatNet version of the frames.
-    pub natnet_version: NatNetVersion,
+    /// The NatNet version of the frames; `None` = "auto" (SERVERINFO's).
+    pub natnet_version: Option<NatNetVersion>,
     /// Motive's up axis.
     pub up_axis: UpAxis,
-    /// Motive's clock, Hz (0: unknown).
+    /// Motive's clock, Hz (0: unknown); a 3.0+ SERVERINFO's wins.
     pub clock_hz: u64,
-    /// The target's rigid-body id.
-    pub target_body_id: i32,
-    /// The follower's rigid-body id.
-    pub follower_body_id: i32,
+    /// The target's rigid body.
+    pub target: BodyRef,
+    /// The follower's rigid body.
+    pub follower: BodyRef,
+    /// How capture times are found.
+    pub time_source: TimeChoice,
     /// Real-time settings.
     pub rt: RtConfig,
 }
@@ -137,26 +200,110 @@ impl MocapConfig {
         const S: &str = "mocap";
         let raw: RawMocap = file.section(S)?;
         let natnet_version =
-            raw.natnet_version
-                .parse()
-                .map_err(|e: crate::natnet::UnsupportedVersion| {
-                    key_err(file, S, "natnet_version")(e.to_string())
-                })?;
+            if raw.natnet_version.trim() == "auto" {
+                None
+            } else {
+                Some(raw.natnet_version.parse().map_err(
+                    |e: crate::natnet::UnsupportedVersion| {
+                        key_err(file, S, "natnet_version")(format!("{e}, or \"auto\""))
+                    },
+                )?)
+            };
         let up_axis = raw.up_axis.parse().map_err(key_err(file, S, "up_axis"))?;
-        if raw.target_body_id == raw.follower_body_id {
+        let body =
+            |id: Option<i32>, name: &str, who: &str, id_key, name_key| match (id, name.trim()) {
+                (Some(id), "") => Ok(BodyRef::Id(id)),
+                (None, n) if !n.is_empty() => Ok(BodyRef::Name(n.to_string())),
+                (Some(_), _) => Err(key_err(file, S, name_key)(format!(
+                    "the {who} is given both by id and by name: give one"
+                ))),
+                (None, _) => Err(key_err(file, S, id_key)(format!(
+                    "the {who}'s rigid body is missing: give `{id_key}` or `{name_key}`"
+                ))),
+            };
+        let target = body(
+            raw.target_body_id,
+            &raw.target_body_name,
+            "target",
+            "target_body_id",
+            "target_body_name",
+        )?;
+        let follower = body(
+            raw.follower_body_id,
+            &raw.follower_body_name,
+            "follower",
+            "follower_body_id",
+            "follower_body_name",
+        )?;
+        if target == follower {
             return Err(key_err(file, S, "follower_body_id")(format!(
-                "the target and the follower are both rigid body {}",
-                raw.target_body_id
+                "the target and the follower are both rigid body {target:?}"
             )));
         }
+        let time_source = match raw.time_source.as_str() {
+            "echo" => TimeChoice::Echo,
+            "latency" => TimeChoice::Latency,
+            other => {
+                return Err(key_err(file, S, "time_source")(format!(
+                    "unknown time source `{other}`: expected `echo` or `latency`"
+                )))
+            }
+        };
+        let by_name = matches!(target, BodyRef::Name(_)) || matches!(follower, BodyRef::Name(_));
         let source = match raw.source.as_str() {
             "live" => {
-                let listen: SocketAddr = raw.listen.parse().map_err(|e| {
-                    key_err(file, S, "listen")(format!(
-                        "`{}` is not an address:port ({e})",
-                        raw.listen
-                    ))
-                })?;
+                let command = if raw.server.trim().is_empty() {
+                    None
+                } else {
+                    let ip: std::net::IpAddr = raw.server.trim().parse().map_err(|e| {
+                        key_err(file, S, "server")(format!(
+                            "`{}` is not an IP address ({e}); the port is `command_port`",
+                            raw.server
+                        ))
+                    })?;
+                    if raw.command_port == 0 {
+                        return Err(key_err(file, S, "command_port")("must be > 0".into()));
+                    }
+                    if raw.keepalive_ms == 0 {
+                        return Err(key_err(file, S, "keepalive_ms")("must be > 0".into()));
+                    }
+                    Some(CommandConfig {
+                        server: SocketAddr::new(ip, raw.command_port),
+                        keepalive_ms: raw.keepalive_ms,
+                        echo_period_ms: if time_source == TimeChoice::Echo {
+                            raw.echo_period_ms
+                        } else {
+                            0
+                        },
+                    })
+                };
+                if command.is_none() {
+                    if natnet_version.is_none() {
+                        return Err(key_err(file, S, "natnet_version")(
+                            "\"auto\" takes the version from SERVERINFO: it needs `server` (the command channel)".into(),
+                        ));
+                    }
+                    if by_name {
+                        return Err(key_err(file, S, "server")(
+                            "rigid bodies given by name need MODELDEF: set `server` (the command channel) or give the ids".into(),
+                        ));
+                    }
+                }
+                let listen: Option<SocketAddr> = if raw.listen.trim().is_empty() {
+                    if command.is_none() {
+                        return Err(key_err(file, S, "listen")(
+                            "empty: with no `server` frames can only arrive on `listen`".into(),
+                        ));
+                    }
+                    None
+                } else {
+                    Some(raw.listen.parse().map_err(|e| {
+                        key_err(file, S, "listen")(format!(
+                            "`{}` is not an address:port ({e})",
+                            raw.listen
+                        ))
+                    })?)
+                };
                 let multicast = if raw.multicast_group.trim().is_empty() {
                     None
                 } else {
@@ -177,16 +324,34 @@ impl MocapConfig {
                             raw.multicast_interface
                         ))
                     })?;
-                    if !listen.is_ipv4() {
+                    if !listen.is_some_and(|l| l.is_ipv4()) {
                         return Err(key_err(file, S, "listen")(
                             "an IPv4 address is needed to join an IPv4 multicast group".into(),
                         ));
                     }
                     Some((group, iface))
                 };
-                SourceConfig::Live { listen, multicast }
+                SourceConfig::Live {
+                    listen,
+                    multicast,
+                    command,
+                }
             }
             "replay" => {
+                if natnet_version.is_none() || by_name {
+                    return Err(key_err(
+                        file,
+                        S,
+                        if by_name {
+                            "target_body_name"
+                        } else {
+                            "natnet_version"
+                        },
+                    )(
+                        "a replay has no command channel: give the NatNet version and the body ids"
+                            .into(),
+                    ));
+                }
                 if raw.replay_file.trim().is_empty() {
                     return Err(key_err(file, S, "replay_file")(
                         "source is \"replay\" but no capture file is given".into(),
@@ -213,8 +378,9 @@ impl MocapConfig {
             natnet_version,
             up_axis,
             clock_hz: raw.clock_hz,
-            target_body_id: raw.target_body_id,
-            follower_body_id: raw.follower_body_id,
+            target,
+            follower,
+            time_source,
             rt: raw.rt,
         })
     }
@@ -379,7 +545,7 @@ mod tests {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../pipeline.toml");
         let f = PipelineFile::load(&path).expect("pipeline.toml");
         let m = MocapConfig::from_file(&f).expect("[mocap]");
-        assert_eq!(m.natnet_version, NatNetVersion::V3_0);
+        assert_eq!(m.natnet_version, Some(NatNetVersion::V3_0));
         assert_eq!(m.up_axis, UpAxis::Y);
         assert!(matches!(m.source, SourceConfig::Live { .. }));
         SimConfig::from_file(&f).expect("[natnet_sim]");

@@ -102,8 +102,46 @@ pub struct FrameMapper {
     ids: [i32; VEHICLES],
     up: UpAxis,
     clock_hz: u64,
+    clock_offset_ns: Option<i64>,
+    last_time: TimeSource,
     last: [Option<(u64, [f64; 3])>; VEHICLES],
 }
+
+/// How a frame's capture time was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimeSource {
+    /// Mid-exposure ticks + the echo clock offset ([`capture_ns_echo`]).
+    Echo,
+    /// Receive time - the reported latency ([`capture_ns`]).
+    Latency,
+    /// The receive time (no clock or no ticks).
+    Receive,
+}
+
+/// The capture time from the clock offset: `mid_exposure / clock_hz + offset_ns`, Motive's
+/// clock carried onto CLOCK_MONOTONIC (`local = motive + offset`, see `ClockSync`). `None`
+/// when the frame has no ticks, the clock is unknown, or the result is not in
+/// `[receive - 1 s, receive + ECHO_SLACK_NS]` (a wrong offset, e.g. Motive restarted its
+/// clock); a result after the receive time within the slack is clamped to the receive time.
+pub fn capture_ns_echo(
+    frame: &FrameOfData,
+    receive_ns: u64,
+    clock_hz: u64,
+    offset_ns: i64,
+) -> Option<u64> {
+    let t = frame.ticks?;
+    let server = crate::session::ticks_ns(t.mid_exposure, clock_hz)?;
+    let local = server as i128 + offset_ns as i128;
+    let r = receive_ns as i128;
+    if local > r + ECHO_SLACK_NS as i128 || local < r - 1_000_000_000 || local < 0 {
+        return None;
+    }
+    Some(local.min(r) as u64)
+}
+
+/// How far after its receive time an echo-timed capture may fall and still be taken (the
+/// offset's error, half a round trip, can put it there): 2 ms.
+pub const ECHO_SLACK_NS: u64 = 2_000_000;
 
 impl FrameMapper {
     /// A mapper for the target and follower rigid-body ids.
@@ -115,6 +153,8 @@ impl FrameMapper {
             ids,
             up,
             clock_hz,
+            clock_offset_ns: None,
+            last_time: TimeSource::Receive,
             last: [None; VEHICLES],
         }
     }
@@ -126,6 +166,32 @@ impl FrameMapper {
     pub fn set_clock_hz(&mut self, clock_hz: u64) {
         self.clock_hz = clock_hz;
     }
+    /// Sets the echo clock offset (`local = motive + offset`, ns); `None`: the latency method.
+    pub fn set_clock_offset(&mut self, offset_ns: Option<i64>) {
+        self.clock_offset_ns = offset_ns;
+    }
+    /// The echo clock offset in use.
+    pub fn clock_offset(&self) -> Option<i64> {
+        self.clock_offset_ns
+    }
+    /// The rigid-body ids `[target, follower]`.
+    pub fn ids(&self) -> [i32; VEHICLES] {
+        self.ids
+    }
+    /// Changes the rigid-body ids (a MODELDEF mapped the names); the velocity history of a
+    /// body whose id changed is forgotten.
+    pub fn set_ids(&mut self, target_id: i32, follower_id: i32) {
+        for (i, id) in [(BODY_TARGET, target_id), (BODY_FOLLOWER, follower_id)] {
+            if self.ids[i] != id {
+                self.ids[i] = id;
+                self.last[i] = None;
+            }
+        }
+    }
+    /// How the last mapped frame's capture time was found.
+    pub fn last_time_source(&self) -> TimeSource {
+        self.last_time
+    }
     /// Forgets the velocity history (after the stream restarted).
     pub fn reset(&mut self) {
         self.last = [None; VEHICLES];
@@ -134,7 +200,24 @@ impl FrameMapper {
     /// Maps one frame received at `receive_ns`. `seq` and `publish_ns` are left 0 for the
     /// publisher to fill.
     pub fn map(&mut self, frame: &FrameOfData, receive_ns: u64) -> MocapFrame {
-        let (capture, _) = capture_ns(frame, receive_ns, self.clock_hz);
+        let echo = self
+            .clock_offset_ns
+            .and_then(|o| capture_ns_echo(frame, receive_ns, self.clock_hz, o));
+        let capture = match echo {
+            Some(c) => {
+                self.last_time = TimeSource::Echo;
+                c
+            }
+            None => {
+                let (c, ticks) = capture_ns(frame, receive_ns, self.clock_hz);
+                self.last_time = if ticks {
+                    TimeSource::Latency
+                } else {
+                    TimeSource::Receive
+                };
+                c
+            }
+        };
         let mut out = MocapFrame {
             frame_number: frame.frame_number.max(0) as u64,
             capture_ns: capture,

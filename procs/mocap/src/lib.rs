@@ -73,25 +73,35 @@ mod convert;
 mod natnet;
 mod process;
 mod run;
+mod session;
 mod sim;
 mod source;
 
 pub use capture::{ticks_to_ns, Capture, CaptureError, CaptureStats, CapturedDatagram};
-pub use config::{resolve, MocapConfig, SectionError, SimConfig, SourceConfig};
+pub use config::{
+    resolve, BodyRef, CommandConfig, MocapConfig, SectionError, SimConfig, SourceConfig, TimeChoice,
+};
 pub use convert::{
-    capture_ns, position_from_ned, position_to_ned, quat_from_ned, quat_to_ned, FrameMapper,
-    UpAxis, MAX_VELOCITY_GAP_NS,
+    capture_ns, capture_ns_echo, position_from_ned, position_to_ned, quat_from_ned, quat_to_ned,
+    FrameMapper, TimeSource, UpAxis, ECHO_SLACK_NS, MAX_VELOCITY_GAP_NS,
 };
 pub use natnet::{
-    decode, decode_frame, encode_echo_request, encode_echo_response, encode_frame,
-    encode_server_info, message_id, peek_message_id, split_header, AnalogData, CameraTicks,
-    DataDescription, DecodeError, EncodeError, FrameOfData, LabeledMarker, MarkerDescription,
-    MarkerSet, Message, NatNetVersion, PrecisionTimestamp, RawSection, RigidBody,
-    RigidBodyDescription, RigidBodyMarker, Sender, ServerInfo, ServerStream, Skeleton,
+    decode, decode_frame, encode_connect, encode_echo_request, encode_echo_response, encode_empty,
+    encode_frame, encode_model_def, encode_server_info, message_id, peek_message_id, split_header,
+    AnalogData, CameraTicks, DataDescription, DecodeError, EncodeError, FrameOfData, LabeledMarker,
+    MarkerDescription, MarkerSet, Message, NatNetVersion, PrecisionTimestamp, RawSection,
+    RigidBody, RigidBodyDescription, RigidBodyMarker, Sender, ServerInfo, ServerStream, Skeleton,
     UnsupportedVersion, SENDER_BYTES, SERVER_STREAM_BYTES,
 };
 pub use process::{Counters, Outcome, Processor, RESTART_JUMP};
-pub use run::{open_source, run, RateLimit, RunError, RunSummary, PROCESS};
+pub use run::{
+    apply_session, open_source, run, stat_counters, Applied, RateLimit, RunError, RunSummary,
+    PROCESS, UNRESOLVED_ID,
+};
+pub use session::{
+    client_sender, ticks_ns, ClockSync, EchoRejected, EchoSample, Session, SessionConfig,
+    SessionCounters, Update, ECHO_WINDOW, MAX_ECHO_RTT_NS,
+};
 pub use sim::{run_sim, scene, sim_frame, ticks_at, NedPose, SimError, SimSummary, SIM_AGE_NS};
 pub use source::{
     Event, LiveSource, Pace, ReplaySource, Source, SourceError, NATNET_COMMAND_PORT,

@@ -2,7 +2,7 @@
 //! Pure (the receive time is an argument), so the live and replay paths, the tests and the
 //! binary all share it.
 
-use crate::convert::FrameMapper;
+use crate::convert::{FrameMapper, TimeSource};
 use crate::natnet::{self, message_id, DecodeError, Message, NatNetVersion};
 use perch_ipc::MocapFrame;
 
@@ -31,11 +31,18 @@ pub struct Counters {
     pub restarts: u64,
     /// Valid NatNet messages that are not frames (SERVERINFO, MODELDEF, ...): not published.
     pub other: u64,
+    /// Frames dropped because no decoder version is known yet (`natnet_version = "auto"`
+    /// before SERVERINFO, or Motive's version unsupported): never decoded by a guess.
+    pub unversioned: u64,
+    /// Frames whose capture time came from the echo clock offset.
+    pub timed_echo: u64,
+    /// Frames whose capture time came from the reported latency (receive - latency).
+    pub timed_latency: u64,
 }
 
 impl Counters {
     /// The counters as the stats message carries them.
-    pub fn as_stats(&self) -> [(&'static str, u64); 7] {
+    pub fn as_stats(&self) -> [(&'static str, u64); 10] {
         [
             ("datagrams", self.datagrams),
             ("frames", self.frames),
@@ -44,6 +51,9 @@ impl Counters {
             ("duplicates", self.duplicates),
             ("restarts", self.restarts),
             ("other", self.other),
+            ("unversioned", self.unversioned),
+            ("timed-echo", self.timed_echo),
+            ("timed-latency", self.timed_latency),
         ]
     }
 }
@@ -69,26 +79,50 @@ pub enum Outcome {
     },
     /// The datagram did not decode.
     Malformed(DecodeError),
+    /// A frame while no decoder version is known: counted, not decoded.
+    Unversioned,
 }
 
 /// Decodes datagrams of one NatNet version and maps their frames.
 #[derive(Debug, Clone)]
 pub struct Processor {
-    version: NatNetVersion,
+    version: Option<NatNetVersion>,
     mapper: FrameMapper,
     last_frame: Option<i32>,
     counters: Counters,
+    models_changed: bool,
 }
 
 impl Processor {
     /// A processor for `version` frames, mapped by `mapper`.
     pub fn new(version: NatNetVersion, mapper: FrameMapper) -> Self {
         Self {
-            version,
+            version: Some(version),
             mapper,
             last_frame: None,
             counters: Counters::default(),
+            models_changed: false,
         }
+    }
+    /// A processor that decodes nothing until [`Processor::set_version`] (`"auto"`).
+    pub fn unversioned(mapper: FrameMapper) -> Self {
+        Self {
+            version: None,
+            ..Self::new(NatNetVersion::V3_0, mapper)
+        }
+    }
+    /// The decoder version (`None`: frames are counted as unversioned).
+    pub fn version(&self) -> Option<NatNetVersion> {
+        self.version
+    }
+    /// Changes the decoder version (from SERVERINFO).
+    pub fn set_version(&mut self, version: Option<NatNetVersion>) {
+        self.version = version;
+    }
+    /// True once after a frame said Motive's tracked models changed (frame params bit 1):
+    /// time to ask for MODELDEF again.
+    pub fn take_models_changed(&mut self) -> bool {
+        std::mem::take(&mut self.models_changed)
     }
     /// The counters so far.
     pub fn counters(&self) -> Counters {
@@ -102,10 +136,31 @@ impl Processor {
     /// Handles one datagram received at `receive_ns`.
     pub fn process(&mut self, datagram: &[u8], receive_ns: u64) -> Outcome {
         self.counters.datagrams += 1;
-        let frame = if natnet::peek_message_id(datagram) == Some(message_id::FRAMEOFDATA) {
-            natnet::decode_frame(datagram, self.version)
+        let is_frame = natnet::peek_message_id(datagram) == Some(message_id::FRAMEOFDATA);
+        let Some(version) = self.version else {
+            if is_frame {
+                self.counters.unversioned += 1;
+                return Outcome::Unversioned;
+            }
+            // any other message decodes the same in every version but MODELDEF
+            return match natnet::decode(datagram, NatNetVersion::V3_0) {
+                Ok(_) => {
+                    self.counters.other += 1;
+                    Outcome::Other {
+                        id: natnet::peek_message_id(datagram).unwrap_or(u16::MAX),
+                        clock_hz: None,
+                    }
+                }
+                Err(e) => {
+                    self.counters.malformed += 1;
+                    Outcome::Malformed(e)
+                }
+            };
+        };
+        let frame = if is_frame {
+            natnet::decode_frame(datagram, version)
         } else {
-            match natnet::decode(datagram, self.version) {
+            match natnet::decode(datagram, version) {
                 Ok(Message::FrameOfData(f)) => Ok(*f),
                 Ok(m) => {
                     self.counters.other += 1;
@@ -154,7 +209,16 @@ impl Processor {
         }
         self.last_frame = Some(n);
         self.counters.frames += 1;
-        Outcome::Frame(self.mapper.map(&frame, receive_ns))
+        if frame.params.is_some_and(|p| p & 0x02 != 0) {
+            self.models_changed = true;
+        }
+        let out = self.mapper.map(&frame, receive_ns);
+        match self.mapper.last_time_source() {
+            TimeSource::Echo => self.counters.timed_echo += 1,
+            TimeSource::Latency => self.counters.timed_latency += 1,
+            TimeSource::Receive => {}
+        }
+        Outcome::Frame(out)
     }
 }
 
@@ -198,7 +262,8 @@ mod tests {
                 gaps: 2,
                 duplicates: 3,
                 restarts: 1,
-                other: 0
+                other: 0,
+                ..Default::default()
             }
         );
     }

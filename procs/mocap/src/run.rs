@@ -1,8 +1,9 @@
 //! The process: source -> [`Processor`] -> `mocap/frame`, with stats at 1 Hz.
 
-use crate::config::{MocapConfig, SourceConfig};
+use crate::config::{BodyRef, MocapConfig, SourceConfig, TimeChoice};
 use crate::convert::FrameMapper;
 use crate::process::{Counters, Outcome, Processor};
+use crate::session::{Session, SessionConfig, SessionCounters};
 use crate::source::{Event, LiveSource, ReplaySource, Source, SourceError};
 use perch_common::{now_ns, Figures, NodeError, PerchNode, Shutdown, StatsOutlet};
 use perch_ipc::{MocapFrame, OpenError, Topic};
@@ -37,6 +38,68 @@ pub struct RunSummary {
     pub decode_max_ns: u64,
     /// Publications that failed (logged).
     pub publish_errors: u64,
+    /// The command channel's counters (all 0 without one).
+    pub session: SessionCounters,
+}
+
+/// The rigid-body id of a body that is given by name and not (yet) in MODELDEF: no frame
+/// holds it, so the body is published invalid.
+pub const UNRESOLVED_ID: i32 = -1;
+
+/// What [`apply_session`] last applied, to log changes once.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Applied {
+    revision: u64,
+    ids: Option<[i32; 2]>,
+    missing: Vec<String>,
+}
+
+/// Carries what the command session learnt into the processor: the decoder version, Motive's
+/// clock, the echo clock offset (when `time` is [`TimeChoice::Echo`]) and the ids of bodies
+/// given by name. Cheap when nothing changed (`applied` remembers the session's revision).
+pub fn apply_session(
+    session: &Session,
+    processor: &mut Processor,
+    target: &BodyRef,
+    follower: &BodyRef,
+    time: TimeChoice,
+    applied: &mut Applied,
+) {
+    if session.revision() == applied.revision && applied.ids.is_some() {
+        return;
+    }
+    applied.revision = session.revision();
+    processor.set_version(session.decoder_version());
+    let m = processor.mapper_mut();
+    m.set_clock_hz(session.clock_hz());
+    m.set_clock_offset(match time {
+        TimeChoice::Echo => session.clock().offset_ns(),
+        TimeChoice::Latency => None,
+    });
+    let mut missing = Vec::new();
+    let mut id = |b: &BodyRef| match b {
+        BodyRef::Id(id) => *id,
+        BodyRef::Name(n) => session.body_id(n).unwrap_or_else(|| {
+            missing.push(n.clone());
+            UNRESOLVED_ID
+        }),
+    };
+    let ids = [id(target), id(follower)];
+    if applied.ids != Some(ids) || (session.bodies().is_some() && applied.missing != missing) {
+        if session.bodies().is_some() && !missing.is_empty() {
+            tracing::warn!(
+                ?missing,
+                known = ?session.bodies(),
+                "rigid bodies named in the config are not in Motive's MODELDEF: published invalid"
+            );
+        }
+        if applied.ids.is_some() || session.bodies().is_some() {
+            tracing::info!(target = ids[0], follower = ids[1], "rigid-body ids");
+        }
+    }
+    applied.missing = missing;
+    applied.ids = Some(ids);
+    m.set_ids(ids[0], ids[1]);
 }
 
 /// Logs at most once a second, counting what it held back.
@@ -65,14 +128,33 @@ impl RateLimit {
 /// Opens the configured source. For a replay, the capture's own SERVERINFO clock wins over
 /// `clock_hz` when they differ (the capture is the authority on the server that recorded it).
 pub fn open_source(cfg: &MocapConfig) -> Result<(Source, u64), SourceError> {
+    let shown = cfg
+        .natnet_version
+        .map_or_else(|| "(auto)".to_string(), |v| v.to_string());
     match &cfg.source {
-        SourceConfig::Live { listen, multicast } => {
-            let s = LiveSource::bind(*listen, *multicast)?;
+        SourceConfig::Live {
+            listen,
+            multicast,
+            command,
+        } => {
+            let session = command.as_ref().map(|c| {
+                let mut s = SessionConfig::new(c.server, cfg.natnet_version, cfg.clock_hz);
+                s.keepalive_ns = c.keepalive_ms * 1_000_000;
+                s.echo_period_ns = c.echo_period_ms * 1_000_000;
+                s
+            });
+            let s = match (listen, session) {
+                (Some(l), None) => LiveSource::bind(*l, *multicast)?,
+                (Some(l), Some(c)) => LiveSource::bind(*l, *multicast)?.with_command(c)?,
+                (None, Some(c)) => LiveSource::command_only(c)?,
+                (None, None) => unreachable!("the config refuses no listen and no server"),
+            };
             tracing::info!(
-                listen = %s.local_addr().map_or_else(|| listen.to_string(), |a| a.to_string()),
+                listen = ?s.local_addr(),
                 multicast = ?multicast,
-                "listening for NatNet {} frames",
-                cfg.natnet_version
+                server = ?command.as_ref().map(|c| c.server),
+                command_socket = ?s.command_addr(),
+                "listening for NatNet {shown} frames",
             );
             Ok((Source::Live(s), cfg.clock_hz))
         }
@@ -81,7 +163,10 @@ pub fn open_source(cfg: &MocapConfig) -> Result<(Source, u64), SourceError> {
             pace,
             looping,
         } => {
-            let s = ReplaySource::open(file, *pace, *looping, cfg.natnet_version)?;
+            let version = cfg
+                .natnet_version
+                .unwrap_or(crate::natnet::NatNetVersion::V3_0);
+            let s = ReplaySource::open(file, *pace, *looping, version)?;
             let mut clock = cfg.clock_hz;
             if let Some(c) = s
                 .server_info()
@@ -101,8 +186,7 @@ pub fn open_source(cfg: &MocapConfig) -> Result<(Source, u64), SourceError> {
                 span_s = s.span_ns() as f64 * 1e-9,
                 pace = ?pace,
                 looping,
-                "replaying NatNet {} frames",
-                cfg.natnet_version
+                "replaying NatNet {shown} frames",
             );
             Ok((Source::Replay(s), clock))
         }
@@ -117,19 +201,37 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
     let mut outlet = node.outlet::<MocapFrame>(Topic::Frame)?;
     let mut stats = StatsOutlet::new(&node, PROCESS)?;
     let mut decode = Figures::new("decode", 0);
-    let mut processor = Processor::new(
-        cfg.natnet_version,
-        FrameMapper::new(
-            cfg.target_body_id,
-            cfg.follower_body_id,
-            cfg.up_axis,
-            clock_hz,
-        ),
+    let fixed = |b: &BodyRef| match b {
+        BodyRef::Id(id) => *id,
+        BodyRef::Name(_) => UNRESOLVED_ID,
+    };
+    let mapper = FrameMapper::new(
+        fixed(&cfg.target),
+        fixed(&cfg.follower),
+        cfg.up_axis,
+        clock_hz,
     );
+    let mut processor = match cfg.natnet_version {
+        Some(v) => Processor::new(v, mapper),
+        None => Processor::unversioned(mapper),
+    };
+    let mut applied = Applied::default();
+    let mut unversioned_log = RateLimit::default();
     let mut malformed_log = RateLimit::default();
     let mut publish_errors = 0u64;
     let mut first = true;
     while !shutdown.requested() {
+        // the source returns at once after the session learnt something: apply it first
+        if let Some(s) = source.session() {
+            apply_session(
+                s,
+                &mut processor,
+                &cfg.target,
+                &cfg.follower,
+                cfg.time_source,
+                &mut applied,
+            );
+        }
         match source.poll() {
             Event::Datagram { bytes, receive_ns } => match processor.process(bytes, receive_ns) {
                 Outcome::Frame(frame) => {
@@ -176,6 +278,15 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
                 Outcome::Other { id, clock_hz } => {
                     tracing::debug!(id, ?clock_hz, "non-frame NatNet message on the data port");
                 }
+                Outcome::Unversioned => {
+                    if let Some(held) = unversioned_log.allow(now_ns()) {
+                        tracing::warn!(
+                            unversioned = processor.counters().unversioned,
+                            held_back = held,
+                            "frame dropped: natnet_version = \"auto\" and no SERVERINFO with a supported version yet"
+                        );
+                    }
+                }
             },
             Event::Idle => {}
             Event::End => {
@@ -183,9 +294,16 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
                 break;
             }
         }
-        stats.maybe_publish(&[&decode], &processor.counters().as_stats());
+        if processor.take_models_changed() {
+            if let Some(s) = source.session_mut() {
+                tracing::info!("Motive's tracked models changed: asking for MODELDEF");
+                s.request_model(now_ns());
+            }
+        }
+        stats.maybe_publish(&[&decode], &stat_counters(&processor, source.session()));
     }
-    stats.publish(&[&decode], &processor.counters().as_stats());
+    stats.publish(&[&decode], &stat_counters(&processor, source.session()));
+    let session = source.session().map(|s| s.counters()).unwrap_or_default();
     let c = processor.counters();
     tracing::info!(
         datagrams = c.datagrams,
@@ -203,5 +321,28 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
         decode_p99_ns: decode.quantile(0.99),
         decode_max_ns: decode.quantile(1.0),
         publish_errors,
+        session,
     })
+}
+
+/// The stats counters: the processor's, then the command channel's (`connects`,
+/// `version-mismatch`, `model-defs`, `echoes`, `echo-rejected`, `echo-bound-us`: half the
+/// round trip of the echo sample in use, the bound of the clock offset's error).
+pub fn stat_counters(processor: &Processor, session: Option<&Session>) -> Vec<(&'static str, u64)> {
+    let mut v = processor.counters().as_stats().to_vec();
+    if let Some(s) = session {
+        let c = s.counters();
+        v.extend([
+            ("connects", c.connects),
+            ("version-mismatch", c.version_mismatches),
+            ("model-defs", c.model_defs),
+            ("echoes", c.echoes),
+            ("echo-rejected", c.echo_rejected),
+            (
+                "echo-bound-us",
+                s.clock().bound_ns().map_or(0, |b| b / 1000),
+            ),
+        ]);
+    }
+    v
 }

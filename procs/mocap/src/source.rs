@@ -5,9 +5,11 @@
 
 use crate::capture::{Capture, CaptureError, CaptureStats};
 use crate::natnet::{self, message_id, Message, NatNetVersion, ServerInfo};
+use crate::session::{Session, SessionConfig, Update};
 use perch_common::{now_ns, sleep_until_ns};
 use socket2::{Domain, Protocol, Socket, Type};
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
+use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -65,12 +67,43 @@ pub enum SourceError {
     },
 }
 
-/// A UDP socket bound to the data port, optionally joined to a multicast group.
+/// A UDP socket bound to the data port, optionally joined to a multicast group, and/or the
+/// NatNet command channel ([`Session`]) on its own socket, where unicast frames arrive.
 #[derive(Debug)]
 pub struct LiveSource {
-    socket: UdpSocket,
+    socket: Option<UdpSocket>,
+    command: Option<CommandClient>,
     buf: Vec<u8>,
     errors: u64,
+}
+
+/// The command socket and its session.
+#[derive(Debug)]
+struct CommandClient {
+    socket: UdpSocket,
+    session: Session,
+    strangers: u64,
+    send_errors: u64,
+}
+
+impl Drop for CommandClient {
+    fn drop(&mut self) {
+        if self.session.connected() {
+            let _ = self.socket.send_to(
+                &natnet::encode_empty(message_id::DISCONNECT),
+                self.session.config().server,
+            );
+        }
+    }
+}
+
+fn would_block(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::Interrupted
+    )
 }
 
 impl LiveSource {
@@ -81,40 +114,84 @@ impl LiveSource {
         listen: SocketAddr,
         multicast: Option<(Ipv4Addr, Ipv4Addr)>,
     ) -> Result<Self, SourceError> {
-        let err = |what, addr: String| move |cause| SourceError::Socket { what, addr, cause };
-        let socket = Socket::new(
-            Domain::for_address(listen),
-            Type::DGRAM,
-            Some(Protocol::UDP),
-        )
-        .map_err(err("create a UDP socket for", listen.to_string()))?;
-        socket
-            .set_reuse_address(true)
-            .map_err(err("set SO_REUSEADDR on", listen.to_string()))?;
-        // a burst of big frames must not overflow the default buffer; best effort
-        let _ = socket.set_recv_buffer_size(1 << 20);
-        socket
-            .bind(&listen.into())
-            .map_err(err("bind", listen.to_string()))?;
-        if let Some((group, iface)) = multicast {
-            socket.join_multicast_v4(&group, &iface).map_err(err(
-                "join the multicast group",
-                format!("{group} on {iface}"),
-            ))?;
-        }
-        socket
-            .set_read_timeout(Some(POLL))
-            .map_err(err("set the receive timeout on", listen.to_string()))?;
         Ok(Self {
-            socket: socket.into(),
+            socket: Some(bind_data(listen, multicast)?),
+            command: None,
             buf: vec![0u8; 65536],
             errors: 0,
         })
     }
 
-    /// The bound address (the port, when `listen` asked for port 0).
+    /// The command channel only (`listen = ""`): unicast frames come to the command socket.
+    pub fn command_only(session: SessionConfig) -> Result<Self, SourceError> {
+        Self {
+            socket: None,
+            command: None,
+            buf: vec![0u8; 65536],
+            errors: 0,
+        }
+        .with_command(session)
+    }
+
+    /// Adds the command channel: a UDP socket on an ephemeral port (the unspecified address
+    /// of the server's family) that talks to `session.server`. Its first [`LiveSource::poll`]
+    /// sends CONNECT.
+    pub fn with_command(mut self, session: SessionConfig) -> Result<Self, SourceError> {
+        let server = session.server;
+        let bind = if server.is_ipv4() {
+            "0.0.0.0:0"
+        } else {
+            "[::]:0"
+        };
+        let err = |what| {
+            move |cause| SourceError::Socket {
+                what,
+                addr: server.to_string(),
+                cause,
+            }
+        };
+        let socket = UdpSocket::bind(bind).map_err(err("bind a command socket for"))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(err("set the command socket non-blocking for"))?;
+        let s2 = socket2::SockRef::from(&socket);
+        let _ = s2.set_recv_buffer_size(1 << 20);
+        if let Some(d) = &self.socket {
+            d.set_nonblocking(true)
+                .map_err(err("set the data socket non-blocking for"))?;
+        }
+        self.command = Some(CommandClient {
+            socket,
+            session: Session::new(session),
+            strangers: 0,
+            send_errors: 0,
+        });
+        Ok(self)
+    }
+
+    /// The bound data address (the port, when `listen` asked for port 0).
     pub fn local_addr(&self) -> Option<SocketAddr> {
-        self.socket.local_addr().ok()
+        self.socket.as_ref()?.local_addr().ok()
+    }
+
+    /// The command socket's address (where unicast frames arrive).
+    pub fn command_addr(&self) -> Option<SocketAddr> {
+        self.command.as_ref()?.socket.local_addr().ok()
+    }
+
+    /// The command session, when there is a command channel.
+    pub fn session(&self) -> Option<&Session> {
+        self.command.as_ref().map(|c| &c.session)
+    }
+
+    /// The command session, mutable (to ask for MODELDEF again).
+    pub fn session_mut(&mut self) -> Option<&mut Session> {
+        self.command.as_mut().map(|c| &mut c.session)
+    }
+
+    /// Datagrams on the command socket from another address than the server (ignored).
+    pub fn strangers(&self) -> u64 {
+        self.command.as_ref().map_or(0, |c| c.strangers)
     }
 
     /// Receive errors other than timeouts so far (logged, never fatal).
@@ -122,38 +199,162 @@ impl LiveSource {
         self.errors
     }
 
-    /// Waits up to [`POLL`] for a datagram.
+    fn count_error(&mut self, e: &std::io::Error) {
+        self.errors += 1;
+        if self.errors.is_power_of_two() {
+            tracing::warn!(
+                "receive failed ({} times so far), going on: {e}",
+                self.errors
+            );
+        }
+    }
+
+    /// Waits up to [`POLL`] for a frame datagram (with a command channel: sends what the
+    /// session has due, and hands the server's other messages to the session meanwhile).
     pub fn poll(&mut self) -> Event<'_> {
-        match self.socket.recv_from(&mut self.buf) {
-            Ok((n, _from)) => {
-                let receive_ns = now_ns();
-                Event::Datagram {
-                    bytes: &self.buf[..n],
-                    receive_ns,
+        if self.command.is_none() {
+            let Some(socket) = &self.socket else {
+                return Event::End;
+            };
+            return match socket.recv_from(&mut self.buf) {
+                Ok((n, _from)) => {
+                    let receive_ns = now_ns();
+                    Event::Datagram {
+                        bytes: &self.buf[..n],
+                        receive_ns,
+                    }
+                }
+                Err(e) if would_block(&e) => Event::Idle,
+                Err(e) => {
+                    self.count_error(&e);
+                    Event::Idle
+                }
+            };
+        }
+        match self.poll_command() {
+            Some((n, receive_ns)) => Event::Datagram {
+                bytes: &self.buf[..n],
+                receive_ns,
+            },
+            None => Event::Idle,
+        }
+    }
+
+    /// The command-channel poll: the length of a frame datagram in `buf`, or `None` after
+    /// [`POLL`] or as soon as the session learnt something (SERVERINFO, MODELDEF, an echo).
+    fn poll_command(&mut self) -> Option<(usize, u64)> {
+        let deadline = now_ns() + POLL.as_nanos() as u64;
+        loop {
+            let now = now_ns();
+            let c = self.command.as_mut()?;
+            for b in c.session.poll(now) {
+                if let Err(e) = c.socket.send_to(&b, c.session.config().server) {
+                    c.send_errors += 1;
+                    if c.send_errors.is_power_of_two() {
+                        tracing::warn!(
+                            server = %c.session.config().server,
+                            "command send failed ({} times so far), going on: {e}",
+                            c.send_errors
+                        );
+                    }
                 }
             }
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock
-                        | std::io::ErrorKind::TimedOut
-                        | std::io::ErrorKind::Interrupted
-                ) =>
-            {
-                Event::Idle
+            if now >= deadline {
+                return None;
             }
-            Err(e) => {
-                self.errors += 1;
-                if self.errors.is_power_of_two() {
-                    tracing::warn!(
-                        "receive failed ({} times so far), going on: {e}",
-                        self.errors
-                    );
+            let wait_ns = deadline.min(c.session.next_due_ns()).saturating_sub(now);
+            let mut fds = Vec::with_capacity(2);
+            if let Some(d) = &self.socket {
+                fds.push(libc::pollfd {
+                    fd: d.as_raw_fd(),
+                    events: libc::POLLIN,
+                    revents: 0,
+                });
+            }
+            fds.push(libc::pollfd {
+                fd: c.socket.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            });
+            let ms = wait_ns.div_ceil(1_000_000).min(i32::MAX as u64) as i32;
+            // SAFETY: `fds` is a valid array of `fds.len()` pollfd that outlives the call.
+            let r = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, ms) };
+            if r <= 0 {
+                continue; // timeout or EINTR: sends due, deadline
+            }
+            // the data socket first (frames), then the command socket
+            if let Some(d) = &self.socket {
+                match d.recv_from(&mut self.buf) {
+                    Ok((n, _)) => return Some((n, now_ns())),
+                    Err(e) if would_block(&e) => {}
+                    Err(e) => self.count_error(&e),
                 }
-                Event::Idle
+            }
+            let c = self.command.as_mut()?;
+            match c.socket.recv_from(&mut self.buf) {
+                Ok((n, from)) => {
+                    let receive_ns = now_ns();
+                    if from != c.session.config().server {
+                        c.strangers += 1;
+                        if c.strangers.is_power_of_two() {
+                            tracing::warn!(
+                                %from,
+                                "datagram on the command socket from another address than the server: ignored ({} so far)",
+                                c.strangers
+                            );
+                        }
+                        continue;
+                    }
+                    let bytes = &self.buf[..n];
+                    if natnet::peek_message_id(bytes) == Some(message_id::FRAMEOFDATA) {
+                        c.session.heard(receive_ns);
+                        return Some((n, receive_ns));
+                    }
+                    match c.session.handle(bytes, receive_ns) {
+                        Update::Malformed(e) => {
+                            tracing::warn!("malformed datagram from the server ({n} bytes): {e}");
+                        }
+                        // the caller applies what the session learnt before the next frame
+                        Update::ServerInfo | Update::ModelDef | Update::Echo(_) => return None,
+                        Update::EchoRejected(_) | Update::Ignored(_) => {}
+                    }
+                }
+                Err(e) if would_block(&e) => {}
+                Err(e) => self.count_error(&e),
             }
         }
     }
+}
+
+fn bind_data(
+    listen: SocketAddr,
+    multicast: Option<(Ipv4Addr, Ipv4Addr)>,
+) -> Result<UdpSocket, SourceError> {
+    let err = |what, addr: String| move |cause| SourceError::Socket { what, addr, cause };
+    let socket = Socket::new(
+        Domain::for_address(listen),
+        Type::DGRAM,
+        Some(Protocol::UDP),
+    )
+    .map_err(err("create a UDP socket for", listen.to_string()))?;
+    socket
+        .set_reuse_address(true)
+        .map_err(err("set SO_REUSEADDR on", listen.to_string()))?;
+    // a burst of big frames must not overflow the default buffer; best effort
+    let _ = socket.set_recv_buffer_size(1 << 20);
+    socket
+        .bind(&listen.into())
+        .map_err(err("bind", listen.to_string()))?;
+    if let Some((group, iface)) = multicast {
+        socket.join_multicast_v4(&group, &iface).map_err(err(
+            "join the multicast group",
+            format!("{group} on {iface}"),
+        ))?;
+    }
+    socket
+        .set_read_timeout(Some(POLL))
+        .map_err(err("set the receive timeout on", listen.to_string()))?;
+    Ok(socket.into())
 }
 
 /// How a replay is paced.
@@ -337,6 +538,20 @@ pub enum Source {
 }
 
 impl Source {
+    /// The command session of a live source with a command channel.
+    pub fn session(&self) -> Option<&Session> {
+        match self {
+            Source::Live(s) => s.session(),
+            Source::Replay(_) => None,
+        }
+    }
+    /// The same, mutable.
+    pub fn session_mut(&mut self) -> Option<&mut Session> {
+        match self {
+            Source::Live(s) => s.session_mut(),
+            Source::Replay(_) => None,
+        }
+    }
     /// The next datagram, [`Event::Idle`] after [`POLL`] without one, or [`Event::End`].
     pub fn poll(&mut self) -> Event<'_> {
         match self {

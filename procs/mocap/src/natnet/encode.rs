@@ -274,3 +274,50 @@ pub fn encode_echo_response(request_stamp: u64, received_stamp: u64) -> Vec<u8> 
     w.buf[2..4].copy_from_slice(&16u16.to_le_bytes());
     w.buf
 }
+
+/// Encodes a CONNECT datagram: the client's `sSender` (application, its version, the NatNet
+/// version it speaks), as the SDK's `NatNetClient` sends to the command port.
+pub fn encode_connect(client: &Sender) -> Result<Vec<u8>, EncodeError> {
+    let mut w = Writer::header(message_id::CONNECT);
+    sender(&mut w, client)?;
+    w.finish("CONNECT")
+}
+
+/// Encodes a message that is a header only: REQUEST_MODELDEF, KEEPALIVE, DISCONNECT, ...
+pub fn encode_empty(id: u16) -> Vec<u8> {
+    let mut b = id.to_le_bytes().to_vec();
+    b.extend_from_slice(&[0, 0]);
+    b
+}
+
+/// Encodes a MODELDEF datagram of rigid-body descriptions (with their markers from 3.0, the
+/// markers' names from 4.0, a byte size per description from 4.1): the mirror of the decoder.
+pub fn encode_model_def(
+    bodies: &[RigidBodyDescription],
+    version: NatNetVersion,
+) -> Result<Vec<u8>, EncodeError> {
+    let v = version;
+    let mut w = Writer::header(message_id::MODELDEF);
+    w.count(bodies.len());
+    for b in bodies {
+        w.i32(1); // type: rigid body
+        w.section(v, |w| {
+            w.cstr("rigid body name", &b.name)?;
+            w.i32(b.id);
+            w.i32(b.parent_id);
+            w.vec3(&b.offset);
+            if v.at_least(3, 0) {
+                w.count(b.markers.len());
+                b.markers.iter().for_each(|m| w.vec3(&m.offset));
+                b.markers.iter().for_each(|m| w.i32(m.active_label));
+                if v.at_least(4, 0) {
+                    for m in &b.markers {
+                        w.cstr("marker name", m.name.as_deref().unwrap_or(""))?;
+                    }
+                }
+            }
+            Ok(())
+        })?;
+    }
+    w.finish("MODELDEF")
+}
