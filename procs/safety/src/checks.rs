@@ -1,7 +1,9 @@
 //! The individual checks, as pure functions of their inputs and the time.
 
-use crate::config::{InvalidValue, SafetyConfig};
-use perch_ipc::{reason, MocapFrame, Phase, Setpoint, BODY_FOLLOWER, BODY_TARGET};
+use crate::config::{parse_phases, InvalidValue, SafetyConfig};
+use perch_ipc::{
+    reason, FlightState, MocapFrame, Phase, Setpoint, VehicleStatus, BODY_FOLLOWER, BODY_TARGET,
+};
 
 /// Reason bit used for a setpoint whose vehicles are not marked valid or whose phase byte is not
 /// a [`Phase`]. `perch_ipc::reason` has no bit of its own for it yet, so it travels as
@@ -32,27 +34,77 @@ pub struct Limits {
     pub max_accel_mps2: f64,
     /// Height of the abort point above the target, metres.
     pub abort_separation_m: f64,
+    /// A tracked body's pose bit-identical for longer than this is frozen, ns (0: off).
+    pub frozen_ns: u64,
+    /// Jump allowance: speed part, m/s.
+    pub jump_speed_mps: f64,
+    /// Jump allowance: constant part, metres.
+    pub jump_margin_m: f64,
+    /// The flight volume, lower corner (NED, metres), the margin already added.
+    pub fence_lo: [f64; 3],
+    /// The flight volume, upper corner (NED, metres), the margin already taken off.
+    pub fence_hi: [f64; 3],
+    /// Phase mask (`1 << phase`) in which the follower must be armed and in OFFBOARD.
+    pub vehicle_mode_phase_mask: u32,
+    /// Measured z_r at contact, metres.
+    pub contact_z_r_m: f64,
+    /// Below target when z_c < -this, metres.
+    pub below_target_tolerance_m: f64,
+    /// The geometry checks apply within this H_tf, metres.
+    pub geometry_radius_m: f64,
+    /// Phase mask of the geometry checks.
+    pub geometry_phase_mask: u32,
+    /// Near contact: z_c below this, metres.
+    pub touchdown_zone_m: f64,
+    /// Closing-speed limit near contact, m/s.
+    pub touchdown_speed_mps: f64,
+    /// Hold to Abort after this long, ns (0: never).
+    pub hold_escalation_ns: u64,
+    /// Phase mask in which a Hold escalates.
+    pub escalation_phase_mask: u32,
+}
+
+fn mask(phases: Vec<Phase>) -> u32 {
+    phases.into_iter().fold(0u32, |m, p| m | (1u32 << p as u8))
+}
+
+fn in_mask(mask: u32, phase: Option<Phase>) -> bool {
+    phase.is_some_and(|p| mask & (1u32 << p as u8) != 0)
 }
 
 impl Limits {
     /// The limits of a (validated) configuration.
     pub fn from_config(cfg: &SafetyConfig) -> Result<Self, InvalidValue> {
         cfg.validate()?;
-        let mask = cfg
-            .phases()?
-            .into_iter()
-            .fold(0u32, |m, p| m | (1u32 << p as u8));
+        let g = cfg.geofence_margin_m;
         Ok(Self {
             cone_m: cfg.cone_m,
             cone_q: cfg.cone_q,
             cone_margin_m: cfg.cone_margin_m,
-            cone_phase_mask: mask,
+            cone_phase_mask: mask(cfg.phases()?),
             frame_stale_ns: cfg.frame_stale_ms * 1_000_000,
             setpoint_deadline_ns: cfg.setpoint_deadline_ms * 1_000_000,
             setpoint_period_ns: cfg.setpoint_period_ms * 1_000_000,
             max_velocity_mps: cfg.max_velocity_mps,
             max_accel_mps2: cfg.max_accel_mps2,
             abort_separation_m: cfg.abort_separation_m,
+            frozen_ns: cfg.frozen_ms * 1_000_000,
+            jump_speed_mps: cfg.jump_speed_mps,
+            jump_margin_m: cfg.jump_margin_m,
+            fence_lo: cfg.geofence_min_ned.map(|v| v + g),
+            fence_hi: cfg.geofence_max_ned.map(|v| v - g),
+            vehicle_mode_phase_mask: mask(parse_phases(
+                "vehicle_mode_phases",
+                &cfg.vehicle_mode_phases,
+            )?),
+            contact_z_r_m: cfg.contact_z_r_m,
+            below_target_tolerance_m: cfg.below_target_tolerance_m,
+            geometry_radius_m: cfg.geometry_radius_m,
+            geometry_phase_mask: mask(parse_phases("geometry_phases", &cfg.geometry_phases)?),
+            touchdown_zone_m: cfg.touchdown_zone_m,
+            touchdown_speed_mps: cfg.touchdown_speed_mps,
+            hold_escalation_ns: cfg.hold_escalation_ms * 1_000_000,
+            escalation_phase_mask: mask(parse_phases("escalation_phases", &cfg.escalation_phases)?),
         })
     }
 
@@ -60,6 +112,183 @@ impl Limits {
     pub fn cone_enforced_in(&self, phase: Phase) -> bool {
         self.cone_phase_mask & (1u32 << phase as u8) != 0
     }
+
+    /// True when a Hold in `phase` escalates to Abort (never when escalation is off).
+    pub fn escalates_in(&self, phase: Option<Phase>) -> bool {
+        self.hold_escalation_ns > 0 && in_mask(self.escalation_phase_mask, phase)
+    }
+}
+
+/// The finer reasons behind the contract's [`reason`] bits, for the log and for tests.
+/// `perch_ipc::reason` has no bit of its own for these yet, so each travels in the verdict as
+/// the closest contract bit ([`detail::contract_bit`]); when the contract gets them, only that
+/// mapping changes.
+pub mod detail {
+    use perch_ipc::reason;
+
+    /// A tracked body's pose bit-identical for longer than `frozen_ms` (as `mocap-stale`).
+    pub const MOCAP_FROZEN: u32 = 1 << 0;
+    /// A tracked body moved farther than any vehicle can between two frames (as
+    /// `mocap-invalid`).
+    pub const MOCAP_JUMP: u32 = 1 << 1;
+    /// A setpoint outside the geofence (as `geofence`).
+    pub const GEOFENCE: u32 = 1 << 2;
+    /// A vehicle in flight whose heartbeat is lost (`link_ok = 0`; as `vehicle-link`).
+    pub const HEARTBEAT_LOST: u32 = 1 << 3;
+    /// The follower not armed in a phase of `vehicle_mode_phases` (as `vehicle-link`).
+    pub const FOLLOWER_NOT_ARMED: u32 = 1 << 4;
+    /// The follower not in OFFBOARD in a phase of `vehicle_mode_phases` (as `vehicle-link`).
+    pub const FOLLOWER_NOT_OFFBOARD: u32 = 1 << 5;
+    /// A vehicle left OFFBOARD on its own, i.e. a failsafe or the pilot (FlightState
+    /// LeftOffboard; as `vehicle-link`).
+    pub const FAILSAFE: u32 = 1 << 6;
+    /// The measured follower below the target, eq. 2 violated (as `below-target`).
+    pub const FOLLOWER_BELOW: u32 = 1 << 7;
+    /// The measured separation closing faster than `touchdown_speed_mps` near contact (as
+    /// `below-target`: eq. 2 about to be violated at speed).
+    pub const CLOSING_FAST: u32 = 1 << 8;
+    /// A Hold escalated to Abort after `hold_escalation_ms` (the abort keeps the reasons of
+    /// the hold that escalated).
+    pub const ESCALATED: u32 = 1 << 9;
+
+    /// Names of the bits, in bit order.
+    pub const NAMES: &[(u32, &str)] = &[
+        (MOCAP_FROZEN, "mocap-frozen"),
+        (MOCAP_JUMP, "mocap-jump"),
+        (GEOFENCE, "geofence"),
+        (HEARTBEAT_LOST, "heartbeat-lost"),
+        (FOLLOWER_NOT_ARMED, "follower-not-armed"),
+        (FOLLOWER_NOT_OFFBOARD, "follower-not-offboard"),
+        (FAILSAFE, "failsafe"),
+        (FOLLOWER_BELOW, "follower-below-target"),
+        (CLOSING_FAST, "closing-fast"),
+        (ESCALATED, "escalated"),
+    ];
+
+    /// The names of the bits set in `bits`.
+    pub fn names(bits: u32) -> Vec<&'static str> {
+        NAMES
+            .iter()
+            .filter(|(b, _)| bits & b != 0)
+            .map(|(_, n)| *n)
+            .collect()
+    }
+
+    /// The contract bits the details travel as (ESCALATED adds none: an escalated Abort
+    /// carries the reasons of the hold).
+    pub fn contract_bits(bits: u32) -> u32 {
+        let map = [
+            (MOCAP_FROZEN, reason::MOCAP_STALE),
+            (MOCAP_JUMP, reason::MOCAP_INVALID),
+            (GEOFENCE, reason::GEOFENCE),
+            (HEARTBEAT_LOST, reason::VEHICLE_LINK),
+            (FOLLOWER_NOT_ARMED, reason::VEHICLE_LINK),
+            (FOLLOWER_NOT_OFFBOARD, reason::VEHICLE_LINK),
+            (FAILSAFE, reason::VEHICLE_LINK),
+            (FOLLOWER_BELOW, reason::BELOW_TARGET),
+            (CLOSING_FAST, reason::BELOW_TARGET),
+        ];
+        map.iter()
+            .filter(|(d, _)| bits & d != 0)
+            .fold(0, |r, (_, b)| r | b)
+    }
+}
+
+/// The geofence on a setpoint: every valid vehicle's position within
+/// [min + margin, max - margin] on each axis ([`detail::GEOFENCE`]; a position exactly on the
+/// shrunk bound passes; NaN is not reported here, it is non-finite).
+pub fn geofence_details(sp: &Setpoint, limits: &Limits) -> u32 {
+    let out = sp.vehicles.iter().filter(|v| v.valid != 0).any(|v| {
+        (0..3).any(|k| v.position[k] < limits.fence_lo[k] || v.position[k] > limits.fence_hi[k])
+    });
+    if out {
+        detail::GEOFENCE
+    } else {
+        0
+    }
+}
+
+/// PX4's main mode OFFBOARD (6) in a HEARTBEAT custom_mode (bits 16-23).
+pub fn is_offboard(custom_mode: u32) -> bool {
+    (custom_mode >> 16) & 0xff == 6
+}
+
+/// The vehicle checks on the link's status, in the setpoint phase `phase`.
+///
+/// A vehicle the link never heard (`heartbeats = 0`: a pipeline without vehicles, e.g. the
+/// backbone tests) is not checked, and neither is one before the flight (phase idle or none
+/// and not armed). Otherwise: a vehicle in flight (armed, or the link's FlightState Flying)
+/// whose heartbeat is lost ([`detail::HEARTBEAT_LOST`]); a failsafe, i.e. the vehicle left
+/// OFFBOARD on its own ([`detail::FAILSAFE`]); in the phases of `vehicle_mode_phases` the
+/// follower not armed ([`detail::FOLLOWER_NOT_ARMED`]) or not in OFFBOARD
+/// ([`detail::FOLLOWER_NOT_OFFBOARD`]) (armed and mode as last heard).
+pub fn vehicle_details(
+    status: Option<&VehicleStatus>,
+    phase: Option<Phase>,
+    limits: &Limits,
+) -> u32 {
+    let Some(st) = status else {
+        return 0;
+    };
+    let pre_flight = matches!(phase, None | Some(Phase::Idle));
+    let mut d = 0;
+    for (i, v) in st.vehicles.iter().enumerate() {
+        if v.heartbeats == 0 || (pre_flight && v.armed == 0) {
+            continue;
+        }
+        let flying = v.armed != 0 || v.flight == FlightState::Flying as u8;
+        if v.link_ok == 0 && flying {
+            d |= detail::HEARTBEAT_LOST;
+        }
+        if v.flight == FlightState::LeftOffboard as u8 {
+            d |= detail::FAILSAFE;
+        }
+        if i == BODY_FOLLOWER && in_mask(limits.vehicle_mode_phase_mask, phase) {
+            if v.armed == 0 {
+                d |= detail::FOLLOWER_NOT_ARMED;
+            }
+            if !is_offboard(v.custom_mode) {
+                d |= detail::FOLLOWER_NOT_OFFBOARD;
+            }
+        }
+    }
+    d
+}
+
+/// The measured geometry (H_tf, z_r, dz_r of a usable frame) in the setpoint phase `phase`.
+/// Only in the phases of `geometry_phases` and with the follower within `geometry_radius_m`
+/// of the target horizontally (H_tf < radius): with z_c = z_r - contact_z_r_m the gap, the
+/// follower below the target (z_c < -tolerance, eq. 2, [`detail::FOLLOWER_BELOW`]) and, near
+/// contact (z_c < touchdown_zone_m), the separation closing faster than the limit
+/// (dz_r < -touchdown_speed_mps, [`detail::CLOSING_FAST`]). Limits strict as everywhere.
+pub fn geometry_details(
+    h_tf: f64,
+    z_r: f64,
+    dz_r: f64,
+    phase: Option<Phase>,
+    limits: &Limits,
+) -> u32 {
+    if !in_mask(limits.geometry_phase_mask, phase) || !(h_tf < limits.geometry_radius_m) {
+        return 0;
+    }
+    let z_c = z_r - limits.contact_z_r_m;
+    let mut d = 0;
+    if z_c < -limits.below_target_tolerance_m {
+        d |= detail::FOLLOWER_BELOW;
+    }
+    if z_c < limits.touchdown_zone_m && dz_r < -limits.touchdown_speed_mps {
+        d |= detail::CLOSING_FAST;
+    }
+    d
+}
+
+/// dz_r measured (dD_t - dD_f, m/s) from a frame's body velocities (mocap's finite
+/// differences), when both bodies are tracked and finite.
+pub fn measured_dz_r(frame: &MocapFrame) -> Option<f64> {
+    let t = &frame.bodies[BODY_TARGET];
+    let f = &frame.bodies[BODY_FOLLOWER];
+    (t.is_valid() && f.is_valid() && t.is_finite() && f.is_finite())
+        .then(|| t.velocity[2] - f.velocity[2])
 }
 
 /// H_tf (paper eq. 27): the horizontal distance between target and follower, metres.

@@ -42,6 +42,77 @@ pub struct SafetyConfig {
     /// metres (default 1.5); it never descends to reach it.
     #[serde(default = "default_abort_separation")]
     pub abort_separation_m: f64,
+
+    // ---- mocap beyond age, tracking and NaN (issue 7)
+    /// A tracked body whose pose (position and attitude) stays bit-identical across frames for
+    /// longer than this is frozen, ms (default 500; 0 turns the check off). Motive's noise makes
+    /// identical frames impossible for a live body; travels as `mocap-stale`.
+    #[serde(default = "default_frozen")]
+    pub frozen_ms: u64,
+    /// Jumps: a tracked body's position step from its last plausible position beyond
+    /// `jump_speed_mps * dt + jump_margin_m` (dt between the two frames' capture times) is a
+    /// jump no vehicle can make; travels as `mocap-invalid`. m/s, default 15 (PX4's
+    /// MPC_XY_VEL_MAX is 12).
+    #[serde(default = "default_jump_speed")]
+    pub jump_speed_mps: f64,
+    /// The constant part of the jump allowance, metres (default 0.05: noise and jitter).
+    #[serde(default = "default_jump_margin")]
+    pub jump_margin_m: f64,
+
+    // ---- the geofence (guidance setpoints)
+    /// The arena's flight volume, lower corner in NED, metres (default [-5, -5, -5]).
+    #[serde(default = "default_fence_min")]
+    pub geofence_min_ned: [f64; 3],
+    /// The arena's flight volume, upper corner in NED, metres (default [5, 5, 0.5]: D = 0.5 is
+    /// below the floor D = 0, so a vehicle resting on the floor is inside once the margin is
+    /// taken off).
+    #[serde(default = "default_fence_max")]
+    pub geofence_max_ned: [f64; 3],
+    /// The margin taken off every face of the volume, metres (default 0.2): a setpoint must be
+    /// within [min + margin, max - margin] on every axis.
+    #[serde(default = "default_fence_margin")]
+    pub geofence_margin_m: f64,
+
+    // ---- vehicles (link/vehicles)
+    /// The setpoint phases in which the follower must be armed and in OFFBOARD (default
+    /// `["landing", "hold"]`: the descent before contact; at touchdown the link disarms it).
+    #[serde(default = "default_vehicle_mode_phases")]
+    pub vehicle_mode_phases: Vec<String>,
+
+    // ---- geometry (measured)
+    /// The measured z_r (D_t - D_f of the rigid-body origins) at contact, metres (default 0):
+    /// guidance's `platform_height_m + gear_offset_m`. The geometry checks use
+    /// z_c = z_r - contact_z_r_m, the gear-to-platform gap.
+    #[serde(default)]
+    pub contact_z_r_m: f64,
+    /// The follower is below the target (eq. 2 violated) when z_c < -this, metres (default 0.1).
+    #[serde(default = "default_below_tolerance")]
+    pub below_target_tolerance_m: f64,
+    /// The geometry checks apply only while the follower is within this horizontal distance of
+    /// the target (H_tf, metres, default 1.0): over or under it, not beside it.
+    #[serde(default = "default_geometry_radius")]
+    pub geometry_radius_m: f64,
+    /// The setpoint phases in which the geometry checks apply (default `["positioning",
+    /// "ready", "landing", "hold"]`; never in touchdown and landed, where the follower rests on
+    /// the platform, nor in idle, where both stand on the floor).
+    #[serde(default = "default_geometry_phases")]
+    pub geometry_phases: Vec<String>,
+    /// Near contact (z_c below this, metres, default 0.25) ...
+    #[serde(default = "default_touchdown_zone")]
+    pub touchdown_zone_m: f64,
+    /// ... the measured separation may not close faster than this (dz_r < -this), m/s
+    /// (default 1.0).
+    #[serde(default = "default_touchdown_speed")]
+    pub touchdown_speed_mps: f64,
+
+    // ---- states
+    /// A Hold with a reason other than an operator hold that lasts longer than this, in a
+    /// phase of `escalation_phases`, escalates to Abort, ms (default 10000; 0: never).
+    #[serde(default = "default_escalation")]
+    pub hold_escalation_ms: u64,
+    /// The setpoint phases in which a Hold escalates (default every phase but idle and landed).
+    #[serde(default = "default_escalation_phases")]
+    pub escalation_phases: Vec<String>,
 }
 
 fn default_cone_margin() -> f64 {
@@ -55,6 +126,59 @@ fn default_setpoint_period() -> u64 {
 }
 fn default_abort_separation() -> f64 {
     1.5
+}
+fn default_frozen() -> u64 {
+    500
+}
+fn default_jump_speed() -> f64 {
+    15.0
+}
+fn default_jump_margin() -> f64 {
+    0.05
+}
+fn default_fence_min() -> [f64; 3] {
+    [-5.0, -5.0, -5.0]
+}
+fn default_fence_max() -> [f64; 3] {
+    [5.0, 5.0, 0.5]
+}
+fn default_fence_margin() -> f64 {
+    0.2
+}
+fn default_vehicle_mode_phases() -> Vec<String> {
+    vec!["landing".into(), "hold".into()]
+}
+fn default_below_tolerance() -> f64 {
+    0.1
+}
+fn default_geometry_radius() -> f64 {
+    1.0
+}
+fn default_geometry_phases() -> Vec<String> {
+    ["positioning", "ready", "landing", "hold"]
+        .map(String::from)
+        .to_vec()
+}
+fn default_touchdown_zone() -> f64 {
+    0.25
+}
+fn default_touchdown_speed() -> f64 {
+    1.0
+}
+fn default_escalation() -> u64 {
+    10_000
+}
+fn default_escalation_phases() -> Vec<String> {
+    [
+        "positioning",
+        "ready",
+        "landing",
+        "hold",
+        "touchdown",
+        "abort",
+    ]
+    .map(String::from)
+    .to_vec()
 }
 
 impl Default for SafetyConfig {
@@ -72,6 +196,21 @@ impl Default for SafetyConfig {
             cone_phases: default_cone_phases(),
             setpoint_period_ms: default_setpoint_period(),
             abort_separation_m: default_abort_separation(),
+            frozen_ms: default_frozen(),
+            jump_speed_mps: default_jump_speed(),
+            jump_margin_m: default_jump_margin(),
+            geofence_min_ned: default_fence_min(),
+            geofence_max_ned: default_fence_max(),
+            geofence_margin_m: default_fence_margin(),
+            vehicle_mode_phases: default_vehicle_mode_phases(),
+            contact_z_r_m: 0.0,
+            below_target_tolerance_m: default_below_tolerance(),
+            geometry_radius_m: default_geometry_radius(),
+            geometry_phases: default_geometry_phases(),
+            touchdown_zone_m: default_touchdown_zone(),
+            touchdown_speed_mps: default_touchdown_speed(),
+            hold_escalation_ms: default_escalation(),
+            escalation_phases: default_escalation_phases(),
         }
     }
 }
@@ -160,20 +299,61 @@ impl SafetyConfig {
                 ),
             );
         }
+        finite_min("jump_speed_mps", self.jump_speed_mps, 0.0, true)?;
+        finite_min("jump_margin_m", self.jump_margin_m, 0.0, false)?;
+        finite_min("geofence_margin_m", self.geofence_margin_m, 0.0, false)?;
+        for (key, c) in [
+            ("geofence_min_ned", &self.geofence_min_ned),
+            ("geofence_max_ned", &self.geofence_max_ned),
+        ] {
+            if !c.iter().all(|v| v.is_finite()) {
+                return bad(key, format!("is {c:?}, must be finite"));
+            }
+        }
+        for axis in 0..3 {
+            let (lo, hi) = (self.geofence_min_ned[axis], self.geofence_max_ned[axis]);
+            if lo + self.geofence_margin_m >= hi - self.geofence_margin_m {
+                return bad(
+                    "geofence_max_ned",
+                    format!(
+                        "leaves no flight volume on axis {axis}: [{lo}, {hi}] minus \
+                         geofence_margin_m = {} on each side is empty",
+                        self.geofence_margin_m
+                    ),
+                );
+            }
+        }
+        if !self.contact_z_r_m.is_finite() {
+            return bad(
+                "contact_z_r_m",
+                format!("is {}, must be finite", self.contact_z_r_m),
+            );
+        }
+        finite_min(
+            "below_target_tolerance_m",
+            self.below_target_tolerance_m,
+            0.0,
+            false,
+        )?;
+        finite_min("geometry_radius_m", self.geometry_radius_m, 0.0, false)?;
+        finite_min("touchdown_zone_m", self.touchdown_zone_m, 0.0, false)?;
+        finite_min("touchdown_speed_mps", self.touchdown_speed_mps, 0.0, true)?;
         self.phases()?;
+        parse_phases("vehicle_mode_phases", &self.vehicle_mode_phases)?;
+        parse_phases("geometry_phases", &self.geometry_phases)?;
+        parse_phases("escalation_phases", &self.escalation_phases)?;
         Ok(())
     }
 
     /// `cone_phases` decoded.
     pub fn phases(&self) -> Result<Vec<Phase>, InvalidValue> {
-        self.cone_phases
-            .iter()
-            .map(|p| {
-                p.parse::<Phase>().map_err(|why| InvalidValue {
-                    key: "cone_phases",
-                    why,
-                })
-            })
-            .collect()
+        parse_phases("cone_phases", &self.cone_phases)
     }
+}
+
+/// A list of phase names decoded (the key names the list in the error).
+pub(crate) fn parse_phases(key: &'static str, list: &[String]) -> Result<Vec<Phase>, InvalidValue> {
+    list.iter()
+        .map(|p| p.parse::<Phase>().map_err(|why| InvalidValue { key, why }))
+        .collect()
 }

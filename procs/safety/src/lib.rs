@@ -122,11 +122,14 @@ mod config;
 mod input;
 mod process;
 mod supervisor;
+mod track;
 
 pub use checks::{
-    age_ns, cone_figures, cone_outside, frame_time_ns, h_b, h_tf, mocap_reasons, setpoint_reasons,
-    setpoint_time_ns, yaw_of, z_r, Limits, SETPOINT_INVALID,
+    age_ns, cone_figures, cone_outside, detail, frame_time_ns, geofence_details, geometry_details,
+    h_b, h_tf, is_offboard, measured_dz_r, mocap_reasons, setpoint_reasons, setpoint_time_ns,
+    vehicle_details, yaw_of, z_r, Limits, SETPOINT_INVALID,
 };
 pub use config::{ConfigError, InvalidValue, SafetyConfig};
 pub use process::{run, Counters, RunError};
-pub use supervisor::{Change, Decision, OperatorError, Supervisor, TYPE_MASK_POSITION};
+pub use supervisor::{Change, Decision, Measures, OperatorError, Supervisor, TYPE_MASK_POSITION};
+pub use track::MocapTrack;

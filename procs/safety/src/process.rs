@@ -1,15 +1,16 @@
 //! The process: the supervisor between guidance and the link, on iceoryx2.
 
+use crate::checks::detail;
 use crate::config::{InvalidValue, SafetyConfig};
 use crate::input::Input;
-use crate::supervisor::{Change, Decision, Supervisor};
+use crate::supervisor::{Change, Decision, Measures, Supervisor};
 use iceoryx2::prelude::CallbackProgression;
 use perch_common::{
     now_ns, sleep_until_ns, waitset, Figures, NodeError, Outlet, PerchNode, Shutdown, StatsOutlet,
 };
 use perch_ipc::{
-    reason, Command, CommandSource, MocapFrame, OpenError, OperatorRequest, SafetyState, Setpoint,
-    Topic, Verdict,
+    reason, Command, CommandSource, FlightState, MocapFrame, OpenError, OperatorRequest,
+    SafetyState, Setpoint, Topic, VehicleStatus, Verdict, BODY_FOLLOWER, BODY_TARGET,
 };
 use std::time::Duration;
 
@@ -69,7 +70,7 @@ impl Outputs {
     /// Returns the command's publish time.
     fn emit(&mut self, d: &Decision) -> Option<u64> {
         if let Some(ch) = d.change {
-            log_change(&ch, &d.verdict);
+            log_change(&ch, &d.verdict, &d.measures);
             if ch.state_changed() {
                 self.counters.state_changes += 1;
             }
@@ -147,28 +148,54 @@ fn ms(ns: u64) -> String {
     }
 }
 
-fn log_change(ch: &Change, v: &Verdict) {
+/// One vehicle as `link_ok/armed/custom_mode/flight`, for the log.
+fn vehicle_line(m: &Measures, i: usize) -> String {
+    m.vehicles.map_or_else(
+        || "none".into(),
+        |s| {
+            let v = &s.vehicles[i];
+            let flight = FlightState::try_from(v.flight).map_or("?", |f| f.as_str());
+            format!(
+                "link_ok={} armed={} mode={:#x} flight={} heartbeats={}",
+                v.link_ok, v.armed, v.custom_mode, flight, v.heartbeats
+            )
+        },
+    )
+}
+
+fn log_change(ch: &Change, v: &Verdict, m: &Measures) {
     let reasons = reason::names(ch.reasons).join(",");
     let before = reason::names(ch.from_reasons).join(",");
+    let details = detail::names(ch.details).join(",");
     let (frame_age_ms, setpoint_age_ms) = (ms(v.frame_age_ns), ms(v.setpoint_age_ns));
+    let (frozen_ms, held_ms) = (ms(m.frozen_ns), ms(m.held_ns));
+    let (target, follower) = (vehicle_line(m, BODY_TARGET), vehicle_line(m, BODY_FOLLOWER));
     if ch.state_changed() {
         if ch.to == SafetyState::Safe {
             tracing::info!(
                 from = ch.from.as_str(), to = ch.to.as_str(), was = %before,
-                h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, %frame_age_ms, %setpoint_age_ms,
-                "safety state change"
+                h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, dz_r = m.dz_r, %frame_age_ms,
+                %setpoint_age_ms, "safety state change"
             );
         } else {
+            let escalated = ch.details & detail::ESCALATED != 0 && ch.to == SafetyState::Abort;
             tracing::warn!(
-                from = ch.from.as_str(), to = ch.to.as_str(), %reasons, was = %before,
-                h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, %frame_age_ms, %setpoint_age_ms,
-                "safety state change"
+                from = ch.from.as_str(), to = ch.to.as_str(), %reasons, %details, was = %before,
+                h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, dz_r = m.dz_r, %frame_age_ms,
+                %setpoint_age_ms, %frozen_ms, jump_m = m.jump_m, %held_ms, %target, %follower,
+                "{}",
+                if escalated {
+                    "safety state change: the hold lasted past hold_escalation_ms, escalated to abort"
+                } else {
+                    "safety state change"
+                }
             );
         }
     } else {
         tracing::info!(
-            state = ch.to.as_str(), %reasons, was = %before,
-            h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, %frame_age_ms, %setpoint_age_ms,
+            state = ch.to.as_str(), %reasons, %details, was = %before,
+            h_tf = v.h_tf, h_b = v.h_b, z_r = v.z_r, dz_r = m.dz_r, %frame_age_ms,
+            %setpoint_age_ms, %frozen_ms, jump_m = m.jump_m, %held_ms, %target, %follower,
             "safety reasons changed"
         );
     }
@@ -180,6 +207,7 @@ struct Events {
     deadline: bool,
     frame: bool,
     operator: bool,
+    vehicles: bool,
 }
 
 /// Runs the safety process in namespace `ns` until `shutdown` is requested.
@@ -199,6 +227,7 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
     let setpoints = Input::<Setpoint>::open(&node, Topic::Setpoint, 1)?;
     let frames = Input::<MocapFrame>::open(&node, Topic::Frame, 1)?;
     let operator = Input::<OperatorRequest>::open(&node, Topic::Operator, OPERATOR_BUFFER)?;
+    let vehicles = Input::<VehicleStatus>::open(&node, Topic::Vehicles, 1)?;
     let mut out = Outputs {
         verdicts: node.outlet(Topic::Verdict)?,
         commands: node.outlet(Topic::Command)?,
@@ -225,6 +254,9 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
     let op_guard = ws
         .attach_notification(&operator.listener)
         .map_err(|e| attach_err("operator", &e))?;
+    let vehicles_guard = ws
+        .attach_notification(&vehicles.listener)
+        .map_err(|e| attach_err("vehicles", &e))?;
 
     cfg.rt.apply("safety");
     tracing::info!(
@@ -281,6 +313,8 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
                     ev.frame = true;
                 } else if id.has_event_from(&op_guard) {
                     ev.operator = true;
+                } else if id.has_event_from(&vehicles_guard) {
+                    ev.vehicles = true;
                 }
                 CallbackProgression::Continue
             },
@@ -303,6 +337,13 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
                         tracing::warn!("{e}");
                     }
                 }
+            }
+        }
+        if ev.vehicles {
+            // only updates the supervisor: the next setpoint (or hold slot) is judged with it
+            vehicles.drain_events();
+            if let Some(v) = vehicles.latest() {
+                sup.on_vehicles(v);
             }
         }
         if ev.frame {
@@ -394,7 +435,7 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
                 ("publish-errors", c.publish_errors),
                 (
                     "receive-errors",
-                    setpoints.errors() + frames.errors() + operator.errors(),
+                    setpoints.errors() + frames.errors() + operator.errors() + vehicles.errors(),
                 ),
             ],
         );

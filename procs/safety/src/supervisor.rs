@@ -1,13 +1,16 @@
 //! The supervisor: latest inputs in, a verdict and the command the link may send out.
 
 use crate::checks::{
-    age_ns, cone_figures, cone_outside, frame_time_ns, mocap_reasons, setpoint_reasons,
-    setpoint_time_ns, yaw_of, Limits,
+    age_ns, cone_figures, cone_outside, detail, frame_time_ns, geofence_details, geometry_details,
+    measured_dz_r, mocap_reasons, setpoint_reasons, setpoint_time_ns, vehicle_details, yaw_of,
+    Limits,
 };
 use crate::config::{InvalidValue, SafetyConfig};
+use crate::track::MocapTrack;
 use perch_ipc::{
     reason, BadWireValue, Command, CommandSource, MocapFrame, OperatorOp, OperatorRequest, Phase,
-    Reference, SafetyState, Setpoint, VehicleSetpoint, Verdict, BODY_FOLLOWER, BODY_TARGET,
+    Reference, SafetyState, Setpoint, VehicleSetpoint, VehicleStatus, Verdict, BODY_FOLLOWER,
+    BODY_TARGET,
 };
 
 /// MAVLink POSITION_TARGET_TYPEMASK of every command safety makes itself: position and yaw only.
@@ -24,6 +27,10 @@ pub struct Change {
     pub to: SafetyState,
     /// The reasons now.
     pub reasons: u32,
+    /// The finer reasons before (see [`crate::detail`]).
+    pub from_details: u32,
+    /// The finer reasons now.
+    pub details: u32,
 }
 
 impl Change {
@@ -41,8 +48,27 @@ pub struct Decision {
     /// The command the link may send (`seq`, `publish_ns` and `verdict_seq` are the publisher's
     /// to fill); `None` when nothing finite is known to command.
     pub command: Option<Command>,
-    /// Set when the state or the reasons changed in this evaluation.
+    /// Set when the state, the reasons or the finer reasons changed in this evaluation.
     pub change: Option<Change>,
+    /// The finer reasons behind `verdict.reasons` (see [`crate::detail`]).
+    pub details: u32,
+    /// The figures behind the new checks, for the log.
+    pub measures: Measures,
+}
+
+/// The figures behind the checks beyond the verdict's own (for the log).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Measures {
+    /// dz_r measured (dD_t - dD_f from mocap's velocities), m/s (NaN when unknown).
+    pub dz_r: f64,
+    /// The longest time a tracked body's pose has been bit-identical, ns.
+    pub frozen_ns: u64,
+    /// The step of a body that jumped in the latest frame, metres (0 when none).
+    pub jump_m: f64,
+    /// How long the current Hold has counted towards escalation, ns (0 when not).
+    pub held_ns: u64,
+    /// The vehicles as the link last reported them (None before the first status).
+    pub vehicles: Option<VehicleStatus>,
 }
 
 /// An operator request safety cannot apply.
@@ -79,6 +105,10 @@ struct Anchor {
 struct AbortLatch {
     /// The follower's D when the abort began (the abort never descends below it).
     follower_d: Option<f64>,
+    /// The reasons the abort carries: `operator-abort`, or those of the hold that escalated.
+    reasons: u32,
+    /// Its finer reasons (`escalated` and those of the hold).
+    details: u32,
 }
 
 /// The safety supervisor: feed it the latest frame, setpoint and operator requests, then ask
@@ -98,6 +128,11 @@ pub struct Supervisor {
     reasons: u32,
     anchor: Anchor,
     evaluated: bool,
+    track: MocapTrack,
+    vehicles: Option<VehicleStatus>,
+    details: u32,
+    /// Since when the current Hold counts towards escalation.
+    hold_since: Option<u64>,
 }
 
 impl Supervisor {
@@ -121,6 +156,10 @@ impl Supervisor {
             reasons: reason::MOCAP_STALE | reason::GUIDANCE_SILENT,
             anchor: Anchor::default(),
             evaluated: false,
+            track: MocapTrack::new(),
+            vehicles: None,
+            details: 0,
+            hold_since: None,
         }
     }
 
@@ -131,15 +170,23 @@ impl Supervisor {
 
     /// The newest mocap frame, received at `now_ns`.
     pub fn on_frame(&mut self, frame: MocapFrame, now_ns: u64) {
+        let t = frame_time_ns(&frame, now_ns);
+        self.track.on_frame(&frame, t, &self.limits);
         for (i, b) in frame.bodies.iter().enumerate() {
-            if b.is_valid() && b.is_finite() {
+            // a frozen or jumping pose is not "good": holds are not anchored to it
+            if b.is_valid() && b.is_finite() && self.track.plausible(i) {
                 self.good[i] = Some(GoodPose {
                     position: b.position,
                     yaw: yaw_of(&b.quat_wxyz),
                 });
             }
         }
-        self.frame = Some((frame, frame_time_ns(&frame, now_ns)));
+        self.frame = Some((frame, t));
+    }
+
+    /// The newest status of the vehicles from the link.
+    pub fn on_vehicles(&mut self, status: VehicleStatus) {
+        self.vehicles = Some(status);
     }
 
     /// The newest guidance setpoint, received at `now_ns`.
@@ -147,27 +194,45 @@ impl Supervisor {
         self.setpoint = Some((sp, setpoint_time_ns(&sp, now_ns)));
     }
 
-    /// An operator request. Hold holds until Resume; Abort latches until Resume (or a restart of
-    /// the process); Resume clears both; Land is guidance's business and changes nothing here.
+    /// An operator request. Hold holds until Resume; Resume clears the operator hold only; Abort
+    /// latches (as does an escalated hold) until a Start or a Land, the commands of a new
+    /// landing (or a restart of the process); Stop changes nothing here.
     pub fn on_operator(&mut self, req: &OperatorRequest) -> Result<OperatorOp, OperatorError> {
         let op =
             OperatorOp::try_from(req.op).map_err(|cause| OperatorError { id: req.id, cause })?;
         match op {
             OperatorOp::Hold => self.operator_hold = true,
-            OperatorOp::Resume => {
-                self.operator_hold = false;
-                self.abort = None;
-            }
+            OperatorOp::Resume => self.operator_hold = false,
             OperatorOp::Abort => {
                 if self.abort.is_none() {
-                    self.abort = Some(AbortLatch {
-                        follower_d: self.good[BODY_FOLLOWER].map(|g| g.position[2]),
-                    });
+                    self.latch_abort(reason::OPERATOR_ABORT, 0);
                 }
             }
-            OperatorOp::Land | OperatorOp::Start | OperatorOp::Stop => {}
+            OperatorOp::Land | OperatorOp::Start => {
+                self.abort = None;
+                self.hold_since = None;
+            }
+            OperatorOp::Stop => {}
         }
         Ok(op)
+    }
+
+    fn latch_abort(&mut self, reasons: u32, details: u32) {
+        self.abort = Some(AbortLatch {
+            follower_d: self.good[BODY_FOLLOWER].map(|g| g.position[2]),
+            reasons,
+            details,
+        });
+    }
+
+    /// True while an abort (operator or escalated) is latched.
+    pub fn aborted(&self) -> bool {
+        self.abort.is_some()
+    }
+
+    /// The finer reasons of the last evaluation (see [`crate::detail`]).
+    pub fn details(&self) -> u32 {
+        self.details
     }
 
     /// The state of the last evaluation.
@@ -206,8 +271,19 @@ impl Supervisor {
     pub fn evaluate(&mut self, now_ns: u64) -> Decision {
         let l = self.limits;
         let frame = self.frame.as_ref().map(|(f, t)| (f, *t));
-        let mocap = mocap_reasons(frame, now_ns, &l);
+        let track = if self.frame.is_some() {
+            self.track.details()
+        } else {
+            0
+        };
+        let mut details = track;
+        let mocap = mocap_reasons(frame, now_ns, &l) | detail::contract_bits(track);
         let figures = self.frame.as_ref().and_then(|(f, _)| cone_figures(f, &l));
+        let dz_r = self
+            .frame
+            .as_ref()
+            .and_then(|(f, _)| measured_dz_r(f))
+            .unwrap_or(f64::NAN);
         let setpoint = self.setpoint.as_ref().map(|(s, t)| (s, *t));
         let guidance = setpoint_reasons(setpoint, now_ns, &l);
 
@@ -217,6 +293,13 @@ impl Supervisor {
             .setpoint
             .and_then(|(s, _)| Phase::try_from(s.phase).ok());
         let enforced = phase.is_some_and(|p| l.cone_enforced_in(p));
+        if let Some((s, _)) = &self.setpoint {
+            details |= geofence_details(s, &l);
+        }
+        details |= vehicle_details(self.vehicles.as_ref(), phase, &l);
+        if let (0, Some((h_tf, _, z_r))) = (mocap, figures) {
+            details |= geometry_details(h_tf, z_r, dz_r, phase, &l);
+        }
         if mocap == 0 {
             self.cone_out = match figures {
                 Some((h_tf, h_b, _)) if enforced => {
@@ -226,15 +309,32 @@ impl Supervisor {
             };
         }
 
-        let mut reasons = mocap | guidance;
+        let mut reasons = mocap | guidance | detail::contract_bits(details);
         if enforced && self.cone_out {
             reasons |= reason::CONE;
         }
         if self.operator_hold {
             reasons |= reason::OPERATOR_HOLD;
         }
-        let state = if self.abort.is_some() {
-            reasons |= reason::OPERATOR_ABORT;
+
+        // Escalation: a Hold for a reason other than the operator's, in a phase where it
+        // escalates, for longer than the limit, latches an Abort carrying its reasons.
+        let mut held_ns = 0;
+        if self.abort.is_none() {
+            if reasons & !reason::OPERATOR_HOLD != 0 && l.escalates_in(phase) {
+                let since = *self.hold_since.get_or_insert(now_ns);
+                held_ns = now_ns.saturating_sub(since);
+                if held_ns > l.hold_escalation_ns {
+                    self.latch_abort(reasons, details | detail::ESCALATED);
+                }
+            } else {
+                self.hold_since = None;
+            }
+        }
+
+        let state = if let Some(a) = self.abort {
+            reasons |= a.reasons;
+            details |= a.details;
             SafetyState::Abort
         } else if reasons != 0 {
             SafetyState::Hold
@@ -266,20 +366,31 @@ impl Supervisor {
             state: state as u8,
             ..Default::default()
         };
-        let change =
-            (!self.evaluated || state != self.state || reasons != self.reasons).then_some(Change {
-                from: self.state,
-                from_reasons: self.reasons,
-                to: state,
-                reasons,
-            });
+        let changed = state != self.state || reasons != self.reasons || details != self.details;
+        let change = (!self.evaluated || changed).then_some(Change {
+            from: self.state,
+            from_reasons: self.reasons,
+            to: state,
+            reasons,
+            from_details: self.details,
+            details,
+        });
         self.evaluated = true;
         self.state = state;
         self.reasons = reasons;
+        self.details = details;
         Decision {
             verdict,
             command,
             change,
+            details,
+            measures: Measures {
+                dz_r,
+                frozen_ns: self.track.frozen_ns(),
+                jump_m: self.track.jump_m(),
+                held_ns,
+                vehicles: self.vehicles,
+            },
         }
     }
 
@@ -287,8 +398,11 @@ impl Supervisor {
     fn fresh_target(&self, now_ns: u64) -> Option<[f64; 3]> {
         let (f, t) = self.frame.as_ref()?;
         let b = &f.bodies[BODY_TARGET];
-        (age_ns(now_ns, *t) <= self.limits.frame_stale_ns && b.is_valid() && b.is_finite())
-            .then_some(b.position)
+        (age_ns(now_ns, *t) <= self.limits.frame_stale_ns
+            && b.is_valid()
+            && b.is_finite()
+            && self.track.plausible(BODY_TARGET))
+        .then_some(b.position)
     }
 
     /// Fills what the hold is anchored to, from the last approved setpoint, else from mocap.

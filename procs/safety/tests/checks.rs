@@ -28,6 +28,9 @@ fn cfg() -> SafetyConfig {
         max_velocity_mps: 5.0,
         max_accel_mps2: 5.0,
         abort_separation_m: 1.5,
+        // these scenarios move bodies between frames stamped at the same instant (a teleport the
+        // jump check rightly flags); the jump check has its own tests (tests/mocap_track.rs)
+        jump_margin_m: 100.0,
         ..SafetyConfig::default()
     }
 }
@@ -518,7 +521,8 @@ fn operator_hold_resume_abort() {
     assert_eq!(s.on_operator(&op(OperatorOp::Land)), Ok(OperatorOp::Land));
     assert_eq!(state(&s.evaluate(now)), SafetyState::Safe);
 
-    // Abort latches over good inputs, and over a later Land
+    // Abort latches over good inputs, over a later Hold and Resume; a Land (or Start) clears it
+    // (issue 7: not recoverable in this landing, a new landing needs an operator command)
     s.on_operator(&op(OperatorOp::Abort)).expect("abort");
     for i in 0..5u64 {
         let t = now + i * 20 * MS;
@@ -532,7 +536,6 @@ fn operator_hold_resume_abort() {
             CommandSource::SafetyAbort as u8
         );
     }
-    s.on_operator(&op(OperatorOp::Land)).expect("land");
     s.on_operator(&op(OperatorOp::Hold)).expect("hold");
     let d = s.evaluate(now + 100 * MS);
     assert_eq!(state(&d), SafetyState::Abort);
@@ -540,8 +543,13 @@ fn operator_hold_resume_abort() {
         d.verdict.reasons,
         reason::OPERATOR_ABORT | reason::OPERATOR_HOLD
     );
-    // Resume clears abort and hold
+    // Resume clears the operator hold only
     s.on_operator(&op(OperatorOp::Resume)).expect("resume");
+    let d = s.evaluate(now + 80 * MS);
+    assert_eq!(state(&d), SafetyState::Abort);
+    assert_eq!(d.verdict.reasons, reason::OPERATOR_ABORT);
+    // Land clears the abort
+    s.on_operator(&op(OperatorOp::Land)).expect("land");
     assert_eq!(state(&s.evaluate(now + 80 * MS)), SafetyState::Safe);
 }
 
@@ -728,9 +736,14 @@ fn no_command_when_nothing_is_known() {
 #[test]
 fn a_hold_that_would_be_nonfinite_is_not_sent() {
     // finite setpoint numbers whose difference overflows: z_r_hold = D_t^o - D_f^o = inf
-    // (nothing checks a geofence yet, so such a setpoint is approved)
+    // (approved only with a geofence as large as the numbers; the shipped one holds it)
     let now = T0;
-    let mut s = sup();
+    let mut s = Supervisor::new(&SafetyConfig {
+        geofence_min_ned: [-f64::MAX; 3],
+        geofence_max_ned: [f64::MAX; 3],
+        ..cfg()
+    })
+    .expect("valid");
     s.on_frame(frame(1, now, TGT, FOL), now);
     let mut sp = setpoint(1, now, [0.0, 0.0, 1e308], [0.0, 0.0, -1e308]);
     sp.reference.z_r = 1.0;
