@@ -197,7 +197,7 @@ impl Arena {
     pub fn step(&mut self) {
         let dt = self.dt_ns as f64 * 1e-9;
         // vision loopback (library use)
-        if let Some(lat) = self.vision_loopback {
+        if self.vision_loopback.is_some() {
             while let Some((due, _)) = self.vision_queue.front() {
                 if *due > self.sim_ns {
                     break;
@@ -218,7 +218,6 @@ impl Arena {
                     }
                 }
             }
-            let _ = lat;
         }
         // autopilots and actuators
         for i in 0..VEHICLES {

@@ -24,6 +24,85 @@
 //! let truth = arena.truth();
 //! assert!(truth.bodies[0].position[2] < 0.0); // the carrier's origin is above the floor
 //! ```
+//!
+//! ## Decisions (numbers and their sources; see also [`CARRIER_1`], [`ANT_R`], [`Px4Params`])
+//! - **Frames and geometry.** NED, floor at `physics.floor_d` (0). `start_ned` is the rigid-body
+//!   origin, lifted so the gear stands on the floor (CARRIER-1's origin is 0.25 m above it).
+//!   The platform top is 0.12 m above the carrier's origin and ANT-R's gear 0.05 m below its
+//!   origin, so **z_r = D_t - D_f = 0.17 m at contact** ([`contact_z_r`]): guidance must land
+//!   on that, not on 0 (paper eq. 1 assumes origins that coincide at contact).
+//! - **Airframe** ([`Body`]): translational rigid body; the thrust direction follows the
+//!   controller's with a first-order tilt time constant, the collective thrust with a motor
+//!   time constant, clamped to [0, T_max]; linear drag against the (optional) wind; semi-implicit
+//!   Euler at `physics_dt_s` (1 ms).
+//! - **Controller** (PX4 PositionControl, v1.14 defaults): position P (MPC_XY_P 0.95, MPC_Z_P
+//!   1.0) plus velocity feed-forward, velocity limits (MPC_XY_VEL_MAX 12, MPC_Z_VEL_MAX_UP 3,
+//!   MPC_Z_VEL_MAX_DN 1.5), velocity PID (1.8/0.4/0.2 horizontal, 4.0/2.0/0 vertical) plus
+//!   acceleration feed-forward, acceleration to thrust with the hover thrust (the preset's true
+//!   one: PX4's hover-thrust estimator taken as converged), tilt limit MPC_TILTMAX_AIR 45°,
+//!   vertical priority, PX4's anti-windup (vertical clamp, horizontal tracking ARW).
+//!   MPC_ACC_HOR only shapes PX4's auto/manual trajectories, never offboard setpoints, so it
+//!   is kept as a parameter and not applied. The take-off logic of mc_pos_control is kept in
+//!   its essence: idle thrust (MPC_THR_MIN) on the ground until a setpoint 0.2 m above (or a
+//!   climb > 0.3 m/s) asks for a take-off; no MPC_TKO_RAMP_T ramp.
+//!   Measured step responses (ideal arena): 1 m altitude step on ANT-R: rise 10-90 % 1.6 s,
+//!   no overshoot, 5 % settling 2.3 s; 1 m horizontal step on CARRIER-1: rise 1.5 s, overshoot
+//!   9 %, settling 4.1 s.
+//! - **Estimator** (EKF2 with external vision, simplified): the vision pose is stamped on
+//!   arrival (no TIMESYNC, as PX4 without it), compared with the estimate's history
+//!   EKF2_EV_DELAY (5 ms) earlier, and fused by a complementary filter (gains 0.25 and 1.5 per
+//!   measurement, about 12 rad/s, critically damped at 100 Hz) over an IMU propagation with the
+//!   true acceleration. No vision for EKF2_EV_TIMEOUT (0.3 s, an estimate of EKF2's
+//!   dead-reckoning) makes the local position invalid.
+//! - **Commander**: boots in POSCTL, disarmed. Arming refused (TEMPORARILY_REJECTED + a
+//!   STATUSTEXT) without a valid local position, and in OFFBOARD without a stream. OFFBOARD
+//!   refused without a setpoint within COM_OF_LOSS_T (PX4's offboard-availability check).
+//!   Offboard loss (no setpoint for COM_OF_LOSS_T, 1 s): AUTO.LOITER (hold) with a failsafe,
+//!   then AUTO.LAND after COM_FAIL_ACT_T (5 s); the stream coming back does not re-enter
+//!   OFFBOARD (as PX4). Position loss: Descend (reported as AUTO.LAND), level, at
+//!   MPC_LAND_SPEED on the height aid (baro+IMU, taken as the true vertical speed). Auto-disarm
+//!   COM_DISARM_LAND (2 s) after a landing and COM_DISARM_PRFLT (10 s) without take-off.
+//!   Disarming in the air needs the force magic 21196. Setpoints count only for this system
+//!   (or 0) and component (or 0), in MAV_FRAME_LOCAL_NED; FORCE_SET, non-finite values or an
+//!   axis with neither position nor velocity are refused and counted.
+//! - **Land detector**: landed when |vz| < LNDMC_Z_VEL_MAX (0.25 m/s), horizontal < 1.5 m/s and
+//!   either the thrust is low (MPC_THR_MIN + 30 % of the way to hover) or a descent is
+//!   commanded that does not happen, for LNDMC_TRIG_TIME (1 s). So a follower resting on the
+//!   platform with a setpoint *at* the contact keeps hover thrust and is not "landed" (as
+//!   PX4): guidance must command below the contact or disarm.
+//! - **Ground effect** (Cheeseman & Bennett 1955): T_IGE/T_OGE = 1/(1-(R/4z)^2), capped at
+//!   `ground_effect_max` (1.5), z the rotor plane's height over the surface; over the platform
+//!   weighted by the follower's overlap with it (tapered over one equivalent rotor radius).
+//!   Also over the floor for both vehicles.
+//! - **Downwash** (engineering model from momentum conservation): the follower's wake carries
+//!   a momentum flux equal to its thrust; a round turbulent jet with a Gaussian profile, initial
+//!   radius 0.71 R_eq (the contracted slipstream, R_eq = R sqrt(rotors)) spreading at
+//!   `wake_spread_deg` (12°, a free jet's); the platform intercepts 1 - exp(-a²/b²) of it
+//!   ([`wake_fraction`]). At contact the carrier thus feels the follower's thrust through the
+//!   air plus its weight minus thrust through the gear: its whole weight, as it should.
+//! - **Turbulence**: Ornstein-Uhlenbeck force on the follower (std `turbulence_sigma` (3 %) of
+//!   its weight, e-folding with the separation over 0.5 m and with the horizontal offset over
+//!   1 m, correlation 0.2 s), and 10 % unsteadiness of the downwash on the carrier.
+//! - **Contact**: penalty springs, critically damped (3000 N/m per kg), with Coulomb friction
+//!   (0.6). Touchdown = first contact of the follower's gear with the platform: time, dz_r and
+//!   horizontal offset recorded in [`ArenaTruth`]; `off_platform` if the gear footprint is not
+//!   wholly on the platform then, or if the follower, having been above it, sinks past its top
+//!   beside it.
+//! - **Mocap**: frames at `rate_hz` on the simulated clock, noise per axis (0.3 mm, 1 mrad),
+//!   optional dropped frames and tracking-lost intervals; camera ticks at `clock_hz` with
+//!   mid-exposure = the sample's time and transmit = `mocap.latency_s` (3 ms) later, the frame
+//!   sent then. NatNet 3.0 or 4.1, Motive's Y-up (via perch-mocap's encoder); MODELDEF is
+//!   encoded here (rigid bodies, no markers). Unicast push to `natnet_dest`, plus any client
+//!   that sent CONNECT on `natnet_command` (kept 30 s past its last KEEPALIVE). No multicast.
+//! - **Network** ([`DelayLine`]): per direction latency + |N(0, jitter)| (so UDP may reorder)
+//!   and loss; Wi-Fi-like defaults 3 ms, 1.5 ms, 0.5 % (an estimate for an uncongested lab
+//!   network). Library use has no network; [`Arena::set_vision_loopback`] stands for the link.
+//! - **Process**: wakes every `tick_s` (5 ms) on an absolute-deadline timer, runs the 1 ms
+//!   physics steps up to the wall clock, serves non-blocking sockets. MAVLink per vehicle is
+//!   udpin-like (answers the last sender, silent before). Telemetry: HEARTBEAT 1 Hz, ATTITUDE
+//!   50 Hz, LOCAL_POSITION_NED 30 Hz (while valid), EXTENDED_SYS_STATE 5 Hz, all settable by
+//!   MAV_CMD_SET_MESSAGE_INTERVAL; TIMESYNC answered; STATUSTEXT for refusals and failsafes.
+//!   Ground truth on `arena/truth` at the mocap rate, stats on `arena/stats` at 1 Hz.
 
 mod arena;
 mod config;

@@ -87,3 +87,23 @@ fn hover_band_with_noise() {
     );
     assert!(worst < 0.02, "hover band 20 mm, got {worst}");
 }
+
+#[test]
+fn real_time_factor_as_a_library() {
+    let mut a = Arena::new(ArenaConfig::default(), 5).unwrap();
+    a.set_vision_loopback(Some(5_000_000));
+    a.run_for(0.3);
+    offboard_and_arm(&mut a, BODY_TARGET);
+    let t0 = std::time::Instant::now();
+    let s0 = a.sim_ns();
+    stream(
+        &mut a,
+        BODY_TARGET,
+        60.0,
+        |_| pos_sp(1, [0.0, 0.0, -1.5]),
+        |_, _| {},
+    );
+    let rtf = (a.sim_ns() - s0) as f64 * 1e-9 / t0.elapsed().as_secs_f64();
+    println!("real-time factor as a library (all models on, 1 kHz): {rtf:.0} sim s per wall s");
+    assert!(rtf > 10.0, "{rtf}");
+}
