@@ -1,0 +1,152 @@
+//! The `[recorder]` section of the launch file.
+
+use perch_common::{ConfigError, PipelineFile, RtConfig};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// The `[recorder]` section of `pipeline.toml`. Every key has a default, so an absent section
+/// records into `recordings/` beside the launch file, one file per landing, no size limit.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderConfig {
+    /// Where the MCAP files go (created if missing); relative to the launch file's directory.
+    pub output_dir: PathBuf,
+    /// Start a new file when the current one reaches this size, MiB (0: no size limit).
+    /// Fractions are allowed (e.g. 0.5).
+    pub rotate_mb: f64,
+    /// Start a new file each time the setpoint phase enters `landing` (from any phase other
+    /// than `hold`: a resumed landing stays in its file).
+    pub rotate_per_landing: bool,
+    /// Chunk compression: "zstd" (default) or "none".
+    pub compression: String,
+    /// The periodic drain and housekeeping interval, ms (default 100): samples are drained on
+    /// every event and at least this often; files are flushed and stats published each second.
+    pub interval_ms: u64,
+    /// Real-time settings (see [`RtConfig`]).
+    pub rt: RtConfig,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self {
+            output_dir: PathBuf::from("recordings"),
+            rotate_mb: 0.0,
+            rotate_per_landing: true,
+            compression: "zstd".into(),
+            interval_ms: 100,
+            rt: RtConfig::default(),
+        }
+    }
+}
+
+/// A value of `[recorder]` is out of range.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: in [recorder]: `{key}` {why}")]
+pub struct InvalidValue {
+    /// The launch file.
+    pub path: PathBuf,
+    /// The key.
+    pub key: &'static str,
+    /// What was expected.
+    pub why: String,
+}
+
+/// Loading `[recorder]` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The file or the section's keys and types.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A value is out of range.
+    #[error(transparent)]
+    Invalid(#[from] InvalidValue),
+}
+
+impl RecorderConfig {
+    /// Reads `[recorder]` (defaults when absent), checks it and resolves `output_dir` against the
+    /// launch file's directory.
+    pub fn load(file: &PipelineFile) -> Result<Self, LoadError> {
+        let mut cfg: Self = file.section_or_default("recorder")?;
+        let bad = |key, why: &str| InvalidValue {
+            path: file.path.clone(),
+            key,
+            why: why.to_string(),
+        };
+        if !(cfg.rotate_mb.is_finite() && cfg.rotate_mb >= 0.0) {
+            return Err(bad("rotate_mb", "must be a size in MiB >= 0 (0: no limit)").into());
+        }
+        if cfg.compression != "zstd" && cfg.compression != "none" {
+            return Err(bad("compression", "must be \"zstd\" or \"none\"").into());
+        }
+        if cfg.interval_ms == 0 || cfg.interval_ms > 1000 {
+            return Err(bad("interval_ms", "must be 1 to 1000 (ms)").into());
+        }
+        if cfg.output_dir.as_os_str().is_empty() {
+            return Err(bad("output_dir", "must name a directory").into());
+        }
+        cfg.output_dir = resolve(&file.path, &cfg.output_dir);
+        Ok(cfg)
+    }
+    /// The size limit in bytes (0: none).
+    pub fn rotate_bytes(&self) -> u64 {
+        (self.rotate_mb * 1024.0 * 1024.0) as u64
+    }
+}
+
+fn resolve(config_path: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        return p.to_path_buf();
+    }
+    match config_path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir.join(p),
+        _ => p.to_path_buf(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load(text: &str) -> Result<RecorderConfig, LoadError> {
+        let f = PipelineFile::parse(PathBuf::from("/etc/perch/pipeline.toml"), text)?;
+        RecorderConfig::load(&f)
+    }
+
+    #[test]
+    fn absent_section_gives_defaults_relative_to_the_file() {
+        let c = load("[pipeline]\nnamespace = \"x\"\n").expect("defaults");
+        assert_eq!(c.output_dir, PathBuf::from("/etc/perch/recordings"));
+        assert!(c.rotate_per_landing);
+        assert_eq!(c.rotate_bytes(), 0);
+    }
+
+    #[test]
+    fn keys_are_read_and_absolute_dirs_kept() {
+        let c = load("[recorder]\noutput_dir = \"/tmp/r\"\nrotate_mb = 0.5\nrotate_per_landing = false\ncompression = \"none\"\n")
+            .expect("valid");
+        assert_eq!(c.output_dir, PathBuf::from("/tmp/r"));
+        assert_eq!(c.rotate_bytes(), 512 * 1024);
+        assert!(!c.rotate_per_landing);
+    }
+
+    #[test]
+    fn unknown_key_wrong_type_and_range_are_errors_naming_the_key() {
+        let e = load("[recorder]\nrotate_gb = 1\n").unwrap_err().to_string();
+        assert!(
+            e.contains("rotate_gb") && e.contains("pipeline.toml"),
+            "{e}"
+        );
+        let e = load("[recorder]\nrotate_mb = \"big\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rotate_mb"), "{e}");
+        let e = load("[recorder]\nrotate_mb = -1.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rotate_mb") && e.contains(">= 0"), "{e}");
+        let e = load("[recorder]\ncompression = \"lz4\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("compression"), "{e}");
+    }
+}

@@ -1,0 +1,58 @@
+//! `perch-recorder`: records every service of the pipeline to MCAP (see the library docs).
+
+use clap::Parser;
+use perch_common::{init_logging, PipelineFile, Shutdown};
+use perch_recorder::{run, RecorderConfig};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// The recorder: subscribes to every service of the pipeline with its own buffers and writes
+/// every sample to MCAP files (JSON messages with a JSON schema per channel: Foxglove opens
+/// them). Prints `recording PATH` for each file, `closed PATH ...` when one is finished and a
+/// `summary ...` line (messages, sequence gaps) at exit.
+#[derive(Debug, Parser)]
+#[command(
+    name = "perch-recorder",
+    version,
+    after_help = "Example:\n  perch-recorder --config pipeline.toml\n  \
+                  PERCH_NS=lab perch-recorder --config pipeline.toml --log-level debug\n\n\
+                  Reads the [recorder] section of the launch file (output_dir, rotate_mb, \
+                  rotate_per_landing, compression, interval_ms, rt); PERCH_NS overrides the \
+                  pipeline's namespace. Stop it with Ctrl-C or SIGTERM: the open file is \
+                  finished properly."
+)]
+struct Args {
+    /// The launch file (pipeline.toml).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Log level (error, warn, info, debug, trace); RUST_LOG wins when set.
+    #[arg(long, value_name = "LEVEL")]
+    log_level: Option<String>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    init_logging(args.log_level.as_deref());
+    let file = match PipelineFile::load(&args.config) {
+        Ok(f) => f,
+        Err(e) => return fail(2, &e),
+    };
+    let cfg = match RecorderConfig::load(&file) {
+        Ok(c) => c,
+        Err(e) => return fail(2, &e),
+    };
+    let ns = match file.namespace() {
+        Ok(ns) => ns,
+        Err(e) => return fail(2, &format!("{}: {e}", file.path.display())),
+    };
+    let shutdown = Shutdown::install();
+    match run(&cfg, &ns, &shutdown) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => fail(1, &e),
+    }
+}
+
+fn fail(code: u8, e: &dyn std::fmt::Display) -> ExitCode {
+    eprintln!("perch-recorder: {e}");
+    ExitCode::from(code)
+}
