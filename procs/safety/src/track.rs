@@ -69,7 +69,7 @@ impl MocapTrack {
             match tr.plausible {
                 None => tr.plausible = Some((b.position, t_ns)),
                 Some((p, t)) => {
-                    let dt = (t_ns - t) as f64 * 1e-9;
+                    let dt = (t_ns - t) as f64 / 1e9;
                     let step = ((b.position[0] - p[0]).powi(2)
                         + (b.position[1] - p[1]).powi(2)
                         + (b.position[2] - p[2]).powi(2))

@@ -331,7 +331,13 @@ fn stats_line(s: &ProcessStats) -> String {
 fn gate_hold_resume_cone_abort() {
     let ns = unique_ns();
     let dir = temp_dir(&ns);
-    let config = config_file(&dir, |_| {});
+    // The synthetic world here is noise-free and steps the follower sideways in one frame: its
+    // bit-identical poses and its steps are what the frozen and jump checks (rightly) hold, so
+    // they are off in this test; they have their own tests (tests/mocap_track.rs).
+    let config = config_file(&dir, |t| {
+        t.insert("frozen_ms".into(), 0.into());
+        t.insert("jump_margin_m".into(), 100.0.into());
+    });
     let node = PerchNode::new("safety-test", &ns).expect("node");
     let mut w = World::new(&node);
     let mut safety = Safety::start(&ns, &config, &dir);
@@ -536,7 +542,7 @@ fn gate_hold_resume_cone_abort() {
     w.follower_dn = 0.0;
     assert!(w.until(1000, |v| is(v, SafetyState::Safe)).is_some());
 
-    // ---- operator abort, then resume
+    // ---- operator abort, then a new landing
     w.operator
         .publish(|seq, now| OperatorRequest {
             id: seq,
@@ -560,10 +566,11 @@ fn gate_hold_resume_cone_abort() {
         .publish(|seq, now| OperatorRequest {
             id: seq,
             publish_ns: now,
-            op: OperatorOp::Resume as u8,
+            op: OperatorOp::Land as u8,
             ..Default::default()
         })
-        .expect("publish resume");
+        .expect("publish land");
+    // a Land (or Start) clears the abort latch (issue 7); Resume no longer does
     assert!(w.until(500, |v| is(v, SafetyState::Safe)).is_some());
 
     // ---- its own figures, and its CPU use over a steady second
