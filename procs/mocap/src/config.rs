@@ -420,6 +420,19 @@ struct RawSim {
     follower_above_m: f64,
     #[serde(default)]
     follower_drift_m: f64,
+    #[serde(default)]
+    command_listen: String,
+    #[serde(default = "default_target_name")]
+    target_body_name: String,
+    #[serde(default = "default_follower_name")]
+    follower_body_name: String,
+}
+
+fn default_target_name() -> String {
+    "target".into()
+}
+fn default_follower_name() -> String {
+    "follower".into()
 }
 
 fn default_rate() -> f64 {
@@ -467,6 +480,11 @@ pub struct SimConfig {
     pub follower_above_m: f64,
     /// The follower's horizontal drift amplitude, metres.
     pub follower_drift_m: f64,
+    /// Where to answer NatNet commands (CONNECT, REQUEST_MODELDEF, ECHOREQUEST, KEEPALIVE);
+    /// `None` (`command_listen = ""`): no command port, frames only to `dest`.
+    pub command_listen: Option<SocketAddr>,
+    /// The rigid-body names MODELDEF gives, `[target, follower]`.
+    pub body_names: [String; 2],
 }
 
 impl SimConfig {
@@ -517,7 +535,34 @@ impl SimConfig {
                 raw.sway_period_s
             )));
         }
+        let command_listen = if raw.command_listen.trim().is_empty() {
+            None
+        } else {
+            Some(raw.command_listen.parse().map_err(|e| {
+                key_err(file, S, "command_listen")(format!(
+                    "`{}` is not an address:port ({e})",
+                    raw.command_listen
+                ))
+            })?)
+        };
+        for (key, n) in [
+            ("target_body_name", &raw.target_body_name),
+            ("follower_body_name", &raw.follower_body_name),
+        ] {
+            if n.is_empty() || n.contains('\0') {
+                return Err(key_err(file, S, key)(
+                    "must be a non-empty name without NUL".into(),
+                ));
+            }
+        }
+        if raw.target_body_name == raw.follower_body_name {
+            return Err(key_err(file, S, "follower_body_name")(
+                "the target and the follower have the same name".into(),
+            ));
+        }
         Ok(Self {
+            command_listen,
+            body_names: [raw.target_body_name, raw.follower_body_name],
             dest,
             rate_hz: raw.rate_hz,
             clock_hz: raw.clock_hz,

@@ -102,7 +102,10 @@ pub use session::{
     client_sender, ticks_ns, ClockSync, EchoRejected, EchoSample, Session, SessionConfig,
     SessionCounters, Update, ECHO_WINDOW, MAX_ECHO_RTT_NS,
 };
-pub use sim::{run_sim, scene, sim_frame, ticks_at, NedPose, SimError, SimSummary, SIM_AGE_NS};
+pub use sim::{
+    run_sim, scene, sim_frame, ticks_at, NedPose, SimCommand, SimError, SimSummary, SIM_AGE_NS,
+    SIM_CLIENT_TIMEOUT_NS,
+};
 pub use source::{
     Event, LiveSource, Pace, ReplaySource, Source, SourceError, NATNET_COMMAND_PORT,
     NATNET_DATA_PORT, POLL,

@@ -15,11 +15,13 @@
 use crate::config::SimConfig;
 use crate::convert::{position_from_ned, quat_from_ned, UpAxis};
 use crate::natnet::{
-    encode_frame, CameraTicks, EncodeError, FrameOfData, NatNetVersion, RigidBody,
+    decode, encode_echo_response, encode_frame, encode_model_def, encode_server_info, message_id,
+    CameraTicks, EncodeError, FrameOfData, Message, NatNetVersion, RigidBody, RigidBodyDescription,
+    Sender, ServerInfo, ServerStream,
 };
 use perch_common::{now_ns, PeriodicTimer, Shutdown};
 use std::f64::consts::PI;
-use std::net::UdpSocket;
+use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 use std::time::Duration;
 
 /// The camera mid-exposure precedes the transmit stamp by this (ns).
@@ -109,6 +111,137 @@ pub struct SimSummary {
     pub send_errors: u64,
     /// Timer ticks skipped after a stall.
     pub skipped: u64,
+    /// Command datagrams answered (CONNECT, REQUEST_MODELDEF, ECHOREQUEST).
+    pub commands: u64,
+    /// Frames sent to connected (unicast) clients.
+    pub client_frames: u64,
+}
+
+/// A unicast client that has not sent CONNECT or KEEPALIVE for this long is dropped (ns).
+pub const SIM_CLIENT_TIMEOUT_NS: u64 = 3_000_000_000;
+
+/// The command port of the sender, a small Motive: CONNECT -> SERVERINFO (NatNet 3.0, the
+/// sender's clock, data port = `dest`'s), REQUEST_MODELDEF -> MODELDEF (the two bodies'
+/// names and ids), ECHOREQUEST -> ECHORESPONSE (the sender's clock, CLOCK_MONOTONIC at
+/// `clock_hz`), KEEPALIVE keeps a client; DISCONNECT drops it. Connected clients get every
+/// frame on the address they sent CONNECT from, as Motive does in unicast.
+#[derive(Debug)]
+pub struct SimCommand {
+    socket: UdpSocket,
+    clients: Vec<(SocketAddr, u64)>,
+    server_info: Vec<u8>,
+    model_def: Vec<u8>,
+    clock_hz: u64,
+    buf: Vec<u8>,
+}
+
+impl SimCommand {
+    /// Binds `cfg.command_listen` (non-blocking).
+    pub fn bind(cfg: &SimConfig, listen: SocketAddr) -> Result<Self, SimError> {
+        let err = |cause| SimError::Socket {
+            dest: format!("command port {listen}"),
+            cause,
+        };
+        let socket = UdpSocket::bind(listen).map_err(err)?;
+        socket.set_nonblocking(true).map_err(err)?;
+        let server_info = encode_server_info(&ServerInfo {
+            sender: Sender {
+                app_name: "perch-natnet-sim".into(),
+                app_version: [0, 1, 0, 0],
+                natnet_version: [3, 0, 0, 0],
+            },
+            stream: Some(ServerStream {
+                clock_hz: cfg.clock_hz,
+                data_port: cfg.dest.port(),
+                multicast: false,
+                multicast_group: Ipv4Addr::new(239, 255, 42, 99),
+            }),
+        })?;
+        let bodies: Vec<RigidBodyDescription> = [cfg.target_body_id, cfg.follower_body_id]
+            .into_iter()
+            .zip(&cfg.body_names)
+            .map(|(id, name)| RigidBodyDescription {
+                name: name.clone(),
+                id,
+                parent_id: -1,
+                offset: [0.0; 3],
+                markers: Vec::new(),
+            })
+            .collect();
+        let model_def = encode_model_def(&bodies, NatNetVersion::V3_0)?;
+        Ok(Self {
+            socket,
+            clients: Vec::new(),
+            server_info,
+            model_def,
+            clock_hz: cfg.clock_hz,
+            buf: vec![0u8; 2048],
+        })
+    }
+    /// The bound address.
+    pub fn local_addr(&self) -> Option<SocketAddr> {
+        self.socket.local_addr().ok()
+    }
+    /// Answers every command waiting; returns how many were answered.
+    pub fn serve(&mut self, now: u64) -> u64 {
+        let mut answered = 0;
+        while let Ok((n, from)) = self.socket.recv_from(&mut self.buf) {
+            let reply = match decode(&self.buf[..n], NatNetVersion::V3_0) {
+                Ok(Message::Connect(_)) => {
+                    match self.clients.iter_mut().find(|c| c.0 == from) {
+                        Some(c) => c.1 = now,
+                        None => {
+                            tracing::info!(%from, "NatNet client connected");
+                            self.clients.push((from, now));
+                        }
+                    }
+                    Some(self.server_info.clone())
+                }
+                Ok(Message::RequestModelDef) => Some(self.model_def.clone()),
+                Ok(Message::EchoRequest { stamp }) => Some(encode_echo_response(
+                    stamp,
+                    (now_ns() as u128 * self.clock_hz as u128 / 1_000_000_000) as u64,
+                )),
+                Ok(Message::Other { id, .. }) if id == message_id::KEEPALIVE => {
+                    for c in self.clients.iter_mut().filter(|c| c.0 == from) {
+                        c.1 = now;
+                    }
+                    None
+                }
+                Ok(Message::Other { id, .. }) if id == message_id::DISCONNECT => {
+                    self.clients.retain(|c| c.0 != from);
+                    None
+                }
+                Ok(_) => None,
+                Err(e) => {
+                    tracing::debug!(%from, "undecodable command: {e}");
+                    None
+                }
+            };
+            if let Some(r) = reply {
+                answered += 1;
+                let _ = self.socket.send_to(&r, from);
+            }
+        }
+        let before = self.clients.len();
+        self.clients
+            .retain(|c| now.saturating_sub(c.1) < SIM_CLIENT_TIMEOUT_NS);
+        if self.clients.len() < before {
+            tracing::info!("a NatNet client timed out (no KEEPALIVE)");
+        }
+        answered
+    }
+    /// Sends `frame` to every connected client; returns how many got it.
+    pub fn stream(&self, frame: &[u8]) -> u64 {
+        self.clients
+            .iter()
+            .filter(|c| self.socket.send_to(frame, c.0).is_ok())
+            .count() as u64
+    }
+    /// The connected clients.
+    pub fn clients(&self) -> usize {
+        self.clients.len()
+    }
 }
 
 /// Streams frames to `cfg.dest` at `cfg.rate_hz` on an absolute-deadline timer until
@@ -127,6 +260,14 @@ pub fn run_sim(
         dest: cfg.dest.to_string(),
         cause,
     })?;
+    let mut command = match cfg.command_listen {
+        Some(l) => {
+            let c = SimCommand::bind(cfg, l)?;
+            tracing::info!(command = ?c.local_addr(), "answering NatNet commands");
+            Some(c)
+        }
+        None => None,
+    };
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
     let mut timer = PeriodicTimer::new(period);
     let start = now_ns();
@@ -146,7 +287,13 @@ pub fn run_sim(
         let frame_number = ((tick.deadline_ns / timer.period_ns()) % (i32::MAX as u64)) as i32;
         let now = now_ns();
         let t_s = (tick.deadline_ns.saturating_sub(start)) as f64 * 1e-9;
+        if let Some(c) = command.as_mut() {
+            summary.commands += c.serve(now);
+        }
         let bytes = encode_frame(&sim_frame(cfg, frame_number, t_s, now), NatNetVersion::V3_0)?;
+        if let Some(c) = &command {
+            summary.client_frames += c.stream(&bytes);
+        }
         match socket.send_to(&bytes, cfg.dest) {
             Ok(_) => summary.sent += 1,
             Err(e) => {
@@ -189,6 +336,8 @@ mod tests {
             sway_period_s: 4.0,
             follower_above_m: 1.5,
             follower_drift_m: 0.05,
+            command_listen: None,
+            body_names: ["target".into(), "follower".into()],
         }
     }
 

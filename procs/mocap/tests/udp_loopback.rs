@@ -37,6 +37,8 @@ fn sim_config(dest: SocketAddr) -> SimConfig {
         sway_period_s: 4.0,
         follower_above_m: 1.5,
         follower_drift_m: 0.05,
+        command_listen: None,
+        body_names: ["target".into(), "follower".into()],
     }
 }
 
