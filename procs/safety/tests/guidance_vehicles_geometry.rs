@@ -27,11 +27,19 @@ fn geofence_boundary_each_axis_and_vehicle() {
             sp.vehicles[v].position[k] = hi[k];
             assert_eq!(geofence_details(&sp, &l), 0, "on the upper bound, axis {k}");
             sp.vehicles[v].position[k] = f64::from_bits(hi[k].to_bits() + 1);
-            assert_eq!(geofence_details(&sp, &l), detail::GEOFENCE, "over, axis {k}");
+            assert_eq!(
+                geofence_details(&sp, &l),
+                detail::GEOFENCE,
+                "over, axis {k}"
+            );
             sp.vehicles[v].position[k] = lo[k];
             assert_eq!(geofence_details(&sp, &l), 0, "on the lower bound, axis {k}");
             sp.vehicles[v].position[k] = f64::from_bits(lo[k].to_bits() + 1); // more negative
-            assert_eq!(geofence_details(&sp, &l), detail::GEOFENCE, "under, axis {k}");
+            assert_eq!(
+                geofence_details(&sp, &l),
+                detail::GEOFENCE,
+                "under, axis {k}"
+            );
             // a vehicle not sent is not fenced; NaN is non-finite, not out of the fence
             sp.vehicles[v].valid = 0;
             assert_eq!(geofence_details(&sp, &l), 0);
@@ -76,7 +84,12 @@ fn geofence_config_errors() {
     assert_eq!(nan.validate().expect_err("nan").key, "geofence_min_ned");
     // the shipped defaults hold the arena's vehicles on the floor and in flight
     let l = limits(&cfg());
-    for p in [[0.0, 0.0, 0.0], [0.0, 2.0, 0.01], [0.0, 0.0, -3.0], [0.0, 0.0, -4.5]] {
+    for p in [
+        [0.0, 0.0, 0.0],
+        [0.0, 2.0, 0.01],
+        [0.0, 0.0, -3.0],
+        [0.0, 0.0, -4.5],
+    ] {
         let sp = setpoint(1, T0, Phase::Idle, p, p);
         assert_eq!(geofence_details(&sp, &l), 0, "{p:?}");
     }
@@ -95,7 +108,11 @@ fn vehicles_before_the_flight_block_nothing() {
         let left = vehicle(1, 0, 0, FlightState::LeftOffboard);
         assert_eq!(vehicle_details(Some(&status(left, left)), phase, &l), 0);
     }
-    assert_eq!(vehicle_details(None, Some(Phase::Landing), &l), 0, "no link: nothing");
+    assert_eq!(
+        vehicle_details(None, Some(Phase::Landing), &l),
+        0,
+        "no link: nothing"
+    );
     // never heard (heartbeats = 0): not checked, in any phase
     let mut silent = vehicle(0, 0, 0, FlightState::Idle);
     silent.heartbeats = 0;
@@ -147,13 +164,29 @@ fn follower_armed_and_offboard_while_landing() {
         let enforced = mode_phases.contains(phase);
         let mut st = flying();
         st.vehicles[BODY_FOLLOWER].armed = 0;
-        let want = if enforced { detail::FOLLOWER_NOT_ARMED } else { 0 };
+        let want = if enforced {
+            detail::FOLLOWER_NOT_ARMED
+        } else {
+            0
+        };
         // not armed but flight Flying and link up: only the mode check can see it
-        assert_eq!(vehicle_details(Some(&st), Some(*phase), &l), want, "{phase}");
+        assert_eq!(
+            vehicle_details(Some(&st), Some(*phase), &l),
+            want,
+            "{phase}"
+        );
         let mut st = flying();
         st.vehicles[BODY_FOLLOWER].custom_mode = 3 << 16; // POSCTL
-        let want = if enforced { detail::FOLLOWER_NOT_OFFBOARD } else { 0 };
-        assert_eq!(vehicle_details(Some(&st), Some(*phase), &l), want, "{phase}");
+        let want = if enforced {
+            detail::FOLLOWER_NOT_OFFBOARD
+        } else {
+            0
+        };
+        assert_eq!(
+            vehicle_details(Some(&st), Some(*phase), &l),
+            want,
+            "{phase}"
+        );
         // the target's mode is not checked
         let mut st = flying();
         st.vehicles[BODY_TARGET].custom_mode = 3 << 16;
@@ -197,7 +230,9 @@ fn vehicle_reasons_in_the_supervisor() {
     assert_eq!(state(&d), SafetyState::Hold);
     assert_eq!(d.verdict.reasons, reason::VEHICLE_LINK);
     assert_eq!(d.details, detail::HEARTBEAT_LOST);
-    assert!(d.change.is_some_and(|c| c.details == detail::HEARTBEAT_LOST));
+    assert!(d
+        .change
+        .is_some_and(|c| c.details == detail::HEARTBEAT_LOST));
     s.on_vehicles(flying());
     assert_eq!(state(&s.evaluate(T0)), SafetyState::Safe);
 }
@@ -219,13 +254,23 @@ fn geo() -> Limits {
 fn below_target_boundary() {
     let l = geo();
     let p = Some(Phase::Landing);
-    assert_eq!(geometry_details(0.0, -0.125, 0.0, p, &l), 0, "exactly -tolerance passes");
+    assert_eq!(
+        geometry_details(0.0, -0.125, 0.0, p, &l),
+        0,
+        "exactly -tolerance passes"
+    );
     let below = f64::from_bits((-0.125f64).to_bits() + 1);
-    assert_eq!(geometry_details(0.0, below, 0.0, p, &l), detail::FOLLOWER_BELOW);
+    assert_eq!(
+        geometry_details(0.0, below, 0.0, p, &l),
+        detail::FOLLOWER_BELOW
+    );
     // beside the target (H_tf at the radius or beyond): not over or under it
     assert_eq!(geometry_details(1.0, -1.0, 0.0, p, &l), 0);
     let inside = f64::from_bits(1.0f64.to_bits() - 1);
-    assert_eq!(geometry_details(inside, -1.0, 0.0, p, &l), detail::FOLLOWER_BELOW);
+    assert_eq!(
+        geometry_details(inside, -1.0, 0.0, p, &l),
+        detail::FOLLOWER_BELOW
+    );
     // phases: never at touchdown, landed, idle, abort
     for phase in Phase::ALL {
         let on = matches!(
@@ -243,7 +288,10 @@ fn below_target_boundary() {
         ..cfg()
     });
     assert_eq!(geometry_details(0.0, 0.375, 0.0, p, &off), 0);
-    assert_eq!(geometry_details(0.0, 0.37, 0.0, p, &off), detail::FOLLOWER_BELOW);
+    assert_eq!(
+        geometry_details(0.0, 0.37, 0.0, p, &off),
+        detail::FOLLOWER_BELOW
+    );
 }
 
 #[test]
@@ -251,16 +299,26 @@ fn closing_speed_near_contact_boundary() {
     let l = geo();
     let p = Some(Phase::Landing);
     let zone_in = f64::from_bits(0.25f64.to_bits() - 1);
-    assert_eq!(geometry_details(0.0, zone_in, -0.5, p, &l), 0, "exactly the limit passes");
+    assert_eq!(
+        geometry_details(0.0, zone_in, -0.5, p, &l),
+        0,
+        "exactly the limit passes"
+    );
     let faster = f64::from_bits((-0.5f64).to_bits() + 1);
-    assert_eq!(geometry_details(0.0, zone_in, faster, p, &l), detail::CLOSING_FAST);
+    assert_eq!(
+        geometry_details(0.0, zone_in, faster, p, &l),
+        detail::CLOSING_FAST
+    );
     // at the edge of the zone (z_c = zone): outside it
     assert_eq!(geometry_details(0.0, 0.25, -3.0, p, &l), 0);
     // opening fast is fine; NaN (unknown) is not a reason
     assert_eq!(geometry_details(0.0, 0.0, 3.0, p, &l), 0);
     assert_eq!(geometry_details(0.0, 0.0, f64::NAN, p, &l), 0);
     // not after touchdown
-    assert_eq!(geometry_details(0.0, 0.0, -3.0, Some(Phase::Touchdown), &l), 0);
+    assert_eq!(
+        geometry_details(0.0, 0.0, -3.0, Some(Phase::Touchdown), &l),
+        0
+    );
 }
 
 #[test]
@@ -312,16 +370,58 @@ fn a_normal_flight_is_not_held() {
     let unarmed = vehicle(1, 0, 0, FlightState::Idle);
     let (t_floor, f_floor) = ([0.0, 0.0, -0.25], [0.0, 2.0, 0.0]);
     // before the flight: on the floor, disarmed, not in OFFBOARD
-    step(&mut s, Phase::Idle, t_floor, f_floor, status(unarmed, unarmed));
+    step(
+        &mut s,
+        Phase::Idle,
+        t_floor,
+        f_floor,
+        status(unarmed, unarmed),
+    );
     // positioning: the target up first, the follower still low and 2 m to the side
-    step(&mut s, Phase::Positioning, [0.0, 0.0, -1.5], [0.0, 2.0, -0.5], flying());
-    step(&mut s, Phase::Positioning, [0.0, 0.0, -1.5], [0.0, 0.5, -3.0], flying());
-    step(&mut s, Phase::Ready, [0.0, 0.0, -1.5], [0.0, 0.0, -3.0], flying());
-    step(&mut s, Phase::Landing, [0.0, 0.0, -1.5], [0.0, 0.01, -2.0], flying());
+    step(
+        &mut s,
+        Phase::Positioning,
+        [0.0, 0.0, -1.5],
+        [0.0, 2.0, -0.5],
+        flying(),
+    );
+    step(
+        &mut s,
+        Phase::Positioning,
+        [0.0, 0.0, -1.5],
+        [0.0, 0.5, -3.0],
+        flying(),
+    );
+    step(
+        &mut s,
+        Phase::Ready,
+        [0.0, 0.0, -1.5],
+        [0.0, 0.0, -3.0],
+        flying(),
+    );
+    step(
+        &mut s,
+        Phase::Landing,
+        [0.0, 0.0, -1.5],
+        [0.0, 0.01, -2.0],
+        flying(),
+    );
     // touchdown: resting on the platform, pressed 3 mm in, being disarmed
     let mut st = flying();
     st.vehicles[BODY_FOLLOWER] = vehicle(1, 0, 0, FlightState::Disarming);
-    step(&mut s, Phase::Touchdown, [0.0, 0.0, -1.5], [0.0, 0.01, -1.497], st);
+    step(
+        &mut s,
+        Phase::Touchdown,
+        [0.0, 0.0, -1.5],
+        [0.0, 0.01, -1.497],
+        st,
+    );
     st.vehicles[BODY_FOLLOWER] = vehicle(1, 0, 0, FlightState::Done);
-    step(&mut s, Phase::Landed, [0.0, 0.0, -1.5], [0.0, 0.01, -1.497], st);
+    step(
+        &mut s,
+        Phase::Landed,
+        [0.0, 0.0, -1.5],
+        [0.0, 0.01, -1.497],
+        st,
+    );
 }

@@ -78,7 +78,11 @@ fn frozen_in_the_supervisor_holds_as_mocap_stale() {
         s.on_setpoint(setpoint(k, t, Phase::Landing, TGT, FOL), t);
         last = Some((k, s.evaluate(t)));
         if k <= 50 {
-            assert_eq!(state(&last.as_ref().expect("d").1), SafetyState::Safe, "{k}");
+            assert_eq!(
+                state(&last.as_ref().expect("d").1),
+                SafetyState::Safe,
+                "{k}"
+            );
         }
     }
     let d = last.expect("evaluated").1;
@@ -110,8 +114,8 @@ fn jump_boundary_and_recovery() {
     assert!(tr.jump_m() > 1.25);
     // the body stays over there: flagged while the allowance from the last plausible position
     // (FOL at T0) is below the distance, then accepted
-    let dist = ((far[0] - FOL[0]).powi(2) + (far[1] - FOL[1]).powi(2) + (far[2] - FOL[2]).powi(2))
-        .sqrt();
+    let dist =
+        ((far[0] - FOL[0]).powi(2) + (far[1] - FOL[1]).powi(2) + (far[2] - FOL[2]).powi(2)).sqrt();
     let clears_after_s = (dist - 0.25) / 4.0; // from T0
     let mut k = 4;
     let mut t = t2;
@@ -120,10 +124,16 @@ fn jump_boundary_and_recovery() {
         tr.on_frame(&noisy(k, t, ok, far), t, &l);
         let since = (t - T0) as f64 / 1e9;
         if tr.details() == 0 {
-            assert!(since >= clears_after_s - 0.011, "cleared early at {since} s");
+            assert!(
+                since >= clears_after_s - 0.011,
+                "cleared early at {since} s"
+            );
             break;
         }
-        assert!(since <= clears_after_s + 0.011, "still flagged at {since} s");
+        assert!(
+            since <= clears_after_s + 0.011,
+            "still flagged at {since} s"
+        );
         k += 1;
     }
 }
@@ -134,7 +144,11 @@ fn jump_track_restarts_when_time_goes_back() {
     let mut tr = MocapTrack::new();
     tr.on_frame(&frame(1, T0, TGT, FOL), T0, &l);
     // a replay looping: older stamp, far away; not a jump, a new track
-    tr.on_frame(&frame(2, T0 - 1000 * MS, [9.0, 9.0, -1.0], FOL), T0 - 1000 * MS, &l);
+    tr.on_frame(
+        &frame(2, T0 - 1000 * MS, [9.0, 9.0, -1.0], FOL),
+        T0 - 1000 * MS,
+        &l,
+    );
     assert_eq!(tr.details(), 0);
 }
 
@@ -151,8 +165,14 @@ fn a_jumped_target_is_not_held_to() {
     let t = T0 + 10 * MS;
     s.on_frame(frame(2, t, [3.0, 2.0, -1.5], FOL), t);
     let d = s.evaluate(t);
-    assert_eq!(d.verdict.reasons, reason::MOCAP_INVALID | reason::GUIDANCE_SILENT);
+    assert_eq!(
+        d.verdict.reasons,
+        reason::MOCAP_INVALID | reason::GUIDANCE_SILENT
+    );
     assert_eq!(d.details, detail::MOCAP_JUMP);
     let c = d.command.expect("a hold");
-    assert_eq!(c.vehicles[BODY_TARGET].position, TGT, "the last plausible target");
+    assert_eq!(
+        c.vehicles[BODY_TARGET].position, TGT,
+        "the last plausible target"
+    );
 }

@@ -41,7 +41,12 @@ pub fn frame(seq: u64, capture_ns: u64, t: [f64; 3], f: [f64; 3]) -> MocapFrame 
 /// A frame whose poses differ from any other seq by a sub-millimetre dither (never frozen).
 pub fn noisy(seq: u64, capture_ns: u64, t: [f64; 3], f: [f64; 3]) -> MocapFrame {
     let e = (seq % 7) as f64 * 1e-4;
-    frame(seq, capture_ns, [t[0] + e, t[1], t[2]], [f[0], f[1] + e, f[2]])
+    frame(
+        seq,
+        capture_ns,
+        [t[0] + e, t[1], t[2]],
+        [f[0], f[1] + e, f[2]],
+    )
 }
 
 pub fn setpoint(seq: u64, pub_ns: u64, phase: Phase, t: [f64; 3], f: [f64; 3]) -> Setpoint {
