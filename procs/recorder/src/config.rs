@@ -66,7 +66,39 @@ impl RecorderConfig {
     /// Reads `[recorder]` (defaults when absent), checks it and resolves `output_dir` against the
     /// launch file's directory.
     pub fn load(file: &PipelineFile) -> Result<Self, LoadError> {
-        let mut cfg: Self = file.section_or_default("recorder")?;
+        let mut cfg: Self = match file.section_or_default("recorder") {
+            Err(ConfigError::Section {
+                path,
+                section,
+                cause,
+            }) => {
+                // toml's type errors do not say which key: find it by trying each key alone
+                // (every key has a default)
+                let key = file
+                    .table
+                    .get("recorder")
+                    .and_then(|t| t.as_table())
+                    .and_then(|t| {
+                        t.iter().find(|(k, v)| {
+                            let mut one = toml::Table::new();
+                            one.insert((*k).clone(), (*v).clone());
+                            toml::Value::Table(one).try_into::<Self>().is_err()
+                        })
+                    })
+                    .map(|(k, _)| k.clone());
+                let cause = match key {
+                    Some(k) if !cause.contains(&format!("`{k}`")) => format!("`{k}`: {cause}"),
+                    _ => cause,
+                };
+                return Err(ConfigError::Section {
+                    path,
+                    section,
+                    cause,
+                }
+                .into());
+            }
+            other => other?,
+        };
         let bad = |key, why: &str| InvalidValue {
             path: file.path.clone(),
             key,

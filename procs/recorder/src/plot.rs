@@ -656,8 +656,8 @@ fn draw_figure(path: &Path, title: &str, panels: &[Panel], data: &Data) -> Resul
     ))
     .map_err(|e| e.to_string())?;
     let areas = body.split_evenly((panels.len(), 1));
-    for (area, panel) in areas.iter().zip(panels) {
-        draw_panel(area, panel, data).map_err(|e| e.to_string())?;
+    for (i, (area, panel)) in areas.iter().zip(panels).enumerate() {
+        draw_panel(area, panel, data, i == 0).map_err(|e| e.to_string())?;
     }
     root.present().map_err(|e| e.to_string())?;
     Ok(())
@@ -666,10 +666,12 @@ fn draw_figure(path: &Path, title: &str, panels: &[Panel], data: &Data) -> Resul
 type DrawResult =
     Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>>;
 
+/// Draws one panel; the phase and hold entries of the legend only on the first (`marks_legend`).
 fn draw_panel(
     area: &DrawingArea<BitMapBackend<'_>, Shift>,
     panel: &Panel,
     data: &Data,
+    marks_legend: bool,
 ) -> DrawResult {
     let (x0, x1) = if data.window.1 > data.window.0 {
         data.window
@@ -683,8 +685,21 @@ fn draw_panel(
         .x_label_area_size(42)
         .y_label_area_size(80)
         .build_cartesian_2d(x0..x1, y0..y1)?;
+    let decimals = |span: f64| match span {
+        s if s >= 20.0 => 0,
+        s if s >= 2.0 => 1,
+        s if s >= 0.2 => 2,
+        _ => 3,
+    };
+    let (dx, dy) = (decimals(x1 - x0), decimals(y1 - y0));
+    // no "-0.0" labels
+    let fmt = |v: f64, d: usize| format!("{:.*}", d, if v.abs() < 1e-9 { 0.0 } else { v });
+    let xf = move |v: &f64| fmt(*v, dx);
+    let yf = move |v: &f64| fmt(*v, dy);
     chart
         .configure_mesh()
+        .x_label_formatter(&xf)
+        .y_label_formatter(&yf)
         .x_desc("t [s] (0: landing start)")
         .y_desc(panel.y_desc)
         .label_style(("sans-serif", 15))
@@ -700,7 +715,7 @@ fn draw_panel(
             [(s.t0, y0), (s.t1, y1)],
             color.mix(0.13).filled(),
         )))?;
-        if !seen.contains(&s.label) {
+        if marks_legend && !seen.contains(&s.label) {
             seen.push(s.label);
             series.label(s.label).legend(move |(x, y)| {
                 Rectangle::new([(x, y - 6), (x + 20, y + 6)], color.mix(0.35).filled())
@@ -715,7 +730,7 @@ fn draw_panel(
             [(s.t0, y0), (s.t1, y0 + bar)],
             color.mix(0.8).filled(),
         )))?;
-        if !seen.contains(&s.label) {
+        if marks_legend && !seen.contains(&s.label) {
             seen.push(s.label);
             series.label(s.label).legend(move |(x, y)| {
                 Rectangle::new([(x, y - 4), (x + 20, y + 4)], color.mix(0.8).filled())
