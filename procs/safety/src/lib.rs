@@ -61,7 +61,44 @@
 //!   (`setpoint-limits`); z_r^o < 0 (`below-target`, eq. 2); a vehicle not marked valid or a
 //!   bad phase byte (travels as `setpoint-nonfinite`: the contract has no bit for it yet, see
 //!   [`SETPOINT_INVALID`]).
+//! - mocap, frozen (issue 7): a tracked body whose pose is bit-identical for longer than
+//!   `frozen_ms` (default 500; Motive's noise never repeats a live body) travels as
+//!   `mocap-stale` (detail `mocap-frozen`); jumps: a step from the body's last plausible
+//!   position beyond `jump_speed_mps * dt + jump_margin_m` (15 m/s, 5 cm) travels as
+//!   `mocap-invalid` (detail `mocap-jump`). The reference is the last *plausible* position, so
+//!   a mis-identified body stays flagged until the allowance, growing with time, covers it. A
+//!   frozen or jumping pose is never used to anchor or steer a hold. See [`MocapTrack`].
+//! - geofence: a valid vehicle's setpoint outside `[geofence_min_ned + margin,
+//!   geofence_max_ned - margin]` on any axis (`geofence`; defaults [-5,-5,-5]..[5,5,0.5] minus
+//!   0.2 m: the floor D = 0 is inside).
+//! - vehicles (`link/vehicles`), all travelling as `vehicle-link` with their own detail: a
+//!   vehicle in flight (armed, or FlightState Flying) whose heartbeat is lost
+//!   (`heartbeat-lost`); a vehicle that left OFFBOARD on its own (`failsafe`); in the phases of
+//!   `vehicle_mode_phases` (landing, hold) the follower not armed (`follower-not-armed`) or
+//!   not in OFFBOARD, PX4 main mode 6 in bits 16-23 of custom_mode
+//!   (`follower-not-offboard`). Not checked: a vehicle the link never heard (heartbeats = 0:
+//!   a pipeline without vehicles), and any vehicle before the flight (phase idle or no
+//!   setpoint yet, and not armed).
+//! - geometry (measured, from a usable frame), in the phases of `geometry_phases`
+//!   (positioning, ready, landing, hold) and only with the follower over or under the target
+//!   (H_tf < `geometry_radius_m`, 1 m), with z_c = z_r - `contact_z_r_m` the gap: the follower
+//!   below the target, z_c < -`below_target_tolerance_m` (0.1 m; detail
+//!   `follower-below-target`); near contact, z_c < `touchdown_zone_m` (0.25 m), the separation
+//!   closing faster than `touchdown_speed_mps` (1 m/s), measured dz_r = dD_t - dD_f from
+//!   mocap's velocities (detail `closing-fast`). Both travel as `below-target`.
 //! - operator: Hold (`operator-hold`) until Resume; Abort (`operator-abort`).
+//!
+//! The contract's [`perch_ipc::reason`] has no bits for the finer reasons yet; each travels as
+//! the closest bit, and the finer reason is in [`Decision::details`] and in the log
+//! ([`detail`], [`detail::contract_bits`] is the mapping). Bits proposed for the contract:
+//! MOCAP_FROZEN, MOCAP_JUMP, VEHICLE_MODE (not armed / not OFFBOARD), VEHICLE_FAILSAFE,
+//! CLOSING_SPEED, ESCALATED (and SETPOINT_INVALID, below).
+//!
+//! Decisions (issue 7): the geometry checks skip idle (both stand on the floor, the carrier's
+//! origin higher than the lander's), touchdown and landed (the follower rests on the platform)
+//! and the follower beside the target (positioning climbs it there), so a normal flight is
+//! never held by them. Safety does not check the age of the vehicle status itself: a dead link
+//! sends nothing anyway.
 //!
 //! Limits are strict: a value equal to its limit passes (an age of exactly the deadline, a
 //! velocity of exactly the maximum, z_r^o = 0).
@@ -79,12 +116,18 @@
 //!   tracked (stale, invalid, NaN) the follower repeats its last approved position (else its last
 //!   tracked one). What the hold is anchored to is captured once, when the hold begins, and kept
 //!   until Safe again, so a hold never chases its own measurement.
-//! - **Abort** (operator): the target holds as in a hold; the follower climbs straight above the
-//!   target's last good position to `abort_separation_m` (default 1.5 m) above it, never
-//!   descending below where it was when the abort began. Latched until an operator Resume or a
-//!   restart of the process (a later operator Land does not clear it yet). A restarted safety
+//! - **Abort** (operator, or escalated): the target holds as in a hold; the follower climbs
+//!   straight above the target's last good position to `abort_separation_m` (default 1.5 m)
+//!   above it, never descending below where it was when the abort began. Not recoverable in
+//!   this landing: latched until an operator Start or Land (the commands of a new landing) or
+//!   a restart of the process; Resume clears only an operator hold. A restarted safety
 //!   sees the last operator request again when its publisher is still alive (iceoryx2 history
 //!   1), so an abort then survives the restart: the safe side.
+//! - **Escalation**: a Hold with any reason other than `operator-hold` (an operator's hold waits
+//!   for the operator), in a phase of `escalation_phases` (all but idle and landed), lasting
+//!   longer than `hold_escalation_ms` (10 s; 0 = never) becomes an Abort that keeps the hold's
+//!   reasons on the verdict, with the detail `escalated` (logged as such, with the time held).
+//!   The count restarts at every Safe and at the clearing of an abort.
 //! - Never a non-finite command: when nothing finite is known (no approved setpoint and no
 //!   tracked pose, e.g. at start-up), there is no command at all, and it is counted
 //!   (`no-command`) and logged once per episode. Every state change, and every change of reasons,
@@ -104,7 +147,7 @@
 //! which would settle every slot ~1 ms late; so the loop waits whole milliseconds on the WaitSet
 //! and sleeps the sub-millisecond rest before a slot with an absolute `clock_nanosleep` (inputs
 //! arriving in that last millisecond wait for it; this only happens while guidance is silent).
-//! Frames only update the supervisor. Operator requests are
+//! Frames and vehicle statuses only update the supervisor. Operator requests are
 //! applied and answered at once, so an abort does not wait for the next setpoint.
 //!
 //! Figures on `safety/stats` at 1 Hz: `gate` (setpoint publish to command publish),
