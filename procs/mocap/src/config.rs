@@ -651,6 +651,78 @@ mod tests {
     }
 
     #[test]
+    fn command_channel_keys() {
+        let m = MocapConfig::from_file(&file(
+            "[mocap]\nsource = \"live\"\nnatnet_version = \"auto\"\nlisten = \"\"\nserver = \"10.0.0.5\"\ntarget_body_name = \"carrier\"\nfollower_body_id = 4\nkeepalive_ms = 250\n",
+        ))
+        .expect("valid");
+        assert_eq!(m.natnet_version, None);
+        assert_eq!(m.target, BodyRef::Name("carrier".into()));
+        assert_eq!(m.follower, BodyRef::Id(4));
+        assert_eq!(m.time_source, TimeChoice::Echo);
+        assert_eq!(
+            m.source,
+            SourceConfig::Live {
+                listen: None,
+                multicast: None,
+                command: Some(CommandConfig {
+                    server: "10.0.0.5:1510".parse().expect("addr"),
+                    keepalive_ms: 250,
+                    echo_period_ms: 1000
+                })
+            }
+        );
+        // "latency" sends no echo
+        let m = MocapConfig::from_file(&file(
+            "[mocap]\nsource = \"live\"\nserver = \"10.0.0.5\"\ncommand_port = 1600\ntime_source = \"latency\"\ntarget_body_id = 1\nfollower_body_id = 2\n",
+        ))
+        .expect("valid");
+        let SourceConfig::Live {
+            command: Some(c),
+            listen,
+            ..
+        } = m.source
+        else {
+            panic!("live with a command channel");
+        };
+        assert_eq!((c.server.port(), c.echo_period_ms), (1600, 0));
+        assert!(listen.is_some());
+        for (body, key) in [
+            (
+                "natnet_version = \"auto\"\ntarget_body_id = 1\nfollower_body_id = 2",
+                "`natnet_version`",
+            ),
+            ("target_body_name = \"a\"\nfollower_body_id = 2", "`server`"),
+            (
+                "server = \"x\"\ntarget_body_id = 1\nfollower_body_id = 2",
+                "`server`",
+            ),
+            (
+                "listen = \"\"\ntarget_body_id = 1\nfollower_body_id = 2",
+                "`listen`",
+            ),
+            (
+                "target_body_id = 1\ntarget_body_name = \"a\"\nfollower_body_id = 2",
+                "`target_body_name`",
+            ),
+            ("follower_body_id = 2", "`target_body_id`"),
+            (
+                "time_source = \"ntp\"\ntarget_body_id = 1\nfollower_body_id = 2",
+                "`time_source`",
+            ),
+            (
+                "server = \"::1\"\nkeepalive_ms = 0\ntarget_body_id = 1\nfollower_body_id = 2",
+                "`keepalive_ms`",
+            ),
+        ] {
+            let e = MocapConfig::from_file(&file(&format!("[mocap]\nsource = \"live\"\n{body}\n")))
+                .expect_err(body)
+                .to_string();
+            assert!(e.contains(key) && e.contains("[mocap]"), "{body}: {e}");
+        }
+    }
+
+    #[test]
     fn sim_errors_name_the_key() {
         for (body, key) in [
             ("dest = \"x\"", "`dest`"),

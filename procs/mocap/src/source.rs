@@ -72,7 +72,7 @@ pub enum SourceError {
 #[derive(Debug)]
 pub struct LiveSource {
     socket: Option<UdpSocket>,
-    command: Option<CommandClient>,
+    command: Option<Box<CommandClient>>,
     buf: Vec<u8>,
     errors: u64,
 }
@@ -160,12 +160,12 @@ impl LiveSource {
             d.set_nonblocking(true)
                 .map_err(err("set the data socket non-blocking for"))?;
         }
-        self.command = Some(CommandClient {
+        self.command = Some(Box::new(CommandClient {
             socket,
             session: Session::new(session),
             strangers: 0,
             send_errors: 0,
-        });
+        }));
         Ok(self)
     }
 

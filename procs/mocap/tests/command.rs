@@ -3,6 +3,8 @@
 //! real MODELDEF ("RaceQuad", id 2), ECHOREQUEST with the fake's clock, frames streamed to
 //! the socket that sent CONNECT while KEEPALIVEs arrive.
 
+#![allow(clippy::float_cmp)] // exact: the Y-up to NED map only permutes and negates
+
 use perch_common::now_ns;
 use perch_ipc::{MocapFrame, BODY_FOLLOWER, BODY_TARGET};
 use perch_mocap::{

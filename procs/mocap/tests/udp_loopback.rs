@@ -520,3 +520,137 @@ fn the_binary_replays_the_real_capture_fast_and_exits() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_binaries_handshake_on_the_command_port_map_names_and_time_by_echo() {
+    let dir = temp_dir("handshake");
+    let (cport, nowhere) = (free_udp_port(), free_udp_port());
+    let text = format!(
+        r#"[pipeline]
+namespace = "unused"
+
+[mocap]
+source = "live"
+natnet_version = "auto"
+listen = ""
+server = "127.0.0.1"
+command_port = {cport}
+keepalive_ms = 300
+echo_period_ms = 200
+time_source = "echo"
+clock_hz = 0
+target_body_name = "carrier"
+follower_body_name = "lander"
+
+[natnet_sim]
+dest = "127.0.0.1:{nowhere}"
+command_listen = "127.0.0.1:{cport}"
+target_body_name = "carrier"
+follower_body_name = "lander"
+target_body_id = 11
+follower_body_id = 12
+"#
+    );
+    let config = dir.join("pipeline.toml");
+    std::fs::write(&config, text).expect("write config");
+    let ns = unique("th");
+    let node = PerchNode::new("mocap-handshake-test", &ns).expect("node");
+    let frames_in = node.inlet::<MocapFrame>(Topic::Frame).expect("frame inlet");
+    let stats_in = node
+        .inlet::<ProcessStats>(Topic::Stats("mocap"))
+        .expect("stats inlet");
+    let (mocap_log, sim_log) = (dir.join("mocap.log"), dir.join("sim.log"));
+    let mut children = Children(vec![(
+        "perch-natnet-sim",
+        spawn(
+            env!("CARGO_BIN_EXE_perch-natnet-sim"),
+            &config,
+            &ns,
+            &sim_log,
+        ),
+    )]);
+    children.0.push((
+        "perch-mocap",
+        spawn(env!("CARGO_BIN_EXE_perch-mocap"), &config, &ns, &mocap_log),
+    ));
+    let logs = || {
+        format!(
+            "mocap log:\n{}\nsim log:\n{}",
+            strip_ansi(&std::fs::read_to_string(&mocap_log).unwrap_or_default()),
+            strip_ansi(&std::fs::read_to_string(&sim_log).unwrap_or_default())
+        )
+    };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut stats: Option<ProcessStats> = None;
+    let mut last: Option<MocapFrame> = None;
+    while Instant::now() < deadline {
+        frames_in.wait_event(Duration::from_millis(100));
+        while let Some(f) = frames_in.next() {
+            last = Some(f);
+        }
+        if let Some(s) = stats_in.latest() {
+            let done = s.counter("timed-echo").unwrap_or(0) >= 100;
+            stats = Some(s);
+            if done && last.is_some_and(|f| f.bodies[BODY_TARGET].is_valid()) {
+                break;
+            }
+        }
+        for (name, c) in &mut children.0 {
+            if let Ok(Some(status)) = c.try_wait() {
+                panic!("{name} exited early with {status}\n{}", logs());
+            }
+        }
+    }
+    let s = stats.unwrap_or_else(|| panic!("no mocap stats\n{}", logs()));
+    let f = last.unwrap_or_else(|| panic!("no frame\n{}", logs()));
+    println!(
+        "handshake e2e: timed-echo {:?}, timed-latency {:?}, echoes {:?}, echo-bound-us {:?}",
+        s.counter("timed-echo"),
+        s.counter("timed-latency"),
+        s.counter("echoes"),
+        s.counter("echo-bound-us")
+    );
+    assert!(
+        s.counter("timed-echo").unwrap_or(0) >= 100,
+        "{:?}\n{}",
+        s.counters(),
+        logs()
+    );
+    assert!(s.counter("model-defs").unwrap_or(0) >= 1);
+    assert!(s.counter("echoes").unwrap_or(0) >= 1);
+    assert_eq!(s.counter("version-mismatch"), Some(0));
+    assert_eq!(
+        s.counter("unversioned"),
+        Some(0),
+        "SERVERINFO comes before frames"
+    );
+    let (t, fo) = (f.bodies[BODY_TARGET], f.bodies[BODY_FOLLOWER]);
+    assert!(t.is_valid() && fo.is_valid(), "{f:?}\n{}", logs());
+    assert_eq!((t.id, fo.id), (11, 12), "mapped by name from MODELDEF");
+    // the sender's mid-exposure is 2 ms before its send, on this machine's clock
+    // (the sender answers echoes at its 100 Hz tick, so its stamp is late by up to 10 ms and
+    // the offset's error reaches its bound, rtt / 2: here a few ms)
+    let age = f.receive_ns - f.capture_ns;
+    let bound_ns = s.counter("echo-bound-us").unwrap_or(0) * 1000;
+    println!("receive - capture: {age} ns (sender's true age {SIM_AGE_NS} ns + transit; bound {bound_ns} ns)");
+    assert!(age.abs_diff(SIM_AGE_NS) <= bound_ns + 1_000_000, "{age} ns");
+    for (name, c) in &mut children.0 {
+        // SAFETY: kill(2) with a pid we spawned and SIGTERM touches no memory.
+        unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
+        let _ = name;
+    }
+    let deadline = Instant::now() + Duration::from_secs(10);
+    for (name, c) in &mut children.0 {
+        loop {
+            match c.try_wait().expect("wait") {
+                Some(status) => {
+                    assert!(status.success(), "{name} exited with {status}\n{}", logs());
+                    break;
+                }
+                None if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+                None => panic!("{name} did not stop on SIGTERM\n{}", logs()),
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
