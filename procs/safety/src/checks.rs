@@ -261,6 +261,7 @@ pub fn vehicle_details(
 /// follower below the target (z_c < -tolerance, eq. 2, [`detail::FOLLOWER_BELOW`]) and, near
 /// contact (z_c < touchdown_zone_m), the separation closing faster than the limit
 /// (dz_r < -touchdown_speed_mps, [`detail::CLOSING_FAST`]). Limits strict as everywhere.
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // on purpose: a NaN H_tf is not "near"
 pub fn geometry_details(
     h_tf: f64,
     z_r: f64,
