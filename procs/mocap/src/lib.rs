@@ -6,6 +6,9 @@
 //! [`perch_ipc::MocapFrame`] per new frame on `perch/v1/<ns>/mocap/frame` (send + notify),
 //! with its figures on `perch/v1/<ns>/mocap/stats` at 1 Hz. The crate also holds
 //! `perch-natnet-sim`, a NatNet 3.0 sender of two moving bodies that stands in for the arena.
+//! With `server` set, mocap is a NatNet client on Motive's command channel ([`Session`]):
+//! SERVERINFO picks the decoder, MODELDEF maps bodies by name, KEEPALIVE holds a unicast
+//! stream, and echo round trips carry Motive's clock onto CLOCK_MONOTONIC ([`ClockSync`]).
 //!
 //! ```
 //! use perch_mocap::{decode_frame, encode_frame, FrameMapper, FrameOfData, NatNetVersion,
@@ -44,10 +47,42 @@
 //! - **Velocity** is the finite difference between the last two consecutive valid frames of a
 //!   body over their capture times, unfiltered; zero (unknown) for the first frame, after an
 //!   invalid one, or across more than 0.5 s ([`FrameMapper`]).
-//! - **Capture time** = receive time - (transmit - mid-exposure ticks) / `clock_hz` when
-//!   `clock_hz > 0` and the frame carries ticks (NatNet 3.0+), else the receive time
-//!   ([`capture_ns`]); the network transit (tens of µs on a LAN) is not subtracted. In a
-//!   replay, the capture's SERVERINFO clock wins over `clock_hz`.
+//! - **Capture time** ([`TimeSource`], `time_source`): with `time_source = "echo"` (the
+//!   default) and an echo clock offset known, capture = the frame's mid-exposure ticks on
+//!   Motive's clock + the offset ([`capture_ns_echo`], [`ClockSync`]); otherwise (no command
+//!   channel, no echo answered yet, Motive before 3.0, or an offset that puts the frame more
+//!   than [`ECHO_SLACK_NS`] after its arrival or more than 1 s before it) capture = receive
+//!   time - (transmit - mid-exposure ticks) / clock ([`capture_ns`]), which takes the network
+//!   transit as zero; without ticks or clock, the receive time. `timed-echo` and
+//!   `timed-latency` count which one each frame got. The clock is SERVERINFO's (3.0+), else
+//!   `clock_hz`; in a replay, the capture's SERVERINFO clock wins over `clock_hz`.
+//! - **Clock offset** ([`ClockSync`]): an ECHOREQUEST carries our CLOCK_MONOTONIC send time
+//!   `t0`; the ECHORESPONSE returns it with Motive's clock `ts` at the request's arrival; at
+//!   its arrival `t3`, `offset = (t0 + t3) / 2 - ts`. Of the last [`ECHO_WINDOW`] (8) round
+//!   trips the one with the shortest round trip is used (NTP's minimum-delay filter); its
+//!   error is at most half its round trip (`echo-bound-us` in the stats), plus the drift
+//!   between the two crystals over the window (tens of ppm: < 0.5 ms over 8 s at the default
+//!   1 Hz). Round trips over [`MAX_ECHO_RTT_NS`] (100 ms) are refused. Why echo rather than
+//!   latency alone: Motive's reported latency ends at its transmit stamp, so the network and
+//!   any queue after it are invisible to it; the echo sees them (tests/command.rs: a fake
+//!   Motive that under-reports its latency by 3 ms is timed within 4 µs by echo).
+//! - **Command channel** ([`Session`], `server`, `command_port`): optional (`server = ""`:
+//!   mocap only listens, as before). CONNECT (resent each second until SERVERINFO),
+//!   REQUEST_MODELDEF (resent until MODELDEF, and again when a frame's params say the tracked
+//!   models changed), KEEPALIVE every `keepalive_ms`, ECHOREQUEST every `echo_period_ms`;
+//!   nothing from Motive (frames included) for 3 s: connect again. In unicast Motive sends the
+//!   frames to the socket that sent CONNECT: the live source polls that socket and `listen`
+//!   (which may be `""` then) together, and only takes command-socket datagrams from the
+//!   server's address (others are counted and dropped). DISCONNECT is sent on exit.
+//! - **Version** (`natnet_version`): a fixed version is kept even when SERVERINFO says
+//!   otherwise; the mismatch is logged and counted (`version-mismatch`) and frames that do not
+//!   decode under it are `malformed`: reported, never guessed. `"auto"` (needs `server`)
+//!   decodes with SERVERINFO's version; frames before it, or when Motive's version is not
+//!   supported, are dropped and counted (`unversioned`).
+//! - **Bodies by name** (`target_body_name`, `follower_body_name`, instead of the ids; needs
+//!   `server`): mapped to ids by the last MODELDEF (exact, case-sensitive names; the first of
+//!   two equal names). Until then, or when the name is not in it (logged), the body has id
+//!   [`UNRESOLVED_ID`] (-1) and is published invalid, never guessed.
 //! - **Frame sequence.** A frame whose number is not newer than the last one published
 //!   (repeated or late, within 10 frames) is counted as a duplicate and not published, so a
 //!   stale pose never overwrites a newer one on a latest-value topic. A larger backwards jump
@@ -63,9 +98,15 @@
 //!   rescaled by the interface's `if_tsresol` ([`Capture`]).
 //! - **Stats** (`mocap/stats`): Figures `decode` (receive to publish, ns) and the counters
 //!   `datagrams`, `frames`, `malformed` (also logged, at most one warning a second),
-//!   `gaps`, `duplicates`, `restarts`, `other` (valid non-frame messages).
-//! - No command channel: mocap only listens (multicast, or unicast to a sender that streams to
-//!   it). The Motive clock comes from the config (`clock_hz`, SERVERINFO's figure).
+//!   `gaps`, `duplicates` (repeated and out-of-order frames), `restarts`, `other` (valid
+//!   non-frame messages), `unversioned`, `timed-echo`, `timed-latency`; with a command
+//!   channel also `connects`, `version-mismatch`, `model-defs`, `echoes`, `echo-rejected`,
+//!   `echo-bound-us` ([`stat_counters`]).
+//! - **perch-natnet-sim** answers CONNECT, REQUEST_MODELDEF (`target_body_name`,
+//!   `follower_body_name`, default "target"/"follower"), ECHOREQUEST and KEEPALIVE on
+//!   `[natnet_sim] command_listen` when set ([`SimCommand`]) and streams to its clients too.
+//!   It reads its socket at its frame rate, so its echo stamps are late by up to a frame
+//!   period and the offset's error approaches its bound there (a few ms at 100 Hz).
 
 mod capture;
 mod config;

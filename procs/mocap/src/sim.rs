@@ -11,6 +11,11 @@
 //! and mid-exposure 2 ms before it, so a receiver on this machine computes a 2 ms age. Frame
 //! numbers are the timer's deadline over its period (mod 2^31), a camera-frame count on
 //! CLOCK_MONOTONIC: a restarted sender goes on counting up, and skipped ticks are gaps.
+//!
+//! With `command_listen` set it is also a small Motive on a command port ([`SimCommand`]):
+//! CONNECT -> SERVERINFO (NatNet 3.0), REQUEST_MODELDEF -> MODELDEF (the bodies' names),
+//! ECHOREQUEST -> ECHORESPONSE (its clock = CLOCK_MONOTONIC at `clock_hz`), KEEPALIVE; frames go
+//! to `dest` and to every client heard within [`SIM_CLIENT_TIMEOUT_NS`].
 
 use crate::config::SimConfig;
 use crate::convert::{position_from_ned, quat_from_ned, UpAxis};

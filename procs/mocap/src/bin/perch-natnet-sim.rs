@@ -8,7 +8,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Streams NatNet 3.0 FRAMEOFDATA of a hovering, swaying target and a follower above it, in
-/// Motive's Y-up frame, to the [natnet_sim] dest of the launch file.
+/// Motive's Y-up frame, to the `[natnet_sim]` dest of the launch file; with `command_listen`
+/// set it also answers CONNECT, REQUEST_MODELDEF, ECHOREQUEST and KEEPALIVE there.
 #[derive(Debug, Parser)]
 #[command(
     name = "perch-natnet-sim",
