@@ -84,7 +84,7 @@
 //!   two equal names). Until then, or when the name is not in it (logged), the body has id
 //!   [`UNRESOLVED_ID`] (-1) and is published invalid, never guessed.
 //! - **Frame sequence.** A frame whose number is not newer than the last one published
-//!   (repeated or late, within 10 frames) is counted as a duplicate and not published, so a
+//!   (repeated: `duplicates`; late, within 10 frames: `out-of-order`) is counted and not published, so a
 //!   stale pose never overwrites a newer one on a latest-value topic. A larger backwards jump
 //!   is a restart (a looped take or replay): counted, the velocity history reset, published.
 //!   Missing frame numbers are counted in `gaps` (frames missing, so Motive's stream
@@ -98,10 +98,10 @@
 //!   rescaled by the interface's `if_tsresol` ([`Capture`]).
 //! - **Stats** (`mocap/stats`): Figures `decode` (receive to publish, ns) and the counters
 //!   `datagrams`, `frames`, `malformed` (also logged, at most one warning a second),
-//!   `gaps`, `duplicates` (repeated and out-of-order frames), `restarts`, `other` (valid
-//!   non-frame messages), `unversioned`, `timed-echo`, `timed-latency`; with a command
-//!   channel also `connects`, `version-mismatch`, `model-defs`, `echoes`, `echo-rejected`,
-//!   `echo-bound-us` ([`stat_counters`]).
+//!   `gaps`, `duplicates` (repeated frame numbers), `out-of-order` (late frames),
+//!   `restarts`, `other` (valid non-frame messages), `unversioned`, `timed-echo`,
+//!   `timed-latency`; with a command channel also `connects`, `version-mismatch`,
+//!   `model-defs`, `echoes`, `echo-bound-us` ([`stat_counters`]; 16 is the message's limit).
 //! - **perch-natnet-sim** answers CONNECT, REQUEST_MODELDEF (`target_body_name`,
 //!   `follower_body_name`, default "target"/"follower"), ECHOREQUEST and KEEPALIVE on
 //!   `[natnet_sim] command_listen` when set ([`SimCommand`]) and streams to its clients too.

@@ -24,9 +24,11 @@ pub struct Counters {
     /// Frames missing between consecutive frame numbers (a frame number step of k > 1 counts
     /// k - 1; Motive's stream decimation shows up here too).
     pub gaps: u64,
-    /// Frames whose number is not newer than the last one (repeated or late): not published,
-    /// so an older pose never overwrites a newer one on the latest-value topic.
+    /// Frames whose number equals the last one (repeated): not published.
     pub duplicates: u64,
+    /// Frames older than the last one, within [`RESTART_JUMP`] (late, out of order): not
+    /// published, so an older pose never overwrites a newer one on the latest-value topic.
+    pub out_of_order: u64,
     /// Backwards jumps of more than [`RESTART_JUMP`] frames: the velocity history is reset.
     pub restarts: u64,
     /// Valid NatNet messages that are not frames (SERVERINFO, MODELDEF, ...): not published.
@@ -42,13 +44,14 @@ pub struct Counters {
 
 impl Counters {
     /// The counters as the stats message carries them.
-    pub fn as_stats(&self) -> [(&'static str, u64); 10] {
+    pub fn as_stats(&self) -> [(&'static str, u64); 11] {
         [
             ("datagrams", self.datagrams),
             ("frames", self.frames),
             ("malformed", self.malformed),
             ("gaps", self.gaps),
             ("duplicates", self.duplicates),
+            ("out-of-order", self.out_of_order),
             ("restarts", self.restarts),
             ("other", self.other),
             ("unversioned", self.unversioned),
@@ -63,7 +66,7 @@ impl Counters {
 pub enum Outcome {
     /// A frame to publish (`seq` and `publish_ns` still 0).
     Frame(MocapFrame),
-    /// A frame not newer than the last one: counted, not published.
+    /// A frame not newer than the last one (repeated or out of order): counted, not published.
     Duplicate {
         /// Its frame number.
         frame_number: i32,
@@ -194,7 +197,11 @@ impl Processor {
         if let Some(last) = self.last_frame {
             let step = n as i64 - last as i64;
             if step <= 0 && -step <= RESTART_JUMP {
-                self.counters.duplicates += 1;
+                if step == 0 {
+                    self.counters.duplicates += 1;
+                } else {
+                    self.counters.out_of_order += 1;
+                }
                 return Outcome::Duplicate {
                     frame_number: n,
                     last,
@@ -260,7 +267,8 @@ mod tests {
                 frames: 4,
                 malformed: 1,
                 gaps: 2,
-                duplicates: 3,
+                duplicates: 1,
+                out_of_order: 2,
                 restarts: 1,
                 other: 0,
                 ..Default::default()

@@ -311,6 +311,11 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
         malformed = c.malformed,
         gaps = c.gaps,
         duplicates = c.duplicates,
+        out_of_order = c.out_of_order,
+        unversioned = c.unversioned,
+        timed_echo = c.timed_echo,
+        timed_latency = c.timed_latency,
+        session = ?session,
         decode_p50_us = decode.quantile(0.5) as f64 / 1e3,
         decode_p99_us = decode.quantile(0.99) as f64 / 1e3,
         "mocap stopped"
@@ -325,9 +330,10 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
     })
 }
 
-/// The stats counters: the processor's, then the command channel's (`connects`,
-/// `version-mismatch`, `model-defs`, `echoes`, `echo-rejected`, `echo-bound-us`: half the
-/// round trip of the echo sample in use, the bound of the clock offset's error).
+/// The stats counters (at most 16 fit a stats message): the processor's, then the command
+/// channel's (`connects`, `version-mismatch`, `model-defs`, `echoes`, `echo-bound-us`: half
+/// the round trip of the echo sample in use, the bound of the clock offset's error). The
+/// refused echoes are in [`RunSummary::session`] and the exit log.
 pub fn stat_counters(processor: &Processor, session: Option<&Session>) -> Vec<(&'static str, u64)> {
     let mut v = processor.counters().as_stats().to_vec();
     if let Some(s) = session {
@@ -337,7 +343,6 @@ pub fn stat_counters(processor: &Processor, session: Option<&Session>) -> Vec<(&
             ("version-mismatch", c.version_mismatches),
             ("model-defs", c.model_defs),
             ("echoes", c.echoes),
-            ("echo-rejected", c.echo_rejected),
             (
                 "echo-bound-us",
                 s.clock().bound_ns().map_or(0, |b| b / 1000),
