@@ -104,9 +104,8 @@
 //!   `model-defs`, `echoes`, `echo-bound-us` ([`stat_counters`]; 16 is the message's limit).
 //! - **perch-natnet-sim** answers CONNECT, REQUEST_MODELDEF (`target_body_name`,
 //!   `follower_body_name`, default "target"/"follower"), ECHOREQUEST and KEEPALIVE on
-//!   `[natnet_sim] command_listen` when set ([`SimCommand`]) and streams to its clients too.
-//!   It reads its socket at its frame rate, so its echo stamps are late by up to a frame
-//!   period and the offset's error approaches its bound there (a few ms at 100 Hz).
+//!   `[natnet_sim] command_listen` when set ([`SimCommand`], on its own thread so an echo is
+//!   stamped on arrival) and streams to its clients too.
 
 mod capture;
 mod config;

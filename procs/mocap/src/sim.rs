@@ -14,8 +14,9 @@
 //!
 //! With `command_listen` set it is also a small Motive on a command port ([`SimCommand`]):
 //! CONNECT -> SERVERINFO (NatNet 3.0), REQUEST_MODELDEF -> MODELDEF (the bodies' names),
-//! ECHOREQUEST -> ECHORESPONSE (its clock = CLOCK_MONOTONIC at `clock_hz`), KEEPALIVE; frames go
-//! to `dest` and to every client heard within [`SIM_CLIENT_TIMEOUT_NS`].
+//! ECHOREQUEST -> ECHORESPONSE (its clock = CLOCK_MONOTONIC at `clock_hz`, stamped on
+//! arrival: the port has its own thread), KEEPALIVE; frames go to `dest` and to every client
+//! heard within [`SIM_CLIENT_TIMEOUT_NS`].
 
 use crate::config::SimConfig;
 use crate::convert::{position_from_ned, quat_from_ned, UpAxis};
@@ -265,14 +266,41 @@ pub fn run_sim(
         dest: cfg.dest.to_string(),
         cause,
     })?;
-    let mut command = match cfg.command_listen {
+    // the command port on its own thread, so echo requests are stamped on arrival (not at
+    // the next frame tick): it blocks in poll(2) on the socket, no spinning
+    let command = match cfg.command_listen {
         Some(l) => {
             let c = SimCommand::bind(cfg, l)?;
             tracing::info!(command = ?c.local_addr(), "answering NatNet commands");
-            Some(c)
+            Some(std::sync::Arc::new(std::sync::Mutex::new(c)))
         }
         None => None,
     };
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let served = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let server_thread = command.as_ref().map(|c| {
+        let (c, stop, served) = (c.clone(), stop.clone(), served.clone());
+        std::thread::spawn(move || {
+            use std::os::fd::AsRawFd;
+            let fd = c.lock().map(|g| g.socket.as_raw_fd()).unwrap_or(-1);
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let mut p = libc::pollfd {
+                    fd,
+                    events: libc::POLLIN,
+                    revents: 0,
+                };
+                // SAFETY: one valid pollfd for the duration of the call.
+                let r = unsafe { libc::poll(&mut p, 1, 100) };
+                if let Ok(mut g) = c.lock() {
+                    // also on timeout, to drop clients that went silent
+                    let n = g.serve(now_ns());
+                    if r > 0 {
+                        served.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+                    }
+                }
+            }
+        })
+    });
     let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
     let mut timer = PeriodicTimer::new(period);
     let start = now_ns();
@@ -292,12 +320,11 @@ pub fn run_sim(
         let frame_number = ((tick.deadline_ns / timer.period_ns()) % (i32::MAX as u64)) as i32;
         let now = now_ns();
         let t_s = (tick.deadline_ns.saturating_sub(start)) as f64 * 1e-9;
-        if let Some(c) = command.as_mut() {
-            summary.commands += c.serve(now);
-        }
         let bytes = encode_frame(&sim_frame(cfg, frame_number, t_s, now), NatNetVersion::V3_0)?;
         if let Some(c) = &command {
-            summary.client_frames += c.stream(&bytes);
+            if let Ok(g) = c.lock() {
+                summary.client_frames += g.stream(&bytes);
+            }
         }
         match socket.send_to(&bytes, cfg.dest) {
             Ok(_) => summary.sent += 1,
@@ -313,9 +340,16 @@ pub fn run_sim(
             }
         }
     }
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    if let Some(t) = server_thread {
+        let _ = t.join();
+    }
+    summary.commands = served.load(std::sync::atomic::Ordering::Relaxed);
     tracing::info!(
         sent = summary.sent,
         send_errors = summary.send_errors,
+        commands = summary.commands,
+        client_frames = summary.client_frames,
         skipped = summary.skipped,
         "sender stopped"
     );

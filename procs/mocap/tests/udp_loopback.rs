@@ -628,12 +628,17 @@ follower_body_id = 12
     assert!(t.is_valid() && fo.is_valid(), "{f:?}\n{}", logs());
     assert_eq!((t.id, fo.id), (11, 12), "mapped by name from MODELDEF");
     // the sender's mid-exposure is 2 ms before its send, on this machine's clock
-    // (the sender answers echoes at its 100 Hz tick, so its stamp is late by up to 10 ms and
-    // the offset's error reaches its bound, rtt / 2: here a few ms)
     let age = f.receive_ns - f.capture_ns;
     let bound_ns = s.counter("echo-bound-us").unwrap_or(0) * 1000;
     println!("receive - capture: {age} ns (sender's true age {SIM_AGE_NS} ns + transit; bound {bound_ns} ns)");
     assert!(age.abs_diff(SIM_AGE_NS) <= bound_ns + 1_000_000, "{age} ns");
+    let up_s = (s.publish_ns - s.started_ns) as f64 * 1e-9;
+    let cpu = s.cpu_ns as f64 * 1e-9 / up_s;
+    println!(
+        "mocap with the command channel: cpu {:.2}% over {up_s:.1} s",
+        cpu * 100.0
+    );
+    assert!(cpu < 0.25, "mocap used {:.1}% cpu", cpu * 100.0);
     for (name, c) in &mut children.0 {
         // SAFETY: kill(2) with a pid we spawned and SIGTERM touches no memory.
         unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
