@@ -284,6 +284,7 @@ struct Data {
     window: (f64, f64),
     phases: Vec<Span>,
     holds: Vec<Span>,
+    has_landing: bool,
 }
 
 fn sorted(m: &[RecordedMessage]) -> Vec<&RecordedMessage> {
@@ -464,6 +465,7 @@ impl Data {
             window,
             phases,
             holds,
+            has_landing: start.is_some(),
         }
     }
 
@@ -700,7 +702,11 @@ fn draw_panel(
         .configure_mesh()
         .x_label_formatter(&xf)
         .y_label_formatter(&yf)
-        .x_desc("t [s] (0: landing start)")
+        .x_desc(if data.has_landing {
+            "t [s] (0: landing start)"
+        } else {
+            "t [s] (0: first message; no landing in the recording)"
+        })
         .y_desc(panel.y_desc)
         .label_style(("sans-serif", 15))
         .axis_desc_style(("sans-serif", 17))
@@ -744,7 +750,16 @@ fn draw_panel(
             let anno = if l.dashed {
                 chart.draw_series(DashedLineSeries::new(seg, 10, 6, style))?
             } else {
-                chart.draw_series(LineSeries::new(seg, style))?
+                // two-point paths: no joins, so no miter spikes at the sharp corners of noisy
+                // measurements (plotters draws wide polylines with miter joins)
+                if seg.len() == 1 {
+                    chart.draw_series(std::iter::once(Circle::new(seg[0], 1, style.filled())))?
+                } else {
+                    chart.draw_series(
+                        seg.windows(2)
+                            .map(|w| PathElement::new(vec![w[0], w[1]], style)),
+                    )?
+                }
             };
             if !labelled {
                 labelled = true;

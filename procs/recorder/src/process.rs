@@ -157,10 +157,12 @@ pub fn run(cfg: &RecorderConfig, ns: &str, shutdown: &Shutdown) -> Result<SinkTo
         channels = sources.len(),
         "recorder running"
     );
-    // everything that was buffered before the first wait (history of running publishers)
+    // everything that was buffered before the first wait (the history of running publishers:
+    // old samples, so their age is not the recorder's lag)
     let now = now_ns();
+    let mut history_age = Figures::new("history", 0);
     for s in &sources {
-        s.drain(&mut sink, now, &mut lag);
+        s.drain(&mut sink, now, &mut history_age);
     }
     print_events(&mut sink);
 

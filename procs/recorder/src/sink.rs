@@ -216,8 +216,10 @@ impl Sink {
             cause,
         })?;
         let specs = recorded_channels();
+        // absolute, so the printed paths are usable from anywhere
+        let dir = std::fs::canonicalize(&cfg.output_dir).unwrap_or_else(|_| cfg.output_dir.clone());
         let mut s = Self {
-            dir: cfg.output_dir.clone(),
+            dir,
             ns: ns.to_string(),
             stem: format!("perch-{ns}-{}", utc_stamp(std::time::SystemTime::now())),
             rotate_bytes: cfg.rotate_bytes(),
