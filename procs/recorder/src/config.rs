@@ -136,6 +136,7 @@ fn resolve(config_path: &Path, p: &Path) -> PathBuf {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -575,6 +575,7 @@ pub(crate) fn utc_stamp(t: std::time::SystemTime) -> String {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use std::time::{Duration, UNIX_EPOCH};

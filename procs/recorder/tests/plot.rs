@@ -1,6 +1,8 @@
 //! The figures from a synthetic recording: a bang-zero-bang landing (Table 1 of the paper) with a
 //! safety hold in the middle, written through the Sink as the recorder would.
 
+#![allow(clippy::unwrap_used)]
+
 use perch_ipc::{BodyPose, Law, MocapFrame, Phase, SafetyState, Setpoint, Topic, Verdict};
 use perch_recorder::{plot, plot::figure_height, PlotError, RecorderConfig, Sink};
 use std::path::{Path, PathBuf};

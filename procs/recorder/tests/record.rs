@@ -2,6 +2,8 @@
 //! are counted, files rotate per landing and by size. With PERCH_LONG=1, a 60 s landing loop
 //! under a CPU hog on both cores, losses measured.
 
+#![allow(clippy::unwrap_used)]
+
 use perch_common::{now_ns, Outlet, PerchNode, PeriodicTimer};
 use perch_ipc::{
     ArenaTruth, Command, MocapFrame, OperatorRequest, Phase, ProcessStats, Setpoint,
