@@ -787,7 +787,8 @@ pub struct ArenaTruth {
     pub sim_ns: u64,
     /// `[target, follower]`.
     pub bodies: [TrueBody; VEHICLES],
-    /// Simulated time of the first touchdown of the follower on the platform, ns (0: none yet).
+    /// Simulated time of the latest touchdown of the follower on the platform, ns (0: none yet;
+    /// a new one is recorded at each contact after the follower was 5 cm or more above it).
     pub touchdown_sim_ns: u64,
     /// Relative vertical speed at that touchdown, dz_r = dD_t - dD_f, m/s (negative when closing).
     pub touchdown_dz_r: f64,

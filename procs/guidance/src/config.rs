@@ -123,9 +123,13 @@ pub struct TouchdownConfig {
     pub contact_speed_mps: f64,
     /// Contact: for this many consecutive frames. Default 5.
     pub contact_frames: u32,
-    /// After contact the follower's set-point is this far below the platform (pressing gently
-    /// down until it is disarmed), m. Default 0.05.
+    /// After contact the follower's set-point goes this far below the platform (pressing down
+    /// until it is disarmed), m. Default 0.4: PX4's land detector needs a descent commanded
+    /// (velocity set-point > 0.3 m/s with MPC_Z_P = 1) that does not happen, or low thrust.
     pub press_m: f64,
+    /// The press is reached on a ramp at this rate, m/s (default 0.15), so that a contact
+    /// detected a little early never drives the follower into the platform.
+    pub press_rate_mps: f64,
 }
 
 impl Default for TouchdownConfig {
@@ -134,7 +138,8 @@ impl Default for TouchdownConfig {
             contact_tolerance_m: 0.03,
             contact_speed_mps: 0.15,
             contact_frames: 5,
-            press_m: 0.05,
+            press_m: 0.4,
+            press_rate_mps: 0.15,
         }
     }
 }

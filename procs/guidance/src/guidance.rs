@@ -165,6 +165,10 @@ pub struct Guidance {
     new_frame: bool,
     target_ne: Option<[f64; 2]>,
     target_filtered: Option<[f64; 3]>,
+    /// Each body's measured velocity, low-pass filtered like the target's position (mocap's
+    /// finite-difference velocity carries the marker noise / dt: ~0.07 m/s at 0.5 mm and 100 Hz,
+    /// more than the settle tolerance), for the "settled" checks of positioning.
+    vel_filtered: [Option<[f64; 3]>; 2],
     safety: SafetyState,
     operator_hold: bool,
     vehicles: Option<VehicleStatus>,
@@ -180,6 +184,8 @@ pub struct Guidance {
     was_held: bool,
     start_tick: Option<u64>,
     touchdown_tick: Option<u64>,
+    /// The press below the platform reached so far in Touchdown (ramped to `press_m`), m.
+    press_now: f64,
     z0: f64,
     max_err: f64,
     holds: u32,
@@ -203,6 +209,7 @@ impl Guidance {
             new_frame: false,
             target_ne: None,
             target_filtered: None,
+            vel_filtered: [None, None],
             safety: SafetyState::Safe,
             operator_hold: false,
             vehicles: None,
@@ -218,6 +225,7 @@ impl Guidance {
             was_held: false,
             start_tick: None,
             touchdown_tick: None,
+            press_now: 0.0,
             z0: 0.0,
             max_err: 0.0,
             holds: 0,
@@ -430,6 +438,21 @@ impl Guidance {
         self.counters.frames += 1;
         self.frame = Some(*f);
         self.new_frame = true;
+        let kv = self.dt / (self.cfg.target_filter_s + self.dt);
+        for (i, b) in f.bodies.iter().enumerate() {
+            self.vel_filtered[i] = if b.is_valid() {
+                Some(match self.vel_filtered[i] {
+                    None => b.velocity,
+                    Some(v) => [
+                        v[0] + kv * (b.velocity[0] - v[0]),
+                        v[1] + kv * (b.velocity[1] - v[1]),
+                        v[2] + kv * (b.velocity[2] - v[2]),
+                    ],
+                })
+            } else {
+                None
+            };
+        }
         let t = &f.bodies[BODY_TARGET];
         if t.is_valid() {
             self.target_ne = Some([t.position[0], t.position[1]]);
@@ -518,7 +541,7 @@ impl Guidance {
         let s = &self.state;
         let d = self.ref_d() - self.cfg.contact_offset();
         match self.phase {
-            Phase::Touchdown => ([n, e, d + self.cfg.touchdown.press_m], [0.0; 3], [0.0; 3]),
+            Phase::Touchdown => ([n, e, d + self.press_now], [0.0; 3], [0.0; 3]),
             // (0.0 - x, not -x: a zero stays +0.0)
             _ => (
                 [n, e, d - s.z_r],
@@ -577,6 +600,8 @@ impl Guidance {
             Phase::Positioning | Phase::Ready => self.step_positioning(steps, tick.index),
             Phase::Landing | Phase::Hold => self.step_landing(steps, tick.index),
             Phase::Touchdown => {
+                let td = self.cfg.touchdown;
+                self.press_now = (self.press_now + td.press_rate_mps * self.dt * steps as f64).min(td.press_m);
                 if self.follower_disarmed() {
                     tracing::info!("the follower is disarmed on the platform: landed");
                     let (mut p, _, _) = self.follower_landing();
@@ -685,7 +710,12 @@ impl Guidance {
             self.leg = Leg::Across;
         }
         // ready: both within tolerance of their goals, slow, for settle_s
-        let (Some((tp, tv)), Some((fp, fv))) = (self.measured_pos(BODY_TARGET), f_meas) else {
+        let (Some((tp, _)), Some((fp, _)), Some(tv), Some(fv)) = (
+            self.measured_pos(BODY_TARGET),
+            f_meas,
+            self.vel_filtered[BODY_TARGET],
+            self.vel_filtered[BODY_FOLLOWER],
+        ) else {
             self.settle_ticks = 0;
             return;
         };
@@ -808,6 +838,7 @@ impl Guidance {
         self.report = Some(r);
         self.counters.landings += 1;
         self.phase = Phase::Touchdown;
+        self.press_now = 0.0;
         self.state = RefState::initial(0.0, self.state.touchdown_dz_r);
     }
 

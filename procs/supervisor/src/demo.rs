@@ -9,9 +9,9 @@
 
 use crate::client::ClientError;
 use crate::launch::write_isolated;
-use crate::operator::{land_once, print_reports, send, Watch};
+use crate::operator::{land_once, print_reports, Operator, Watch};
 use perch_common::{now_ns, PerchNode, Shutdown};
-use perch_ipc::{Law, OperatorOp, Phase};
+use perch_ipc::{FlightState, Law, OperatorOp, Phase};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
@@ -116,6 +116,7 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
     let _up = UpChild(child);
     let node = PerchNode::new("demo", &ns).map_err(|e| ClientError::Ipc(e.to_string()))?;
     let mut watch = Watch::new(&node)?;
+    let mut operator = Operator::new(&node)?;
     if !watch.wait(Duration::from_secs(20), false, |w| {
         w.last_setpoint.is_some()
     }) {
@@ -124,16 +125,34 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
             dir.join("up.log").display()
         )));
     }
+    // the link must hear both vehicles before a flight can start
+    let both_ok = |w: &Watch| w.vehicles.is_some_and(|v| v.vehicles.iter().all(|s| s.link_ok != 0));
+    if !watch.wait(Duration::from_secs(20), false, both_ok) {
+        return Err(ClientError::Refused(format!(
+            "the link did not hear both vehicles within 20 s: see {}",
+            dir.join("up.log").display()
+        )));
+    }
     let mut reports: Vec<Value> = Vec::new();
     for (i, law) in opts.laws.iter().enumerate() {
-        say(&format!(
-            "flight {}: arm, take off and position (law {law} next)",
-            i + 1
-        ));
-        send(&node, OperatorOp::Start, *law)?;
+        say(&format!("flight {}: arm, take off and position (law {law} next)", i + 1));
+        // a request reaches only the subscribers present when it is sent: repeat it until the
+        // link has taken it up (Start is ignored by a flight already under way)
+        let taken = |w: &Watch| {
+            w.phase().is_some_and(|p| p != Phase::Idle && p != Phase::Landed) && w.vehicles.is_some_and(|v| {
+                v.vehicles.iter().all(|s| s.flight != FlightState::Idle as u8 && s.flight != FlightState::Done as u8)
+            })
+        };
+        for attempt in 0..5 {
+            operator.send(OperatorOp::Start, *law)?;
+            if watch.wait(Duration::from_secs(3), false, taken) {
+                break;
+            }
+            say(&format!("start not taken up yet (attempt {}), sending again", attempt + 1));
+        }
         wait_phase(&mut watch, Phase::Ready, Duration::from_secs(90), shutdown)?;
         say(&format!("landing with {law}"));
-        let r = land_once(&node, &mut watch, *law, true)?.unwrap_or(Value::Null);
+        let r = land_once(&mut operator, &mut watch, *law, true)?.unwrap_or(Value::Null);
         say(&format!(
             "{law}: landed {} in {} s, touchdown {} m/s",
             r["landed"],
@@ -150,11 +169,10 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         if !landed {
             break;
         }
-        // the follower is disarmed on the platform before the next flight
-        let _ = wait_phase(&mut watch, Phase::Landed, Duration::from_secs(10), shutdown);
+        // the follower is disarmed on the platform before the next flight (land_once waited)
     }
     say("stopping: both vehicles land and disarm");
-    let _ = send(&node, OperatorOp::Stop, Law::BangZeroBang);
+    let _ = operator.send(OperatorOp::Stop, Law::BangZeroBang);
     watch.wait(Duration::from_secs(2), false, |_| false);
     let _ = std::fs::write(
         dir.join("reports.json"),

@@ -20,21 +20,26 @@ pub fn paper_row(law: Law) -> Option<(f64, f64)> {
     }
 }
 
-/// Publishes one operator request.
-pub fn send(node: &PerchNode, op: OperatorOp, law: Law) -> Result<u64, ClientError> {
-    let mut out = node
-        .outlet::<OperatorRequest>(Topic::Operator)
-        .map_err(ipc)?;
-    let id = now_ns();
-    out.publish(|_, now| OperatorRequest {
-        id,
-        publish_ns: now,
-        op: op as u8,
-        law: law as u8,
-        _pad: [0; 6],
-    })
-    .map_err(ipc)?;
-    Ok(id)
+/// The operator's publisher. Keep it for as long as requests may still be read: a sample
+/// whose publisher is gone may never reach a subscriber that had not read it yet.
+#[derive(Debug)]
+pub struct Operator {
+    out: perch_common::Outlet<OperatorRequest>,
+}
+
+impl Operator {
+    /// Opens the operator service.
+    pub fn new(node: &PerchNode) -> Result<Self, ClientError> {
+        Ok(Self { out: node.outlet::<OperatorRequest>(Topic::Operator).map_err(ipc)? })
+    }
+    /// Publishes one request; returns its id.
+    pub fn send(&mut self, op: OperatorOp, law: Law) -> Result<u64, ClientError> {
+        let id = now_ns();
+        self.out
+            .publish(|_, now| OperatorRequest { id, publish_ns: now, op: op as u8, law: law as u8, _pad: [0; 6] })
+            .map_err(ipc)?;
+        Ok(id)
+    }
 }
 
 /// Everything a landing report is computed from, as it streams.
@@ -183,7 +188,9 @@ pub fn report(law: Law, rec: &Recording) -> Value {
         let before = &win[i.saturating_sub(3)..i.max(1)];
         Some(before.iter().map(|f| dz_r(f)).sum::<f64>() / before.len() as f64)
     });
-    let truth_td = rec.truth.iter().find(|t| t.touchdown_sim_ns != 0);
+    // the arena records each touchdown: this landing's is one newer than the recording's start
+    let before = rec.truth.first().map_or(0, |t| t.touchdown_sim_ns);
+    let truth_td = rec.truth.iter().find(|t| t.touchdown_sim_ns != 0 && t.touchdown_sim_ns != before);
     let off_platform = rec.truth.iter().any(|t| t.off_platform != 0);
     let (max_h, h_b_then) = rec
         .verdicts
@@ -302,7 +309,8 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
             "no guidance is publishing setpoints in namespace `{ns}`"
         )));
     }
-    send(&node, op, Law::BangZeroBang)?;
+    let mut operator = Operator::new(&node)?;
+    operator.send(op, Law::BangZeroBang)?;
     std::thread::sleep(Duration::from_millis(300));
     let phase = sp.latest().and_then(|s| Phase::try_from(s.phase).ok());
     println!(
@@ -330,7 +338,8 @@ pub fn land(ns: &str, law: Law, wait: bool, as_json: bool) -> Result<i32, Client
             "the vehicles are not ready (phase `{phase}`): start a flight with `perch start` and wait for `ready`"
         )));
     }
-    let report = land_once(&node, &mut watch, law, wait)?;
+    let mut operator = Operator::new(&node)?;
+    let report = land_once(&mut operator, &mut watch, law, wait)?;
     match report {
         None => {
             println!("land ({law}): started");
@@ -349,14 +358,14 @@ pub fn land(ns: &str, law: Law, wait: bool, as_json: bool) -> Result<i32, Client
 
 /// Sends Land and, with `wait`, records until touchdown (or abort) and a second after.
 pub fn land_once(
-    node: &PerchNode,
+    operator: &mut Operator,
     watch: &mut Watch,
     law: Law,
     wait: bool,
 ) -> Result<Option<Value>, ClientError> {
     watch.poll(false);
     let _ = watch.take();
-    send(node, OperatorOp::Land, law)?;
+    operator.send(OperatorOp::Land, law)?;
     if !watch.wait(Duration::from_secs(2), true, |w| {
         w.phase() == Some(Phase::Landing)
     }) {
@@ -368,14 +377,12 @@ pub fn land_once(
     if !wait {
         return Ok(None);
     }
-    let ended = |w: &Watch| {
-        matches!(
-            w.phase(),
-            Some(Phase::Touchdown | Phase::Landed | Phase::Abort)
-        )
-    };
+    let ended = |w: &Watch| matches!(w.phase(), Some(Phase::Touchdown | Phase::Landed | Phase::Abort));
     watch.wait(Duration::from_secs(60), true, ended);
-    // a second more: the contact, the truth's touchdown record, the disarm
-    watch.wait(Duration::from_secs(1), true, |_| false);
+    // then the contact, the truth's touchdown record and the disarm: until the follower is
+    // landed (disarmed on the platform) or aborted, 15 s at most
+    let settled = |w: &Watch| matches!(w.phase(), Some(Phase::Landed | Phase::Abort));
+    watch.wait(Duration::from_secs(15), true, settled);
+    watch.wait(Duration::from_millis(200), true, |_| false);
     Ok(Some(report(law, &watch.take())))
 }

@@ -73,6 +73,8 @@ pub struct Arena {
     in_contact: bool,
     was_above: bool,
     touchdown_ns: u64,
+    /// The follower was clearly above the platform since the last recorded touchdown.
+    lifted: bool,
     touchdown_dz_r: f64,
     touchdown_offset: f64,
     off_platform: bool,
@@ -116,6 +118,7 @@ impl Arena {
             in_contact: false,
             was_above: false,
             touchdown_ns: 0,
+            lifted: true,
             touchdown_dz_r: 0.0,
             touchdown_offset: 0.0,
             off_platform: false,
@@ -311,6 +314,10 @@ impl Arena {
         if gap > 0.0 && inside {
             self.was_above = true;
         }
+        // clearly airborne again (5 cm): the next contact is a new touchdown (one per landing)
+        if gap > 0.05 {
+            self.lifted = true;
+        }
         let pen = -gap;
         let k = ph.contact_stiffness * pf.mass_kg;
         let c = 2.0 * (k * pf.mass_kg).sqrt();
@@ -318,7 +325,8 @@ impl Arena {
         if inside && pen > 0.0 && (pen < 0.05 || self.in_contact) {
             touching = true;
             let closing = bf.v.z - bt.v.z;
-            if !self.in_contact && self.touchdown_ns == 0 {
+            if !self.in_contact && self.lifted {
+                self.lifted = false;
                 self.touchdown_ns = self.sim_ns;
                 self.touchdown_dz_r = bt.v.z - bf.v.z;
                 self.touchdown_offset = (dx * dx + dy * dy).sqrt();
