@@ -1,7 +1,7 @@
 //! The message types. See the crate docs for units, frames and time conventions.
 
 use iceoryx2::prelude::ZeroCopySend;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Index of the target (carrier) in every two-vehicle array.
 pub const BODY_TARGET: usize = 0;
@@ -43,6 +43,18 @@ impl Default for Name {
     fn default() -> Self {
         Self { bytes: [0; 24] }
     }
+}
+
+impl<'de> Deserialize<'de> for Name {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Ok(Name::new(&s))
+    }
+}
+
+/// JSON has no NaN: a recording stores it as null, which reads back as NaN.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 impl Serialize for Name {
@@ -237,7 +249,7 @@ pub mod reason {
 }
 
 /// One rigid body's pose as mocap saw it, in NED.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct BodyPose {
     /// Position, NED, metres.
@@ -272,7 +284,7 @@ impl BodyPose {
 }
 
 /// `perch/v1/<ns>/mocap/frame`: both rigid bodies of one NatNet frame.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.MocapFrame")]
 #[repr(C)]
 pub struct MocapFrame {
@@ -291,7 +303,7 @@ pub struct MocapFrame {
 }
 
 /// One vehicle's position setpoint, as it will go into SET_POSITION_TARGET_LOCAL_NED.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct VehicleSetpoint {
     /// Position set-point, NED, metres.
@@ -323,7 +335,7 @@ impl VehicleSetpoint {
 }
 
 /// The relative vertical reference state of the paper (eqs. 7-9, 17-18).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct Reference {
     /// z_r^o: relative position reference, metres, >= 0 (follower above target).
@@ -337,7 +349,7 @@ pub struct Reference {
 }
 
 /// `perch/v1/<ns>/guidance/setpoint`: the 50 Hz output of guidance.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.Setpoint")]
 #[repr(C)]
 pub struct Setpoint {
@@ -366,7 +378,7 @@ pub struct Setpoint {
 }
 
 /// `perch/v1/<ns>/safety/verdict`: what safety concluded, and why.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.Verdict")]
 #[repr(C)]
 pub struct Verdict {
@@ -383,10 +395,13 @@ pub struct Verdict {
     /// Age of the last setpoint at the verdict (now - publish), ns; `u64::MAX` when none.
     pub setpoint_age_ns: u64,
     /// H_tf (eq. 27): horizontal target-follower distance, metres (NaN when unknown).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub h_tf: f64,
     /// H_b(z_r) (eq. 28): the cone bound at the current z_r, metres (NaN when unknown).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub h_b: f64,
     /// z_r measured, metres (NaN when unknown).
+    #[serde(deserialize_with = "f64_or_nan")]
     pub z_r: f64,
     /// Bits of [`reason`] behind a Hold or Abort (0 when Safe).
     pub reasons: u32,
@@ -397,7 +412,7 @@ pub struct Verdict {
 }
 
 /// `perch/v1/<ns>/safety/command`: what the link may send, and nothing else.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.Command")]
 #[repr(C)]
 pub struct Command {
@@ -748,7 +763,7 @@ impl Default for SupervisorControl {
 }
 
 /// One vehicle's true state in the simulated arena.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct TrueBody {
     /// True position of the rigid-body origin, NED, metres.
@@ -775,7 +790,7 @@ pub struct TrueBody {
 
 /// `perch/v1/<ns>/arena/truth`: the simulated arena's ground truth (for tests and recording;
 /// the pipeline itself never reads it).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.ArenaTruth")]
 #[repr(C)]
 pub struct ArenaTruth {

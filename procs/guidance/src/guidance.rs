@@ -601,7 +601,8 @@ impl Guidance {
             Phase::Landing | Phase::Hold => self.step_landing(steps, tick.index),
             Phase::Touchdown => {
                 let td = self.cfg.touchdown;
-                self.press_now = (self.press_now + td.press_rate_mps * self.dt * steps as f64).min(td.press_m);
+                self.press_now =
+                    (self.press_now + td.press_rate_mps * self.dt * steps as f64).min(td.press_m);
                 if self.follower_disarmed() {
                     tracing::info!("the follower is disarmed on the platform: landed");
                     let (mut p, _, _) = self.follower_landing();

@@ -172,14 +172,28 @@ fn both_laws_touch_down_and_stay_down() {
             .skip_while(|s| s.phase != Phase::Touchdown as u8)
             .collect();
         assert!(down.len() > 3);
-        for s in down {
+        let press = |s: &&Setpoint| s.vehicles[BODY_FOLLOWER].position[2] - (-1.5);
+        let mut prev = 0.0;
+        for s in &down {
             assert_eq!(
                 (s.reference.z_r, s.reference.dz_r, s.reference.u),
                 (0.0, 0.0, 0.0)
             );
-            // pressing gently down on the platform
-            assert_eq!(s.vehicles[BODY_FOLLOWER].position[2], -1.5 + 0.05);
+            // pressing down on the platform on a ramp (press_rate_mps), never beyond press_m
+            let p = press(s);
+            let td = perch_guidance::TouchdownConfig::default();
+            assert!(
+                p >= prev && p <= td.press_m + 1e-12,
+                "press {p} after {prev}"
+            );
+            assert!(
+                p - prev <= td.press_rate_mps * 2.0 * DT + 1e-9,
+                "press step {} too steep",
+                p - prev
+            );
+            prev = p;
         }
+        assert!(prev > 0.0, "the follower is not pressed down");
         let r = g.last_report().expect("a report");
         assert_eq!(r.law, law);
         assert!(r.t_land_s > t);

@@ -94,6 +94,16 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
     // guidance waits for the operator (this demo) instead of landing from the first frames
     let mut text = std::fs::read_to_string(&path).map_err(|e| ClientError::Usage(e.to_string()))?;
     text = text.replace("autostart = true", "autostart = false");
+    // the recorder (when the launch file has one) writes into the demo's directory
+    if let Ok(mut t) = text.parse::<toml::Table>() {
+        if let Some(toml::Value::Table(r)) = t.get_mut("recorder") {
+            r.insert(
+                "output_dir".into(),
+                dir.join("recordings").to_string_lossy().into_owned().into(),
+            );
+            text = toml::to_string(&t).unwrap_or(text);
+        }
+    }
     std::fs::write(&path, &text).map_err(|e| ClientError::Usage(e.to_string()))?;
     let log =
         std::fs::File::create(dir.join("up.log")).map_err(|e| ClientError::Usage(e.to_string()))?;
@@ -126,7 +136,10 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         )));
     }
     // the link must hear both vehicles before a flight can start
-    let both_ok = |w: &Watch| w.vehicles.is_some_and(|v| v.vehicles.iter().all(|s| s.link_ok != 0));
+    let both_ok = |w: &Watch| {
+        w.vehicles
+            .is_some_and(|v| v.vehicles.iter().all(|s| s.link_ok != 0))
+    };
     if !watch.wait(Duration::from_secs(20), false, both_ok) {
         return Err(ClientError::Refused(format!(
             "the link did not hear both vehicles within 20 s: see {}",
@@ -135,20 +148,30 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
     }
     let mut reports: Vec<Value> = Vec::new();
     for (i, law) in opts.laws.iter().enumerate() {
-        say(&format!("flight {}: arm, take off and position (law {law} next)", i + 1));
+        say(&format!(
+            "flight {}: arm, take off and position (law {law} next)",
+            i + 1
+        ));
         // a request reaches only the subscribers present when it is sent: repeat it until the
         // link has taken it up (Start is ignored by a flight already under way)
         let taken = |w: &Watch| {
-            w.phase().is_some_and(|p| p != Phase::Idle && p != Phase::Landed) && w.vehicles.is_some_and(|v| {
-                v.vehicles.iter().all(|s| s.flight != FlightState::Idle as u8 && s.flight != FlightState::Done as u8)
-            })
+            w.phase()
+                .is_some_and(|p| p != Phase::Idle && p != Phase::Landed)
+                && w.vehicles.is_some_and(|v| {
+                    v.vehicles.iter().all(|s| {
+                        s.flight != FlightState::Idle as u8 && s.flight != FlightState::Done as u8
+                    })
+                })
         };
         for attempt in 0..5 {
             operator.send(OperatorOp::Start, *law)?;
             if watch.wait(Duration::from_secs(3), false, taken) {
                 break;
             }
-            say(&format!("start not taken up yet (attempt {}), sending again", attempt + 1));
+            say(&format!(
+                "start not taken up yet (attempt {}), sending again",
+                attempt + 1
+            ));
         }
         wait_phase(&mut watch, Phase::Ready, Duration::from_secs(90), shutdown)?;
         say(&format!("landing with {law}"));
@@ -174,6 +197,11 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
     say("stopping: both vehicles land and disarm");
     let _ = operator.send(OperatorOp::Stop, Law::BangZeroBang);
     watch.wait(Duration::from_secs(2), false, |_| false);
+    // stop the pipeline (the recorder closes its files), then plot each recorded landing
+    drop(_up);
+    if opts.out.is_some() {
+        plot_recordings(dir, &mut reports);
+    }
     let _ = std::fs::write(
         dir.join("reports.json"),
         reports
@@ -200,4 +228,51 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         ));
     }
     Ok(if all { 0 } else { 1 })
+}
+
+/// Plots every recorded landing of the demo into `DIR/plots/<recording>/` and notes the files
+/// in the reports (in landing order).
+fn plot_recordings(dir: &Path, reports: &mut [Value]) {
+    let Ok(entries) = std::fs::read_dir(dir.join("recordings")) else {
+        return;
+    };
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    let mut landing = 0;
+    for f in files {
+        let Ok((rec, _)) = crate::operator::recording_from_mcap(&f) else {
+            continue;
+        };
+        if !rec
+            .setpoints
+            .iter()
+            .any(|s| s.phase == Phase::Landing as u8)
+        {
+            continue;
+        }
+        let stem = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let out = dir.join("plots").join(&stem);
+        match perch_recorder::plot(&f, &out) {
+            Ok(s) => {
+                say(&format!(
+                    "{}: {} figures in {}",
+                    f.display(),
+                    s.figures.len(),
+                    out.display()
+                ));
+                if let Some(r) = reports.get_mut(landing) {
+                    r["recording"] = Value::String(f.display().to_string());
+                    r["plots"] = Value::String(out.display().to_string());
+                }
+            }
+            Err(e) => say(&format!("cannot plot {}: {e}", f.display())),
+        }
+        landing += 1;
+    }
 }

@@ -40,6 +40,9 @@ pub use launch::{
     free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts, LaunchError,
     LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
-pub use operator::{land, land_once, paper_row, Operator, print_reports, report, simple as operator, Recording, Watch};
+pub use operator::{
+    land, land_once, paper_row, print_reports, recorded_law, recording_from_mcap, report,
+    report_file, simple as operator, Operator, Recording, Watch,
+};
 pub use top::run as top;
 pub use up::{run as up, UpError, STOP_GRACE};

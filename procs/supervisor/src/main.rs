@@ -116,6 +116,23 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         frames: u64,
     },
+    /// The landing report of a recording (perch-recorder's MCAP), from the recording alone.
+    Report {
+        /// The recording.
+        file: PathBuf,
+        /// One JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The paper's figures of a recording as PNG: cone (Fig. 2), reference (Figs. 5/8),
+    /// relative measured against set (Figs. 6/9), absolute set-points (Figs. 7/10).
+    Plot {
+        /// The recording.
+        file: PathBuf,
+        /// Where the PNGs go.
+        #[arg(long, default_value = "plots")]
+        out: PathBuf,
+    },
     /// (internal) the sending half of bench's bare hop.
     #[command(name = "__hop-sender", hide = true)]
     HopSender {
@@ -206,6 +223,16 @@ fn run(cli: Cli) -> Result<i32, String> {
         }
         Cmd::Top { frames } => {
             perch_supervisor::top(&namespace(&cli)?, &shutdown, *frames).map_err(|e| e.to_string())
+        }
+        Cmd::Report { file, json } => {
+            perch_supervisor::report_file(file, *json).map_err(|e| e.to_string())
+        }
+        Cmd::Plot { file, out } => {
+            let s = perch_recorder::plot(file, out).map_err(|e| e.to_string())?;
+            for f in &s.figures {
+                println!("{}", f.path.display());
+            }
+            Ok(0)
         }
         Cmd::HopSender { seconds } => {
             perch_supervisor::hop_sender(&namespace(&cli)?, *seconds).map_err(|e| e.to_string())

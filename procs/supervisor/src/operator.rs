@@ -30,13 +30,23 @@ pub struct Operator {
 impl Operator {
     /// Opens the operator service.
     pub fn new(node: &PerchNode) -> Result<Self, ClientError> {
-        Ok(Self { out: node.outlet::<OperatorRequest>(Topic::Operator).map_err(ipc)? })
+        Ok(Self {
+            out: node
+                .outlet::<OperatorRequest>(Topic::Operator)
+                .map_err(ipc)?,
+        })
     }
     /// Publishes one request; returns its id.
     pub fn send(&mut self, op: OperatorOp, law: Law) -> Result<u64, ClientError> {
         let id = now_ns();
         self.out
-            .publish(|_, now| OperatorRequest { id, publish_ns: now, op: op as u8, law: law as u8, _pad: [0; 6] })
+            .publish(|_, now| OperatorRequest {
+                id,
+                publish_ns: now,
+                op: op as u8,
+                law: law as u8,
+                _pad: [0; 6],
+            })
             .map_err(ipc)?;
         Ok(id)
     }
@@ -190,7 +200,10 @@ pub fn report(law: Law, rec: &Recording) -> Value {
     });
     // the arena records each touchdown: this landing's is one newer than the recording's start
     let before = rec.truth.first().map_or(0, |t| t.touchdown_sim_ns);
-    let truth_td = rec.truth.iter().find(|t| t.touchdown_sim_ns != 0 && t.touchdown_sim_ns != before);
+    let truth_td = rec
+        .truth
+        .iter()
+        .find(|t| t.touchdown_sim_ns != 0 && t.touchdown_sim_ns != before);
     let off_platform = rec.truth.iter().any(|t| t.off_platform != 0);
     let (max_h, h_b_then) = rec
         .verdicts
@@ -377,7 +390,12 @@ pub fn land_once(
     if !wait {
         return Ok(None);
     }
-    let ended = |w: &Watch| matches!(w.phase(), Some(Phase::Touchdown | Phase::Landed | Phase::Abort));
+    let ended = |w: &Watch| {
+        matches!(
+            w.phase(),
+            Some(Phase::Touchdown | Phase::Landed | Phase::Abort)
+        )
+    };
     watch.wait(Duration::from_secs(60), true, ended);
     // then the contact, the truth's touchdown record and the disarm: until the follower is
     // landed (disarmed on the platform) or aborted, 15 s at most
@@ -385,4 +403,72 @@ pub fn land_once(
     watch.wait(Duration::from_secs(15), true, settled);
     watch.wait(Duration::from_millis(200), true, |_| false);
     Ok(Some(report(law, &watch.take())))
+}
+
+/// Reads the samples of a recording (`perch-recorder`'s MCAP) back into a [`Recording`].
+/// Messages that do not parse are counted in the second value.
+pub fn recording_from_mcap(path: &std::path::Path) -> Result<(Recording, usize), ClientError> {
+    let r = perch_recorder::read_recording(path).map_err(|e| ClientError::Usage(e.to_string()))?;
+    let mut rec = Recording::default();
+    let mut bad = 0;
+    fn take<T: serde::de::DeserializeOwned>(
+        r: &perch_recorder::Recording,
+        topic: &str,
+        bad: &mut usize,
+    ) -> Vec<T> {
+        r.messages(topic)
+            .iter()
+            .filter_map(|m| match serde_json::from_value(m.value.clone()) {
+                Ok(v) => Some(v),
+                Err(_) => {
+                    *bad += 1;
+                    None
+                }
+            })
+            .collect()
+    }
+    rec.frames = take(&r, "/mocap/frame", &mut bad);
+    rec.setpoints = take(&r, "/guidance/setpoint", &mut bad);
+    rec.verdicts = take(&r, "/safety/verdict", &mut bad);
+    rec.commands = take(&r, "/safety/command", &mut bad);
+    rec.truth = take(&r, "/arena/truth", &mut bad);
+    Ok((rec, bad))
+}
+
+/// The law of the landing in a recording (from its landing setpoints).
+pub fn recorded_law(rec: &Recording) -> Law {
+    rec.setpoints
+        .iter()
+        .find(|s| s.phase == Phase::Landing as u8)
+        .and_then(|s| Law::try_from(s.law).ok())
+        .unwrap_or(Law::BangZeroBang)
+}
+
+/// `perch report FILE.mcap`: the landing report computed from the recording alone.
+pub fn report_file(path: &std::path::Path, as_json: bool) -> Result<i32, ClientError> {
+    let (rec, bad) = recording_from_mcap(path)?;
+    if bad > 0 {
+        eprintln!(
+            "perch report: {bad} messages of {} did not parse and were skipped",
+            path.display()
+        );
+    }
+    if !rec
+        .setpoints
+        .iter()
+        .any(|s| s.phase == Phase::Landing as u8)
+    {
+        return Err(ClientError::Usage(format!(
+            "{} holds no landing (no setpoint in phase landing)",
+            path.display()
+        )));
+    }
+    let mut r = report(recorded_law(&rec), &rec);
+    r["recording"] = json!(path.display().to_string());
+    if as_json {
+        println!("{r}");
+    } else {
+        print_reports(std::slice::from_ref(&r));
+    }
+    Ok(if r["landed"] == true { 0 } else { 1 })
 }
