@@ -200,7 +200,7 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
     // stop the pipeline (the recorder closes its files), then plot each recorded landing
     drop(_up);
     if opts.out.is_some() {
-        plot_recordings(dir, &mut reports);
+        plot_recordings(dir, &crate::operator::plot_options(&path), &mut reports);
     }
     let _ = std::fs::write(
         dir.join("reports.json"),
@@ -232,7 +232,7 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
 
 /// Plots every recorded landing of the demo into `DIR/plots/<recording>/` and notes the files
 /// in the reports (in landing order).
-fn plot_recordings(dir: &Path, reports: &mut [Value]) {
+fn plot_recordings(dir: &Path, opts: &perch_recorder::PlotOptions, reports: &mut [Value]) {
     let Ok(entries) = std::fs::read_dir(dir.join("recordings")) else {
         return;
     };
@@ -258,7 +258,7 @@ fn plot_recordings(dir: &Path, reports: &mut [Value]) {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
         let out = dir.join("plots").join(&stem);
-        match perch_recorder::plot(&f, &out) {
+        match perch_recorder::plot_with(&f, &out, opts) {
             Ok(s) => {
                 say(&format!(
                     "{}: {} figures in {}",

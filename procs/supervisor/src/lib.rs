@@ -41,8 +41,8 @@ pub use launch::{
     LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
 pub use operator::{
-    land, land_once, paper_row, print_reports, recorded_law, recording_from_mcap, report,
-    report_file, simple as operator, Operator, Recording, Watch,
+    land, land_once, paper_row, plot_options, print_reports, recorded_law, recording_from_mcap,
+    report, report_file, simple as operator, Operator, Recording, Watch,
 };
 pub use top::run as top;
 pub use up::{run as up, UpError, STOP_GRACE};

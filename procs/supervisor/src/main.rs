@@ -228,7 +228,8 @@ fn run(cli: Cli) -> Result<i32, String> {
             perch_supervisor::report_file(file, *json).map_err(|e| e.to_string())
         }
         Cmd::Plot { file, out } => {
-            let s = perch_recorder::plot(file, out).map_err(|e| e.to_string())?;
+            let opts = perch_supervisor::plot_options(&cli.config);
+            let s = perch_recorder::plot_with(file, out, &opts).map_err(|e| e.to_string())?;
             for f in &s.figures {
                 println!("{}", f.path.display());
             }

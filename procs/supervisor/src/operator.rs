@@ -472,3 +472,20 @@ pub fn report_file(path: &std::path::Path, as_json: bool) -> Result<i32, ClientE
     }
     Ok(if r["landed"] == true { 0 } else { 1 })
 }
+
+/// The plot options for a launch file: measured z_r made gear-to-platform with `[guidance]`'s
+/// `platform_height_m + gear_offset_m`, as guidance's z_r^o (0 when the file has none).
+pub fn plot_options(config: &std::path::Path) -> perch_recorder::PlotOptions {
+    let offset = perch_common::PipelineFile::load(config)
+        .ok()
+        .and_then(|f| f.section::<toml::Table>("guidance").ok())
+        .map(|g| {
+            let v = |k: &str| g.get(k).and_then(|x| x.as_float()).unwrap_or(0.0);
+            v("platform_height_m") + v("gear_offset_m")
+        })
+        .unwrap_or(0.0);
+    perch_recorder::PlotOptions {
+        z_r_offset_m: -offset,
+        ..Default::default()
+    }
+}
