@@ -43,7 +43,7 @@ pub struct RunSummary {
 
 /// Runs the guidance loop in namespace `ns` until `shutdown` is requested (or `max_ticks` ticks
 /// ran). Applies `cfg.rt` to the calling thread first. Sleeps between ticks on absolute
-/// deadlines ([`PeriodicTimer`]); never spins.
+/// deadlines ([`PeriodicTimer`]); never spins (unless `rt.poll_lead_us` asks it to wake that early and spin to each deadline).
 pub fn run(
     cfg: &GuidanceConfig,
     ns: &str,
@@ -76,7 +76,8 @@ pub fn run(
         cfg.autostart
     );
 
-    let mut timer = PeriodicTimer::new(period);
+    let mut timer =
+        PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(cfg.rt.poll_lead_us));
     while !shutdown.requested() && max_ticks.is_none_or(|m| ticks < m) {
         let tick = timer.wait();
         let t0 = now_ns();
