@@ -246,6 +246,19 @@ pub fn report(law: Law, rec: &Recording) -> Value {
         }
     }
     let sent = rec.commands.iter().filter(|c| within(c.publish_ns)).count();
+    // the largest interval between approved commands during the landing (the link writes each
+    // at once; its own `setpoint-interval` figure measures the datagrams themselves)
+    let times: Vec<u64> = rec
+        .commands
+        .iter()
+        .filter(|c| within(c.publish_ns))
+        .map(|c| c.publish_ns)
+        .collect();
+    let max_gap_ms = times
+        .windows(2)
+        .map(|w| w[1].saturating_sub(w[0]))
+        .max()
+        .map(|g| g as f64 / 1e6);
     let landed =
         tl.is_some() && !aborted && !off_platform && (rec.truth.is_empty() || truth_td.is_some());
     let paper = paper_row(law);
@@ -262,6 +275,7 @@ pub fn report(law: Law, rec: &Recording) -> Value {
         "aborts": u32::from(aborted),
         "max_tracking_error_m": max_err,
         "setpoints_sent": sent,
+        "max_setpoint_gap_ms": max_gap_ms,
         "landed": landed,
         "off_platform": off_platform,
         "paper_t_land_s": paper.map(|p| p.0),
@@ -276,7 +290,7 @@ fn fmt(v: &Value, prec: usize) -> String {
 /// Prints reports beside the paper's Table 2.
 pub fn print_reports(reports: &[Value]) {
     println!(
-        "{:<15} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} | {:>8} {:>9}",
+        "{:<15} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} {:>7} | {:>8} {:>9}",
         "law",
         "z0_m",
         "t_land_s",
@@ -288,13 +302,14 @@ pub fn print_reports(reports: &[Value]) {
         "holds",
         "aborts",
         "setpts",
+        "gap_ms",
         "landed",
         "paper_t",
         "paper_dzr"
     );
     for r in reports {
         println!(
-            "{:<15} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} | {:>8} {:>9}",
+            "{:<15} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} {:>7} | {:>8} {:>9}",
             r["law"].as_str().unwrap_or("?"),
             fmt(&r["z0_m"], 2),
             fmt(&r["t_land_s"], 2),
@@ -306,6 +321,7 @@ pub fn print_reports(reports: &[Value]) {
             r["holds"],
             r["aborts"],
             r["setpoints_sent"],
+            fmt(&r["max_setpoint_gap_ms"], 1),
             r["landed"],
             fmt(&r["paper_t_land_s"], 1),
             fmt(&r["paper_touchdown_speed_mps"], 3),
