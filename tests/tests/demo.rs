@@ -72,6 +72,51 @@ fn demo_lands_on_the_platform_with_every_law() {
             "a {gap} ms gap between approved setpoints during the landing: {r}"
         );
     }
+    // the recordings, plots and reports it left: each plot a valid PNG of the expected size, and
+    // the report computed from the recording alone equal to the demo's own
+    for r in &reports {
+        let rec = r["recording"]
+            .as_str()
+            .unwrap_or_else(|| panic!("no recording in {r}"));
+        let plots = std::path::PathBuf::from(
+            r["plots"]
+                .as_str()
+                .unwrap_or_else(|| panic!("no plots in {r}")),
+        );
+        for name in ["cone.png", "reference.png", "relative.png", "absolute.png"] {
+            let png = std::fs::read(plots.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name} is not a PNG");
+            let w = u32::from_be_bytes([png[16], png[17], png[18], png[19]]);
+            let h = u32::from_be_bytes([png[20], png[21], png[22], png[23]]);
+            assert!(
+                w >= 800 && h >= 400 && png.len() > 20_000,
+                "{name}: {w}x{h}, {} bytes",
+                png.len()
+            );
+        }
+        let out = Command::new(bin("perch"))
+            .args(["report", rec, "--json"])
+            .output()
+            .expect("perch report");
+        let from_file: Value =
+            serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("perch report: {e}"));
+        for k in [
+            "law",
+            "z0_m",
+            "t_land_s",
+            "touchdown_speed_mps",
+            "touchdown_speed_mocap_mps",
+            "max_h_tf_m",
+            "holds",
+            "aborts",
+            "landed",
+        ] {
+            assert_eq!(
+                from_file[k], r[k],
+                "report from {rec} differs in {k}: {from_file} vs {r}"
+            );
+        }
+    }
     let _ = std::fs::remove_dir_all(&out_dir);
 }
 

@@ -95,12 +95,22 @@ impl PipelineFile {
             path: self.path.clone(),
             section: name.into(),
         })?;
-        v.try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Section {
-                path: self.path.clone(),
-                section: name.into(),
-                cause: e.message().trim().to_string(),
-            })
+        // serde_path_to_error names the key of a wrong type ("bang_bang.dec: invalid type ...")
+        serde_path_to_error::deserialize(v).map_err(
+            |e: serde_path_to_error::Error<toml::de::Error>| {
+                let key = e.path().to_string();
+                let msg = e.inner().message().trim().to_string();
+                ConfigError::Section {
+                    path: self.path.clone(),
+                    section: name.into(),
+                    cause: if key.is_empty() || key == "." || msg.contains(&format!("`{key}`")) {
+                        msg
+                    } else {
+                        format!("key `{key}`: {msg}")
+                    },
+                }
+            },
+        )
     }
     /// Like [`section`](Self::section), but an absent section gives the default.
     pub fn section_or_default<T: DeserializeOwned + Default>(
