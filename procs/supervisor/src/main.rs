@@ -32,8 +32,10 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Start the pipeline of the launch file and supervise it (foreground; Ctrl-C stops it).
+    #[command(after_help = "Example:\n  perch up\n  perch up --config lab.toml --log-level debug")]
     Up,
     /// Show every process, its loop figures, the safety state and the vehicles.
+    #[command(after_help = "Example:\n  perch status\n  perch status --json | jq .safety")]
     Status {
         /// One JSON object instead of tables.
         #[arg(long)]
@@ -41,6 +43,9 @@ enum Cmd {
     },
     /// Print the messages of a topic: frame, setpoint, verdict, command, vehicles, operator,
     /// supervisor, stats:<process>.
+    #[command(
+        after_help = "Example:\n  perch echo setpoint --count 5 --json\n  perch echo stats:guidance"
+    )]
     Echo {
         /// The topic.
         topic: String,
@@ -52,6 +57,9 @@ enum Cmd {
         json: bool,
     },
     /// Replace one process while the rest run on (default: its configured command again).
+    #[command(
+        after_help = "Example:\n  perch swap guidance -- perch-guidance --config other-law.toml\n  perch swap safety"
+    )]
     Swap {
         /// The process's name in the launch file.
         name: String,
@@ -60,13 +68,18 @@ enum Cmd {
         cmd: Vec<String>,
     },
     /// Restart one process with its configured command.
+    #[command(after_help = "Example:\n  perch restart link")]
     Restart {
         /// The process's name in the launch file.
         name: String,
     },
     /// Stop a running `perch up` from another shell.
+    #[command(after_help = "Example:\n  perch down")]
     Down,
     /// Measure the machine's bare timer and iceoryx2 hop, then the pipeline, in one run.
+    #[command(
+        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json"
+    )]
     Bench {
         /// Seconds for each part.
         #[arg(long, default_value_t = 10.0)]
@@ -76,8 +89,10 @@ enum Cmd {
         json: bool,
     },
     /// Start a flight: the link arms both vehicles in OFFBOARD, guidance takes off and positions.
+    #[command(after_help = "Example:\n  perch start && perch land --law jerk-limited --wait")]
     Start,
     /// Land from `ready` with a law (refused with the reason when not ready).
+    #[command(after_help = "Example:\n  perch land --law bang-zero-bang --wait --json")]
     Land {
         /// bang-bang (paper eq. 11), bang-zero-bang (eqs. 13-16) or jerk-limited.
         #[arg(long, default_value = "bang-zero-bang")]
@@ -90,14 +105,21 @@ enum Cmd {
         json: bool,
     },
     /// Abort the landing: the follower climbs to a safe separation above the carrier and holds.
+    #[command(after_help = "Example:\n  perch abort")]
     Abort,
     /// Hold: the reference comes to rest and z_r^o is held.
+    #[command(after_help = "Example:\n  perch hold; perch resume")]
     Hold,
-    /// Resume after an operator hold (or clear an abort).
+    /// Resume after an operator hold (an abort is cleared only by a new start or land).
+    #[command(after_help = "Example:\n  perch resume")]
     Resume,
     /// End the flight: both vehicles land where they are and disarm.
+    #[command(after_help = "Example:\n  perch stop")]
     Stop,
     /// The main job: a complete simulated landing with each law, reported beside the paper.
+    #[command(
+        after_help = "Example:\n  perch demo\n  perch demo --law jerk-limited --json --out out/"
+    )]
     Demo {
         /// A law, or `all` (bang-bang, bang-zero-bang, jerk-limited in turn).
         #[arg(long, default_value = "all")]
@@ -111,12 +133,16 @@ enum Cmd {
     },
     /// The live view: processes, loops, phase and law, z_r against its reference, the cone, the
     /// verdict, the vehicles. q or Ctrl-C quits.
+    #[command(after_help = "Example:\n  perch top")]
     Top {
         /// Stop after N refreshes (0: until q).
         #[arg(long, default_value_t = 0)]
         frames: u64,
     },
     /// The landing report of a recording (perch-recorder's MCAP), from the recording alone.
+    #[command(
+        after_help = "Example:\n  perch report out/recordings/perch-demo1-20261214-101500-002.mcap --json"
+    )]
     Report {
         /// The recording.
         file: PathBuf,
@@ -126,6 +152,9 @@ enum Cmd {
     },
     /// The paper's figures of a recording as PNG: cone (Fig. 2), reference (Figs. 5/8),
     /// relative measured against set (Figs. 6/9), absolute set-points (Figs. 7/10).
+    #[command(
+        after_help = "Example:\n  perch plot out/recordings/perch-demo1-20261214-101500-002.mcap --out plots/"
+    )]
     Plot {
         /// The recording.
         file: PathBuf,
