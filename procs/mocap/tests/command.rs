@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 
 fn fixture(name: &str) -> Vec<u8> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/fixtures/natnet/natnet-3.0-motive-2.1")
+        .join("../../fixtures/natnet/natnet-3.0-motive-2.1")
         .join(name);
     std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }

@@ -1,5 +1,5 @@
 //! Conformance: the decoder against packets that real Motive servers sent
-//! (`shared/fixtures/natnet/`, see its README.md for where each value comes from).
+//! (`fixtures/natnet/` (a copy of the shared fixtures), see its README.md for where each value comes from).
 
 #![allow(clippy::float_cmp, clippy::needless_range_loop)] // exact comparisons are intended
 
@@ -12,7 +12,7 @@ use std::net::Ipv4Addr;
 use std::path::PathBuf;
 
 fn fixtures() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/fixtures/natnet")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/natnet")
 }
 
 fn read(rel: &str) -> Vec<u8> {

@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 
 fn capture() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/fixtures/natnet/natnet-3.0-motive-2.1/raw/traffic.pcapng")
+        .join("../../fixtures/natnet/natnet-3.0-motive-2.1/raw/traffic.pcapng")
 }
 
 fn temp(name: &str) -> PathBuf {

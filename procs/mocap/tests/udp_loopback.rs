@@ -477,7 +477,7 @@ fn a_bad_config_exits_non_zero_naming_the_key() {
 fn the_binary_replays_the_real_capture_fast_and_exits() {
     let dir = temp_dir("replay");
     let capture = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../../shared/fixtures/natnet/natnet-3.0-motive-2.1/raw/traffic.pcapng");
+        .join("../../fixtures/natnet/natnet-3.0-motive-2.1/raw/traffic.pcapng");
     std::fs::copy(&capture, dir.join("capture.pcapng")).expect("copy capture");
     let sub = dir.join("cfg");
     std::fs::create_dir_all(&sub).expect("dir");

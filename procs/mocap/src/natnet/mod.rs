@@ -1,7 +1,7 @@
 //! NatNet, the protocol of OptiTrack Motive: message types, the decoder and the encoder.
 //!
 //! The layout follows the NatNet SDK's `PacketClient.cpp` (the SDK's own reference decoder),
-//! checked against real Motive packets (`shared/fixtures/natnet/`, NatNet 2.5 to 3.0). Every
+//! checked against real Motive packets (`fixtures/natnet/` (a copy of the shared fixtures), NatNet 2.5 to 3.0). Every
 //! datagram is `u16 message id, u16 payload bytes, payload`, little-endian. What depends on the
 //! NatNet version in a FRAMEOFDATA (message 7):
 //!
