@@ -197,6 +197,22 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
     say("stopping: both vehicles land and disarm");
     let _ = operator.send(OperatorOp::Stop, Law::BangZeroBang);
     watch.wait(Duration::from_secs(2), false, |_| false);
+    // the link's own figure of the datagrams it wrote to the follower, over the whole run (an
+    // upper bound of every landing's largest gap)
+    if let Ok(mut i) = node.inlet::<perch_ipc::ProcessStats>(perch_ipc::Topic::Stats("link")) {
+        if let Some(f) = crate::client::wait_latest(&mut i, Duration::from_millis(1500))
+            .and_then(|s| s.find_loop("setpoint-interval").copied())
+        {
+            let max_ms = f.max_ns as f64 / 1e6;
+            say(&format!(
+                "link output: {} setpoints to the follower, interval max {max_ms:.1} ms over the whole run, {} missed",
+                f.count, f.missed
+            ));
+            for r in reports.iter_mut() {
+                r["link_setpoint_interval_max_ms_run"] = serde_json::json!(max_ms);
+            }
+        }
+    }
     // stop the pipeline (the recorder closes its files), then plot each recorded landing
     drop(_up);
     if opts.out.is_some() {
