@@ -1,7 +1,7 @@
 //! `perch-guidance --config FILE`: the guidance process (see the library's docs).
 
 use clap::Parser;
-use perch_common::{init_logging, PipelineFile, Shutdown};
+use perch_common::process_main;
 use perch_guidance::GuidanceConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,32 +28,11 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging(cli.log_level.as_deref());
-    let loaded = PipelineFile::load(&cli.config).map(|f| (f.namespace(), f));
-    let (ns, file) = match loaded {
-        Ok((Ok(ns), f)) => (ns, f),
-        Ok((Err(e), f)) => {
-            eprintln!("perch-guidance: {}: {e}", f.path.display());
-            return ExitCode::from(2);
-        }
-        Err(e) => {
-            eprintln!("perch-guidance: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let cfg = match GuidanceConfig::from_file(&file) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("perch-guidance: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    let shutdown = Shutdown::install();
-    match perch_guidance::run(&cfg, &ns, &shutdown, None) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("perch-guidance: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    process_main(
+        "perch-guidance",
+        &cli.config,
+        cli.log_level.as_deref(),
+        GuidanceConfig::from_file,
+        |cfg, ns, shutdown| perch_guidance::run(cfg, ns, shutdown, None),
+    )
 }

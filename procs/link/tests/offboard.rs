@@ -16,78 +16,15 @@ use perch_ipc::{
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdout, Command as Proc, ExitStatus, Stdio};
-use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU8, Ordering};
+use std::process::{ChildStdout, Command as Proc, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-static COUNTER: AtomicU32 = AtomicU32::new(0);
 const OFFBOARD: u32 = 6 << 16;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn unique(prefix: &str) -> String {
-    format!(
-        "{prefix}{}x{}",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::SeqCst)
-    )
-}
-
-fn python() -> PathBuf {
-    let py = std::env::var_os("PERCH_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    let ok = py.exists()
-        && Proc::new(&py)
-            .args(["-c", "import pymavlink"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success());
-    assert!(
-        ok,
-        "this test needs a Python with pymavlink at {} (or set PERCH_PYTHON). Create it with:\n  \
-         python3 -m venv {root}/.venv && {root}/.venv/bin/pip install -r {root}/tests/requirements.txt",
-        py.display(),
-        root = repo().display()
-    );
-    py
-}
-
-/// A child process killed on drop.
-struct Reaped(Option<Child>);
-
-impl Reaped {
-    fn child(&mut self) -> &mut Child {
-        self.0.as_mut().expect("running")
-    }
-    fn signal(&mut self, sig: i32) {
-        // SAFETY: kill(2) on the pid of a child we own and have not reaped yet.
-        unsafe { libc::kill(self.child().id() as i32, sig) };
-    }
-    fn wait_for(&mut self, timeout: Duration) -> Option<ExitStatus> {
-        let end = Instant::now() + timeout;
-        while Instant::now() < end {
-            if let Ok(Some(s)) = self.child().try_wait() {
-                return Some(s);
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        None
-    }
-}
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.0.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
+mod common;
+use common::{python, repo, unique, Reaped};
 
 struct Px4 {
     proc: Reaped,

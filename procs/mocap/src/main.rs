@@ -1,7 +1,7 @@
 //! `perch-mocap`: NatNet (Motive) frames in, `mocap/frame` out. All logic is in the library.
 
 use clap::Parser;
-use perch_common::{init_logging, PipelineFile, Shutdown};
+use perch_common::process_main;
 use perch_mocap::{run, MocapConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -25,28 +25,14 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging(cli.log_level.as_deref());
-    let file = match PipelineFile::load(&cli.config) {
-        Ok(f) => f,
-        Err(e) => return fail(&e.to_string()),
-    };
-    let cfg = match MocapConfig::from_file(&file) {
-        Ok(c) => c,
-        Err(e) => return fail(&e.to_string()),
-    };
-    let ns = match file.namespace() {
-        Ok(ns) => ns,
-        Err(e) => return fail(&format!("{}: {e}", cli.config.display())),
-    };
-    let shutdown = Shutdown::install();
-    cfg.rt.apply("mocap");
-    match run(&cfg, &ns, &shutdown) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => fail(&e.to_string()),
-    }
-}
-
-fn fail(msg: &str) -> ExitCode {
-    eprintln!("perch-mocap: {msg}");
-    ExitCode::FAILURE
+    process_main(
+        "perch-mocap",
+        &cli.config,
+        cli.log_level.as_deref(),
+        MocapConfig::from_file,
+        |cfg, ns, shutdown| {
+            cfg.rt.apply("mocap");
+            run(cfg, ns, shutdown)
+        },
+    )
 }

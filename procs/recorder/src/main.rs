@@ -1,7 +1,7 @@
 //! `perch-recorder`: records every service of the pipeline to MCAP (see the library docs).
 
 use clap::Parser;
-use perch_common::{init_logging, PipelineFile, Shutdown};
+use perch_common::process_main;
 use perch_recorder::{run, RecorderConfig};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -32,27 +32,11 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    init_logging(args.log_level.as_deref());
-    let file = match PipelineFile::load(&args.config) {
-        Ok(f) => f,
-        Err(e) => return fail(2, &e),
-    };
-    let cfg = match RecorderConfig::load(&file) {
-        Ok(c) => c,
-        Err(e) => return fail(2, &e),
-    };
-    let ns = match file.namespace() {
-        Ok(ns) => ns,
-        Err(e) => return fail(2, &format!("{}: {e}", file.path.display())),
-    };
-    let shutdown = Shutdown::install();
-    match run(&cfg, &ns, &shutdown) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => fail(1, &e),
-    }
-}
-
-fn fail(code: u8, e: &dyn std::fmt::Display) -> ExitCode {
-    eprintln!("perch-recorder: {e}");
-    ExitCode::from(code)
+    process_main(
+        "perch-recorder",
+        &args.config,
+        args.log_level.as_deref(),
+        RecorderConfig::load,
+        run,
+    )
 }

@@ -2,7 +2,7 @@
 
 use clap::Parser;
 use perch_arena::{run, ArenaConfig};
-use perch_common::{init_logging, PipelineFile, Shutdown};
+use perch_common::{process_main, PipelineFile};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -26,38 +26,20 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging(cli.log_level.as_deref());
-    let file = match PipelineFile::load(&cli.config) {
-        Ok(f) => f,
-        Err(e) => {
-            eprintln!("perch-arena: {e}");
-            return ExitCode::from(2);
-        }
+    let config = cli.config.clone();
+    let load = |file: &PipelineFile| -> Result<ArenaConfig, String> {
+        let cfg: ArenaConfig = file
+            .section_or_default("arena")
+            .map_err(|e| e.to_string())?;
+        cfg.validate()
+            .map_err(|e| format!("{}: {e}", config.display()))?;
+        Ok(cfg)
     };
-    let cfg: ArenaConfig = match file.section_or_default("arena") {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("perch-arena: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    if let Err(e) = cfg.validate() {
-        eprintln!("perch-arena: {}: {e}", cli.config.display());
-        return ExitCode::from(2);
-    }
-    let ns = match file.namespace() {
-        Ok(n) => n,
-        Err(e) => {
-            eprintln!("perch-arena: {}: {e}", cli.config.display());
-            return ExitCode::from(2);
-        }
-    };
-    let shutdown = Shutdown::install();
-    match run(&cfg, &ns, &shutdown, cli.max_sim_s) {
-        Ok(_) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("perch-arena: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    process_main(
+        "perch-arena",
+        &cli.config,
+        cli.log_level.as_deref(),
+        load,
+        |cfg, ns, shutdown| run(cfg, ns, shutdown, cli.max_sim_s),
+    )
 }

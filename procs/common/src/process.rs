@@ -1,0 +1,41 @@
+//! The body every process's `main` shares.
+
+use crate::{init_logging, PipelineFile, Shutdown};
+use std::fmt::Display;
+use std::path::Path;
+use std::process::ExitCode;
+
+/// Starts logging, reads the launch file, the process's section (`load`) and the namespace,
+/// installs the shutdown handler and runs the process (`run(config, namespace, shutdown)`).
+/// Errors are printed as `NAME: ...`; the exit status is 2 for a config error, 1 when the run
+/// fails, 0 otherwise.
+pub fn process_main<C, T, E1: Display, E2: Display>(
+    name: &str,
+    config: &Path,
+    log_level: Option<&str>,
+    load: impl FnOnce(&PipelineFile) -> Result<C, E1>,
+    run: impl FnOnce(&C, &str, &Shutdown) -> Result<T, E2>,
+) -> ExitCode {
+    init_logging(log_level);
+    let fail = |code: u8, msg: String| {
+        eprintln!("{name}: {msg}");
+        ExitCode::from(code)
+    };
+    let file = match PipelineFile::load(config) {
+        Ok(f) => f,
+        Err(e) => return fail(2, e.to_string()),
+    };
+    let cfg = match load(&file) {
+        Ok(c) => c,
+        Err(e) => return fail(2, e.to_string()),
+    };
+    let ns = match file.namespace() {
+        Ok(ns) => ns,
+        Err(e) => return fail(2, format!("{}: {e}", file.path.display())),
+    };
+    let shutdown = Shutdown::install();
+    match run(&cfg, &ns, &shutdown) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e) => fail(1, e.to_string()),
+    }
+}
