@@ -54,6 +54,17 @@ pub struct ProximityForces {
     pub floor_normal_n: [f64; 2],
 }
 
+/// Why [`Arena::set_external_force`] refused a force.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum ExternalForceError {
+    /// The body index is not 0 (target) or 1 (follower).
+    #[error("no body {0}: the arena has bodies 0 (target) and 1 (follower)")]
+    NoSuchBody(usize),
+    /// A component is NaN or infinite.
+    #[error("external force {0:?} N is not finite")]
+    NotFinite([f64; 3]),
+}
+
 /// The simulated arena.
 #[derive(Debug)]
 pub struct Arena {
@@ -80,6 +91,7 @@ pub struct Arena {
     off_platform: bool,
     vision_loopback: Option<u64>,
     vision_queue: VecDeque<(u64, MocapSample)>,
+    external: [Vector3<f64>; VEHICLES],
 }
 
 impl Arena {
@@ -124,6 +136,7 @@ impl Arena {
             off_platform: false,
             vision_loopback: None,
             vision_queue: VecDeque::new(),
+            external: [Vector3::zeros(); VEHICLES],
             cfg,
         })
     }
@@ -173,6 +186,29 @@ impl Arena {
     /// `latency_ns` after its mid-exposure (what the link does over MAVLink); `None` stops.
     pub fn set_vision_loopback(&mut self, latency_ns: Option<u64>) {
         self.vision_loopback = latency_ns;
+    }
+
+    /// A constant external force on body `i` (NED, N) from the next step on, added to every other
+    /// force until changed (`[0.0; 3]` removes it): a gust, a push, a tether (fault injection).
+    /// A body index past the vehicles or a non-finite component is refused, nothing changed.
+    pub fn set_external_force(
+        &mut self,
+        i: usize,
+        force_ned_n: [f64; 3],
+    ) -> Result<(), ExternalForceError> {
+        if i >= VEHICLES {
+            return Err(ExternalForceError::NoSuchBody(i));
+        }
+        if force_ned_n.iter().any(|f| !f.is_finite()) {
+            return Err(ExternalForceError::NotFinite(force_ned_n));
+        }
+        self.external[i] = Vector3::from(force_ned_n);
+        Ok(())
+    }
+    /// The external force on body `i` set by [`Self::set_external_force`] (NED, N).
+    pub fn external_force(&self, i: usize) -> [f64; 3] {
+        let f = self.external.get(i).copied().unwrap_or_else(Vector3::zeros);
+        [f.x, f.y, f.z]
     }
 
     /// Mocap frames made since the last call (what Motive streamed), oldest first.
@@ -368,6 +404,9 @@ impl Arena {
                 fext[i] += Vector3::new(0.0, 0.0, -n) + fr;
                 forces.floor_normal_n[i] = n;
             }
+        }
+        for (fi, ext) in fext.iter_mut().zip(self.external.iter()) {
+            *fi += ext;
         }
         let wind = Vector3::from(ph.wind_ned);
         let ge = [forces.ground_effect_target, forces.ground_effect_follower];

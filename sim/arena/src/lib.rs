@@ -88,6 +88,9 @@
 //!   horizontal offset recorded in [`ArenaTruth`]; `off_platform` if the gear footprint is not
 //!   wholly on the platform then, or if the follower, having been above it, sinks past its top
 //!   beside it.
+//! - **External forces** ([`Arena::set_external_force`]): a constant force per body (NED, N),
+//!   added to the others each step until changed, for fault injection (gusts, pushes). Measured:
+//!   0.4 m g east for 0.5 s on a hovering ANT-R pushes it 0.33 m; PX4's loops bring it back.
 //! - **Mocap**: frames at `rate_hz` on the simulated clock, noise per axis (0.3 mm, 1 mrad),
 //!   optional dropped frames and tracking-lost intervals; camera ticks at `clock_hz` with
 //!   mid-exposure = the sample's time and transmit = `mocap.latency_s` (3 ms) later, the frame
@@ -117,7 +120,7 @@ mod run;
 /// Standard gravity, m/s².
 pub const G: f64 = 9.80665;
 
-pub use arena::{Arena, MocapBody, MocapSample, ProximityForces};
+pub use arena::{Arena, ExternalForceError, MocapBody, MocapSample, ProximityForces};
 pub use config::{
     ArenaConfig, ArenaConfigError, LinkImpairment, MocapNoiseConfig, NetworkConfig, PhysicsConfig,
     Px4Params, VehicleConfig,

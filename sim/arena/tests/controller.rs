@@ -107,3 +107,56 @@ fn real_time_factor_as_a_library() {
     println!("real-time factor as a library (all models on, 1 kHz): {rtf:.0} sim s per wall s");
     assert!(rtf > 10.0, "{rtf}");
 }
+
+#[test]
+fn an_external_force_pushes_the_follower_and_the_controller_brings_it_back() {
+    use perch_arena::ExternalForceError;
+    let mut a = ideal_arena(4);
+    let i = BODY_FOLLOWER;
+    let sys = a.px4(i).system_id;
+    let p0 = a.bodies()[i].p;
+    let hover = [p0.x, p0.y, -1.5];
+    takeoff(&mut a, i, hover);
+    let nan = a.set_external_force(i, [0.0, f64::NAN, 0.0]);
+    assert!(
+        matches!(nan, Err(ExternalForceError::NotFinite(_))),
+        "{nan:?}"
+    );
+    println!("refused: {}", nan.unwrap_err());
+    assert!(matches!(
+        a.set_external_force(2, [1.0, 0.0, 0.0]),
+        Err(ExternalForceError::NoSuchBody(2))
+    ));
+    assert_eq!(a.external_force(i), [0.0; 3], "refusals change nothing");
+    // a lateral gust of 40 % of the weight along +E for 0.5 s
+    let push = 0.4 * a.presets()[i].mass_kg * perch_arena::G;
+    a.set_external_force(i, [0.0, push, 0.0]).unwrap();
+    assert_eq!(a.external_force(i), [0.0, push, 0.0]);
+    let mut max_e: f64 = 0.0;
+    stream(
+        &mut a,
+        i,
+        0.5,
+        |_| pos_sp(sys, hover),
+        |a, _| max_e = max_e.max(a.bodies()[i].p.y - p0.y),
+    );
+    a.set_external_force(i, [0.0; 3]).unwrap();
+    let mut end = 0.0;
+    stream(
+        &mut a,
+        i,
+        12.0,
+        |_| pos_sp(sys, hover),
+        |a, _| end = a.bodies()[i].p.y - p0.y,
+    );
+    println!(
+        "gust of {push:.2} N for 0.5 s: pushed {:.3} m east, {:.3} m left 12 s after",
+        max_e, end
+    );
+    assert!(
+        max_e > 0.05,
+        "the gust moved the follower east: {max_e:.3} m"
+    );
+    // the velocity integrator wound up against the push unwinds slowly: back within 5 cm
+    assert!(end.abs() < 0.05, "back near its setpoint: {end:.3} m");
+}
