@@ -97,9 +97,14 @@
 //!   sent then. NatNet 3.0 or 4.1, Motive's Y-up (via perch-mocap's encoder); MODELDEF is
 //!   encoded here (rigid bodies, no markers). Unicast push to `natnet_dest`, plus any client
 //!   that sent CONNECT on `natnet_command` (kept 30 s past its last KEEPALIVE). No multicast.
-//! - **Network** ([`DelayLine`]): per direction latency + |N(0, jitter)| (so UDP may reorder)
-//!   and loss; Wi-Fi-like defaults 3 ms, 1.5 ms, 0.5 % (an estimate for an uncongested lab
-//!   network). Library use has no network; [`Arena::set_vision_loopback`] stands for the link.
+//! - **Network** ([`DelayLine`], [`MavWire`]): per direction latency + |N(0, jitter)| (so UDP
+//!   may reorder) and loss; Wi-Fi-like defaults 3 ms, 1.5 ms, 0.5 % (an estimate for an
+//!   uncongested lab network). [`MavWire`] is the vehicles' MAVLink side on simulated time
+//!   with the network in it: the process feeds it from its sockets, and a library user gives it
+//!   a ground station's datagrams directly (`tests/wire.rs` flies the follower that way, 14 s
+//!   simulated in about 20 ms). A library user who does not speak MAVLink calls the autopilots
+//!   ([`Arena::px4`]) directly and [`Arena::set_vision_loopback`] stands for the link: no
+//!   network then.
 //! - **Process**: wakes every `tick_s` (5 ms) on an absolute-deadline timer, runs the 1 ms
 //!   physics steps up to the wall clock, serves non-blocking sockets. MAVLink per vehicle is
 //!   udpin-like (answers the last sender, silent before). Telemetry: HEARTBEAT 1 Hz, ATTITUDE
@@ -116,6 +121,7 @@ mod physics;
 mod preset;
 mod px4;
 mod run;
+mod wire;
 
 /// Standard gravity, m/s².
 pub const G: f64 = 9.80665;
@@ -137,4 +143,5 @@ pub use px4::{
     auto_mode, landed_state, main_mode, Failsafe, HeartbeatFields, Mode, OffboardSetpoint, Px4,
     SetpointRejected,
 };
-pub use run::{parse_datagram, run, RunError, RunSummary, PROCESS};
+pub use run::{run, RunError, RunSummary, PROCESS};
+pub use wire::{parse_datagram, MavWire, WireCounters};

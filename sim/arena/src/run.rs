@@ -3,15 +3,10 @@
 
 use crate::arena::Arena;
 use crate::config::ArenaConfig;
-use crate::mav::MavVehicle;
 use crate::natnet;
-use crate::net::DelayLine;
-use mavlink::dialects::common::MavMessage;
-use mavlink::{MavHeader, MavlinkReader};
+use crate::wire::MavWire;
 use perch_common::{now_ns, Figures, PerchNode, PeriodicTimer, Shutdown, StatsOutlet};
 use perch_ipc::{ArenaTruth, Topic, VEHICLES};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
@@ -68,20 +63,6 @@ fn bind(addr: &str, what: &str) -> Result<UdpSocket, RunError> {
     Ok(s)
 }
 
-/// Parses every MAVLink message of a datagram; returns how many frames were undecodable.
-pub fn parse_datagram(bytes: &[u8], mut f: impl FnMut(MavHeader, MavMessage)) -> u64 {
-    let mut reader = MavlinkReader::new(bytes);
-    let mut bad = 0;
-    for _ in 0..64 {
-        match reader.read_any_message::<MavMessage>() {
-            Ok((h, m)) => f(h, m),
-            Err(mavlink::error::MessageReadError::Io(_)) => break,
-            Err(_) => bad += 1,
-        }
-    }
-    bad
-}
-
 /// Runs the arena until `shutdown` (or `max_sim_s` of simulated time).
 pub fn run(
     cfg: &ArenaConfig,
@@ -93,7 +74,6 @@ pub fn run(
     let version = cfg
         .natnet_version_parsed()
         .unwrap_or(perch_mocap::NatNetVersion::V3_0);
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5eed_ba11_0000_0001);
     let socks: Vec<UdpSocket> = cfg
         .vehicle
         .iter()
@@ -126,15 +106,8 @@ pub fn run(
     for r in &applied.refused {
         tracing::warn!("real-time setting refused: {r}");
     }
-    let mut up: Vec<DelayLine<Vec<u8>>> = (0..VEHICLES)
-        .map(|_| DelayLine::new(cfg.network.up))
-        .collect();
-    let mut down: Vec<DelayLine<Vec<u8>>> = (0..VEHICLES)
-        .map(|_| DelayLine::new(cfg.network.down))
-        .collect();
-    let mut mav: Vec<MavVehicle> = (0..VEHICLES).map(|_| MavVehicle::new()).collect();
+    let mut wire = MavWire::new(cfg);
     let mut peers: [Option<SocketAddr>; VEHICLES] = [None; VEHICLES];
-    let mut seq = [0u8; VEHICLES];
     let mut mocap_q: VecDeque<(u64, Vec<u8>)> = VecDeque::new();
     let mut clients: Vec<(SocketAddr, u64)> = Vec::new();
     let latency_ns = (cfg.mocap.latency_s * 1e9) as u64;
@@ -154,17 +127,6 @@ pub fn run(
         target = %cfg.vehicle[0].listen, follower = %cfg.vehicle[1].listen,
         "arena running (seed {})", cfg.seed
     );
-    let encode = |sys: u8, seq: &mut u8, m: &MavMessage| -> Vec<u8> {
-        let mut out = Vec::with_capacity(64);
-        let h = MavHeader {
-            system_id: sys as _,
-            component_id: 1,
-            sequence: *seq,
-        };
-        *seq = seq.wrapping_add(1);
-        let _ = mavlink::write_v2_msg(&mut out, h, m);
-        out
-    };
     while !shutdown.requested() {
         if max_sim_s.is_some_and(|m| arena.sim_ns() as f64 * 1e-9 >= m) {
             break;
@@ -180,10 +142,7 @@ pub fn run(
                 match socks[i].recv_from(&mut buf) {
                     Ok((n, src)) => {
                         peers[i] = Some(src);
-                        sum.mav_in += 1;
-                        if !up[i].push(arena.sim_ns(), buf[..n].to_vec(), &mut rng) {
-                            sum.lost += 1;
-                        }
+                        wire.send(i, arena.sim_ns(), &buf[..n]);
                     }
                     Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                     Err(e) => {
@@ -225,22 +184,7 @@ pub fn run(
         }
         // physics up to the wall clock
         while arena.sim_ns() + arena.dt_ns() <= wall_sim {
-            let now = arena.sim_ns();
-            for i in 0..VEHICLES {
-                while let Some(d) = up[i].pop_due(now) {
-                    let mut replies = Vec::new();
-                    sum.undecodable += parse_datagram(&d, |h, m| {
-                        replies.extend(mav[i].handle(arena.px4(i), h, &m));
-                    });
-                    for r in replies {
-                        let b = encode(cfg.vehicle[i].system_id, &mut seq[i], &r);
-                        if !down[i].push(now, b, &mut rng) {
-                            sum.lost += 1;
-                        }
-                    }
-                }
-            }
-            arena.step();
+            wire.step(&mut arena);
             for f in arena.take_frames() {
                 match natnet::encode_sample(&f, version, cfg.clock_hz, latency_ns) {
                     Ok(b) => mocap_q.push_back((f.sim_ns + latency_ns, b)),
@@ -254,22 +198,11 @@ pub fn run(
                     t
                 });
             }
-            for i in 0..VEHICLES {
-                let body = arena.bodies()[i];
-                let out = mav[i].poll(arena.px4(i), &body);
-                let now = arena.sim_ns();
-                for m in out {
-                    let b = encode(cfg.vehicle[i].system_id, &mut seq[i], &m);
-                    if !down[i].push(now, b, &mut rng) {
-                        sum.lost += 1;
-                    }
-                }
-            }
         }
         // out: MAVLink to the last sender of each vehicle, frames to the mocap
         let now = arena.sim_ns();
         for i in 0..VEHICLES {
-            while let Some(b) = down[i].pop_due(now) {
+            while let Some(b) = wire.recv(i, now) {
                 if let Some(p) = peers[i] {
                     if socks[i].send_to(&b, p).is_ok() {
                         sum.mav_out += 1;
@@ -289,6 +222,8 @@ pub fn run(
             }
         }
         work.record(now_ns().saturating_sub(t0));
+        let w = wire.counters();
+        (sum.mav_in, sum.lost, sum.undecodable) = (w.up, w.lost, w.undecodable);
         let px = arena.px4s();
         stats.maybe_publish(
             &[&wake, &work],
