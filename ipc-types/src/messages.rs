@@ -219,10 +219,24 @@ pub mod reason {
     pub const OPERATOR_ABORT: u32 = 1 << 8;
     /// z_r^o < 0 commanded, or the follower below the target (eq. 2).
     pub const BELOW_TARGET: u32 = 1 << 9;
-    /// A vehicle's link is lost.
+    /// A vehicle in flight whose heartbeat is lost.
     pub const VEHICLE_LINK: u32 = 1 << 10;
     /// A setpoint outside the geofence.
     pub const GEOFENCE: u32 = 1 << 11;
+    /// A tracked body's pose bit-identical for too long (a frozen stream).
+    pub const MOCAP_FROZEN: u32 = 1 << 12;
+    /// A tracked body moved farther between two frames than any vehicle can.
+    pub const MOCAP_JUMP: u32 = 1 << 13;
+    /// The follower not armed or not in OFFBOARD while landing.
+    pub const VEHICLE_MODE: u32 = 1 << 14;
+    /// A vehicle left OFFBOARD on its own (a failsafe, or the pilot).
+    pub const VEHICLE_FAILSAFE: u32 = 1 << 15;
+    /// The measured separation closing faster than the touchdown limit near contact.
+    pub const CLOSING_SPEED: u32 = 1 << 16;
+    /// A hold lasted past its escalation time and became an abort (with the hold's reasons).
+    pub const ESCALATED: u32 = 1 << 17;
+    /// A setpoint with a vehicle not marked valid or a phase byte that is not a phase.
+    pub const SETPOINT_INVALID: u32 = 1 << 18;
     /// Names of the bits, in bit order.
     pub const NAMES: &[(u32, &str)] = &[
         (CONE, "cone"),
@@ -237,6 +251,13 @@ pub mod reason {
         (BELOW_TARGET, "below-target"),
         (VEHICLE_LINK, "vehicle-link"),
         (GEOFENCE, "geofence"),
+        (MOCAP_FROZEN, "mocap-frozen"),
+        (MOCAP_JUMP, "mocap-jump"),
+        (VEHICLE_MODE, "vehicle-mode"),
+        (VEHICLE_FAILSAFE, "vehicle-failsafe"),
+        (CLOSING_SPEED, "closing-speed"),
+        (ESCALATED, "escalated"),
+        (SETPOINT_INVALID, "setpoint-invalid"),
     ];
     /// The names of the bits set in `bits`.
     pub fn names(bits: u32) -> Vec<&'static str> {

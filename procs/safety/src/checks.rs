@@ -5,11 +5,9 @@ use perch_ipc::{
     reason, FlightState, MocapFrame, Phase, Setpoint, VehicleStatus, BODY_FOLLOWER, BODY_TARGET,
 };
 
-/// Reason bit used for a setpoint whose vehicles are not marked valid or whose phase byte is not
-/// a [`Phase`]. `perch_ipc::reason` has no bit of its own for it yet, so it travels as
-/// [`reason::SETPOINT_NONFINITE`] ("a setpoint not usable as it is"); one line to change when
-/// the contract gets a dedicated bit.
-pub const SETPOINT_INVALID: u32 = reason::SETPOINT_NONFINITE;
+/// Reason bit of a setpoint whose vehicles are not marked valid or whose phase byte is not a
+/// [`Phase`] (the contract's [`reason::SETPOINT_INVALID`]; kept as a name of this crate's API).
+pub const SETPOINT_INVALID: u32 = reason::SETPOINT_INVALID;
 
 /// The check parameters, in the units the checks use (ns, m, m/s, m/s²).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,36 +117,35 @@ impl Limits {
     }
 }
 
-/// The finer reasons behind the contract's [`reason`] bits, for the log and for tests.
-/// `perch_ipc::reason` has no bit of its own for these yet, so each travels in the verdict as
-/// the closest contract bit ([`detail::contract_bit`]); when the contract gets them, only that
-/// mapping changes.
+/// The finer reasons behind the contract's [`reason`] bits, for the log and for tests. Most map
+/// one to one onto a contract bit; the contract merges "not armed" and "not in OFFBOARD" into
+/// [`reason::VEHICLE_MODE`], and the measured follower below the target shares
+/// [`reason::BELOW_TARGET`] with a commanded z_r^o < 0 ([`detail::contract_bits`] is the map).
 pub mod detail {
     use perch_ipc::reason;
 
-    /// A tracked body's pose bit-identical for longer than `frozen_ms` (as `mocap-stale`).
+    /// A tracked body's pose bit-identical for longer than `frozen_ms` (`mocap-frozen`).
     pub const MOCAP_FROZEN: u32 = 1 << 0;
-    /// A tracked body moved farther than any vehicle can between two frames (as
-    /// `mocap-invalid`).
+    /// A tracked body moved farther than any vehicle can between two frames (`mocap-jump`).
     pub const MOCAP_JUMP: u32 = 1 << 1;
     /// A setpoint outside the geofence (as `geofence`).
     pub const GEOFENCE: u32 = 1 << 2;
-    /// A vehicle in flight whose heartbeat is lost (`link_ok = 0`; as `vehicle-link`).
+    /// A vehicle in flight whose heartbeat is lost (`link_ok = 0`; `vehicle-link`).
     pub const HEARTBEAT_LOST: u32 = 1 << 3;
-    /// The follower not armed in a phase of `vehicle_mode_phases` (as `vehicle-link`).
+    /// The follower not armed in a phase of `vehicle_mode_phases` (`vehicle-mode`).
     pub const FOLLOWER_NOT_ARMED: u32 = 1 << 4;
-    /// The follower not in OFFBOARD in a phase of `vehicle_mode_phases` (as `vehicle-link`).
+    /// The follower not in OFFBOARD in a phase of `vehicle_mode_phases` (`vehicle-mode`).
     pub const FOLLOWER_NOT_OFFBOARD: u32 = 1 << 5;
     /// A vehicle left OFFBOARD on its own, i.e. a failsafe or the pilot (FlightState
-    /// LeftOffboard; as `vehicle-link`).
+    /// LeftOffboard; `vehicle-failsafe`).
     pub const FAILSAFE: u32 = 1 << 6;
     /// The measured follower below the target, eq. 2 violated (as `below-target`).
     pub const FOLLOWER_BELOW: u32 = 1 << 7;
-    /// The measured separation closing faster than `touchdown_speed_mps` near contact (as
-    /// `below-target`: eq. 2 about to be violated at speed).
+    /// The measured separation closing faster than `touchdown_speed_mps` near contact
+    /// (`closing-speed`).
     pub const CLOSING_FAST: u32 = 1 << 8;
     /// A Hold escalated to Abort after `hold_escalation_ms` (the abort keeps the reasons of
-    /// the hold that escalated).
+    /// the hold that escalated, plus `escalated`).
     pub const ESCALATED: u32 = 1 << 9;
 
     /// Names of the bits, in bit order.
@@ -174,19 +171,19 @@ pub mod detail {
             .collect()
     }
 
-    /// The contract bits the details travel as (ESCALATED adds none: an escalated Abort
-    /// carries the reasons of the hold).
+    /// The contract bits the details travel as.
     pub fn contract_bits(bits: u32) -> u32 {
         let map = [
-            (MOCAP_FROZEN, reason::MOCAP_STALE),
-            (MOCAP_JUMP, reason::MOCAP_INVALID),
+            (MOCAP_FROZEN, reason::MOCAP_FROZEN),
+            (MOCAP_JUMP, reason::MOCAP_JUMP),
             (GEOFENCE, reason::GEOFENCE),
             (HEARTBEAT_LOST, reason::VEHICLE_LINK),
-            (FOLLOWER_NOT_ARMED, reason::VEHICLE_LINK),
-            (FOLLOWER_NOT_OFFBOARD, reason::VEHICLE_LINK),
-            (FAILSAFE, reason::VEHICLE_LINK),
+            (FOLLOWER_NOT_ARMED, reason::VEHICLE_MODE),
+            (FOLLOWER_NOT_OFFBOARD, reason::VEHICLE_MODE),
+            (FAILSAFE, reason::VEHICLE_FAILSAFE),
             (FOLLOWER_BELOW, reason::BELOW_TARGET),
-            (CLOSING_FAST, reason::BELOW_TARGET),
+            (CLOSING_FAST, reason::CLOSING_SPEED),
+            (ESCALATED, reason::ESCALATED),
         ];
         map.iter()
             .filter(|(d, _)| bits & d != 0)

@@ -46,12 +46,12 @@ pub struct SafetyConfig {
     // ---- mocap beyond age, tracking and NaN (issue 7)
     /// A tracked body whose pose (position and attitude) stays bit-identical across frames for
     /// longer than this is frozen, ms (default 500; 0 turns the check off). Motive's noise makes
-    /// identical frames impossible for a live body; travels as `mocap-stale`.
+    /// identical frames impossible for a live body; reason `mocap-frozen`.
     #[serde(default = "default_frozen")]
     pub frozen_ms: u64,
     /// Jumps: a tracked body's position step from its last plausible position beyond
     /// `jump_speed_mps * dt + jump_margin_m` (dt between the two frames' capture times) is a
-    /// jump no vehicle can make; travels as `mocap-invalid`. m/s, default 15 (PX4's
+    /// jump no vehicle can make; reason `mocap-jump`. m/s, default 15 (PX4's
     /// MPC_XY_VEL_MAX is 12).
     #[serde(default = "default_jump_speed")]
     pub jump_speed_mps: f64,

@@ -59,40 +59,40 @@
 //!   (`guidance-silent`); NaN/inf (`setpoint-nonfinite`); velocity or acceleration feed-forward
 //!   norm over `max_velocity_mps` / `max_accel_mps2`, checked whatever the type_mask
 //!   (`setpoint-limits`); z_r^o < 0 (`below-target`, eq. 2); a vehicle not marked valid or a
-//!   bad phase byte (travels as `setpoint-nonfinite`: the contract has no bit for it yet, see
-//!   [`SETPOINT_INVALID`]).
+//!   bad phase byte (`setpoint-invalid`).
 //! - mocap, frozen (issue 7): a tracked body whose pose is bit-identical for longer than
-//!   `frozen_ms` (default 500; Motive's noise never repeats a live body) travels as
-//!   `mocap-stale` (detail `mocap-frozen`); jumps: a step from the body's last plausible
-//!   position beyond `jump_speed_mps * dt + jump_margin_m` (15 m/s, 5 cm) travels as
-//!   `mocap-invalid` (detail `mocap-jump`). The reference is the last *plausible* position, so
-//!   a mis-identified body stays flagged until the allowance, growing with time, covers it. A
-//!   frozen or jumping pose is never used to anchor or steer a hold. See [`MocapTrack`].
+//!   `frozen_ms` (default 500; Motive's noise never repeats a live body) (`mocap-frozen`); jumps:
+//!   a step from the body's last plausible position beyond `jump_speed_mps * dt +
+//!   jump_margin_m` (15 m/s, 5 cm) (`mocap-jump`). The reference is the last *plausible*
+//!   position, so a mis-identified body stays flagged until the allowance, growing with time,
+//!   covers it. A frozen or jumping pose is never used to anchor or steer a hold. See
+//!   [`MocapTrack`].
 //! - geofence: a valid vehicle's setpoint outside `[geofence_min_ned + margin,
 //!   geofence_max_ned - margin]` on any axis (`geofence`; defaults [-5,-5,-5]..[5,5,0.5] minus
 //!   0.2 m: the floor D = 0 is inside).
-//! - vehicles (`link/vehicles`), all travelling as `vehicle-link` with their own detail: a
-//!   vehicle in flight (armed, or FlightState Flying) whose heartbeat is lost
-//!   (`heartbeat-lost`); a vehicle that left OFFBOARD on its own (`failsafe`); in the phases of
-//!   `vehicle_mode_phases` (landing, hold) the follower not armed (`follower-not-armed`) or
-//!   not in OFFBOARD, PX4 main mode 6 in bits 16-23 of custom_mode
-//!   (`follower-not-offboard`). Not checked: a vehicle the link never heard (heartbeats = 0:
-//!   a pipeline without vehicles), and any vehicle before the flight (phase idle or no
-//!   setpoint yet, and not armed).
+//! - vehicles (`link/vehicles`): a vehicle in flight (armed, or FlightState Flying) whose
+//!   heartbeat is lost (`vehicle-link`, detail `heartbeat-lost`); a vehicle that left OFFBOARD
+//!   on its own (`vehicle-failsafe`, detail `failsafe`); in the phases of
+//!   `vehicle_mode_phases` (landing, hold) the follower not armed (`vehicle-mode`, detail
+//!   `follower-not-armed`) or not in OFFBOARD, PX4 main mode 6 in bits 16-23 of custom_mode
+//!   (`vehicle-mode`, detail `follower-not-offboard`). Not checked: a vehicle the link never
+//!   heard (heartbeats = 0: a pipeline without vehicles), and any vehicle before the flight
+//!   (phase idle or no setpoint yet, and not armed).
 //! - geometry (measured, from a usable frame), in the phases of `geometry_phases`
 //!   (positioning, ready, landing, hold) and only with the follower over or under the target
 //!   (H_tf < `geometry_radius_m`, 1 m), with z_c = z_r - `contact_z_r_m` the gap: the follower
-//!   below the target, z_c < -`below_target_tolerance_m` (0.1 m; detail
+//!   below the target, z_c < -`below_target_tolerance_m` (0.1 m; `below-target`, detail
 //!   `follower-below-target`); near contact, z_c < `touchdown_zone_m` (0.25 m), the separation
 //!   closing faster than `touchdown_speed_mps` (1 m/s), measured dz_r = dD_t - dD_f from
-//!   mocap's velocities (detail `closing-fast`). Both travel as `below-target`.
+//!   mocap's velocities (`closing-speed`, detail `closing-fast`).
 //! - operator: Hold (`operator-hold`) until Resume; Abort (`operator-abort`).
+//! - escalation: an Abort escalated from a Hold carries the hold's reasons plus `escalated`.
 //!
-//! The contract's [`perch_ipc::reason`] has no bits for the finer reasons yet; each travels as
-//! the closest bit, and the finer reason is in [`Decision::details`] and in the log
-//! ([`detail`], [`detail::contract_bits`] is the mapping). Bits proposed for the contract:
-//! MOCAP_FROZEN, MOCAP_JUMP, VEHICLE_MODE (not armed / not OFFBOARD), VEHICLE_FAILSAFE,
-//! CLOSING_SPEED, ESCALATED (and SETPOINT_INVALID, below).
+//! Every check has its own bit in the contract's [`perch_ipc::reason`] (bits 12-18 added in
+//! issue 7, the older bits unchanged), so `perch status`, `perch echo` and `perch top` name it.
+//! [`detail`] keeps the two distinctions the contract merges (not armed vs not in OFFBOARD;
+//! the measured follower below the target vs a commanded z_r^o < 0) for the log and the tests;
+//! [`detail::contract_bits`] is the map.
 //!
 //! Decisions (issue 7): the geometry checks skip idle (both stand on the floor, the carrier's
 //! origin higher than the lander's), touchdown and landed (the follower rests on the platform)

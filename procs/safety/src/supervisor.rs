@@ -325,7 +325,7 @@ impl Supervisor {
                 let since = *self.hold_since.get_or_insert(now_ns);
                 held_ns = now_ns.saturating_sub(since);
                 if held_ns > l.hold_escalation_ns {
-                    self.latch_abort(reasons, details | detail::ESCALATED);
+                    self.latch_abort(reasons | reason::ESCALATED, details | detail::ESCALATED);
                 }
             } else {
                 self.hold_since = None;

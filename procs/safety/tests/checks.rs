@@ -474,9 +474,17 @@ fn guidance_below_target_and_invalid() {
     assert_eq!(check(&|s| s.reference.z_r = -0.0), 0);
     assert_eq!(check(&|s| s.reference.z_r = -1e-12), reason::BELOW_TARGET);
     for v in [BODY_TARGET, BODY_FOLLOWER] {
-        assert_eq!(check(&|s| s.vehicles[v].valid = 0), SETPOINT_INVALID);
+        assert_eq!(
+            check(&|s| s.vehicles[v].valid = 0),
+            reason::SETPOINT_INVALID
+        );
     }
-    assert_eq!(check(&|s| s.phase = 8), SETPOINT_INVALID);
+    assert_eq!(check(&|s| s.phase = 8), reason::SETPOINT_INVALID);
+    assert_ne!(
+        reason::SETPOINT_INVALID,
+        reason::SETPOINT_NONFINITE,
+        "a bit of its own"
+    );
     assert_eq!(check(&|s| s.phase = Phase::Abort as u8), 0);
 }
 

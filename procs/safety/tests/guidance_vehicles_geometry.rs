@@ -135,12 +135,17 @@ fn heartbeat_lost_while_flying() {
             detail::HEARTBEAT_LOST,
             "{v} in {phase}"
         );
+        assert_eq!(
+            detail::contract_bits(vehicle_details(Some(&st), Some(phase), &l)),
+            reason::VEHICLE_LINK
+        );
         // lost but disarmed and not flying (after a landing): not a flight hazard
         st.vehicles[v].armed = 0;
         st.vehicles[v].flight = FlightState::Done as u8;
         let d = vehicle_details(Some(&st), Some(phase), &l);
         if v == BODY_FOLLOWER && phase == Phase::Landing {
             assert_eq!(d, detail::FOLLOWER_NOT_ARMED, "but unarmed while landing");
+            assert_eq!(detail::contract_bits(d), reason::VEHICLE_MODE);
         } else {
             assert_eq!(d, 0);
         }
@@ -187,6 +192,10 @@ fn follower_armed_and_offboard_while_landing() {
             want,
             "{phase}"
         );
+        assert_eq!(
+            detail::contract_bits(vehicle_details(Some(&st), Some(*phase), &l)),
+            if enforced { reason::VEHICLE_MODE } else { 0 }
+        );
         // the target's mode is not checked
         let mut st = flying();
         st.vehicles[BODY_TARGET].custom_mode = 3 << 16;
@@ -212,6 +221,15 @@ fn failsafe_reported() {
         assert_eq!(
             vehicle_details(Some(&st), Some(Phase::Positioning), &l),
             detail::FAILSAFE
+        );
+        assert_eq!(
+            detail::contract_bits(vehicle_details(Some(&st), Some(Phase::Landing), &l)),
+            reason::VEHICLE_FAILSAFE
+                | if v == BODY_FOLLOWER {
+                    reason::VEHICLE_MODE
+                } else {
+                    0
+                }
         );
     }
 }
@@ -264,6 +282,10 @@ fn below_target_boundary() {
         geometry_details(0.0, below, 0.0, p, &l),
         detail::FOLLOWER_BELOW
     );
+    assert_eq!(
+        detail::contract_bits(geometry_details(0.0, below, 0.0, p, &l)),
+        reason::BELOW_TARGET
+    );
     // beside the target (H_tf at the radius or beyond): not over or under it
     assert_eq!(geometry_details(1.0, -1.0, 0.0, p, &l), 0);
     let inside = f64::from_bits(1.0f64.to_bits() - 1);
@@ -309,6 +331,10 @@ fn closing_speed_near_contact_boundary() {
         geometry_details(0.0, zone_in, faster, p, &l),
         detail::CLOSING_FAST
     );
+    assert_eq!(
+        detail::contract_bits(geometry_details(0.0, zone_in, faster, p, &l)),
+        reason::CLOSING_SPEED
+    );
     // at the edge of the zone (z_c = zone): outside it
     assert_eq!(geometry_details(0.0, 0.25, -3.0, p, &l), 0);
     // opening fast is fine; NaN (unknown) is not a reason
@@ -337,7 +363,7 @@ fn geometry_in_the_supervisor_from_measured_velocities() {
     sp.reference.z_r = 0.125;
     s.on_setpoint(sp, T0);
     let d = s.evaluate(T0);
-    assert_eq!(d.verdict.reasons, reason::BELOW_TARGET);
+    assert_eq!(d.verdict.reasons, reason::CLOSING_SPEED);
     assert_eq!(d.details, detail::CLOSING_FAST);
     assert_eq!(d.measures.dz_r, -0.625);
     assert_eq!(state(&d), SafetyState::Hold);

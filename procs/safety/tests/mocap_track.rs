@@ -34,6 +34,7 @@ fn frozen_boundary_per_body() {
         // 1 ns past the limit: frozen
         tr.on_frame(&at(51), T0 + 500 * MS + 1, &l);
         assert_eq!(tr.details(), detail::MOCAP_FROZEN);
+        assert_eq!(detail::contract_bits(tr.details()), reason::MOCAP_FROZEN);
         assert!(!tr.plausible(body) && tr.plausible(1 - body));
         // a change of the attitude alone unfreezes it
         let mut f = at(52);
@@ -65,7 +66,7 @@ fn frozen_check_off_and_untracked_bodies() {
 }
 
 #[test]
-fn frozen_in_the_supervisor_holds_as_mocap_stale() {
+fn frozen_in_the_supervisor_holds_as_mocap_frozen() {
     let c = SafetyConfig {
         frozen_ms: 500,
         ..cfg()
@@ -87,7 +88,7 @@ fn frozen_in_the_supervisor_holds_as_mocap_stale() {
     }
     let d = last.expect("evaluated").1;
     assert_eq!(state(&d), SafetyState::Hold);
-    assert_eq!(d.verdict.reasons, reason::MOCAP_STALE);
+    assert_eq!(d.verdict.reasons, reason::MOCAP_FROZEN);
     assert_eq!(d.details, detail::MOCAP_FROZEN);
     assert_eq!(d.measures.frozen_ns, 600 * MS);
 }
@@ -110,6 +111,7 @@ fn jump_boundary_and_recovery() {
     let far = [ok[0], ok[1], ok[2] - hair];
     tr.on_frame(&frame(3, t2, ok, far), t2, &l);
     assert_eq!(tr.details(), detail::MOCAP_JUMP);
+    assert_eq!(detail::contract_bits(tr.details()), reason::MOCAP_JUMP);
     assert!(tr.plausible(BODY_TARGET) && !tr.plausible(BODY_FOLLOWER));
     assert!(tr.jump_m() > 1.25);
     // the body stays over there: flagged while the allowance from the last plausible position
@@ -167,7 +169,7 @@ fn a_jumped_target_is_not_held_to() {
     let d = s.evaluate(t);
     assert_eq!(
         d.verdict.reasons,
-        reason::MOCAP_INVALID | reason::GUIDANCE_SILENT
+        reason::MOCAP_JUMP | reason::GUIDANCE_SILENT
     );
     assert_eq!(d.details, detail::MOCAP_JUMP);
     let c = d.command.expect("a hold");

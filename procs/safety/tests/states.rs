@@ -44,7 +44,10 @@ fn a_hold_escalates_after_the_limit() {
     // 1 ns more: Abort, with the hold's reasons and its own detail, logged as a change
     let d = at(&mut s, k + 2, h0 + 10_000 * MS + 1);
     assert_eq!(state(&d), SafetyState::Abort);
-    assert_eq!(d.verdict.reasons, reason::GUIDANCE_SILENT);
+    assert_eq!(
+        d.verdict.reasons,
+        reason::GUIDANCE_SILENT | reason::ESCALATED
+    );
     assert_eq!(d.details, detail::ESCALATED);
     let ch = d.change.expect("a change");
     assert!(ch.state_changed() && ch.from == SafetyState::Hold && ch.to == SafetyState::Abort);
@@ -64,7 +67,10 @@ fn a_hold_escalates_after_the_limit() {
     s.on_setpoint(setpoint(9, t, Phase::Abort, TGT, FOL), t);
     let d = at(&mut s, 99, t);
     assert_eq!(state(&d), SafetyState::Abort);
-    assert_eq!(d.verdict.reasons, reason::GUIDANCE_SILENT);
+    assert_eq!(
+        d.verdict.reasons,
+        reason::GUIDANCE_SILENT | reason::ESCALATED
+    );
     assert_eq!(d.details, detail::ESCALATED);
 }
 

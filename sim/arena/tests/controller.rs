@@ -109,6 +109,7 @@ fn real_time_factor_as_a_library() {
 }
 
 #[test]
+#[allow(clippy::float_cmp)] // exact: the force set is the force read back
 fn an_external_force_pushes_the_follower_and_the_controller_brings_it_back() {
     use perch_arena::ExternalForceError;
     let mut a = ideal_arena(4);
