@@ -202,6 +202,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
         }
         last
     }
+    /// Whether a sample is waiting (a shared-memory check, no system call; errors read as
+    /// yes, so the caller reads and counts them).
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(true)
+    }
     /// Consumes pending notifications without blocking.
     pub fn drain_events(&self) {
         let _ = self.listener.try_wait(|_| {});

@@ -90,10 +90,9 @@ pub fn run(
             tracing::warn!("stalled: {} ticks skipped", tick.skipped);
         }
 
-        frames.drain_events();
-        verdicts.drain_events();
-        vehicles.drain_events();
-        operator.drain_events();
+        // The inputs are read from shared memory (no system call); their notifications are
+        // consumed only after the setpoint is out (guidance runs on its timer, not on them),
+        // so the tick's latency carries no event-socket reads.
         if let Some(v) = vehicles.latest() {
             g.on_vehicles(&v);
         }
@@ -135,6 +134,10 @@ pub fn run(
         }
         ticks += 1;
         compute.record(now_ns().saturating_sub(t0));
+        frames.drain_events();
+        verdicts.drain_events();
+        vehicles.drain_events();
+        operator.drain_events();
         let c = g.counters();
         stats.maybe_publish(
             &[&wake, &compute],

@@ -203,58 +203,56 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
     let tick = ws
         .attach_interval(TICK)
         .map_err(|e| RunError::WaitSet(format!("cannot attach the 20 ms interval: {e:?}")))?;
+    // attached once: reading an inlet takes `&self`, so the guards stay for the whole run
+    // (no epoll_ctl on the way of a command)
+    let gc = ws
+        .attach_notification(&commands.listener)
+        .map_err(|e| RunError::WaitSet(format!("cannot attach the command listener: {e:?}")))?;
+    let gf = ws
+        .attach_notification(&frames.listener)
+        .map_err(|e| RunError::WaitSet(format!("cannot attach the frame listener: {e:?}")))?;
+    let go = ws
+        .attach_notification(&operator.listener)
+        .map_err(|e| RunError::WaitSet(format!("cannot attach the operator listener: {e:?}")))?;
     link.on_tick(now_ns());
+    // A sample arrived after its notification was consumed: serve it without waiting.
+    let mut pending = false;
     while !shutdown.requested() {
-        let (mut got_tick, mut got_command, mut got_frame, mut got_operator) =
-            (false, false, false, false);
-        {
-            // The notification guards borrow the inlets' listeners, and reading an inlet needs it
-            // mutably: they are attached for one wait at a time (the interval stays attached, so
-            // its grid never shifts).
-            let gc = ws.attach_notification(&commands.listener).map_err(|e| {
-                RunError::WaitSet(format!("cannot attach the command listener: {e:?}"))
-            })?;
-            let gf = ws.attach_notification(&frames.listener).map_err(|e| {
-                RunError::WaitSet(format!("cannot attach the frame listener: {e:?}"))
-            })?;
-            let go = ws.attach_notification(&operator.listener).map_err(|e| {
-                RunError::WaitSet(format!("cannot attach the operator listener: {e:?}"))
-            })?;
-            ws.wait_and_process_once_with_timeout(
-                |id| {
-                    if id.has_event_from(&tick) {
-                        got_tick = true;
-                    } else if id.has_event_from(&gc) {
-                        got_command = true;
-                    } else if id.has_event_from(&gf) {
-                        got_frame = true;
-                    } else if id.has_event_from(&go) {
-                        got_operator = true;
-                    }
-                    CallbackProgression::Continue
-                },
-                Duration::from_millis(100),
-            )
-            .map_err(|e| RunError::WaitSet(format!("wait failed: {e:?}")))?;
-        }
-        if got_command {
-            commands.drain_events();
-        }
-        if got_frame {
-            frames.drain_events();
-        }
-        if got_operator {
-            operator.drain_events();
+        let (mut got_tick, mut got_event) = (false, false);
+        ws.wait_and_process_once_with_timeout(
+            |id| {
+                if id.has_event_from(&tick) {
+                    got_tick = true;
+                } else if id.has_event_from(&gc) || id.has_event_from(&gf) || id.has_event_from(&go)
+                {
+                    got_event = true;
+                }
+                CallbackProgression::Continue
+            },
+            if pending {
+                Duration::ZERO
+            } else {
+                Duration::from_millis(100)
+            },
+        )
+        .map_err(|e| RunError::WaitSet(format!("wait failed: {e:?}")))?;
+        // Commands first, read from shared memory (no system call): the setpoint's way to
+        // the socket; the notifications are consumed after.
+        while let Some(cmd) = commands.next() {
+            link.on_command(&cmd);
         }
         while let Some(req) = operator.next() {
             link.on_operator(&req);
         }
-        while let Some(cmd) = commands.next() {
-            link.on_command(&cmd);
-        }
         while let Some(frame) = frames.next() {
             link.on_frame(&frame);
         }
+        if got_event {
+            commands.drain_events();
+            frames.drain_events();
+            operator.drain_events();
+        }
+        pending = commands.has_samples() || operator.has_samples() || frames.has_samples();
         if got_tick {
             link.on_tick(now_ns());
         }

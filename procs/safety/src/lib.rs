@@ -162,7 +162,6 @@
 
 mod checks;
 mod config;
-mod input;
 mod process;
 mod supervisor;
 mod track;

@@ -2,9 +2,9 @@
 
 use crate::checks::detail;
 use crate::config::{InvalidValue, SafetyConfig};
-use crate::input::Input;
 use crate::supervisor::{Change, Decision, Measures, Supervisor};
 use iceoryx2::prelude::CallbackProgression;
+use perch_common::Inlet as Input;
 use perch_common::{
     now_ns, sleep_until_ns, waitset, Figures, NodeError, Outlet, PerchNode, Shutdown, StatsOutlet,
 };
@@ -281,9 +281,12 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
     // last; from `lead` before that, spin-poll for it instead of waiting for the event
     let lead_ns = cfg.rt.poll_lead_us * 1000;
     let mut poll_at: Option<u64> = None;
+    // A sample arrived after its notification was consumed: serve it without waiting.
+    let mut pending = false;
     while !shutdown.requested() {
         let now = now_ns();
         let wait_ns = match next_hold {
+            _ if pending => 0,
             None => POLL_NS,
             Some(t) if t <= now => 0,
             // epoll (behind the WaitSet) rounds timeouts up to whole milliseconds, which would
@@ -323,37 +326,36 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
         .map_err(|e| RunError::WaitSet(format!("waiting on the WaitSet failed: {e:?}")))?;
         let mut now = now_ns();
 
+        // Inputs are read from shared memory first (no system call) and their notifications
+        // consumed only after the command is out (see the end of the loop), so a setpoint's
+        // way through safety carries no event-socket reads.
         let mut applied = false;
-        if ev.operator {
-            operator.drain_events();
-            while let Some(req) = operator.next() {
-                match sup.on_operator(&req) {
-                    Ok(op) => {
-                        applied = true;
-                        tracing::info!(id = req.id, op = op.as_str(), "operator request");
-                    }
-                    Err(e) => {
-                        out.counters.operator_rejected += 1;
-                        tracing::warn!("{e}");
-                    }
+        while let Some(req) = operator.next() {
+            match sup.on_operator(&req) {
+                Ok(op) => {
+                    applied = true;
+                    tracing::info!(id = req.id, op = op.as_str(), "operator request");
+                }
+                Err(e) => {
+                    out.counters.operator_rejected += 1;
+                    tracing::warn!("{e}");
                 }
             }
         }
-        if ev.vehicles {
-            // only updates the supervisor: the next setpoint (or hold slot) is judged with it
-            vehicles.drain_events();
-            if let Some(v) = vehicles.latest() {
-                sup.on_vehicles(v);
-            }
+        // vehicles and frames only update the supervisor: the next setpoint (or hold slot) is
+        // judged with them
+        if let Some(v) = vehicles.latest() {
+            sup.on_vehicles(v);
         }
-        if ev.frame {
-            frames.drain_events();
-            if let Some(f) = frames.latest() {
-                sup.on_frame(f, now);
-            }
+        if let Some(f) = frames.latest() {
+            sup.on_frame(f, now);
         }
         let mut fresh = None;
-        if let Some(p) = poll_at.filter(|p| !ev.setpoint && now + MS >= *p) {
+        if let Some(s) = setpoints.latest() {
+            sup.on_setpoint(s, now);
+            fresh = Some(s);
+        }
+        if let Some(p) = poll_at.filter(|p| fresh.is_none() && now + MS >= *p) {
             // the window opens within the millisecond: sleep to it, then spin for the setpoint
             sleep_until_ns(p);
             if let Some(s) =
@@ -364,13 +366,6 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
                 fresh = Some(s);
             }
             poll_at = None;
-        }
-        if ev.setpoint {
-            setpoints.drain_events();
-            if let Some(s) = setpoints.latest() {
-                sup.on_setpoint(s, now);
-                fresh = Some(s);
-            }
         }
         if let (Some(s), true) = (fresh, lead_ns > 0) {
             poll_at = Some(s.publish_ns + period_ns - lead_ns);
@@ -421,6 +416,19 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
                 reaction_pending = false;
             }
         }
+
+        // now the notifications (after the command, off the latency path); a sample that
+        // came in meanwhile is served at once by the next turn instead of waiting
+        if ev.setpoint || ev.frame || ev.operator || ev.vehicles {
+            setpoints.drain_events();
+            frames.drain_events();
+            operator.drain_events();
+            vehicles.drain_events();
+        }
+        pending = setpoints.has_samples()
+            || operator.has_samples()
+            || frames.has_samples()
+            || vehicles.has_samples();
 
         let c = out.counters;
         stats.maybe_publish(
