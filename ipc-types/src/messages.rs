@@ -443,6 +443,9 @@ pub struct Command {
     pub setpoint_seq: u64,
     /// The guidance tick deadline of that setpoint, or the time safety made the hold, ns.
     pub origin_ns: u64,
+    /// When guidance published that setpoint, CLOCK_MONOTONIC ns (0 for a hold made by
+    /// safety): the start of the setpoint's two hops (guidance to safety to the link).
+    pub setpoint_publish_ns: u64,
     /// When this sample was published, CLOCK_MONOTONIC ns.
     pub publish_ns: u64,
     /// `seq` of the verdict this command was issued under.
@@ -541,7 +544,7 @@ pub struct Counter {
 }
 
 /// The number of [`LoopFigures`] a stats message can carry.
-pub const STATS_LOOPS: usize = 4;
+pub const STATS_LOOPS: usize = 6;
 /// The number of [`Counter`]s a stats message can carry.
 pub const STATS_COUNTERS: usize = 16;
 

@@ -70,6 +70,10 @@ pub struct Counters {
 pub struct LinkFigures {
     /// Datagram written minus the command's origin (the guidance tick deadline).
     pub setpoint_latency: Figures,
+    /// Datagram written minus the setpoint's publish time in guidance: the setpoint's two
+    /// hops (guidance to safety to the link) and the write, without the tick's own wake-up
+    /// and integration (guidance setpoints only, not safety's holds).
+    pub setpoint_hops: Figures,
     /// Datagram written minus the frame's receive time.
     pub vision_latency: Figures,
     /// Between consecutive setpoint writes to the follower (period 20 ms; an interval over 30 ms
@@ -83,6 +87,7 @@ impl Default for LinkFigures {
     fn default() -> Self {
         Self {
             setpoint_latency: Figures::new("setpoint-latency", 0),
+            setpoint_hops: Figures::new("setpoint-hops", 0),
             vision_latency: Figures::new("vision-latency", 0),
             setpoint_interval: Figures::new("setpoint-interval", TICK_NS),
             timesync_rtt: Figures::new("timesync-rtt", 0),
@@ -364,6 +369,11 @@ impl Link {
                                 self.figures
                                     .setpoint_latency
                                     .record(written.saturating_sub(cmd.origin_ns));
+                                if cmd.setpoint_publish_ns != 0 {
+                                    self.figures
+                                        .setpoint_hops
+                                        .record(written.saturating_sub(cmd.setpoint_publish_ns));
+                                }
                             }
                         }
                         Slot::Nothing => {
@@ -549,6 +559,7 @@ impl Link {
         self.stats.maybe_publish(
             &[
                 &f.setpoint_latency,
+                &f.setpoint_hops,
                 &f.vision_latency,
                 &f.setpoint_interval,
                 &f.timesync_rtt,
@@ -563,6 +574,7 @@ impl Link {
         self.stats.publish(
             &[
                 &f.setpoint_latency,
+                &f.setpoint_hops,
                 &f.vision_latency,
                 &f.setpoint_interval,
                 &f.timesync_rtt,

@@ -504,6 +504,7 @@ fn passthrough(sp: &Setpoint) -> Command {
     Command {
         setpoint_seq: sp.seq,
         origin_ns: sp.tick_ns,
+        setpoint_publish_ns: sp.publish_ns,
         vehicles: sp.vehicles,
         reference: sp.reference,
         state: SafetyState::Safe as u8,

@@ -305,6 +305,7 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
     };
     let wake = find("guidance", "wake");
     let sp_lat = find("link", "setpoint-latency");
+    let sp_hops = find("link", "setpoint-hops");
     let vis_lat = find("link", "vision-latency");
     let ratio = |a: Option<u64>, b: u64| a.map(|a| a as f64 / b.max(1) as f64);
     let cpu: Vec<Value> = perch_ipc::STATS_PROCESSES
@@ -335,11 +336,13 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "bare_hop_latency": figures_json(&hop),
         "guidance_wake_lateness": wake.as_ref().map(wire_json),
         "setpoint_latency": sp_lat.as_ref().map(wire_json),
+        "setpoint_hops": sp_hops.as_ref().map(wire_json),
         "vision_latency": vis_lat.as_ref().map(wire_json),
         "ratios": {
             "wake_p50_minus_bare_us": wake.map(|w| (w.p50_ns as f64 - timer.quantile(0.5) as f64) / 1e3),
             "wake_p99_over_bare": ratio(wake.map(|w| w.p99_ns), timer.quantile(0.99)),
             "setpoint_latency_p50_over_hop": ratio(sp_lat.map(|w| w.p50_ns), hop.quantile(0.5)),
+            "setpoint_hops_p50_over_hop": ratio(sp_hops.map(|w| w.p50_ns), hop.quantile(0.5)),
             "vision_latency_p50_over_hop": ratio(vis_lat.map(|w| w.p50_ns), hop.quantile(0.5)),
         },
         "vehicles": vehicles,
@@ -365,6 +368,7 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         ("guidance wake lateness", "guidance_wake_lateness"),
         ("bare iceoryx2 hop", "bare_hop_latency"),
         ("setpoint latency tick->udp", "setpoint_latency"),
+        ("setpoint hops publish->udp", "setpoint_hops"),
         ("vision latency natnet->udp", "vision_latency"),
     ] {
         let f = &r[key];
@@ -398,10 +402,11 @@ pub fn print_table(r: &Value, to_stderr: bool) {
     }
     let ra = &r["ratios"];
     println!(
-        "guidance wake p50 - bare p50: {:.1} us; wake p99 / bare p99: {:.2}; setpoint latency p50 / hop p50: {:.2}; vision p50 / hop p50: {:.2}",
+        "guidance wake p50 - bare p50: {:.1} us; wake p99 / bare p99: {:.2}; setpoint latency p50 / hop p50: {:.2} (its two hops alone, publish->udp: {:.2}); vision p50 / hop p50: {:.2}",
         ra["wake_p50_minus_bare_us"].as_f64().unwrap_or(f64::NAN),
         ra["wake_p99_over_bare"].as_f64().unwrap_or(f64::NAN),
         ra["setpoint_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
+        ra["setpoint_hops_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
         ra["vision_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
     );
     let cpu: Vec<String> = r["cpu"]
