@@ -1,267 +1,60 @@
 //! Whole landings flown through the simulated arena as a library (issue 4): no processes, no
-//! sockets, far faster than real time. The arena (physics at 1 kHz, PX4-like autopilots, mocap
-//! at its rate, vision looped back 5 ms late) stands for the vehicles and Motive; this file
-//! stands for the mocap process (frames with finite-difference velocities, NED: the arena's
-//! samples are NED already, Motive's Y-up exists only on its NatNet wire), the link (setpoints
-//! to SET_POSITION_TARGET_LOCAL_NED, OFFBOARD and arming after 1 s of setpoints, the follower's
-//! disarm at touchdown, retried every 0.5 s) and the operator. Guidance ticks every 10 ms of
-//! simulated time with the newest frame. Launch-file values: contact geometry from the arena's
-//! presets (`contact_z_r`), press 0.4 m at 0.15 m/s, contact tolerance 0.015 m.
+//! sockets, far faster than real time, with [`perch_flight::Flight`] ungated (no safety): the
+//! arena stands for the vehicles and Motive, perch-flight for the mocap process, the link
+//! (vision 5 ms late, OFFBOARD and arming after 1 s of setpoints, the follower's disarm at
+//! touchdown) and the operator. Guidance ticks every 10 ms of simulated time with the newest
+//! frame. Launch-file values: [`perch_flight::guidance_config`].
 #![allow(clippy::unwrap_used)]
 
-use mavlink::dialects::common::{
-    MavCmd, MavFrame, MavResult, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
-};
-use perch_arena::{main_mode, Arena, ArenaConfig, MocapSample, BODY_FOLLOWER, BODY_TARGET};
-use perch_common::Tick;
-use perch_guidance::{Guidance, GuidanceConfig, ReferenceTarget};
-use perch_ipc::{
-    BodyPose, FlightState, Law as WireLaw, MocapFrame, OperatorOp, Phase, SafetyState, Setpoint,
-    VehicleStatus, Verdict,
-};
+use perch_arena::BODY_FOLLOWER;
+use perch_arena::BODY_TARGET;
+use perch_flight::Flight as Lib;
+use perch_ipc::{Law as WireLaw, OperatorOp, Phase, SafetyState, Verdict};
 
-/// Guidance period, ns (10 ms).
-const PERIOD_NS: u64 = 10_000_000;
-/// Simulated-time budget of each wait, s.
-const BUDGET_S: f64 = 120.0;
+/// The library flight, ungated (guidance's setpoints go out as they are), with this file's
+/// assertions on its waits.
+struct Flight(Lib);
 
-fn guidance_cfg(contact_z_r: f64) -> GuidanceConfig {
-    let mut c = GuidanceConfig {
-        autostart: false,
-        platform_height_m: 0.12,
-        gear_offset_m: contact_z_r - 0.12,
-        reference_target: ReferenceTarget::Measured,
-        ..Default::default()
-    };
-    c.touchdown.press_m = 0.4;
-    c.touchdown.press_rate_mps = 0.15;
-    c.touchdown.contact_tolerance_m = 0.015;
-    c.validate().unwrap();
-    c
+impl std::ops::Deref for Flight {
+    type Target = Lib;
+    fn deref(&self) -> &Lib {
+        &self.0
+    }
 }
-
-struct Flight {
-    arena: Arena,
-    g: Guidance,
-    k: u64,
-    seq: u64,
-    last: Option<MocapSample>,
-    frame: Option<MocapFrame>,
-    first_sp_ns: Option<u64>,
-    flying: bool,
-    next_disarm_ns: u64,
-    disarmed: bool,
-    sent: u64,
+impl std::ops::DerefMut for Flight {
+    fn deref_mut(&mut self) -> &mut Lib {
+        &mut self.0
+    }
 }
 
 impl Flight {
     fn new(seed: u64) -> Self {
-        let mut arena = Arena::new(ArenaConfig::default(), seed).unwrap();
-        arena.set_vision_loopback(Some(5_000_000));
-        let cz = arena.contact_z_r();
+        let f = Lib::new(seed, None).unwrap();
+        let cz = f.arena.contact_z_r();
         assert!((cz - 0.17).abs() < 1e-9, "the presets' contact z_r is {cz}");
-        let g = Guidance::new(&guidance_cfg(cz));
-        Self {
-            arena,
-            g,
-            k: 0,
-            seq: 0,
-            last: None,
-            frame: None,
-            first_sp_ns: None,
-            flying: false,
-            next_disarm_ns: 0,
-            disarmed: false,
-            sent: 0,
-        }
+        Self(f)
     }
 
-    fn t(&self) -> f64 {
-        self.arena.sim_ns() as f64 * 1e-9
-    }
-
-    /// The newest mocap sample as a `MocapFrame`, velocities by finite difference.
-    fn update_frame(&mut self) {
-        for s in self.arena.take_frames() {
-            let prev = self.last.replace(s);
-            self.seq += 1;
-            let body = |i: usize| {
-                let b = &s.bodies[i];
-                let mut v = [0.0; 3];
-                if let Some(p) = prev.filter(|p| p.bodies[i].tracked && b.tracked) {
-                    let dt = (s.sim_ns - p.sim_ns) as f64 * 1e-9;
-                    if dt > 0.0 {
-                        for (k, vk) in v.iter_mut().enumerate() {
-                            *vk = (b.position[k] - p.bodies[i].position[k]) / dt;
-                        }
-                    }
-                }
-                BodyPose {
-                    position: b.position,
-                    velocity: v,
-                    quat_wxyz: b.quat_wxyz,
-                    id: b.id,
-                    valid: b.tracked as u8,
-                    ..Default::default()
-                }
-            };
-            self.frame = Some(MocapFrame {
-                seq: self.seq,
-                frame_number: s.frame_number as u64,
-                capture_ns: s.sim_ns,
-                receive_ns: s.sim_ns,
-                publish_ns: s.sim_ns,
-                bodies: [body(BODY_TARGET), body(BODY_FOLLOWER)],
-            });
-        }
-    }
-
-    fn status(&self) -> VehicleStatus {
-        let mut st = VehicleStatus::default();
-        for i in 0..2 {
-            let px = &self.arena.px4s()[i];
-            let v = &mut st.vehicles[i];
-            v.system_id = px.system_id;
-            v.armed = px.armed() as u8;
-            v.landed_state = px.landed_state();
-            v.link_ok = 1;
-            v.flight = if px.armed() && self.flying {
-                FlightState::Flying as u8
-            } else if self.flying {
-                FlightState::Done as u8
-            } else {
-                FlightState::Streaming as u8
-            };
-        }
-        st
-    }
-
-    fn send(&mut self, sp: &Setpoint) {
-        for i in 0..2 {
-            let s = &sp.vehicles[i];
-            if s.valid != 1 {
-                continue;
-            }
-            let px = self.arena.px4(i);
-            let m = SET_POSITION_TARGET_LOCAL_NED_DATA {
-                time_boot_ms: 0,
-                x: s.position[0] as f32,
-                y: s.position[1] as f32,
-                z: s.position[2] as f32,
-                vx: s.velocity[0] as f32,
-                vy: s.velocity[1] as f32,
-                vz: s.velocity[2] as f32,
-                afx: s.accel[0] as f32,
-                afy: s.accel[1] as f32,
-                afz: s.accel[2] as f32,
-                yaw: s.yaw as f32,
-                yaw_rate: 0.0,
-                type_mask: PositionTargetTypemask::from_bits_truncate(s.type_mask),
-                target_system: px.system_id,
-                target_component: 1,
-                coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-            };
-            px.set_position_target(&m)
-                .unwrap_or_else(|e| panic!("vehicle {i} refused {m:?}: {e:?}"));
-            self.sent += 1;
-        }
-    }
-
-    /// 10 ms: the arena's 1 kHz steps, then one guidance tick, then the link's duties.
-    fn tick(&mut self) {
-        self.arena.run_until(self.arena.sim_ns() + PERIOD_NS);
-        self.update_frame();
-        let st = self.status();
-        self.g.on_vehicles(&st);
-        let now = self.arena.sim_ns();
-        let t = Tick {
-            index: self.k,
-            deadline_ns: now,
-            lateness_ns: 0,
-            skipped: 0,
-        };
-        if let Some(sp) = self.g.tick(self.frame.as_ref(), &t) {
-            self.send(&sp);
-            self.first_sp_ns.get_or_insert(now);
-        }
-        self.k += 1;
-        // the link: OFFBOARD and arm after 1 s of setpoints
-        if !self.flying && self.first_sp_ns.is_some_and(|t0| now >= t0 + 1_000_000_000) {
-            for i in 0..2 {
-                let px = self.arena.px4(i);
-                let r = px.command_long(
-                    MavCmd::MAV_CMD_DO_SET_MODE,
-                    [1.0, main_mode::OFFBOARD as f32, 0.0, 0.0, 0.0, 0.0, 0.0],
-                );
-                assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "OFFBOARD of vehicle {i}");
-                let r = px.command_long(
-                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                    [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                );
-                assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "arming vehicle {i}");
-            }
-            self.flying = true;
-        }
-        // the link: disarm the follower at touchdown, retried every 0.5 s
-        if self.g.phase() == Phase::Touchdown && !self.disarmed && now >= self.next_disarm_ns {
-            let r = self
-                .arena
-                .px4(BODY_FOLLOWER)
-                .command_long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7]);
-            self.disarmed = r == MavResult::MAV_RESULT_ACCEPTED;
-            self.next_disarm_ns = now + 500_000_000;
-        }
-    }
-
-    fn until(&mut self, what: &str, mut done: impl FnMut(&Self) -> bool) {
-        let end = self.arena.sim_ns() + (BUDGET_S * 1e9) as u64;
-        while !done(self) {
-            assert!(
-                self.arena.sim_ns() < end,
-                "{what}: not within {BUDGET_S} s of simulated time (t = {:.2} s, phase {}, truth {:?})",
-                self.t(),
-                self.g.phase(),
-                self.arena.truth()
-            );
-            self.tick();
-        }
+    fn until(&mut self, what: &str, done: impl FnMut(&Lib) -> bool) {
+        self.0.until(what, done).unwrap();
     }
 
     fn until_phase(&mut self, p: Phase) {
-        self.until(&format!("phase {p}"), |f| f.g.phase() == p);
-    }
-
-    fn for_s(&mut self, secs: f64, mut each: impl FnMut(&Self)) {
-        for _ in 0..(secs / 0.01).round() as u64 {
-            self.tick();
-            each(self);
-        }
+        self.0.until_phase(p).unwrap();
     }
 
     fn op(&mut self, op: OperatorOp, law: WireLaw) {
-        self.g
-            .request(op, law, self.k)
-            .unwrap_or_else(|e| panic!("{op} {law} refused: {e}"));
-    }
-
-    /// z_r gear to platform, from the arena's truth.
-    fn true_z_r(&self) -> f64 {
-        let b = self.arena.truth().bodies;
-        b[BODY_TARGET].position[2] - b[BODY_FOLLOWER].position[2] - self.arena.contact_z_r()
+        self.0.op(op, law).unwrap();
     }
 
     /// Idle -> Start -> Ready, then Land(law): returns the sim time of t_0.
     fn to_landing(&mut self, law: WireLaw) -> f64 {
-        self.until("flying", |f| f.flying);
-        self.for_s(0.5, |_| {});
-        self.op(OperatorOp::Start, law);
-        self.until_phase(Phase::Ready);
+        self.0.to_ready(law).unwrap();
         let z0 = self.true_z_r();
         assert!((z0 - 1.5).abs() < 0.06, "z_r(t_0) = {z0:.3} m (truth)");
-        self.op(OperatorOp::Land, law);
-        self.tick();
+        let t0 = self.0.land(law).unwrap();
         assert_eq!(self.g.phase(), Phase::Landing);
-        self.t()
+        t0
     }
 
     fn check_landed(&mut self, law: WireLaw, t0: f64) {
@@ -300,6 +93,8 @@ impl Flight {
             self.arena.px4s()[BODY_TARGET].armed(),
             "the carrier still flies"
         );
+        assert_eq!(self.refused, 0, "setpoints refused by the autopilots");
+        assert_eq!(self.arm_refusals, 0, "OFFBOARD or arming refused");
     }
 }
 
