@@ -60,6 +60,8 @@ pub struct Limits {
     pub hold_escalation_ns: u64,
     /// Phase mask in which a Hold escalates.
     pub escalation_phase_mask: u32,
+    /// Reason bits that abort at once (in the escalation phases).
+    pub abort_reasons: u32,
 }
 
 fn mask(phases: Vec<Phase>) -> u32 {
@@ -103,6 +105,7 @@ impl Limits {
             touchdown_speed_mps: cfg.touchdown_speed_mps,
             hold_escalation_ns: cfg.hold_escalation_ms * 1_000_000,
             escalation_phase_mask: mask(parse_phases("escalation_phases", &cfg.escalation_phases)?),
+            abort_reasons: cfg.abort_reason_bits()?,
         })
     }
 
@@ -114,6 +117,11 @@ impl Limits {
     /// True when a Hold in `phase` escalates to Abort (never when escalation is off).
     pub fn escalates_in(&self, phase: Option<Phase>) -> bool {
         self.hold_escalation_ns > 0 && in_mask(self.escalation_phase_mask, phase)
+    }
+
+    /// True when `phase` is one of the escalation phases (where `abort_reasons` abort at once).
+    pub fn in_flight(&self, phase: Option<Phase>) -> bool {
+        in_mask(self.escalation_phase_mask, phase)
     }
 }
 
@@ -407,7 +415,9 @@ pub fn yaw_of(q: &[f64; 4]) -> f64 {
     (2.0 * (w * z + x * y)).atan2(w * w + x * x - y * y - z * z)
 }
 
-/// The cone figures (H_tf, H_b, z_r) of a frame, when both bodies are tracked and finite.
+/// The cone figures (H_tf, H_b, z_r) of a frame, when both bodies are tracked and finite. z_r
+/// is D_t - D_f of the rigid-body origins; H_b is evaluated on the gap z_r - `contact_z_r_m`,
+/// the paper's z_r (eq. 1 has origins that coincide at contact), so that H_b = q at touchdown.
 pub fn cone_figures(frame: &MocapFrame, limits: &Limits) -> Option<(f64, f64, f64)> {
     let t = &frame.bodies[BODY_TARGET];
     let f = &frame.bodies[BODY_FOLLOWER];
@@ -417,7 +427,7 @@ pub fn cone_figures(frame: &MocapFrame, limits: &Limits) -> Option<(f64, f64, f6
     let zr = z_r(&t.position, &f.position);
     Some((
         h_tf(&t.position, &f.position),
-        h_b(limits.cone_m, limits.cone_q, zr),
+        h_b(limits.cone_m, limits.cone_q, zr - limits.contact_z_r_m),
         zr,
     ))
 }

@@ -45,8 +45,10 @@ pub struct SafetyConfig {
 
     // ---- mocap beyond age, tracking and NaN (issue 7)
     /// A tracked body whose pose (position and attitude) stays bit-identical across frames for
-    /// longer than this is frozen, ms (default 500; 0 turns the check off). Motive's noise makes
-    /// identical frames impossible for a live body; reason `mocap-frozen`.
+    /// longer than this is frozen, ms (default 50, five frames at 100 Hz; 0 turns the check off).
+    /// Motive's noise makes identical frames impossible for a live body; reason `mocap-frozen`.
+    /// 500 ms let the follower touch down at 1.4-1.7 m/s in 4 of 13 frozen-stream landings of
+    /// the campaign (PX4 fuses the frozen vision the link forwards while guidance flies on).
     #[serde(default = "default_frozen")]
     pub frozen_ms: u64,
     /// Jumps: a tracked body's position step from its last plausible position beyond
@@ -113,6 +115,12 @@ pub struct SafetyConfig {
     /// The setpoint phases in which a Hold escalates (default every phase but idle and landed).
     #[serde(default = "default_escalation_phases")]
     pub escalation_phases: Vec<String>,
+    /// Reasons (names of `perch_ipc::reason`) that abort at once, without a hold first, in a
+    /// phase of `escalation_phases` (default `["vehicle-failsafe"]`: a vehicle that left
+    /// OFFBOARD on its own flies PX4's failsafe, the link never takes it back, so the landing
+    /// cannot go on).
+    #[serde(default = "default_abort_reasons")]
+    pub abort_reasons: Vec<String>,
 }
 
 fn default_cone_margin() -> f64 {
@@ -128,7 +136,7 @@ fn default_abort_separation() -> f64 {
     1.5
 }
 fn default_frozen() -> u64 {
-    500
+    50
 }
 fn default_jump_speed() -> f64 {
     15.0
@@ -181,6 +189,10 @@ fn default_escalation_phases() -> Vec<String> {
     .to_vec()
 }
 
+fn default_abort_reasons() -> Vec<String> {
+    vec!["vehicle-failsafe".to_string()]
+}
+
 impl Default for SafetyConfig {
     /// The values of the shipped `pipeline.toml`.
     fn default() -> Self {
@@ -211,6 +223,7 @@ impl Default for SafetyConfig {
             touchdown_speed_mps: default_touchdown_speed(),
             hold_escalation_ms: default_escalation(),
             escalation_phases: default_escalation_phases(),
+            abort_reasons: default_abort_reasons(),
         }
     }
 }
@@ -342,7 +355,29 @@ impl SafetyConfig {
         parse_phases("vehicle_mode_phases", &self.vehicle_mode_phases)?;
         parse_phases("geometry_phases", &self.geometry_phases)?;
         parse_phases("escalation_phases", &self.escalation_phases)?;
+        self.abort_reason_bits()?;
         Ok(())
+    }
+
+    /// `abort_reasons` as bits of `perch_ipc::reason`.
+    pub fn abort_reason_bits(&self) -> Result<u32, InvalidValue> {
+        self.abort_reasons.iter().try_fold(0u32, |bits, name| {
+            perch_ipc::reason::NAMES
+                .iter()
+                .find(|(_, n)| n == name)
+                .map(|(b, _)| bits | b)
+                .ok_or_else(|| InvalidValue {
+                    key: "abort_reasons",
+                    why: format!(
+                        "names `{name}`, not a reason (one of: {})",
+                        perch_ipc::reason::NAMES
+                            .iter()
+                            .map(|(_, n)| *n)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                })
+        })
     }
 
     /// `cone_phases` decoded.

@@ -45,7 +45,10 @@
 //! ```
 //!
 //! ## The checks (reason bit in brackets)
-//! - cone (`cone`): eqs. 27-29 on the measured positions, enforced in the setpoint phases of
+//! - cone (`cone`): eqs. 27-29 on the measured positions, H_b evaluated on the gap z_r -
+//!   `contact_z_r_m` (the paper's z_r is 0 at contact; on the origins' z_r the arena's 0.17 m
+//!   contact offset let the cone allow 0.185 m at touchdown, past the platform's 0.17 m edge:
+//!   two off-platform touchdowns in the campaign), enforced in the setpoint phases of
 //!   `cone_phases` (default landing, hold, touchdown: the descent, where the paper applies it;
 //!   in the other phases the follower is still being positioned and H_tf, H_b are only
 //!   reported). Hysteresis: leaving the cone is exactly eq. 29 (H_tf >= H_b), re-entering needs
@@ -61,7 +64,7 @@
 //!   (`setpoint-limits`); z_r^o < 0 (`below-target`, eq. 2); a vehicle not marked valid or a
 //!   bad phase byte (`setpoint-invalid`).
 //! - mocap, frozen (issue 7): a tracked body whose pose is bit-identical for longer than
-//!   `frozen_ms` (default 500; Motive's noise never repeats a live body) (`mocap-frozen`); jumps:
+//!   `frozen_ms` (default 50; Motive's noise never repeats a live body) (`mocap-frozen`); jumps:
 //!   a step from the body's last plausible position beyond `jump_speed_mps * dt +
 //!   jump_margin_m` (15 m/s, 5 cm) (`mocap-jump`). The reference is the last *plausible*
 //!   position, so a mis-identified body stays flagged until the allowance, growing with time,

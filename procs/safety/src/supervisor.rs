@@ -320,6 +320,10 @@ impl Supervisor {
         // Escalation: a Hold for a reason other than the operator's, in a phase where it
         // escalates, for longer than the limit, latches an Abort carrying its reasons.
         let mut held_ns = 0;
+        // Reasons that abort at once (a vehicle in PX4's failsafe): no hold first.
+        if self.abort.is_none() && reasons & l.abort_reasons != 0 && l.in_flight(phase) {
+            self.latch_abort(reasons, details);
+        }
         if self.abort.is_none() {
             if reasons & !reason::OPERATOR_HOLD != 0 && l.escalates_in(phase) {
                 let since = *self.hold_since.get_or_insert(now_ns);
@@ -405,8 +409,9 @@ impl Supervisor {
         .then_some(b.position)
     }
 
-    /// Fills what the hold is anchored to, from the last approved setpoint, else from mocap.
-    fn fill_anchor(&mut self, now_ns: u64) {
+    /// Fills what the hold is anchored to: the target from the last approved setpoint (else
+    /// mocap), z_r from the last plausible poses (else the approved setpoint).
+    fn fill_anchor(&mut self) {
         let a = self.approved;
         let good = self.good;
         if self.anchor.target.is_none() {
@@ -425,24 +430,21 @@ impl Supervisor {
                 .or(good[BODY_FOLLOWER].map(|g| g.yaw));
         }
         if self.anchor.z_r.is_none() {
-            // D_t^o - D_f^o of the approved setpoint is z_r^o by eq. 19, and stays meaningful in
-            // phases whose reference is not the landing's.
-            self.anchor.z_r = match a {
-                Some(s) => Some(
-                    s.vehicles[BODY_TARGET].position[2] - s.vehicles[BODY_FOLLOWER].position[2],
-                ),
-                None => {
-                    let frame = self.frame.as_ref().map(|(f, t)| (f, *t));
-                    if mocap_reasons(frame, now_ns, &self.limits) == 0 {
-                        self.frame
-                            .as_ref()
-                            .and_then(|(f, _)| cone_figures(f, &self.limits))
-                            .map(|(_, _, zr)| zr)
-                    } else {
-                        None
-                    }
-                }
+            // Where the follower is relative to the target: the last plausible tracked poses
+            // (issue 7 campaign: D_t^o - D_f^o of the approved setpoint is not z_r when the
+            // carrier sags under the downwash below its hover setpoint, or when the law flies
+            // on velocity feed-forward: it put holds 7-10 cm into the platform). Else the
+            // approved setpoint's D_t^o - D_f^o. Never below contact: a hold never presses.
+            let measured = match (good[BODY_TARGET], good[BODY_FOLLOWER]) {
+                (Some(t), Some(f)) => Some(t.position[2] - f.position[2]),
+                _ => None,
             };
+            let commanded = a.map(|s| {
+                s.vehicles[BODY_TARGET].position[2] - s.vehicles[BODY_FOLLOWER].position[2]
+            });
+            self.anchor.z_r = measured
+                .or(commanded)
+                .map(|z| z.max(self.limits.contact_z_r_m));
         }
     }
 
@@ -450,7 +452,7 @@ impl Supervisor {
     /// measured target, straight above it (eqs. 25-26); without a tracked target the follower
     /// repeats its last approved (else last seen) position.
     fn hold_command(&mut self, now_ns: u64) -> Option<Command> {
-        self.fill_anchor(now_ns);
+        self.fill_anchor();
         let (tpos, tyaw) = self.anchor.target?;
         let fyaw = self.anchor.follower_yaw?;
         let (fpos, z_r) = match (self.fresh_target(now_ns), self.anchor.z_r) {
@@ -480,7 +482,7 @@ impl Supervisor {
     /// target's last good position to `abort_separation_m` above it, never descending below
     /// where it was when the abort began.
     fn abort_command(&mut self, now_ns: u64) -> Option<Command> {
-        self.fill_anchor(now_ns);
+        self.fill_anchor();
         let (tpos, tyaw) = self.anchor.target?;
         let fyaw = self.anchor.follower_yaw?;
         let t = self.good[BODY_TARGET].map_or(tpos, |g| g.position);

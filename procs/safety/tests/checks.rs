@@ -31,6 +31,9 @@ fn cfg() -> SafetyConfig {
         // these scenarios move bodies between frames stamped at the same instant (a teleport the
         // jump check rightly flags); the jump check has its own tests (tests/mocap_track.rs)
         jump_margin_m: 100.0,
+        // and they repeat exact poses for longer than the frozen check allows (its own tests
+        // are in tests/mocap_track.rs too)
+        frozen_ms: 0,
         ..SafetyConfig::default()
     }
 }
@@ -128,6 +131,19 @@ fn cone_figures_follow_eqs_27_28() {
     let mut untracked = f;
     untracked.bodies[BODY_FOLLOWER].valid = 0;
     assert_eq!(cone_figures(&untracked, &limits()), None);
+    // H_b on the gap above contact (the paper's z_r is 0 at contact): with the origins 0.25 m
+    // apart at contact, H_b = q there and m * 0.75 + q one metre up; z_r is still the origins'
+    let contact = Limits::from_config(&SafetyConfig {
+        contact_z_r_m: 0.25,
+        ..cfg()
+    })
+    .expect("valid");
+    let at_contact = frame(1, T0, [0.0, 0.0, -1.5], [0.0, 0.125, -1.75]);
+    let (h, hb, zr) = cone_figures(&at_contact, &contact).expect("tracked");
+    assert_eq!((h, zr), (0.125, 0.25));
+    assert_eq!(hb, cfg().cone_q, "H_b = q at touchdown");
+    let (_, hb, _) = cone_figures(&f, &contact).expect("tracked");
+    assert_eq!(hb, cfg().cone_m * 0.75 + cfg().cone_q);
 }
 
 #[test]
@@ -668,15 +684,17 @@ fn hold_after_guidance_uses_the_last_approved_setpoint() {
     s.on_setpoint(approved, now);
     assert_eq!(state(&s.evaluate(now)), SafetyState::Safe);
 
-    // guidance goes silent; the target is measured a little off its set-point
+    // guidance goes silent; the target is measured a little off its set-point (sagging 12.5 cm
+    // under the downwash): the follower holds its measured relative position, z_r = 0.875 m,
+    // straight above the measured target, not the setpoints' D_t^o - D_f^o = 0.75 m
     let later = now + 26 * MS;
     s.on_frame(frame(2, later, [1.125, 2.25, -1.625], FOL), later);
     let d = s.evaluate(later);
     assert_eq!(d.verdict.reasons, reason::GUIDANCE_SILENT);
     let c = d.command.expect("hold");
     assert_held(&c.vehicles[BODY_TARGET], TGT, 0.25);
-    assert_held(&c.vehicles[BODY_FOLLOWER], [1.125, 2.25, -2.375], -0.5);
-    assert_eq!(c.reference.z_r, 0.75);
+    assert_held(&c.vehicles[BODY_FOLLOWER], [1.125, 2.25, -2.5], -0.5);
+    assert_eq!(c.reference.z_r, 0.875);
 
     // mocap goes stale as well: the hold repeats the last approved positions
     let stale = later + 101 * MS;
@@ -743,26 +761,14 @@ fn no_command_when_nothing_is_known() {
 
 #[test]
 fn a_hold_that_would_be_nonfinite_is_not_sent() {
-    // finite setpoint numbers whose difference overflows: z_r_hold = D_t^o - D_f^o = inf
-    // (approved only with a geofence as large as the numbers; the shipped one holds it)
+    // finite poses whose difference overflows: the held z_r = D_t - D_f = inf
     let now = T0;
-    let mut s = Supervisor::new(&SafetyConfig {
-        geofence_min_ned: [-f64::MAX; 3],
-        geofence_max_ned: [f64::MAX; 3],
-        ..cfg()
-    })
-    .expect("valid");
-    s.on_frame(frame(1, now, TGT, FOL), now);
-    let mut sp = setpoint(1, now, [0.0, 0.0, 1e308], [0.0, 0.0, -1e308]);
-    sp.reference.z_r = 1.0;
-    s.on_setpoint(sp, now);
+    let mut s = sup();
+    s.on_frame(frame(1, now, [0.0, 0.0, 1e308], [0.0, 0.0, -1e308]), now);
     let d = s.evaluate(now);
-    assert_eq!(state(&d), SafetyState::Safe);
-    let later = now + 30 * MS;
-    s.on_frame(frame(2, later, TGT, FOL), later);
-    let d = s.evaluate(later);
     assert_eq!(state(&d), SafetyState::Hold);
     assert!(d.command.is_none(), "{:?}", d.command);
+    assert_eq!(s.evaluate(now + 20 * MS).command, None);
 }
 
 #[test]

@@ -512,13 +512,14 @@ fn gate_hold_resume_cone_abort() {
             .all(|c| c.source == CommandSource::Guidance as u8));
     }
 
-    // ---- the follower leaves the cone (z_r = 1: H_b = 0.5 * 1 + 0.1 = 0.6)
+    // ---- the follower leaves the cone (z_r = 1, the shipped contact_z_r_m 0.17: H_b = 0.5 *
+    // (1 - 0.17) + 0.1 = 0.515)
     w.follower_dn = 0.8;
     let v = w.until(1000, |v| is(v, SafetyState::Hold));
     let v = v.expect("no Hold with the follower 0.8 m off");
     assert_eq!(v.reasons, reason::CONE, "{v:?}");
     assert!(
-        (v.h_tf - 0.8).abs() < 1e-9 && (v.h_b - 0.6).abs() < 1e-9,
+        (v.h_tf - 0.8).abs() < 1e-9 && (v.h_b - 0.515).abs() < 1e-9,
         "{v:?}"
     );
     let t0 = now_ns();

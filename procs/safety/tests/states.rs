@@ -179,3 +179,90 @@ fn start_or_land_clears_the_abort_resume_does_not() {
         SafetyState::Abort
     );
 }
+
+#[test]
+fn a_vehicle_failsafe_aborts_at_once_in_flight_only() {
+    use perch_ipc::FlightState;
+    let left = |s: &mut Supervisor, k: u64, t: u64, phase: Phase| {
+        s.on_frame(noisy(k, t, TGT, FOL), t);
+        s.on_setpoint(setpoint(k, t, phase, TGT, FOL), t);
+        let mut st = flying();
+        st.vehicles[BODY_FOLLOWER].flight = FlightState::LeftOffboard as u8;
+        s.on_vehicles(st);
+        s.evaluate(t)
+    };
+    // landing: the first evaluation that sees it aborts, no hold first
+    let mut s = silent_from_t0(Phase::Landing);
+    s.on_vehicles(flying());
+    assert_eq!(state(&at(&mut s, 2, T0 + MS)), SafetyState::Safe);
+    let d = left(&mut s, 3, T0 + 2 * MS, Phase::Landing);
+    assert_eq!(state(&d), SafetyState::Abort);
+    assert_eq!(
+        d.verdict.reasons & reason::VEHICLE_FAILSAFE,
+        reason::VEHICLE_FAILSAFE
+    );
+    assert_eq!(
+        d.verdict.reasons & reason::ESCALATED,
+        0,
+        "not an escalation"
+    );
+    let ch = d.change.expect("logged");
+    assert_eq!((ch.from, ch.to), (SafetyState::Safe, SafetyState::Abort));
+    assert_eq!(
+        d.command.expect("climb").source,
+        CommandSource::SafetyAbort as u8
+    );
+    // idle is not in escalation_phases: a hold (and no abort)
+    let mut s = silent_from_t0(Phase::Idle);
+    let d = left(&mut s, 3, T0 + 2 * MS, Phase::Idle);
+    assert_eq!(state(&d), SafetyState::Hold);
+    // configurable: with no abort reasons it holds
+    let mut s = Supervisor::new(&SafetyConfig {
+        abort_reasons: vec![],
+        ..cfg()
+    })
+    .expect("valid");
+    s.on_frame(frame(1, T0, TGT, FOL), T0);
+    let d = left(&mut s, 3, T0 + 2 * MS, Phase::Landing);
+    assert_eq!(state(&d), SafetyState::Hold);
+    // an unknown name is a configuration error naming the key
+    let e = SafetyConfig {
+        abort_reasons: vec!["vehicle-failsafe".into(), "gremlins".into()],
+        ..cfg()
+    }
+    .validate()
+    .expect_err("unknown reason");
+    assert_eq!(e.key, "abort_reasons");
+    assert!(e.why.contains("gremlins") && e.why.contains("cone"), "{e}");
+    assert_eq!(
+        SafetyConfig {
+            abort_reasons: vec!["cone".into(), "escalated".into()],
+            ..cfg()
+        }
+        .abort_reason_bits(),
+        Ok(reason::CONE | reason::ESCALATED)
+    );
+}
+
+#[test]
+fn a_hold_never_holds_the_follower_below_contact() {
+    // the follower measured 5 cm into the platform's contact height when the hold begins (the
+    // touchdown press): the hold keeps it at contact, z_r = contact_z_r_m, not below
+    let c = SafetyConfig {
+        contact_z_r_m: 0.25,
+        ..cfg()
+    };
+    let mut s = Supervisor::new(&c).expect("valid");
+    let f = [TGT[0], TGT[1], TGT[2] - 0.2];
+    s.on_frame(frame(1, T0, TGT, f), T0);
+    s.on_setpoint(setpoint(1, T0, Phase::Touchdown, TGT, f), T0);
+    assert_eq!(state(&s.evaluate(T0)), SafetyState::Safe);
+    let later = T0 + 30 * MS;
+    s.on_frame(noisy(2, later, TGT, f), later);
+    let d = s.evaluate(later);
+    assert_eq!(d.verdict.reasons, reason::GUIDANCE_SILENT);
+    let c = d.command.expect("a hold");
+    assert_eq!(c.reference.z_r, 0.25);
+    let held = c.vehicles[BODY_FOLLOWER].position[2];
+    assert!((held - (TGT[2] - 0.25)).abs() < 1e-3, "held at D {held}");
+}
