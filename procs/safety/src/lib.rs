@@ -113,9 +113,12 @@
 //!   safety, position only (type_mask 2552, zero feed-forward, source safety-hold, `origin_ns` =
 //!   now, phase hold). The target holds its last approved position setpoint (else its last
 //!   tracked position). The follower holds its relative position: straight above the measured
-//!   target (N_t, E_t, eqs. 25-26) at D_t - z_r_hold. z_r_hold is D_t^o - D_f^o of the last
-//!   approved setpoint, which by eq. 19 is the approved z_r^o, and which stays meaningful in
-//!   phases whose reference is not the landing's (else the measured z_r). While the target is not
+//!   target (N_t, E_t, eqs. 25-26) at D_t - z_r_hold. z_r_hold is the measured D_t - D_f of the
+//!   last plausible poses (else D_t^o - D_f^o of the last approved setpoint), never less than
+//!   `contact_z_r_m`: a hold never presses into the platform. (Session 1 took D_t^o - D_f^o:
+//!   the campaign showed it 7-10 cm into the platform, since the carrier sags under the
+//!   downwash below its hover setpoint while the follower's setpoint follows the measured
+//!   carrier, and the laws fly on feed-forward.) While the target is not
 //!   tracked (stale, invalid, NaN) the follower repeats its last approved position (else its last
 //!   tracked one). What the hold is anchored to is captured once, when the hold begins, and kept
 //!   until Safe again, so a hold never chases its own measurement.
@@ -126,10 +129,13 @@
 //!   a restart of the process; Resume clears only an operator hold. A restarted safety
 //!   sees the last operator request again when its publisher is still alive (iceoryx2 history
 //!   1), so an abort then survives the restart: the safe side.
+//! - **At once**: a reason of `abort_reasons` (default `vehicle-failsafe`) in a phase of
+//!   `escalation_phases` aborts without a hold first: a vehicle that left OFFBOARD on its own
+//!   flies PX4's failsafe, the link never takes it back, so the landing cannot go on.
 //! - **Escalation**: a Hold with any reason other than `operator-hold` (an operator's hold waits
 //!   for the operator), in a phase of `escalation_phases` (all but idle and landed), lasting
 //!   longer than `hold_escalation_ms` (10 s; 0 = never) becomes an Abort that keeps the hold's
-//!   reasons on the verdict, with the detail `escalated` (logged as such, with the time held).
+//!   reasons on the verdict plus `escalated` (logged as such, with the time held).
 //!   The count restarts at every Safe and at the clearing of an abort.
 //! - Never a non-finite command: when nothing finite is known (no approved setpoint and no
 //!   tracked pose, e.g. at start-up), there is no command at all, and it is counted
@@ -159,6 +165,67 @@
 //! the hold slots; missed = slots skipped). Counters: `commands` (all), `holds` and `aborts` (the
 //! commands made by safety), `state-changes`, `no-command`, `operator-rejected`,
 //! `publish-errors`, `receive-errors`.
+//!
+//! ## The randomized campaign (issue 7, `tests/campaign.rs`)
+//! Whole landings in the arena as a library ([`perch_flight`](../perch_flight/index.html):
+//! arena, guidance, this supervisor gating every setpoint as the process does, stand-ins for
+//! mocap and the link, whose vision is the published frames, so mocap faults reach PX4's
+//! estimator as in the lab). One fault per landing, kinds in turn, parameters and law
+//! (bang-bang, bang-zero-bang, jerk-limited) from a seeded stream, the fault starting when the
+//! true gap above the platform first drops below a drawn height (0.35-1.1 m): a lateral gust on
+//! the follower (0.6-1.0 of its weight for 0.6-1.0 s, at 0.3-0.8 m), a mocap dropout
+//! (50-500 ms), a body untracked or NaN (50-250 ms), frozen frames (0.6-2 s), the link cut
+//! (1.5-3 s: no command, no vision, no heartbeat), guidance paused (0.1-2 s) or stopped for
+//! good. An independent checker reads every command that reached the vehicles against the
+//! arena's truth at that instant (finite, inside the geofence and the limits, z_r^o >= 0, a
+//! guidance setpoint in landing/hold/touchdown only inside the cone on the true positions with
+//! 1 cm for noise, safety's own commands never below contact) and watches for crashes (a
+//! touchdown off the platform or faster than `touchdown_speed_mps`, a vehicle meeting the
+//! floor faster than 1 m/s). Crashes after PX4 took a vehicle over (its failsafe: no longer
+//! in OFFBOARD, nothing the ground sends is flown) are counted apart.
+//!
+//! `PERCH_LONG=1 cargo test --release -p perch-safety --test campaign -- --nocapture`
+//! (120 landings, 3-6 s wall; the default run flies 20 in about 1 s):
+//!
+//! | fault | landings | landed | held-then-landed | aborted | other | PX4 failsafe (crashed) | detection p50 / p99 / max (ms) |
+//! |---|---|---|---|---|---|---|---|
+//! | none | 14 | 9 | 5 | 0 | 0 | 0 (0) | - |
+//! | gust | 14 | 0 | 14 | 0 | 0 | 0 (0) | 320 / 430 / 430 |
+//! | dropout | 14 | 1 | 5 | 8 | 0 | 8 (2) | 110 / 110 / 110 |
+//! | tracking lost | 13 | 0 | 13 | 0 | 0 | 0 (0) | 10 / 10 / 10 |
+//! | NaN | 13 | 0 | 13 | 0 | 0 | 0 (0) | 10 / 10 / 10 |
+//! | frozen | 13 | 0 | 13 | 0 | 0 | 0 (0) | 60 / 60 / 60 |
+//! | link cut | 13 | 0 | 0 | 13 | 0 | 13 (13) | 2330 / 2940 / 2940 |
+//! | guidance paused | 13 | 0 | 13 | 0 | 0 | 0 (0) | 20 / 30 / 30 |
+//! | guidance stopped | 13 | 0 | 0 | 13 | 0 | 0 (0) | 30 / 30 / 30 |
+//! | all | 120 | 10 | 76 | 34 | 0 | 21 (15) | |
+//!
+//! Unsafe commands 0, crashes under ground control 0 (asserted). Detection is fault start to
+//! the first verdict carrying the fault's reason, on the 10 ms tick of the library (the
+//! process evaluates on each setpoint): the gust's includes the push out of the cone; a dropout
+//! is seen when the frame turns stale (100 ms); frozen after `frozen_ms` (50) + a frame; the
+//! link cut only when the link is back (no heartbeat timeout within a 3 s cut) and reports
+//! the vehicles left OFFBOARD. Expected outcomes (asserted; within 20 ms of a threshold either
+//! side is accepted): no fault lands (a third are held by the cone near the carrier and land);
+//! a gust holds on the cone, then lands; a dropout under the stale limit is not a fault, up
+//! to PX4's vision timeout (EKF2_EV_TIMEOUT, 0.3 s in the arena) it holds then lands, beyond
+//! it PX4 loses its position and descends, the follower leaves OFFBOARD and safety aborts
+//! (`vehicle-failsafe`); tracking lost, NaN, frozen and a guidance pause hold then land; the
+//! link cut aborts (`vehicle-failsafe`); guidance stopped holds and escalates to abort after
+//! 10 s.
+//!
+//! What the campaign changed here (each was a failure of its first run): holds anchored to
+//! the measured relative position, never below contact (3 holds 7-10 cm into the platform);
+//! the cone on the gap above contact (2 touchdowns 0.173 m off centre, past the platform's
+//! 0.17 m edge, that the origins' cone allowed); `frozen_ms` 500 -> 50 (4 of 13 frozen
+//! landings touched down at 1.4-1.7 m/s); `vehicle-failsafe` aborts at once.
+//!
+//! Not safety's to fix, reported: every link cut and 2 of the 8 long dropouts crash after
+//! PX4's failsafe took over: the arena's PX4 loses its position 0.3 s after the last vision
+//! and both vehicles Descend, the stacked pair comes down together and the carrier meets the
+//! floor at 2-3 m/s (or the follower slides off). Nothing the ground station sends is flown
+//! then; the remedy is in the vehicles' failsafe (dead-reckoning time, the carrier's failsafe
+//! action) or in the link keeping vision alive.
 //!
 //! perch-common's `Inlet::next` takes `&mut self`, which cannot be called while a WaitSet guard
 //! borrows its `listener`; the process uses a small private equivalent whose receive takes `&self`.

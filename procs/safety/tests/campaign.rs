@@ -111,6 +111,21 @@ fn plan(kind: Kind, rng: &mut Rng) -> Plan {
     p
 }
 
+/// The reason bit that says safety saw the fault (detection time: fault start to the first
+/// verdict carrying it).
+fn detected_by(kind: Kind) -> u32 {
+    match kind {
+        Kind::None => 0,
+        Kind::Gust => reason::CONE,
+        Kind::Dropout => reason::MOCAP_STALE,
+        Kind::TrackingLost => reason::MOCAP_INVALID,
+        Kind::NaN => reason::MOCAP_NONFINITE,
+        Kind::Frozen => reason::MOCAP_FROZEN,
+        Kind::LinkCut => reason::VEHICLE_FAILSAFE | reason::VEHICLE_LINK,
+        Kind::GuidancePause | Kind::GuidanceStop => reason::GUIDANCE_SILENT,
+    }
+}
+
 /// PX4's EKF2_EV_TIMEOUT in the arena: vision missing longer than this is a position loss and
 /// PX4's Descend failsafe, s.
 const EV_TIMEOUT_S: f64 = 0.3;
@@ -196,17 +211,6 @@ fn check_sent(s: &Sent, cfg: &SafetyConfig, contact_z_r: f64, worst: &mut Worst)
             let gap = t[2] - fv.position[2] - contact_z_r;
             worst.safety_gap_m = worst.safety_gap_m.min(gap);
             if gap < -0.02 {
-                if std::env::var("DBG").is_ok() {
-                    eprintln!(
-                        "DBG t {:.2} cmd {:?} ref {:?} truthT {:?} truthF {:?} phase {}",
-                        s.t_ns as f64 * 1e-9,
-                        fv.position,
-                        c.reference.z_r,
-                        t,
-                        f,
-                        c.phase
-                    );
-                }
                 bad.push(format!("safety command {gap:.3} m into the platform"));
             }
         }
@@ -323,8 +327,10 @@ fn fly(seed: u64, p: Plan, cfg: &SafetyConfig, worst: &mut Worst) -> Result {
         let v = *f.verdict().unwrap();
         let state = SafetyState::try_from(v.state).unwrap();
         if start.is_some() && state != SafetyState::Safe {
-            detect.get_or_insert(now);
             reasons |= v.reasons;
+            if v.reasons & detected_by(p.kind) != 0 {
+                detect.get_or_insert(now);
+            }
         }
         if state == SafetyState::Hold && f.g.phase() != Phase::Landed {
             held = true;
@@ -446,9 +452,6 @@ fn randomized_campaign_lands_holds_or_aborts_and_never_sends_anything_unsafe() {
     for i in 0..n {
         let kind = KINDS[i % KINDS.len()];
         let p = plan(kind, &mut rng);
-        if std::env::var("ONLY").is_ok_and(|o| o != i.to_string()) {
-            continue;
-        }
         let r = fly(1000 + i as u64, p, &cfg, &mut worst);
         println!(
             "#{i:3} {:?} {:?} at gap {:.2} m for {:.2} s (body {}, {:.2} g): {:?}, detected {}, \
@@ -539,8 +542,13 @@ fn randomized_campaign_lands_holds_or_aborts_and_never_sends_anything_unsafe() {
     }
     writeln!(
         out,
-        "| all | {n} | {} | {} | {} | {} | |",
-        total[0], total[1], total[2], total[3]
+        "| all | {n} | {} | {} | {} | {} | {} ({}) | |",
+        total[0],
+        total[1],
+        total[2],
+        total[3],
+        px4.values().map(|e| e[0]).sum::<usize>(),
+        px4.values().map(|e| e[1]).sum::<usize>(),
     )
     .unwrap();
     let unsafe_n: usize = results.iter().map(|r| r.unsafe_cmds.len()).sum();
@@ -569,10 +577,28 @@ fn randomized_campaign_lands_holds_or_aborts_and_never_sends_anything_unsafe() {
         })
         .collect();
     assert!(wrong.is_empty(), "unexpected outcomes: {wrong:#?}");
-    // every fault that holds was seen by safety
+    // every fault that holds or aborts was seen by safety, under its own reason; an abort of
+    // guidance silent for good is an escalation, one of the link cut a vehicle failsafe
     for r in &results {
-        if !expected(&r.plan, &cfg).contains(&Outcome::Landed) {
-            assert!(r.detect_s.is_some(), "{:?}: never detected", r.plan);
+        if r.outcome != Outcome::Landed && r.plan.kind != Kind::None {
+            assert!(
+                r.detect_s.is_some(),
+                "{:?}: never detected ({:?})",
+                r.plan,
+                r.outcome
+            );
         }
+        let need = match (r.plan.kind, r.outcome) {
+            (Kind::GuidanceStop, _) => reason::ESCALATED,
+            (_, Outcome::Aborted) => reason::VEHICLE_FAILSAFE,
+            _ => 0,
+        };
+        assert_eq!(
+            r.reasons & need,
+            need,
+            "{:?}: reasons {:?}",
+            r.plan,
+            reason::names(r.reasons)
+        );
     }
 }
