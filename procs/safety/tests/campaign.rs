@@ -10,9 +10,7 @@
 #![allow(clippy::unwrap_used)]
 
 use perch_flight::{safety_config, Flight, MocapFault, Sent};
-use perch_ipc::{
-    reason, CommandSource, Law, Phase, SafetyState, BODY_FOLLOWER, BODY_TARGET, VEHICLES,
-};
+use perch_ipc::{reason, CommandSource, Law, Phase, SafetyState, BODY_FOLLOWER, BODY_TARGET};
 use perch_safety::SafetyConfig;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -183,6 +181,7 @@ fn check_sent(s: &Sent, cfg: &SafetyConfig, contact_z_r: f64, worst: &mut Worst)
             bad.push(format!("vehicle {i}: over the limits {v:?}"));
         }
     }
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN is bad too
     if !(c.reference.z_r >= 0.0) {
         bad.push(format!("z_r^o = {} < 0", c.reference.z_r));
     }
@@ -229,21 +228,17 @@ struct Worst {
 }
 
 /// Crash figures from the truth, tick by tick.
-fn crashes(f: &Flight, cfg: &SafetyConfig, floor_v: &mut [f64; VEHICLES]) -> Vec<String> {
+fn crashes(f: &Flight, cfg: &SafetyConfig) -> Vec<String> {
     let mut bad = Vec::new();
     let truth = f.arena.truth();
     let floor = f.arena.config().physics.floor_d;
-    for i in 0..VEHICLES {
-        let b = &truth.bodies[i];
+    for (i, b) in truth.bodies.iter().enumerate() {
         let gear = b.position[2] + f.arena.presets()[i].gear_below_m;
-        if gear > floor - 0.02 {
-            floor_v[i] = floor_v[i].max(b.velocity[2]);
-            if b.velocity[2] > 1.0 {
-                bad.push(format!(
-                    "vehicle {i} hit the floor at {:.2} m/s",
-                    b.velocity[2]
-                ));
-            }
+        if gear > floor - 0.02 && b.velocity[2] > 1.0 {
+            bad.push(format!(
+                "vehicle {i} hit the floor at {:.2} m/s",
+                b.velocity[2]
+            ));
         }
     }
     if truth.off_platform != 0 {
@@ -281,7 +276,6 @@ fn fly(seed: u64, p: Plan, cfg: &SafetyConfig, worst: &mut Worst) -> Result {
     let mut crash = Vec::new();
     let mut px4_crash = Vec::new();
     let mut px4_at: Option<u64> = None;
-    let mut floor_v = [0.0; VEHICLES];
     f.to_ready(p.law).unwrap();
     f.land(p.law).unwrap();
     let mut start: Option<u64> = None;
@@ -302,7 +296,7 @@ fn fly(seed: u64, p: Plan, cfg: &SafetyConfig, worst: &mut Worst) -> Result {
         if px4_at.is_none() && px4_in_charge(&f) {
             px4_at = Some(now);
         }
-        for c in crashes(&f, cfg, &mut floor_v) {
+        for c in crashes(&f, cfg) {
             let list = if px4_at.is_some() {
                 &mut px4_crash
             } else {
@@ -601,4 +595,42 @@ fn randomized_campaign_lands_holds_or_aborts_and_never_sends_anything_unsafe() {
             reason::names(r.reasons)
         );
     }
+}
+
+/// The checker is not vacuous: without the safety gate, the same gust sends guidance
+/// setpoints out of the cone, and the checker says so.
+#[test]
+fn without_the_gate_the_checker_sees_the_gust_setpoints_out_of_the_cone() {
+    let mut f = Flight::new(1001, None).unwrap();
+    let cz = f.arena.contact_z_r();
+    let cfg = safety_config(cz);
+    let p = Plan {
+        kind: Kind::Gust,
+        law: Law::JerkLimited,
+        at_gap_m: 0.6,
+        secs: 0.8,
+        body: BODY_FOLLOWER,
+        force_n: 0.7,
+    };
+    f.to_ready(p.law).unwrap();
+    f.land(p.law).unwrap();
+    f.until("the gust's height", |f| f.true_z_r() < p.at_gap_m)
+        .unwrap();
+    apply(&mut f, &p, true);
+    f.for_s(p.secs, |_| {});
+    apply(&mut f, &p, false);
+    f.for_s(1.0, |_| {});
+    let mut worst = Worst::default();
+    let bad: Vec<String> = f
+        .take_sent()
+        .iter()
+        .flat_map(|s| check_sent(s, &cfg, cz, &mut worst))
+        .collect();
+    println!(
+        "ungated gust: {} unsafe setpoints, worst cone excess {:.3} m; first: {:?}",
+        bad.len(),
+        worst.cone_excess_m,
+        bad.first()
+    );
+    assert!(bad.iter().any(|b| b.contains("out of the cone")), "{bad:?}");
 }
