@@ -224,8 +224,8 @@
 //! PX4's failsafe took over: the arena's PX4 loses its position 0.3 s after the last vision
 //! and both vehicles Descend, the stacked pair comes down together and the carrier meets the
 //! floor at 2-3 m/s (or the follower slides off). Nothing the ground station sends is flown
-//! then; the remedy is in the vehicles' failsafe (dead-reckoning time, the carrier's failsafe
-//! action) or in the link keeping vision alive.
+//! then; the remedy is in the vehicles' failsafe (PX4 dead-reckons for up to EKF2_NOAID_TOUT,
+//! 5 s, where the arena gives 0.3 s; the carrier's failsafe action), not in the ground station.
 //!
 //! perch-common's `Inlet::next` takes `&mut self`, which cannot be called while a WaitSet guard
 //! borrows its `listener`; the process uses a small private equivalent whose receive takes `&self`.
