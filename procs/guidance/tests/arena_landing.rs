@@ -48,7 +48,7 @@ impl Flight {
     }
 
     /// Idle -> Start -> Ready, then Land(law): returns the sim time of t_0.
-    fn to_landing(&mut self, law: WireLaw) -> f64 {
+    fn start_landing(&mut self, law: WireLaw) -> f64 {
         self.0.to_ready(law).unwrap();
         let z0 = self.true_z_r();
         assert!((z0 - 1.5).abs() < 0.06, "z_r(t_0) = {z0:.3} m (truth)");
@@ -107,7 +107,7 @@ fn each_law_lands_from_one_and_a_half_metres() {
         (13, WireLaw::JerkLimited),
     ] {
         let mut f = Flight::new(seed);
-        let t0 = f.to_landing(law);
+        let t0 = f.start_landing(law);
         f.check_landed(law, t0);
         assert_eq!(f.arena.px4s()[BODY_FOLLOWER].rejected_setpoints, 0);
         println!("{law}: {} setpoints, {:.1} s simulated", f.sent, f.t());
@@ -122,7 +122,7 @@ fn each_law_lands_from_one_and_a_half_metres() {
 fn a_hold_in_the_middle_resumes_and_lands() {
     let law = WireLaw::BangZeroBang;
     let mut f = Flight::new(21);
-    let t0 = f.to_landing(law);
+    let t0 = f.start_landing(law);
     f.for_s(3.0, |_| {});
     assert_eq!(f.g.phase(), Phase::Landing);
     f.g.on_verdict(&Verdict {
@@ -164,7 +164,7 @@ fn a_hold_in_the_middle_resumes_and_lands() {
 fn an_abort_climbs_away_and_holds() {
     let law = WireLaw::BangZeroBang;
     let mut f = Flight::new(31);
-    f.to_landing(law);
+    f.start_landing(law);
     // abort in the middle: once the follower is below 0.7 m above the platform
     f.until("z_r below 0.7 m", |f| f.true_z_r() < 0.7);
     assert_eq!(f.g.phase(), Phase::Landing);
