@@ -74,6 +74,9 @@ pub struct LinkFigures {
     /// hops (guidance to safety to the link) and the write, without the tick's own wake-up
     /// and integration (guidance setpoints only, not safety's holds).
     pub setpoint_hops: Figures,
+    /// Datagram written minus the command's publish time in safety: the last hop and the
+    /// write (every command, holds included).
+    pub command_hop: Figures,
     /// Datagram written minus the frame's receive time.
     pub vision_latency: Figures,
     /// Between consecutive setpoint writes to the follower (period 20 ms; an interval over 30 ms
@@ -88,6 +91,7 @@ impl Default for LinkFigures {
         Self {
             setpoint_latency: Figures::new("setpoint-latency", 0),
             setpoint_hops: Figures::new("setpoint-hops", 0),
+            command_hop: Figures::new("command-hop", 0),
             vision_latency: Figures::new("vision-latency", 0),
             setpoint_interval: Figures::new("setpoint-interval", TICK_NS),
             timesync_rtt: Figures::new("timesync-rtt", 0),
@@ -369,6 +373,9 @@ impl Link {
                                 self.figures
                                     .setpoint_latency
                                     .record(written.saturating_sub(cmd.origin_ns));
+                                self.figures
+                                    .command_hop
+                                    .record(written.saturating_sub(cmd.publish_ns));
                                 if cmd.setpoint_publish_ns != 0 {
                                     self.figures
                                         .setpoint_hops
@@ -560,6 +567,7 @@ impl Link {
             &[
                 &f.setpoint_latency,
                 &f.setpoint_hops,
+                &f.command_hop,
                 &f.vision_latency,
                 &f.setpoint_interval,
                 &f.timesync_rtt,
@@ -575,6 +583,7 @@ impl Link {
             &[
                 &f.setpoint_latency,
                 &f.setpoint_hops,
+                &f.command_hop,
                 &f.vision_latency,
                 &f.setpoint_interval,
                 &f.timesync_rtt,

@@ -306,6 +306,9 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
     let wake = find("guidance", "wake");
     let sp_lat = find("link", "setpoint-latency");
     let sp_hops = find("link", "setpoint-hops");
+    let cmd_hop = find("link", "command-hop");
+    let gate = find("safety", "gate");
+    let compute = find("guidance", "compute");
     let vis_lat = find("link", "vision-latency");
     let ratio = |a: Option<u64>, b: u64| a.map(|a| a as f64 / b.max(1) as f64);
     let cpu: Vec<Value> = perch_ipc::STATS_PROCESSES
@@ -337,6 +340,14 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "guidance_wake_lateness": wake.as_ref().map(wire_json),
         "setpoint_latency": sp_lat.as_ref().map(wire_json),
         "setpoint_hops": sp_hops.as_ref().map(wire_json),
+        // where the setpoint's time goes: guidance's tick (wake to publish, after its
+        // lateness), safety (setpoint published -> command published) and the link (command
+        // published -> datagram written)
+        "setpoint_breakdown": {
+            "guidance_tick": compute.as_ref().map(wire_json),
+            "safety_gate": gate.as_ref().map(wire_json),
+            "link_hop_and_write": cmd_hop.as_ref().map(wire_json),
+        },
         "vision_latency": vis_lat.as_ref().map(wire_json),
         "ratios": {
             "wake_p50_minus_bare_us": wake.map(|w| (w.p50_ns as f64 - timer.quantile(0.5) as f64) / 1e3),
@@ -408,6 +419,14 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         ra["setpoint_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
         ra["setpoint_hops_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
         ra["vision_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
+    );
+    let b = &r["setpoint_breakdown"];
+    let p50 = |k: &str| b[k]["p50_us"].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "setpoint path p50: guidance tick {:.1} us (whole tick, after its wake lateness), safety {:.1} us (setpoint -> command), link {:.1} us (command -> datagram)",
+        p50("guidance_tick"),
+        p50("safety_gate"),
+        p50("link_hop_and_write"),
     );
     let cpu: Vec<String> = r["cpu"]
         .as_array()
