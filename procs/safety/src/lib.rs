@@ -195,10 +195,10 @@
 //! | tracking lost | 13 | 0 | 13 | 0 | 0 | 0 (0) | 10 / 10 / 10 |
 //! | NaN | 13 | 0 | 13 | 0 | 0 | 0 (0) | 10 / 10 / 10 |
 //! | frozen | 13 | 0 | 13 | 0 | 0 | 0 (0) | 60 / 60 / 60 |
-//! | link cut | 13 | 0 | 0 | 13 | 0 | 13 (13) | 2330 / 2940 / 2940 |
+//! | link cut | 13 | 0 | 0 | 13 | 0 | 13 (2) | 2330 / 2940 / 2940 |
 //! | guidance paused | 13 | 0 | 13 | 0 | 0 | 0 (0) | 20 / 30 / 30 |
 //! | guidance stopped | 13 | 0 | 0 | 13 | 0 | 0 (0) | 30 / 30 / 30 |
-//! | all | 120 | 10 | 76 | 34 | 0 | 21 (15) | |
+//! | all | 120 | 10 | 76 | 34 | 0 | 21 (4) | |
 //!
 //! Unsafe commands 0, crashes under ground control 0 (asserted). Detection is fault start to
 //! the first verdict carrying the fault's reason, on the 10 ms tick of the library (the
@@ -220,15 +220,16 @@
 //! 0.17 m edge, that the origins' cone allowed); `frozen_ms` 500 -> 50 (4 of 13 frozen
 //! landings touched down at 1.4-1.7 m/s); `vehicle-failsafe` aborts at once.
 //!
-//! Not safety's to fix, reported: every link cut and 2 of the 8 long dropouts crash after
-//! PX4's failsafe took over: the arena's PX4 loses its position 0.3 s after the last vision
-//! and both vehicles Descend, the stacked pair comes down together and the carrier meets the
-//! floor at 2-3 m/s (or the follower slides off). Nothing the ground station sends is flown
-//! then; the remedy is in the vehicles' failsafe (PX4 dead-reckons for up to EKF2_NOAID_TOUT,
-//! 5 s, where the arena gives 0.3 s; the carrier's failsafe action), not in the ground station.
-//!
-//! perch-common's `Inlet::next` takes `&mut self`, which cannot be called while a WaitSet guard
-//! borrows its `listener`; the process uses a small private equivalent whose receive takes `&self`.
+//! Not safety's to fix, reported: 2 of the 13 link cuts and 2 of the 8 long dropouts end
+//! "off the platform" after PX4's failsafe took over: the arena's PX4 loses its position 0.3 s
+//! after the last vision and both vehicles Descend level with no horizontal control, so the
+//! stacked pair comes down together and the follower can slide off the carrier's platform.
+//! Nothing the ground station sends is flown then; the remedy is in the vehicles' failsafe
+//! (PX4 dead-reckons for up to EKF2_NOAID_TOUT, 5 s, where the arena gives 0.3 s; the
+//! carrier's failsafe action), not in the ground station. (The campaign first showed all 13
+//! link cuts crashing: the arena's land detector read the frozen estimate as "still" during
+//! Descend and cut the thrust in the air; it now uses the height aid then, tested in
+//! `perch-arena`'s `vision_loss_is_a_failsafe_descent`.)
 
 mod checks;
 mod config;

@@ -803,8 +803,11 @@ impl Px4 {
 
     /// The multicopter land detector: landed when the vertical speed is small and either the
     /// thrust is low or a descent is commanded that does not happen, for LNDMC_TRIG_TIME;
-    /// in the air as soon as that no longer holds. Disarmed = landed.
-    fn land_detector(&mut self, _truth: &Body) {
+    /// in the air as soon as that no longer holds. Disarmed = landed. Without a position
+    /// estimate (Descend) the vertical speed is the height aid's (baro + IMU, taken as the
+    /// true one, as the Descend controller uses) and the horizontal speed is not known: the
+    /// frozen estimate would read "still" and cut the thrust in the air.
+    fn land_detector(&mut self, truth: &Body) {
         let p = self.params;
         if !self.armed {
             self.landed = true;
@@ -814,8 +817,14 @@ impl Px4 {
         let hover = self.preset.hover_thrust();
         let thr = self.ctl.thr_sp.norm();
         let low_thrust = thr <= p.MPC_THR_MIN + 0.3 * (hover - p.MPC_THR_MIN);
-        let vz = self.est.v.z;
-        let vxy = (self.est.v.x.powi(2) + self.est.v.y.powi(2)).sqrt();
+        let (vz, vxy) = if self.position_valid() {
+            (
+                self.est.v.z,
+                (self.est.v.x.powi(2) + self.est.v.y.powi(2)).sqrt(),
+            )
+        } else {
+            (truth.v.z, 0.0)
+        };
         let still = vz.abs() < p.LNDMC_Z_VEL_MAX && vxy < 1.5;
         let hit_ground = self.ctl.vel_sp.z > 0.3 && still;
         let candidate = still && (low_thrust || hit_ground);

@@ -163,7 +163,26 @@ fn vision_loss_is_a_failsafe_descent() {
     assert!(!a.px4(i).position_valid());
     assert_eq!(a.px4(i).mode(), Mode::Descend);
     assert_eq!(a.px4(i).failsafe(), Some(Failsafe::PositionLoss));
-    a.run_for(6.0);
+    // the descent holds MPC_LAND_SPEED on the height aid all the way down, and the landing is
+    // detected on the floor, not in the air (a land detector fooled by the frozen estimate
+    // would cut the thrust and drop the vehicle)
+    let land_speed = a.config().px4.MPC_LAND_SPEED;
+    let gear = a.presets()[i].gear_below_m;
+    let (mut vz_max, mut landed_at_height) = (0.0f64, None);
+    for _ in 0..6000 {
+        a.step();
+        let b = a.bodies()[i];
+        vz_max = vz_max.max(b.v.z);
+        if landed_at_height.is_none() && a.px4(i).landed() {
+            landed_at_height = Some(-(b.p.z + gear));
+        }
+    }
+    assert!(
+        vz_max < land_speed + 0.2,
+        "descended at up to {vz_max:.2} m/s (MPC_LAND_SPEED {land_speed})"
+    );
+    let h = landed_at_height.expect("a landing detected");
+    assert!(h < 0.02, "landing detected {h:.2} m above the floor");
     assert!(!a.px4(i).armed(), "landed and disarmed");
 }
 
