@@ -2,6 +2,7 @@
 
 use mavlink::ConnectionAddress;
 use perch_common::{ConfigError, PipelineFile, RtConfig};
+use crate::wire::{load_key, KeyError, KeyFormat};
 use perch_ipc::{BODY_FOLLOWER, BODY_TARGET, VEHICLES};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -24,6 +25,30 @@ pub struct LinkConfig {
     /// new one. Optional, 100 ms by default.
     #[serde(default = "default_vision_max_age_ms")]
     pub vision_max_age_ms: u64,
+    /// Vision to PX4 as `"vision_position_estimate"` (the default) or `"odometry"` (ODOMETRY,
+    /// estimator type VISION).
+    #[serde(default)]
+    pub vision_message: VisionMessage,
+    /// Send every Nth tracked mocap frame as vision (1, the default: every frame, 100 Hz from
+    /// the arena; PX4 documents 30-50 Hz for EKF2's vision fusion).
+    #[serde(default = "default_vision_every")]
+    pub vision_every: u32,
+    /// ODOMETRY velocity: `"unknown"` (NaN, the default: EKF2 then fuses the pose only) or
+    /// `"mocap"` (the mocap's finite-difference velocity, in the body frame).
+    #[serde(default)]
+    pub odometry_velocity: OdometryVelocity,
+    /// Position standard deviation floor, m: sigma = max(mean marker error, floor).
+    /// Optional, 0.0005 (0.5 mm).
+    #[serde(default = "default_sigma_floor_m")]
+    pub vision_sigma_floor_m: f64,
+    /// Attitude standard deviation floor, rad: sigma = max(error / vision_lever_m, floor).
+    /// Optional, 0.005 (0.3 degree).
+    #[serde(default = "default_sigma_floor_rad")]
+    pub vision_sigma_floor_rad: f64,
+    /// The markers' distance from the body's centre, m: an attitude error of err / lever rad
+    /// moves a marker by err. Optional, 0.1.
+    #[serde(default = "default_lever_m")]
+    pub vision_lever_m: f64,
     /// Retransmissions of a COMMAND_LONG (OFFBOARD, arm, disarm, land, message intervals)
     /// after its first send, until COMMAND_ACK accepts and the heartbeat shows it. Optional, 8.
     #[serde(default = "default_command_retries")]
@@ -53,6 +78,41 @@ pub struct LinkConfig {
 fn default_vision_max_age_ms() -> u64 {
     100
 }
+fn default_vision_every() -> u32 {
+    1
+}
+fn default_sigma_floor_m() -> f64 {
+    0.0005
+}
+fn default_sigma_floor_rad() -> f64 {
+    0.005
+}
+fn default_lever_m() -> f64 {
+    0.1
+}
+
+/// `[link] vision_message`: which MAVLink message carries the vision pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum VisionMessage {
+    /// VISION_POSITION_ESTIMATE (102): NED position, Euler angles, covariance.
+    #[default]
+    VisionPositionEstimate,
+    /// ODOMETRY (331): frame LOCAL_FRD, child BODY_FRD, quaternion, estimator type VISION.
+    Odometry,
+}
+
+/// `[link] odometry_velocity`: what ODOMETRY says of the velocity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum OdometryVelocity {
+    /// NaN: unknown.
+    #[default]
+    Unknown,
+    /// The mocap's finite-difference velocity, rotated into the body frame.
+    Mocap,
+}
+
 fn default_command_retries() -> u32 {
     8
 }
@@ -110,6 +170,32 @@ pub struct VehicleConfig {
     /// The autopilot's component id (1 = MAV_COMP_ID_AUTOPILOT1): setpoints are addressed to it
     /// and only its HEARTBEATs describe the vehicle.
     pub component_id: u8,
+    /// MAVLink 2 signing: the file holding this link's secret key (relative paths are from the
+    /// launch file's directory). Optional: without it nothing is signed.
+    #[serde(default)]
+    pub signing_key_file: Option<PathBuf>,
+    /// How the key file is written: `"hex"` (64 hex digits, the default), `"raw"` (exactly 32
+    /// bytes) or `"passphrase"` (one line, the key is its SHA-256 as MAVProxy and
+    /// QGroundControl derive it).
+    #[serde(default)]
+    pub signing_key_format: KeyFormat,
+    /// The link id in our signatures (MAVLink's per-channel id, 0-255). Optional, 0.
+    #[serde(default)]
+    pub signing_link_id: u8,
+    /// Refuse (and count) every unsigned frame from this vehicle. Needs `signing_key_file`.
+    /// Optional, false (signed frames are still verified, unsigned ones taken).
+    #[serde(default)]
+    pub require_signed: bool,
+}
+
+/// A link's 32-byte signing key (its Debug output does not show it).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct SigningKey(pub [u8; 32]);
+
+impl std::fmt::Debug for SigningKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SigningKey(<32 bytes>)")
+    }
 }
 
 /// One checked vehicle: its config and the index of its body and setpoint in the pipeline's
@@ -120,6 +206,8 @@ pub struct VehicleSpec {
     pub config: VehicleConfig,
     /// [`BODY_TARGET`] or [`BODY_FOLLOWER`].
     pub index: usize,
+    /// The signing key read from `signing_key_file`, if any.
+    pub key: Option<SigningKey>,
 }
 
 /// A `[link]` section that does not make sense, naming the key.
@@ -176,6 +264,31 @@ pub enum LinkConfigError {
         /// The key.
         key: &'static str,
     },
+    /// The signing key file cannot be used.
+    #[error("[link] vehicle[{entry}].signing_key_file: {cause}")]
+    Key {
+        /// The entry's position in the file (0-based).
+        entry: usize,
+        /// What is wrong with the file.
+        cause: KeyError,
+    },
+    /// `require_signed = true` without a key.
+    #[error("[link] vehicle[{entry}].require_signed: true needs signing_key_file (there is no key to check signatures with)")]
+    RequireWithoutKey {
+        /// The entry's position in the file (0-based).
+        entry: usize,
+    },
+    /// `vision_every = 0`.
+    #[error("[link] vision_every: must be at least 1 (1 = every mocap frame, N = every Nth)")]
+    ZeroVisionEvery,
+    /// A covariance parameter that is not a positive finite number.
+    #[error("[link] {key}: {value} must be a positive finite number")]
+    BadSigma {
+        /// The key.
+        key: &'static str,
+        /// The value given.
+        value: String,
+    },
     /// A message rate that is negative, not finite or above 1 kHz.
     #[error("[link] message_interval_hz.{key}: {value} is not a rate (expected 0 to leave the vehicle's own rate, or 0 < Hz <= 1000)")]
     BadRate {
@@ -221,8 +334,24 @@ pub fn vehicle_name(index: usize) -> &'static str {
 
 impl LinkConfig {
     /// Checks the section and maps each vehicle to its index (by name, not by position in the
-    /// file, so the order of the entries does not matter).
-    pub fn vehicles(&self) -> Result<Vec<VehicleSpec>, LinkConfigError> {
+    /// file, so the order of the entries does not matter); reads the signing keys (relative
+    /// paths from `base`, the launch file's directory).
+    pub fn vehicles(&self, base: &Path) -> Result<Vec<VehicleSpec>, LinkConfigError> {
+        if self.vision_every == 0 {
+            return Err(LinkConfigError::ZeroVisionEvery);
+        }
+        for (key, v) in [
+            ("vision_sigma_floor_m", self.vision_sigma_floor_m),
+            ("vision_sigma_floor_rad", self.vision_sigma_floor_rad),
+            ("vision_lever_m", self.vision_lever_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(LinkConfigError::BadSigma {
+                    key,
+                    value: v.to_string(),
+                });
+            }
+        }
         if self.vehicle.is_empty() {
             return Err(LinkConfigError::NoVehicle);
         }
@@ -313,9 +442,22 @@ impl LinkConfig {
                 url: v.url.clone(),
                 cause: e.to_string(),
             })?;
+            let key = match &v.signing_key_file {
+                Some(file) => {
+                    let path = if file.is_absolute() { file.clone() } else { base.join(file) };
+                    let key = load_key(&path, v.signing_key_format)
+                        .map_err(|cause| LinkConfigError::Key { entry, cause })?;
+                    Some(SigningKey(key))
+                }
+                None if v.require_signed => {
+                    return Err(LinkConfigError::RequireWithoutKey { entry })
+                }
+                None => None,
+            };
             out.push(VehicleSpec {
                 config: v.clone(),
                 index,
+                key,
             });
         }
         out.sort_by_key(|s| s.index);
@@ -344,7 +486,12 @@ impl LinkSettings {
     /// Reads `[link]` from a parsed launch file and checks it.
     pub fn from_file(file: &PipelineFile) -> Result<Self, LoadError> {
         let config: LinkConfig = file.section("link")?;
-        let vehicles = config.vehicles().map_err(|cause| LoadError::Invalid {
+        let base = file
+            .path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        let vehicles = config.vehicles(&base).map_err(|cause| LoadError::Invalid {
             path: file.path.clone(),
             cause,
         })?;

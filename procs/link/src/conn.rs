@@ -3,9 +3,11 @@
 
 use crate::config::VehicleSpec;
 use crate::telemetry::{Incoming, Telemetry};
+use crate::wire::{scan, Damage, Reject, Wire};
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, TIMESYNC_DATA};
 use mavlink::error::MessageReadError;
-use mavlink::{Connectable, ConnectionAddress, MavConnection, MavHeader};
+use mavlink::{Connectable, ConnectionAddress, MAVLinkMessageRaw, MavConnection, MavHeader};
+use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use perch_common::now_ns;
 use std::io::ErrorKind;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -98,16 +100,152 @@ pub enum Sent {
 
 type Conn = mavlink::Connection<MavMessage>;
 
+/// The largest datagram read (a MAVLink 2 frame is at most 280 bytes; several may share one).
+const DATAGRAM_MAX: usize = 65_536;
+
+/// How bytes move: UDP framed here (so every bad byte is seen and counted), or a stream
+/// transport (serial, TCP) framed by rust-mavlink.
+enum Transport {
+    Udp {
+        socket: UdpSocket,
+        /// Where to send: fixed for udpout/udpbcast, the last sender for udpin.
+        dest: Mutex<Option<SocketAddr>>,
+        /// udpin: replies go to whoever spoke last.
+        server: bool,
+    },
+    Stream(Conn),
+}
+
+/// One connection: its transport and its framing (sequence, signing).
+pub(crate) struct Port {
+    transport: Transport,
+    wire: Wire,
+    system: u8,
+    component: u8,
+}
+
+impl Port {
+    fn open(url: &str, wire: Wire, system: u8, component: u8) -> std::io::Result<Self> {
+        let udp = [("udpin:", true, false), ("udpout:", false, false), ("udpbcast:", false, true)]
+            .into_iter()
+            .find_map(|(p, server, bcast)| url.strip_prefix(p).map(|a| (a, server, bcast)));
+        let transport = if let Some((addr, server, bcast)) = udp {
+            let target = addr.to_socket_addrs()?.next().ok_or_else(|| {
+                std::io::Error::new(ErrorKind::InvalidInput, format!("`{addr}` resolves to no address"))
+            })?;
+            let socket = if server {
+                UdpSocket::bind(target)?
+            } else {
+                UdpSocket::bind(("0.0.0.0", 0))?
+            };
+            socket.set_read_timeout(Some(RECV_POLL))?;
+            if bcast {
+                socket.set_broadcast(true)?;
+            }
+            Transport::Udp {
+                socket,
+                dest: Mutex::new((!server).then_some(target)),
+                server,
+            }
+        } else {
+            let address = ConnectionAddress::parse_address(url)?;
+            let address = match address {
+                #[cfg(feature = "serial")]
+                ConnectionAddress::Serial(s) => ConnectionAddress::Serial(s.timeout(RECV_POLL)),
+                other => other,
+            };
+            let mut conn: Conn = address.connect::<MavMessage>()?;
+            conn.set_protocol_version(mavlink::MavlinkVersion::V2);
+            // MAVLink 1 frames are passed on to be counted and refused by the Wire.
+            conn.set_allow_recv_any_version(true);
+            Transport::Stream(conn)
+        };
+        Ok(Self {
+            transport,
+            wire,
+            system,
+            component,
+        })
+    }
+
+    /// Writes one message; `Ok(0)` when a udpin connection has not heard its peer yet.
+    fn send(&self, msg: &MavMessage) -> std::io::Result<usize> {
+        let raw = self.wire.encode(self.system, self.component, msg);
+        match &self.transport {
+            Transport::Udp { socket, dest, .. } => {
+                let to = *dest.lock().unwrap_or_else(|p| p.into_inner());
+                match to {
+                    Some(to) => socket.send_to(raw.raw_bytes(), to),
+                    None => Ok(0),
+                }
+            }
+            Transport::Stream(conn) => conn
+                .send_raw(&MAVLinkMessageRaw::V2(raw))
+                .map_err(|e| std::io::Error::other(e.to_string())),
+        }
+    }
+}
+
+/// What one receive gave.
+enum Received {
+    /// Frames checked by the Wire (decoded, or rejected with the reason), and the damaged
+    /// stretches of the datagram.
+    Frames(Vec<Result<(MavHeader, MavMessage), Reject>>, Vec<Damage>),
+    /// Nothing within the poll interval.
+    Timeout,
+    /// The transport failed.
+    Failed(String),
+}
+
+impl Port {
+    fn recv(&self, buf: &mut [u8]) -> Received {
+        match &self.transport {
+            Transport::Udp {
+                socket,
+                dest,
+                server,
+            } => match socket.recv_from(buf) {
+                Ok((n, from)) => {
+                    if *server {
+                        *dest.lock().unwrap_or_else(|p| p.into_inner()) = Some(from);
+                    }
+                    let s = scan(&buf[..n]);
+                    let frames = s.frames.iter().map(|f| self.wire.decode(f)).collect();
+                    Received::Frames(frames, s.damage)
+                }
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                    Received::Timeout
+                }
+                Err(e) => Received::Failed(e.to_string()),
+            },
+            Transport::Stream(conn) => match conn.recv_raw() {
+                Ok(raw) => {
+                    let bytes = match &raw {
+                        MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
+                        MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
+                    };
+                    Received::Frames(vec![self.wire.decode(bytes)], Vec::new())
+                }
+                Err(MessageReadError::Io(e))
+                    if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) =>
+                {
+                    Received::Timeout
+                }
+                Err(e) => Received::Failed(e.to_string()),
+            },
+        }
+    }
+}
+
 /// One vehicle's connection.
 pub struct VehicleLink {
     /// The vehicle.
     pub spec: VehicleSpec,
-    conn: Arc<Conn>,
+    port: Arc<Port>,
     telemetry: Arc<Mutex<Telemetry>>,
     stop: Arc<AtomicBool>,
     receiver: Option<JoinHandle<()>>,
     events: Receiver<RxEvent>,
-    header: MavHeader,
     send_errors: u64,
     no_peer: u64,
     error_log: RateLimit,
@@ -117,6 +255,7 @@ impl std::fmt::Debug for VehicleLink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("VehicleLink")
             .field("spec", &self.spec)
+            .field("wire", &self.port.wire)
             .field("send_errors", &self.send_errors)
             .finish_non_exhaustive()
     }
@@ -127,8 +266,8 @@ fn lock(t: &Mutex<Telemetry>) -> MutexGuard<'_, Telemetry> {
 }
 
 impl VehicleLink {
-    /// Opens the connection (MAVLink 2, the GCS's ids in every header) and starts its receiver
-    /// thread.
+    /// Opens the connection (MAVLink 2, the GCS's ids in every header, signed with `key` when
+    /// given) and starts its receiver thread.
     pub fn open(
         spec: &VehicleSpec,
         gcs_system_id: u8,
@@ -139,36 +278,26 @@ impl VehicleLink {
             url: spec.config.url.clone(),
             cause,
         };
-        let address = ConnectionAddress::parse_address(&spec.config.url).map_err(err)?;
-        let address = match address {
-            ConnectionAddress::Udp(udp) => ConnectionAddress::Udp(udp.read_timeout(RECV_POLL)),
-            #[cfg(feature = "serial")]
-            ConnectionAddress::Serial(s) => ConnectionAddress::Serial(s.timeout(RECV_POLL)),
-            other => other,
+        let wire = match spec.key {
+            Some(key) => Wire::signed(key.0, spec.config.signing_link_id, spec.config.require_signed),
+            None => Wire::unsigned(),
         };
-        let mut conn: Conn = address.connect::<MavMessage>().map_err(err)?;
-        conn.set_protocol_version(mavlink::MavlinkVersion::V2);
-        conn.set_allow_recv_any_version(false);
-        let conn = Arc::new(conn);
+        let port = Arc::new(
+            Port::open(&spec.config.url, wire, gcs_system_id, gcs_component_id).map_err(err)?,
+        );
         let mut t = Telemetry::new(spec.config.system_id, spec.config.component_id);
         t.gcs_system_id = gcs_system_id;
         let telemetry = Arc::new(Mutex::new(t));
         let stop = Arc::new(AtomicBool::new(false));
-        let header = MavHeader {
-            system_id: u32::from(gcs_system_id),
-            component_id: gcs_component_id,
-            sequence: 0,
-        };
         let (tx, events) = channel();
         let receiver = {
-            let (conn, telemetry, stop) = (conn.clone(), telemetry.clone(), stop.clone());
+            let (port, telemetry, stop) = (port.clone(), telemetry.clone(), stop.clone());
             let name = spec.config.name.clone();
             let rx = RxThread {
-                conn,
+                port,
                 telemetry,
                 stop,
                 name,
-                header,
                 events: tx,
             };
             std::thread::Builder::new()
@@ -178,22 +307,21 @@ impl VehicleLink {
         };
         Ok(Self {
             spec: spec.clone(),
-            conn,
+            port,
             telemetry,
             stop,
             receiver: Some(receiver),
             events,
-            header,
             send_errors: 0,
             no_peer: 0,
             error_log: RateLimit::new(Duration::from_secs(1)),
         })
     }
 
-    /// Sends one message (the connection numbers the sequence). Errors are counted and logged at
-    /// most once a second, never fatal.
+    /// Sends one message (numbered, and signed when the link has a key). Errors are counted
+    /// and logged at most once a second, never fatal.
     pub fn send(&mut self, msg: &MavMessage) -> Sent {
-        match self.conn.send(&self.header, msg) {
+        match self.port.send(msg) {
             Ok(0) => {
                 self.no_peer += 1;
                 if self.no_peer == 1 {
@@ -260,114 +388,143 @@ impl Drop for VehicleLink {
 
 /// What the receiver thread owns.
 struct RxThread {
-    conn: Arc<Conn>,
+    port: Arc<Port>,
     telemetry: Arc<Mutex<Telemetry>>,
     stop: Arc<AtomicBool>,
     name: String,
-    header: MavHeader,
     events: Sender<RxEvent>,
 }
 
+/// The receiver thread's rate-limited logs.
+struct RxLogs {
+    damage: RateLimit,
+    reject: RateLimit,
+    io: RateLimit,
+    stranger: RateLimit,
+    position: RateLimit,
+}
+
 impl RxThread {
-    /// The receiver thread: `recv` in a loop. A frame that does not decode (CRC-valid with a bad
-    /// enum, an unknown id) is counted and the loop goes on; a timeout is the stop-flag poll; any
-    /// other error is logged (rate-limited) and retried after a short back-off. TIMESYNC
+    /// The receiver thread: receive in a loop. Damaged bytes and rejected frames (MAVLink 1,
+    /// unsigned where signing is required, bad signatures, undecodable: a bad enum, an unknown
+    /// shape) are counted and logged (rate-limited) and the loop goes on; a timeout is the
+    /// stop-flag poll; a transport error is logged and retried after a short back-off. TIMESYNC
     /// requests are answered here at once (the answer's `tc1` is then closest to the arrival).
     fn run(self) {
-        let name = self.name.as_str();
-        let telemetry = &*self.telemetry;
-        let mut parse_log = RateLimit::new(Duration::from_secs(5));
-        let mut io_log = RateLimit::new(Duration::from_secs(5));
-        let mut reject_log = RateLimit::new(Duration::from_secs(5));
-        let mut position_log = RateLimit::new(Duration::from_secs(1));
+        let mut logs = RxLogs {
+            damage: RateLimit::new(Duration::from_secs(5)),
+            reject: RateLimit::new(Duration::from_secs(5)),
+            io: RateLimit::new(Duration::from_secs(5)),
+            stranger: RateLimit::new(Duration::from_secs(5)),
+            position: RateLimit::new(Duration::from_secs(1)),
+        };
+        let mut buf = vec![0u8; DATAGRAM_MAX];
         while !self.stop.load(Ordering::Relaxed) {
-            match self.conn.recv() {
-                Ok((header, msg)) => {
-                    let now = now_ns();
-                    let outcome = lock(telemetry).on_message(&header, &msg, now);
-                    match outcome {
-                        Incoming::Rejected { system_id } => {
-                            if let Some(n) = reject_log.hit(now) {
-                                tracing::warn!(
-                                    vehicle = name,
-                                    "dropped {n} message(s) from system id {system_id} (not this vehicle's; last: {})",
-                                    message_name(&msg)
-                                );
-                            }
-                        }
-                        Incoming::Heartbeat { changed: true } => {
-                            let t = *lock(telemetry);
-                            tracing::info!(
-                                vehicle = name,
-                                armed = t.armed,
-                                custom_mode = t.custom_mode,
-                                base_mode = t.base_mode,
-                                system_status = t.system_status,
-                                "heartbeat changed"
+            match self.port.recv(&mut buf) {
+                Received::Frames(frames, damage) => {
+                    for d in damage {
+                        lock(&self.telemetry).on_damage(d);
+                        if let Some(n) = logs.damage.hit(now_ns()) {
+                            tracing::warn!(
+                                vehicle = self.name.as_str(),
+                                "{n} damaged stretch(es) of received bytes dropped (last: {d:?})"
                             );
                         }
-                        Incoming::StatusText => {
-                            if let MavMessage::STATUSTEXT(s) = &msg {
-                                let text = s.text.to_str().unwrap_or("<not UTF-8>");
-                                tracing::info!(vehicle = name, severity = ?s.severity, "STATUSTEXT: {text}");
+                    }
+                    for f in frames {
+                        match f {
+                            Ok((header, msg)) => self.on_message(&header, &msg, &mut logs),
+                            Err(r) => {
+                                lock(&self.telemetry).on_reject(&r);
+                                if let Some(n) = logs.reject.hit(now_ns()) {
+                                    tracing::warn!(
+                                        vehicle = self.name.as_str(),
+                                        "{n} frame(s) refused (last: {r})"
+                                    );
+                                }
                             }
                         }
-                        Incoming::Ack { command, result } => {
-                            let _ = self.events.send(RxEvent::Ack { command, result });
-                        }
-                        Incoming::TimeSyncRequest { ts1 } => {
-                            let answer = MavMessage::TIMESYNC(TIMESYNC_DATA {
-                                tc1: now_ns() as i64,
-                                ts1,
-                                target_system: header.system_id as u8,
-                                target_component: header.component_id,
-                            });
-                            if self.conn.send(&self.header, &answer).is_ok() {
-                                let _ = self.events.send(RxEvent::TimeSyncAnswered);
-                            }
-                        }
-                        Incoming::TimeSyncAnswer { tc1, ts1 } => {
-                            let now = now as i64;
-                            let rtt = now - ts1;
-                            if ts1 > 0 && (0..TIMESYNC_MAX_RTT_NS).contains(&rtt) {
-                                let offset_ns = (tc1.saturating_mul(2) - ts1 - now) / 2;
-                                let _ = self.events.send(RxEvent::TimeSync {
-                                    rtt_ns: rtt as u64,
-                                    offset_ns,
-                                });
-                            }
-                        }
-                        Incoming::LocalPosition if position_log.hit(now).is_some() => {
-                            let p = lock(telemetry).local_position;
-                            tracing::debug!(
-                                    vehicle = name,
-                                    "LOCAL_POSITION_NED: position {:?} m, velocity {:?} m/s (time_boot_ms {})",
-                                    p.position,
-                                    p.velocity,
-                                    p.time_boot_ms
-                                );
-                        }
-                        _ => {}
                     }
                 }
-                Err(MessageReadError::Io(e))
-                    if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
-                Err(MessageReadError::Parse(e)) => {
-                    lock(telemetry).on_undecodable();
-                    if let Some(n) = parse_log.hit(now_ns()) {
-                        tracing::warn!(
-                            vehicle = name,
-                            "{n} undecodable frame(s) dropped (last: {e})"
-                        );
-                    }
-                }
-                Err(MessageReadError::Io(e)) => {
-                    if let Some(n) = io_log.hit(now_ns()) {
-                        tracing::warn!(vehicle = name, "receive failed ({n} times): {e}");
+                Received::Timeout => {}
+                Received::Failed(e) => {
+                    if let Some(n) = logs.io.hit(now_ns()) {
+                        tracing::warn!(vehicle = self.name.as_str(), "receive failed ({n} times): {e}");
                     }
                     std::thread::sleep(RECV_ERROR_BACKOFF);
                 }
             }
+        }
+    }
+
+    fn on_message(&self, header: &MavHeader, msg: &MavMessage, logs: &mut RxLogs) {
+        let name = self.name.as_str();
+        let telemetry = &*self.telemetry;
+        let now = now_ns();
+        let outcome = lock(telemetry).on_message(header, msg, now);
+        match outcome {
+            Incoming::Rejected { system_id } => {
+                if let Some(n) = logs.stranger.hit(now) {
+                    tracing::warn!(
+                        vehicle = name,
+                        "dropped {n} message(s) from system id {system_id} (not this vehicle's; last: {})",
+                        message_name(msg)
+                    );
+                }
+            }
+            Incoming::Heartbeat { changed: true } => {
+                let t = *lock(telemetry);
+                tracing::info!(
+                    vehicle = name,
+                    armed = t.armed,
+                    custom_mode = t.custom_mode,
+                    base_mode = t.base_mode,
+                    system_status = t.system_status,
+                    "heartbeat changed"
+                );
+            }
+            Incoming::StatusText => {
+                if let MavMessage::STATUSTEXT(s) = msg {
+                    let text = s.text.to_str().unwrap_or("<not UTF-8>");
+                    tracing::info!(vehicle = name, severity = ?s.severity, "STATUSTEXT: {text}");
+                }
+            }
+            Incoming::Ack { command, result } => {
+                let _ = self.events.send(RxEvent::Ack { command, result });
+            }
+            Incoming::TimeSyncRequest { ts1 } => {
+                let answer = MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: now_ns() as i64,
+                    ts1,
+                    target_system: header.system_id as u8,
+                    target_component: header.component_id,
+                });
+                if self.port.send(&answer).is_ok() {
+                    let _ = self.events.send(RxEvent::TimeSyncAnswered);
+                }
+            }
+            Incoming::TimeSyncAnswer { tc1, ts1 } => {
+                let now = now as i64;
+                let rtt = now - ts1;
+                if ts1 > 0 && (0..TIMESYNC_MAX_RTT_NS).contains(&rtt) {
+                    let offset_ns = (tc1.saturating_mul(2) - ts1 - now) / 2;
+                    let _ = self.events.send(RxEvent::TimeSync {
+                        rtt_ns: rtt as u64,
+                        offset_ns,
+                    });
+                }
+            }
+            Incoming::LocalPosition if logs.position.hit(now).is_some() => {
+                let p = lock(telemetry).local_position;
+                tracing::debug!(
+                    vehicle = name,
+                    "LOCAL_POSITION_NED: position {:?} m, velocity {:?} m/s (time_boot_ms {})",
+                    p.position,
+                    p.velocity,
+                    p.time_boot_ms
+                );
+            }
+            _ => {}
         }
     }
 }

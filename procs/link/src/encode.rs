@@ -6,8 +6,9 @@
 //! nothing is taken from `DEFAULT`.
 
 use mavlink::dialects::common::{
-    MavAutopilot, MavFrame, MavMessage, MavModeFlag, MavState, MavType, PositionTargetTypemask,
-    HEARTBEAT_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA, VISION_POSITION_ESTIMATE_DATA,
+    MavAutopilot, MavEstimatorType, MavFrame, MavMessage, MavModeFlag, MavState, MavType,
+    PositionTargetTypemask, HEARTBEAT_DATA, ODOMETRY_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    VISION_POSITION_ESTIMATE_DATA,
 };
 use nalgebra::{Quaternion, UnitQuaternion};
 use perch_ipc::{BodyPose, VehicleSetpoint};
@@ -144,17 +145,65 @@ pub fn quat_to_euler(q_wxyz: [f64; 4]) -> Result<[f64; 3], EncodeError> {
     Ok([roll, pitch, yaw])
 }
 
+/// How the mocap's error becomes the pose covariance (see [`pose_covariance`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VisionNoise {
+    /// Position standard deviation floor, m.
+    pub floor_m: f64,
+    /// Attitude standard deviation floor, rad.
+    pub floor_rad: f64,
+    /// The markers' distance from the body's centre, m.
+    pub lever_m: f64,
+}
+
+impl Default for VisionNoise {
+    /// 0.5 mm, 0.005 rad, 0.1 m (the `[link]` defaults).
+    fn default() -> Self {
+        Self {
+            floor_m: 0.0005,
+            floor_rad: 0.005,
+            lever_m: 0.1,
+        }
+    }
+}
+
+/// The indices of the diagonal of a 6x6 row-major upper-triangle covariance (x, y, z, roll,
+/// pitch, yaw), as VISION_POSITION_ESTIMATE and ODOMETRY lay it out.
+pub const URT_DIAGONAL: [usize; 6] = [0, 6, 11, 15, 18, 20];
+
+/// The pose covariance of a body whose mean marker error is `mean_error_m`: position
+/// sigma = max(error, floor_m), attitude sigma = max(error / lever_m, floor_rad) (a marker at
+/// `lever_m` from the centre moved by the error), variances on the diagonal, no correlation.
+/// An error that is not a positive finite number is unknown: `[NaN, 0, ...]`, as the messages
+/// define (PX4 then uses its EKF2_EVP_NOISE / EKF2_EVA_NOISE).
+pub fn pose_covariance(mean_error_m: f32, noise: &VisionNoise) -> [f32; 21] {
+    let mut c = [0.0f32; 21];
+    let err = f64::from(mean_error_m);
+    if !(err.is_finite() && err > 0.0) {
+        c[0] = f32::NAN;
+        return c;
+    }
+    let sp = err.max(noise.floor_m);
+    let sa = (err / noise.lever_m).max(noise.floor_rad);
+    for (k, &i) in URT_DIAGONAL.iter().enumerate() {
+        let sigma = if k < 3 { sp } else { sa };
+        c[i] = (sigma * sigma) as f32;
+    }
+    c
+}
+
 /// VISION_POSITION_ESTIMATE of a mocap body: NED position, roll/pitch/yaw from its quaternion,
-/// `usec` = the frame's capture time in µs (CLOCK_MONOTONIC). The covariance is unknown
-/// (`covariance[0] = NaN`, as the message defines), so PX4 uses its EKF2_EVP_NOISE /
-/// EKF2_EVA_NOISE parameters; `reset_counter` is 0.
-pub fn vision_message(body: &BodyPose, capture_ns: u64) -> Result<MavMessage, EncodeError> {
+/// `usec` = the frame's capture time in µs (CLOCK_MONOTONIC), the covariance of
+/// [`pose_covariance`]; `reset_counter` is 0.
+pub fn vision_message(
+    body: &BodyPose,
+    capture_ns: u64,
+    noise: &VisionNoise,
+) -> Result<MavMessage, EncodeError> {
     if !body.is_finite() {
         return Err(EncodeError::PoseNonFinite);
     }
     let [roll, pitch, yaw] = quat_to_euler(body.quat_wxyz)?;
-    let mut covariance = [0.0f32; 21];
-    covariance[0] = f32::NAN;
     Ok(MavMessage::VISION_POSITION_ESTIMATE(
         VISION_POSITION_ESTIMATE_DATA {
             usec: capture_ns / 1000,
@@ -164,10 +213,59 @@ pub fn vision_message(body: &BodyPose, capture_ns: u64) -> Result<MavMessage, En
             roll: roll as f32,
             pitch: pitch as f32,
             yaw: yaw as f32,
-            covariance,
+            covariance: pose_covariance(body.mean_error_m, noise),
             reset_counter: 0,
         },
     ))
+}
+
+/// ODOMETRY of a mocap body, as PX4 fuses external vision: `frame_id` MAV_FRAME_LOCAL_FRD (the
+/// arena's frame is not aligned with true north), `child_frame_id` MAV_FRAME_BODY_FRD,
+/// `estimator_type` MAV_ESTIMATOR_TYPE_VISION (PX4 routes MOCAP to a topic EKF2 does not fuse),
+/// position and the normalised quaternion `[w, x, y, z]`, the covariance of
+/// [`pose_covariance`]; the velocity is the mocap's (rotated into the body frame) when
+/// `with_velocity`, else unknown (NaN, velocity covariance `[NaN, ...]`); body rates unknown
+/// (NaN); `quality` 0 (unset); `reset_counter` 0.
+pub fn odometry_message(
+    body: &BodyPose,
+    capture_ns: u64,
+    noise: &VisionNoise,
+    with_velocity: bool,
+) -> Result<MavMessage, EncodeError> {
+    if !body.is_finite() {
+        return Err(EncodeError::PoseNonFinite);
+    }
+    let q = body.quat_wxyz;
+    quat_to_euler(q)?; // the norm check
+    let uq = UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3]));
+    let mut velocity_covariance = [0.0f32; 21];
+    velocity_covariance[0] = f32::NAN;
+    let v = if with_velocity {
+        let v = uq.inverse_transform_vector(&nalgebra::Vector3::from(body.velocity));
+        [v.x as f32, v.y as f32, v.z as f32]
+    } else {
+        [f32::NAN; 3]
+    };
+    Ok(MavMessage::ODOMETRY(ODOMETRY_DATA {
+        time_usec: capture_ns / 1000,
+        x: body.position[0] as f32,
+        y: body.position[1] as f32,
+        z: body.position[2] as f32,
+        q: [uq.w as f32, uq.i as f32, uq.j as f32, uq.k as f32],
+        vx: v[0],
+        vy: v[1],
+        vz: v[2],
+        rollspeed: f32::NAN,
+        pitchspeed: f32::NAN,
+        yawspeed: f32::NAN,
+        pose_covariance: pose_covariance(body.mean_error_m, noise),
+        velocity_covariance,
+        frame_id: MavFrame::MAV_FRAME_LOCAL_FRD,
+        child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+        reset_counter: 0,
+        estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION,
+        quality: 0,
+    }))
 }
 
 /// The ground station's HEARTBEAT: type GCS, autopilot INVALID, no mode flags (explicitly

@@ -141,15 +141,17 @@ mod offboard;
 mod run;
 mod stream;
 mod telemetry;
+mod wire;
 
 pub use config::{
     vehicle_name, LinkConfig, LinkConfigError, LinkSettings, LoadError, MessageRates,
-    VehicleConfig, VehicleSpec,
+    OdometryVelocity, SigningKey, VehicleConfig, VehicleSpec, VisionMessage,
 };
 pub use conn::{OpenLinkError, RateLimit, RxEvent, Sent, VehicleLink};
 pub use encode::{
-    check_setpoint, gcs_heartbeat, hold_of, quat_to_euler, setpoint_message, type_mask,
-    vision_message, EncodeError, Target, TYPE_MASK_FULL, TYPE_MASK_POSITION,
+    check_setpoint, gcs_heartbeat, hold_of, odometry_message, pose_covariance, quat_to_euler,
+    setpoint_message, type_mask, vision_message, EncodeError, Target, VisionNoise,
+    TYPE_MASK_FULL, TYPE_MASK_POSITION, URT_DIAGONAL,
 };
 pub use offboard::{
     is_offboard, Flight, FlightConfig, FlightOut, HeartbeatView, Pending, Poll, Request, RetryRule,
@@ -158,3 +160,4 @@ pub use offboard::{
 pub use run::{missed_periods, run, Counters, LinkFigures, RunError, TICK};
 pub use stream::{CommandOutcome, SetpointStream, Slot, TickOutcome};
 pub use telemetry::{Incoming, LocalPosition, Telemetry};
+pub use wire::{key_from_bytes, load_key, scan, Damage, KeyError, KeyFormat, Reject, Scanned, Wire};

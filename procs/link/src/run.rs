@@ -1,15 +1,18 @@
 //! The process: iceoryx2 in, MAVLink out, in one event-driven main thread.
 
-use crate::config::{vehicle_name, LinkSettings};
+use crate::config::{vehicle_name, LinkSettings, OdometryVelocity, VisionMessage};
 use crate::conn::{OpenLinkError, RateLimit, RxEvent, Sent, VehicleLink};
-use crate::encode::{gcs_heartbeat, setpoint_message, vision_message, Target};
+use crate::encode::{
+    gcs_heartbeat, odometry_message, setpoint_message, vision_message, EncodeError, Target,
+    VisionNoise,
+};
 use crate::offboard::{Flight, FlightConfig, FlightOut, HeartbeatView, Request, RetryRule, Setup};
 use crate::stream::{CommandOutcome, SetpointStream, Slot};
 use iceoryx2::prelude::*;
 use mavlink::dialects::common::{MavCmd, MavMessage, TIMESYNC_DATA};
 use perch_common::{now_ns, waitset, Figures, Inlet, Outlet, PerchNode, Shutdown, StatsOutlet};
 use perch_ipc::{
-    Command, FlightState, MocapFrame, OperatorOp, OperatorRequest, Phase, Topic, VehicleSetpoint,
+    BodyPose, Command, FlightState, MocapFrame, OperatorOp, OperatorRequest, Phase, Topic, VehicleSetpoint,
     VehicleState, VehicleStatus, BODY_FOLLOWER, VEHICLES,
 };
 use std::time::Duration;
@@ -57,6 +60,14 @@ pub struct Counters {
     pub rejected: u64,
     /// Frames that did not decode, dropped.
     pub undecodable: u64,
+    /// Damaged stretches of received bytes (garbage, truncated, bad CRC), dropped.
+    pub damaged: u64,
+    /// MAVLink 1 frames, refused.
+    pub mavlink1: u64,
+    /// Unsigned frames refused on links with `require_signed`.
+    pub unsigned: u64,
+    /// Signed frames whose signature did not verify, refused.
+    pub bad_signature: u64,
     /// Writes that failed (counted by each connection).
     pub send_errors: u64,
     /// Link-hold episodes (commands stopped).
@@ -118,6 +129,10 @@ struct Link {
     setpoints_sent: [u64; VEHICLES],
     vision_sent: [u64; VEHICLES],
     last_follower_write_ns: Option<u64>,
+    /// Fresh mocap frames seen (the decimation counter).
+    fresh_frames: u64,
+    /// The covariance model.
+    noise: VisionNoise,
     drop_log: RateLimit,
     publish_log: RateLimit,
     status: Outlet<VehicleStatus>,
@@ -179,6 +194,11 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         stream_before_ns: c.stream_before_offboard_ms * 1_000_000,
     };
     let n = vehicles.len();
+    let noise = VisionNoise {
+        floor_m: c.vision_sigma_floor_m,
+        floor_rad: c.vision_sigma_floor_rad,
+        lever_m: c.vision_lever_m,
+    };
     let mut link = Link {
         flights: vec![Flight::new(flight_config); n],
         setups: vec![Setup::default(); n],
@@ -199,6 +219,8 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         setpoints_sent: [0; VEHICLES],
         vision_sent: [0; VEHICLES],
         last_follower_write_ns: None,
+        fresh_frames: 0,
+        noise,
         drop_log: RateLimit::new(Duration::from_secs(1)),
         publish_log: RateLimit::new(Duration::from_secs(5)),
         status,
@@ -401,6 +423,19 @@ impl Link {
         }
     }
 
+    fn vision_of(&self, body: &BodyPose, capture_ns: u64) -> Result<MavMessage, EncodeError> {
+        let c = &self.settings.config;
+        match c.vision_message {
+            VisionMessage::VisionPositionEstimate => vision_message(body, capture_ns, &self.noise),
+            VisionMessage::Odometry => odometry_message(
+                body,
+                capture_ns,
+                &self.noise,
+                c.odometry_velocity == OdometryVelocity::Mocap,
+            ),
+        }
+    }
+
     fn on_frame(&mut self, frame: &MocapFrame) {
         let now = now_ns();
         let age = now.saturating_sub(frame.receive_ns);
@@ -413,6 +448,13 @@ impl Link {
             ));
             return;
         }
+        // Decimation: every Nth fresh frame is forwarded (the first one included).
+        let every = u64::from(self.settings.config.vision_every.max(1));
+        let k = self.fresh_frames;
+        self.fresh_frames += 1;
+        if k % every != 0 {
+            return;
+        }
         for k in 0..self.vehicles.len() {
             let index = self.vehicles[k].spec.index;
             let body = &frame.bodies[index];
@@ -420,7 +462,7 @@ impl Link {
                 // Not tracked in this frame: nothing to forward (PX4 sees the gap as no vision).
                 continue;
             }
-            let msg = match vision_message(body, frame.capture_ns) {
+            let msg = match self.vision_of(body, frame.capture_ns) {
                 Ok(m) => m,
                 Err(e) => {
                     self.dropped(format_args!(
@@ -498,19 +540,24 @@ impl Link {
         let timeout_ns = self.settings.config.heartbeat_timeout_ms * 1_000_000;
         let mut out = [VehicleState::default(); VEHICLES];
         let (mut hb, mut rej, mut undec, mut send_err) = (0, 0, 0, 0);
+        let (mut damaged, mut v1, mut unsigned, mut badsig) = (0, 0, 0, 0);
         for v in &self.vehicles {
             let t = v.telemetry();
             let i = v.spec.index;
             hb += t.heartbeats;
             rej += t.rejected;
             undec += t.undecodable;
+            damaged += t.damaged;
+            v1 += t.mavlink1;
+            unsigned += t.unsigned;
+            badsig += t.bad_signature;
             send_err += v.send_errors();
             out[i] = VehicleState {
                 last_heartbeat_ns: t.last_heartbeat_ns,
                 heartbeats: t.heartbeats,
                 setpoints_sent: self.setpoints_sent[i],
                 vision_sent: self.vision_sent[i],
-                rejected: t.rejected + t.undecodable,
+                rejected: t.refused(),
                 custom_mode: t.custom_mode,
                 system_id: t.system_id,
                 base_mode: t.base_mode,
@@ -528,6 +575,10 @@ impl Link {
         self.counters.heartbeats_in = hb;
         self.counters.rejected = rej;
         self.counters.undecodable = undec;
+        self.counters.damaged = damaged;
+        self.counters.mavlink1 = v1;
+        self.counters.unsigned = unsigned;
+        self.counters.bad_signature = badsig;
         self.counters.send_errors = send_err;
         out
     }
@@ -546,7 +597,7 @@ impl Link {
         self.last_status_ns = now;
     }
 
-    fn counter_list(&self) -> [(&'static str, u64); 8] {
+    fn counter_list(&self) -> [(&'static str, u64); 12] {
         let c = &self.counters;
         [
             ("setpoints", c.setpoints),
@@ -557,6 +608,10 @@ impl Link {
             ("link-holds", c.link_holds),
             ("undecodable", c.undecodable),
             ("dropped-inputs", c.dropped_inputs),
+            ("damaged", c.damaged),
+            ("mavlink1", c.mavlink1),
+            ("unsigned", c.unsigned),
+            ("bad-signature", c.bad_signature),
         ]
     }
 

@@ -1,6 +1,7 @@
 //! What a vehicle tells the link: pure state, fed by the receiver thread.
 
 use mavlink::dialects::common::{MavCmd, MavMessage, MavModeFlag, MavResult};
+use crate::wire::{Damage, Reject};
 use mavlink::MavHeader;
 
 /// What became of one incoming message.
@@ -86,8 +87,17 @@ pub struct Telemetry {
     pub landed_state: u8,
     /// Messages from other system ids, dropped.
     pub rejected: u64,
-    /// Frames that failed to decode (CRC-valid but with a bad enum value or an unknown id).
+    /// Frames that failed to decode (CRC-valid but with a bad enum value or an unknown shape).
     pub undecodable: u64,
+    /// Damaged stretches of received bytes: garbage, truncated frames, bad CRCs (or unknown
+    /// message ids), unknown incompatibility flags (UDP; one per stretch of a datagram).
+    pub damaged: u64,
+    /// MAVLink 1 frames, refused.
+    pub mavlink1: u64,
+    /// Unsigned frames refused (`require_signed`).
+    pub unsigned: u64,
+    /// Signed frames whose signature did not verify (wrong key, tampered, replayed).
+    pub bad_signature: u64,
     /// The last LOCAL_POSITION_NED of the autopilot.
     pub local_position: LocalPosition,
     /// The ground station's system id: COMMAND_ACKs addressed to another system are ignored
@@ -178,6 +188,31 @@ impl Telemetry {
     /// Counts a frame that did not decode.
     pub fn on_undecodable(&mut self) {
         self.undecodable += 1;
+    }
+
+    /// Counts a damaged stretch of received bytes.
+    pub fn on_damage(&mut self, _d: Damage) {
+        self.damaged += 1;
+    }
+
+    /// Counts a CRC-valid frame the link refused.
+    pub fn on_reject(&mut self, r: &Reject) {
+        match r {
+            Reject::Mavlink1(_) => self.mavlink1 += 1,
+            Reject::Unsigned(_) => self.unsigned += 1,
+            Reject::BadSignature(_) => self.bad_signature += 1,
+            Reject::Undecodable { .. } => self.undecodable += 1,
+        }
+    }
+
+    /// Everything received and not used: strangers, damaged bytes and refused frames.
+    pub fn refused(&self) -> u64 {
+        self.rejected
+            + self.undecodable
+            + self.damaged
+            + self.mavlink1
+            + self.unsigned
+            + self.bad_signature
     }
 
     /// True when an autopilot HEARTBEAT arrived within `timeout_ns` of `now_ns`.

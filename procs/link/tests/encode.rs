@@ -3,13 +3,15 @@
 #![allow(clippy::float_cmp, clippy::unwrap_used)] // tests: exact f64 -> f32 values are compared on purpose
 
 use mavlink::dialects::common::{
-    MavAutopilot, MavFrame, MavMessage, MavModeFlag, MavState, MavType, PositionTargetTypemask,
+    MavAutopilot, MavEstimatorType, MavFrame, MavMessage, MavModeFlag, MavState, MavType,
+    PositionTargetTypemask,
 };
 use mavlink::{MavHeader, MavlinkReader, MavlinkVersion};
 use perch_ipc::{BodyPose, VehicleSetpoint};
 use perch_link::{
-    gcs_heartbeat, hold_of, quat_to_euler, setpoint_message, type_mask, vision_message,
-    EncodeError, Target, TYPE_MASK_FULL, TYPE_MASK_POSITION,
+    gcs_heartbeat, hold_of, odometry_message, pose_covariance, quat_to_euler, setpoint_message,
+    type_mask, vision_message, EncodeError, Target, VisionNoise, TYPE_MASK_FULL,
+    TYPE_MASK_POSITION, URT_DIAGONAL,
 };
 use proptest::prelude::*;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
@@ -364,7 +366,8 @@ fn vision_message_of_a_body() {
         valid: 1,
         _pad: [0; 7],
     };
-    let msg = vision_message(&body, 12_345_678_901).expect("valid");
+    let noise = VisionNoise::default();
+    let msg = vision_message(&body, 12_345_678_901, &noise).expect("valid");
     let (_, _, back) = roundtrip(&msg);
     let MavMessage::VISION_POSITION_ESTIMATE(v) = back else {
         panic!("wrong message")
@@ -374,10 +377,90 @@ fn vision_message_of_a_body() {
     assert!((f64::from(v.roll) - 0.05).abs() < 1e-6);
     assert!((f64::from(v.pitch) + 0.1).abs() < 1e-6);
     assert!((f64::from(v.yaw) - 1.2).abs() < 1e-6);
-    assert!(v.covariance[0].is_nan(), "covariance unknown");
+    // 1 mm of marker error: sigma 1 mm (over the 0.5 mm floor), attitude 1 mm / 0.1 m = 0.01 rad
+    let cov = v.covariance;
+    for (k, i) in URT_DIAGONAL.into_iter().enumerate() {
+        let want = if k < 3 { 1e-6 } else { 1e-4 };
+        assert!((f64::from(cov[i]) - want).abs() < want * 1e-4, "cov[{i}] = {}", cov[i]);
+    }
+    let off: Vec<f32> = (0..21).filter(|i| !URT_DIAGONAL.contains(i)).map(|i| cov[i]).collect();
+    assert!(off.iter().all(|&c| c == 0.0), "no correlation: {off:?}");
     assert_eq!(v.reset_counter, 0);
+
+    // no error known: the covariance is unknown
+    let mut unknown = body;
+    unknown.mean_error_m = 0.0;
+    let MavMessage::VISION_POSITION_ESTIMATE(u) = vision_message(&unknown, 0, &noise).unwrap() else {
+        panic!()
+    };
+    assert!(u.covariance[0].is_nan(), "covariance unknown");
 
     let mut bad = body;
     bad.position[0] = f64::NAN;
-    assert_eq!(vision_message(&bad, 0), Err(EncodeError::PoseNonFinite));
+    assert_eq!(vision_message(&bad, 0, &noise), Err(EncodeError::PoseNonFinite));
+}
+
+#[test]
+fn covariance_follows_the_error_with_floors() {
+    let noise = VisionNoise::default();
+    // below the floors: 0.1 mm error -> sigma 0.5 mm, 0.005 rad
+    let c = pose_covariance(0.0001, &noise);
+    assert!((c[0] - 0.0005f32 * 0.0005).abs() < 1e-12);
+    assert!((c[15] - 0.005f32 * 0.005).abs() < 1e-9);
+    // a large error: 5 mm -> 25e-6 m^2, (0.05 rad)^2
+    let c = pose_covariance(0.005, &noise);
+    assert!((c[11] - 25e-6).abs() < 1e-10);
+    assert!((c[20] - 0.0025).abs() < 1e-7);
+    for bad in [0.0, -0.001, f32::NAN, f32::INFINITY] {
+        let c = pose_covariance(bad, &noise);
+        assert!(c[0].is_nan(), "error {bad}: unknown");
+    }
+}
+
+#[test]
+fn odometry_of_a_body() {
+    let body = BodyPose {
+        position: [0.5, -0.25, -1.5],
+        velocity: [1.0, 0.0, -0.5],
+        quat_wxyz: quat_from_euler(0.0, 0.0, FRAC_PI_2),
+        mean_error_m: 0.002,
+        id: 1,
+        valid: 1,
+        _pad: [0; 7],
+    };
+    let noise = VisionNoise::default();
+    for with_velocity in [false, true] {
+        let msg = odometry_message(&body, 9_000_001_000, &noise, with_velocity).unwrap();
+        let (_, _, back) = roundtrip(&msg);
+        let MavMessage::ODOMETRY(o) = back else {
+            panic!("wrong message")
+        };
+        assert_eq!(o.time_usec, 9_000_001);
+        assert_eq!(o.frame_id, MavFrame::MAV_FRAME_LOCAL_FRD);
+        assert_eq!(o.child_frame_id, MavFrame::MAV_FRAME_BODY_FRD);
+        assert_eq!(o.estimator_type, MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION);
+        assert_eq!([o.x, o.y, o.z], [0.5, -0.25, -1.5]);
+        let q = quat_from_euler(0.0, 0.0, FRAC_PI_2);
+        for k in 0..4 {
+            assert!((f64::from(o.q[k]) - q[k]).abs() < 1e-6, "q {:?} vs {q:?}", o.q);
+        }
+        assert!((f64::from(o.pose_covariance[0]) - 4e-6).abs() < 1e-10);
+        assert!((f64::from(o.pose_covariance[18]) - 4e-4).abs() < 1e-8);
+        assert!(o.velocity_covariance[0].is_nan());
+        assert!(o.rollspeed.is_nan() && o.pitchspeed.is_nan() && o.yawspeed.is_nan());
+        if with_velocity {
+            // yawed 90 degrees right: north is the body's left (-y), down stays down
+            assert!(o.vx.abs() < 1e-6, "{}", o.vx);
+            assert!((o.vy + 1.0).abs() < 1e-6, "{}", o.vy);
+            assert!((o.vz + 0.5).abs() < 1e-6, "{}", o.vz);
+        } else {
+            assert!(o.vx.is_nan() && o.vy.is_nan() && o.vz.is_nan(), "velocity unknown");
+        }
+    }
+    let mut bad = body;
+    bad.quat_wxyz = [2.0, 0.0, 0.0, 0.0];
+    assert!(matches!(
+        odometry_message(&bad, 0, &noise, false),
+        Err(EncodeError::BadQuaternion(_))
+    ));
 }
