@@ -5,7 +5,9 @@ It listens on a UDP port, acts as a PX4 vehicle with a given system id (HEARTBEA
 autopilot PX4 and custom_mode OFFBOARD = 6 << 16, optionally EXTENDED_SYS_STATE), replies to
 whoever sent it the last datagram, and records every message it receives with its arrival time.
 Optionally it also sends heartbeats from a wrong system id and CRC-valid frames with a bad enum
-value. It stops after --duration seconds or on SIGTERM/SIGINT and prints a JSON summary on
+value; with a key (--passphrase: SHA-256 of it, as MAVProxy derives it) it signs what it sends
+and verifies what it receives (MAVLink 2 signing), and it can also send unsigned heartbeats,
+heartbeats signed with a wrong key and damaged bytes (garbage, truncated, bad CRC, MAVLink 1). It stops after --duration seconds or on SIGTERM/SIGINT and prints a JSON summary on
 stdout (the first stdout line, printed at once, is {"port": N}).
 
 Example:
@@ -13,6 +15,7 @@ Example:
 """
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -34,6 +37,8 @@ def clean(v):
         return None
     if isinstance(v, (list, tuple)):
         return [clean(x) for x in v]
+    if isinstance(v, dict):
+        return {k: clean(x) for k, x in v.items()}
     return v
 
 
@@ -59,6 +64,16 @@ def main():
                     help="also send a HEARTBEAT from this system id at 1 Hz (0: none)")
     ap.add_argument("--bad-enum", action="store_true",
                     help="also send a CRC-valid HEARTBEAT with an invalid MAV_TYPE at 1 Hz")
+    ap.add_argument("--passphrase", default="",
+                    help="MAVLink 2 signing: the key is SHA-256(passphrase); sign what is sent, verify what arrives")
+    ap.add_argument("--link-id", type=int, default=0, help="the link id of our signatures (default 0)")
+    ap.add_argument("--unsigned", action="store_true",
+                    help="also send an unsigned HEARTBEAT (saying armed) at 1 Hz")
+    ap.add_argument("--wrong-key", action="store_true",
+                    help="also send a HEARTBEAT (saying armed) signed with a wrong key at 1 Hz")
+    ap.add_argument("--junk", action="store_true",
+                    help="also send at 1 Hz: a garbage datagram, a truncated frame, a frame with a bad CRC, "
+                         "a MAVLink 1 HEARTBEAT")
     ap.add_argument("--duration", type=float, default=30.0, help="stop after this many seconds")
     args = ap.parse_args()
 
@@ -79,6 +94,22 @@ def main():
     wrong = mavlink.MAVLink(None, srcSystem=args.wrong_sysid or 1, srcComponent=args.compid)
     parser = mavlink.MAVLink(None, srcSystem=args.sysid, srcComponent=args.compid)
     parser.robust_parsing = True
+    plain = mavlink.MAVLink(None, srcSystem=args.sysid, srcComponent=args.compid)
+    v1 = mavlink.MAVLink(None, srcSystem=args.sysid, srcComponent=args.compid)
+    forger = mavlink.MAVLink(None, srcSystem=args.sysid, srcComponent=args.compid)
+    # pymavlink's (and MAVProxy's) signing timestamp: 10 us units since 2015-01-01
+    stamp = int((time.time() - 1420070400) * 100 * 1000)
+    if args.passphrase:
+        key = hashlib.sha256(args.passphrase.encode()).digest()
+        for m, sign in ((me, True), (parser, False)):
+            m.signing.secret_key = key
+            m.signing.link_id = args.link_id
+            m.signing.timestamp = stamp
+            m.signing.sign_outgoing = sign
+    forger.signing.secret_key = hashlib.sha256(b"not the key").digest()
+    forger.signing.link_id = args.link_id
+    forger.signing.timestamp = stamp
+    forger.signing.sign_outgoing = True
 
     t0 = time.monotonic()
     peer = None
@@ -87,8 +118,10 @@ def main():
     frames_v1 = 0
     bad_data = 0
     senders = set()
-    heartbeats, setpoints, vision = [], [], []
-    sent = {"heartbeat": 0, "wrong_heartbeat": 0, "bad_enum": 0, "extended_sys_state": 0}
+    heartbeats, setpoints, vision, odometry = [], [], [], []
+    signed_in, link_ids = 0, set()
+    sent = {"heartbeat": 0, "wrong_heartbeat": 0, "bad_enum": 0, "extended_sys_state": 0,
+            "unsigned": 0, "wrong_key": 0, "garbage": 0, "truncated": 0, "bad_crc": 0, "mavlink1": 0}
     base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if args.armed:
         base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -115,6 +148,25 @@ def main():
                     out.append(me.heartbeat_encode(250, mavlink.MAV_AUTOPILOT_PX4, base_mode,
                                                    args.custom_mode, mavlink.MAV_STATE_ACTIVE).pack(me))
                     sent["bad_enum"] += 1
+                armed_hb = (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                            base_mode | mavlink.MAV_MODE_FLAG_SAFETY_ARMED, args.custom_mode,
+                            mavlink.MAV_STATE_ACTIVE)
+                if args.unsigned:
+                    out.append(plain.heartbeat_encode(*armed_hb).pack(plain))
+                    sent["unsigned"] += 1
+                if args.wrong_key:
+                    out.append(forger.heartbeat_encode(*armed_hb).pack(forger))
+                    sent["wrong_key"] += 1
+                if args.junk:
+                    good = plain.heartbeat_encode(*armed_hb).pack(plain)
+                    bad_crc = bytearray(good)
+                    bad_crc[-1] ^= 0x55
+                    out.append(b"\x00perch junk\x13\x37")
+                    out.append(good[: len(good) - 4])
+                    out.append(bytes(bad_crc))
+                    out.append(v1.heartbeat_encode(*armed_hb).pack(v1, force_mavlink1=True))
+                    for k in ("garbage", "truncated", "bad_crc", "mavlink1"):
+                        sent[k] += 1
                 for b in out:
                     try:
                         sock.sendto(b, peer)
@@ -141,6 +193,9 @@ def main():
                 frames_v1 += 1
             src = (m.get_srcSystem(), m.get_srcComponent())
             senders.add("%d/%d" % src)
+            if m.get_signed():
+                signed_in += 1
+                link_ids.add(m.get_link_id())
             if kind == "HEARTBEAT":
                 heartbeats.append({
                     "t": arrival, "src_system": src[0], "src_component": src[1], "type": m.type,
@@ -162,7 +217,15 @@ def main():
                     "t": arrival, "src_system": src[0], "usec": m.usec, "x": m.x, "y": m.y, "z": m.z,
                     "roll": m.roll, "pitch": m.pitch, "yaw": m.yaw,
                     "covariance0_nan": isinstance(cov[0], float) and math.isnan(cov[0]),
-                    "reset_counter": m.reset_counter,
+                    "reset_counter": m.reset_counter, "covariance": clean(cov),
+                }))
+            elif kind == "ODOMETRY":
+                odometry.append(clean({
+                    "t": arrival, "time_usec": m.time_usec, "x": m.x, "y": m.y, "z": m.z, "q": list(m.q),
+                    "vx": m.vx, "vy": m.vy, "vz": m.vz, "frame_id": m.frame_id,
+                    "child_frame_id": m.child_frame_id, "estimator_type": m.estimator_type,
+                    "pose_covariance": list(m.pose_covariance),
+                    "velocity_covariance0": m.velocity_covariance[0], "quality": m.quality,
                 }))
 
     def seen(key):
@@ -183,11 +246,18 @@ def main():
         "heartbeat_intervals": quantiles(intervals(heartbeats)),
         "setpoint_intervals": quantiles(intervals(setpoints)),
         "vision_intervals": quantiles(intervals(vision)),
+        "odometry_intervals": quantiles(intervals(odometry)),
+        "signing": {
+            "signed_in": signed_in, "link_ids": sorted(link_ids),
+            "goodsig": parser.signing.goodsig_count, "badsig": parser.signing.badsig_count,
+            "sig_count": parser.signing.sig_count, "rejected": parser.signing.reject_count,
+        },
         "seen": {k: seen(k) for k in ("target_system", "target_component", "coordinate_frame", "type_mask")},
         "positions": [[s["x"], s["y"], s["z"]] for s in setpoints],
         "heartbeats": heartbeats,
         "setpoints": setpoints,
         "vision": vision,
+        "odometry": odometry,
     }
     print(json.dumps(summary), flush=True)
     return 0

@@ -62,13 +62,27 @@ impl Peer {
 }
 
 fn write_config(dir: &Path, vehicles: &[(&str, String, u8)], timeout_ms: u64) -> PathBuf {
+    let vehicles: Vec<_> = vehicles
+        .iter()
+        .map(|(n, u, s)| (*n, u.clone(), *s, String::new()))
+        .collect();
+    write_config_with(dir, &vehicles, timeout_ms, "")
+}
+
+/// A launch file with extra `[link]` lines and extra lines per vehicle.
+fn write_config_with(
+    dir: &Path,
+    vehicles: &[(&str, String, u8, String)],
+    timeout_ms: u64,
+    link_extra: &str,
+) -> PathBuf {
     let mut text = format!(
         "[link]\ngcs_system_id = 255\ngcs_component_id = 190\ncommand_timeout_ms = {timeout_ms}\n\
-         heartbeat_timeout_ms = 3000\nrt = {{ timer_slack_ns = 1 }}\n"
+         heartbeat_timeout_ms = 3000\nrt = {{ timer_slack_ns = 1 }}\n{link_extra}"
     );
-    for (name, url, sysid) in vehicles {
+    for (name, url, sysid, extra) in vehicles {
         text.push_str(&format!(
-            "\n[[link.vehicle]]\nname = \"{name}\"\nurl = \"{url}\"\nsystem_id = {sysid}\ncomponent_id = 1\n"
+            "\n[[link.vehicle]]\nname = \"{name}\"\nurl = \"{url}\"\nsystem_id = {sysid}\ncomponent_id = 1\n{extra}"
         ));
     }
     let path = dir.join(format!("{}.toml", unique("perch-link-test-")));
@@ -105,6 +119,8 @@ fn quat(roll: f64, pitch: f64, yaw: f64) -> [f64; 4] {
 
 const TARGET_EULER: [f64; 3] = [0.0, 0.02, 0.5];
 const FOLLOWER_EULER: [f64; 3] = [0.1, -0.05, -1.0];
+/// The follower's mean marker error (the target's is 0: unknown).
+const FOLLOWER_ERROR_M: f32 = 0.002;
 
 fn target_setpoint(k: u64) -> VehicleSetpoint {
     VehicleSetpoint {
@@ -141,6 +157,8 @@ fn frame_bodies(k: u64) -> [BodyPose; 2] {
     let f = BodyPose {
         position: [0.2, 0.0, -3.0 + 0.0001 * k as f64],
         quat_wxyz: quat(FOLLOWER_EULER[0], FOLLOWER_EULER[1], FOLLOWER_EULER[2]),
+        // 2 mm of mean marker error: position variance 4e-6 m², attitude (0.02 rad)²
+        mean_error_m: FOLLOWER_ERROR_M,
         id: 2,
         valid: 1,
         ..Default::default()
@@ -522,7 +540,14 @@ fn link_against_two_pymavlink_vehicles() {
             {
                 assert!((got - want).abs() < 1e-5, "{name}: euler {got} vs {want}");
             }
-            assert_eq!(v["covariance0_nan"], true, "{name}: covariance unknown");
+            if index == BODY_TARGET {
+                assert_eq!(v["covariance0_nan"], true, "{name}: no error known: unknown");
+            } else {
+                let cov = |i: usize| v["covariance"][i].as_f64().expect("covariance");
+                assert!((cov(0) - 4e-6).abs() < 1e-10, "{name}: (2 mm)² in x: {}", cov(0));
+                assert!((cov(20) - 4e-4).abs() < 1e-8, "{name}: (0.02 rad)² in yaw: {}", cov(20));
+                assert_eq!(cov(1), 0.0, "{name}: no correlation");
+            }
         }
         println!(
             "{name}: {} vision messages of {} forwardable frames",
@@ -705,4 +730,196 @@ fn a_bad_config_exits_nonzero_naming_the_file_and_key() {
         "{err}"
     );
     let _ = std::fs::remove_file(&config);
+}
+
+/// The peer's count of what it sent.
+fn sent(peer: &Value, what: &str) -> u64 {
+    peer["sent"][what].as_u64().unwrap_or(0)
+}
+
+#[test]
+fn signed_links_odometry_and_decimation_against_pymavlink() {
+    // Both links sign with the key of a passphrase file (SHA-256, as MAVProxy derives it; the
+    // peers derive it themselves). The target's link requires signing: the target peer's
+    // unsigned and wrong-key "armed" heartbeats, its garbage, truncated, bad-CRC and MAVLink 1
+    // frames are all refused and counted. The follower's link takes unsigned frames but still
+    // checks signatures: its wrong-key heartbeats are refused. Vision goes as ODOMETRY, every
+    // 4th frame.
+    let py = python();
+    let dir = std::env::temp_dir();
+    let pass = "perch signing test passphrase";
+    let keyfile = dir.join(format!("{}.key", unique("perch-key-")));
+    std::fs::write(&keyfile, format!("{pass}\n")).expect("key file");
+    let target = spawn_peer(
+        &py,
+        &[
+            "--sysid", "1", "--passphrase", pass, "--link-id", "3", "--unsigned",
+            "--wrong-key", "--junk",
+        ],
+    );
+    let follower = spawn_peer(
+        &py,
+        &["--sysid", "2", "--passphrase", pass, "--link-id", "4", "--wrong-key"],
+    );
+    let signing = |link_id: u8, require: bool| {
+        format!(
+            "signing_key_file = \"{}\"\nsigning_key_format = \"passphrase\"\nsigning_link_id = {link_id}\nrequire_signed = {require}\n",
+            keyfile.display()
+        )
+    };
+    let ns = unique("tsg");
+    let config = write_config_with(
+        &dir,
+        &[
+            ("target", format!("udpout:127.0.0.1:{}", target.port), 1, signing(7, true)),
+            ("follower", format!("udpout:127.0.0.1:{}", follower.port), 2, signing(8, false)),
+        ],
+        150,
+        "vision_message = \"odometry\"\nvision_every = 4\n",
+    );
+    let log = dir.join(format!("{ns}.log"));
+    let node = PerchNode::new("linktest", &ns).expect("node");
+    let mut cmd_out = node.outlet::<Command>(Topic::Command).expect("command");
+    let mut frame_out = node.outlet::<MocapFrame>(Topic::Frame).expect("frame");
+    let mut status_in = node
+        .inlet::<VehicleStatus>(Topic::Vehicles)
+        .expect("vehicles");
+    let stats_in = node
+        .inlet::<ProcessStats>(Topic::Stats("link"))
+        .expect("stats");
+    let mut link = spawn_link(&config, &ns, &log);
+
+    // perch takes pymavlink's signed heartbeats
+    wait_for("both signed heartbeats", Duration::from_secs(10), || {
+        status_in.latest().filter(|s| {
+            s.vehicles[BODY_TARGET].heartbeats > 0 && s.vehicles[BODY_FOLLOWER].heartbeats > 0
+        })
+    });
+    let mut armed_seen = [false; 2];
+    let fed = feed(
+        &mut cmd_out,
+        &mut frame_out,
+        &mut status_in,
+        0..300,
+        300,
+        &mut |_, s| {
+            armed_seen[0] |= s.vehicles[BODY_TARGET].armed != 0;
+            armed_seen[1] |= s.vehicles[BODY_FOLLOWER].armed != 0;
+        },
+    );
+    // the peers stop first, so what they sent is final when the link's counters are read
+    let tj = target.finish();
+    let fj = follower.finish();
+    let peers_done = now_ns();
+    let stats = wait_for("stats after the peers stopped", Duration::from_secs(4), || {
+        stats_in
+            .latest()
+            .filter(|s| s.publish_ns > peers_done + 300_000_000)
+    });
+    let status = status_in.latest().expect("a status");
+    link.signal(libc::SIGTERM);
+    let exit = link.wait_for(Duration::from_secs(5));
+    let log_text = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(exit.is_some_and(|s| s.success()), "{exit:?}\n{log_text}");
+
+    // pymavlink verified every frame perch sent, with perch's link ids
+    for (name, peer, link_id) in [("target", &tj, 7), ("follower", &fj, 8)] {
+        let sg = &peer["signing"];
+        println!("{name} peer: signing {sg}, sent {}", peer["sent"]);
+        let decoded: u64 = peer["counts"]
+            .as_object()
+            .expect("counts")
+            .iter()
+            .filter(|(k, _)| k.as_str() != "BAD_DATA")
+            .map(|(_, v)| v.as_u64().unwrap_or(0))
+            .sum();
+        assert!(decoded > 100, "{name}: {decoded} messages");
+        assert_eq!(peer["bad_data"], 0, "{name}: every frame verifies and decodes");
+        assert_eq!(sg["badsig"], 0, "{name}: no bad signature");
+        assert_eq!(sg["signed_in"].as_u64(), Some(decoded), "{name}: all signed");
+        assert_eq!(sg["goodsig"].as_u64(), Some(decoded), "{name}: all verified");
+        assert_eq!(sg["link_ids"], serde_json::json!([link_id]), "{name}");
+        let n = peer["counts"]["SET_POSITION_TARGET_LOCAL_NED"].as_u64().unwrap_or(0);
+        assert!(n >= 135, "{name}: {n} signed setpoints of 150");
+    }
+
+    // the forged and unsigned "armed" heartbeats never made a vehicle armed
+    assert_eq!(armed_seen, [false, false], "only signed, verified heartbeats count");
+    assert!(status.vehicles[BODY_TARGET].heartbeats >= 3);
+    let c = |n: &str| stats.counter(n).unwrap_or_else(|| panic!("counter {n} missing"));
+    println!(
+        "counters: {:?}",
+        stats.counters().iter().map(|c| (c.name.as_str(), c.value)).collect::<Vec<_>>()
+    );
+    assert!(sent(&tj, "unsigned") >= 3);
+    assert_eq!(c("unsigned"), sent(&tj, "unsigned"), "unsigned frames refused, each counted");
+    assert_eq!(
+        c("bad-signature"),
+        sent(&tj, "wrong_key") + sent(&fj, "wrong_key"),
+        "wrong-key frames refused on both links"
+    );
+    assert_eq!(
+        c("damaged"),
+        sent(&tj, "garbage") + sent(&tj, "truncated") + sent(&tj, "bad_crc"),
+        "each damaged datagram counted once"
+    );
+    assert_eq!(c("mavlink1"), sent(&tj, "mavlink1"));
+    assert_eq!(c("undecodable"), 0);
+    let t = status.vehicles[BODY_TARGET];
+    assert!(
+        t.rejected >= c("unsigned") + c("mavlink1"),
+        "the target's status counts its refusals: {}",
+        t.rejected
+    );
+    assert!(log_text.contains("refused"), "refusals are logged");
+    assert!(log_text.contains("damaged"), "damage is logged");
+
+    // ODOMETRY every 4th frame: frames 0, 4, 8, ... of those the body is usable in (the
+    // follower's untracked frames are odd; the target's NaN frames 32, 132, 232 are 4ths)
+    for (name, peer, index) in [("target", &tj, BODY_TARGET), ("follower", &fj, BODY_FOLLOWER)] {
+        assert!(peer["counts"]["VISION_POSITION_ESTIMATE"].is_null(), "{name}: ODOMETRY only");
+        let odo = peer["odometry"].as_array().expect("odometry");
+        let p50 = num(&peer["odometry_intervals"], "p50");
+        println!("{name}: {} ODOMETRY of 300 frames, interval p50 {:.1} ms", odo.len(), p50 * 1e3);
+        let due = fed
+            .frames
+            .iter()
+            .enumerate()
+            .filter(|(i, (_, ok))| i % 4 == 0 && ok[index])
+            .count();
+        assert!(
+            odo.len() <= due && odo.len() + 2 >= due,
+            "{name}: {} ODOMETRY of {due} due",
+            odo.len()
+        );
+        assert!((0.03..0.05).contains(&p50), "{name}: every 4th 10 ms frame: {p50} s");
+        for o in odo {
+            let usec = o["time_usec"].as_u64().expect("time_usec");
+            let i = fed
+                .frames
+                .iter()
+                .position(|(cap, _)| cap / 1000 == usec)
+                .unwrap_or_else(|| panic!("{name}: {usec} is no frame's capture time"));
+            assert_eq!(i % 4, 0, "{name}: frame {i} is not a 4th");
+            let body = frame_bodies(i as u64)[index];
+            assert_eq!(pos(o), f32s(body.position), "{name}: its own body");
+            assert_eq!((&o["frame_id"], &o["child_frame_id"]), (&Value::from(20), &Value::from(12)));
+            assert_eq!(o["estimator_type"], 2, "{name}: MAV_ESTIMATOR_TYPE_VISION");
+            assert!(o["vx"].is_null(), "{name}: velocity unknown (NaN)");
+            let q: Vec<f64> = o["q"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            for (a, b) in q.iter().zip(body.quat_wxyz) {
+                assert!((a - b).abs() < 1e-6, "{name}: q {q:?} vs {:?}", body.quat_wxyz);
+            }
+            let cov0 = o["pose_covariance"][0].as_f64();
+            if index == BODY_TARGET {
+                assert_eq!(cov0, None, "{name}: no error known: NaN");
+            } else {
+                let v = cov0.expect("known");
+                assert!((v - 4e-6).abs() < 1e-10, "{name}: (2 mm)²: {v}");
+            }
+        }
+    }
+    let _ = std::fs::remove_file(&config);
+    let _ = std::fs::remove_file(&log);
+    let _ = std::fs::remove_file(&keyfile);
 }
