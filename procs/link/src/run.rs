@@ -172,9 +172,21 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
             settings.config.gcs_system_id,
             settings.config.gcs_component_id,
         )?;
+        let signing = match spec.key {
+            Some(_) => format!(
+                "signed (link id {}{})",
+                spec.config.signing_link_id,
+                if spec.config.require_signed {
+                    ", unsigned frames refused"
+                } else {
+                    ""
+                }
+            ),
+            None => "unsigned".to_string(),
+        };
         tracing::info!(
             vehicle = %spec.config.name,
-            "{} (system {}, component {})",
+            "{} (system {}, component {}), {signing}",
             spec.config.url,
             spec.config.system_id,
             spec.config.component_id
