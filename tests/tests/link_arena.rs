@@ -52,10 +52,7 @@ fn demo_flies_the_offboard_sequence_with_odometry_signing_and_loss() {
     {
         for (i, v) in vs.iter_mut().enumerate() {
             let v = v.as_table_mut().expect("vehicle table");
-            v.insert(
-                "signing_key_file".into(),
-                key.display().to_string().into(),
-            );
+            v.insert("signing_key_file".into(), key.display().to_string().into());
             v.insert("signing_link_id".into(), (i as i64 + 1).into());
         }
     }
@@ -63,7 +60,15 @@ fn demo_flies_the_offboard_sequence_with_odometry_signing_and_loss() {
     std::fs::write(&config, toml::to_string(&t).expect("toml")).expect("write");
 
     let out = Command::new(bin("perch"))
-        .args(["demo", "--law", "jerk-limited", "--json", "--log-level", "info", "--out"])
+        .args([
+            "demo",
+            "--law",
+            "jerk-limited",
+            "--json",
+            "--log-level",
+            "info",
+            "--out",
+        ])
         .arg(&dir)
         .arg("--config")
         .arg(&config)
@@ -93,7 +98,10 @@ fn demo_flies_the_offboard_sequence_with_odometry_signing_and_loss() {
             .any(|l| l.contains(what) && l.contains(&format!("vehicle={vehicle}")))
     };
     for (v, id) in [("target", 1), ("follower", 2)] {
-        assert!(has(&format!("signed (link id {id})"), v), "{v}: the link signs");
+        assert!(
+            has(&format!("signed (link id {id})"), v),
+            "{v}: the link signs"
+        );
         for step in [
             "idle -> streaming",
             "streaming -> requesting-offboard",
@@ -104,7 +112,10 @@ fn demo_flies_the_offboard_sequence_with_odometry_signing_and_loss() {
         }
     }
     assert!(has("flying -> disarming: touchdown", "follower"));
-    assert!(has("disarming -> done", "follower"), "the follower disarmed");
+    assert!(
+        has("disarming -> done", "follower"),
+        "the follower disarmed"
+    );
     // a refusal retried: PX4 denies the disarm until its land detector sees the touchdown
     let refused = link
         .iter()
@@ -129,9 +140,15 @@ fn demo_flies_the_offboard_sequence_with_odometry_signing_and_loss() {
         "refusals {refused}, retries {retries}, COMMAND_LONGs {sent}, ACKs {acks}, datagrams lost by the arena {lost}, undecodable at the arena {undecodable}"
     );
     assert!(refused >= 1, "the disarm refusal");
-    assert!(retries > refused, "retries beyond the refusals (lost ACKs, the heartbeat's wait)");
+    assert!(
+        retries > refused,
+        "retries beyond the refusals (lost ACKs, the heartbeat's wait)"
+    );
     assert!(lost > 100, "a lossy network: {lost} lost");
     assert!(acks < sent, "some ACKs were lost: {acks} of {sent}");
-    assert_eq!(undecodable, 0, "the arena decodes signed frames and ODOMETRY");
+    assert_eq!(
+        undecodable, 0,
+        "the arena decodes signed frames and ODOMETRY"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,8 +1,8 @@
 //! The `[link]` section of the launch file and its checks.
 
+use crate::wire::{load_key, KeyError, KeyFormat};
 use mavlink::ConnectionAddress;
 use perch_common::{ConfigError, PipelineFile, RtConfig};
-use crate::wire::{load_key, KeyError, KeyFormat};
 use perch_ipc::{BODY_FOLLOWER, BODY_TARGET, VEHICLES};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -29,8 +29,8 @@ pub struct LinkConfig {
     /// estimator type VISION).
     #[serde(default)]
     pub vision_message: VisionMessage,
-    /// Send every Nth tracked mocap frame as vision (1, the default: every frame, 100 Hz from
-    /// the arena; PX4 documents 30-50 Hz for EKF2's vision fusion).
+    /// Send every Nth mocap frame (by its sequence number: 1, N+1, ...) as vision (1, the
+    /// default: every frame, 100 Hz from the arena; PX4 documents 30-50 Hz for EKF2's vision).
     #[serde(default = "default_vision_every")]
     pub vision_every: u32,
     /// ODOMETRY velocity: `"unknown"` (NaN, the default: EKF2 then fuses the pose only) or
@@ -444,7 +444,11 @@ impl LinkConfig {
             })?;
             let key = match &v.signing_key_file {
                 Some(file) => {
-                    let path = if file.is_absolute() { file.clone() } else { base.join(file) };
+                    let path = if file.is_absolute() {
+                        file.clone()
+                    } else {
+                        base.join(file)
+                    };
                     let key = load_key(&path, v.signing_key_format)
                         .map_err(|cause| LinkConfigError::Key { entry, cause })?;
                     Some(SigningKey(key))

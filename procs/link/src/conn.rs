@@ -7,9 +7,9 @@ use crate::wire::{scan, Damage, Reject, Wire};
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, TIMESYNC_DATA};
 use mavlink::error::MessageReadError;
 use mavlink::{Connectable, ConnectionAddress, MAVLinkMessageRaw, MavConnection, MavHeader};
-use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use perch_common::now_ns;
 use std::io::ErrorKind;
+use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -113,7 +113,7 @@ enum Transport {
         /// udpin: replies go to whoever spoke last.
         server: bool,
     },
-    Stream(Conn),
+    Stream(Box<Conn>),
 }
 
 /// One connection: its transport and its framing (sequence, signing).
@@ -126,12 +126,19 @@ pub(crate) struct Port {
 
 impl Port {
     fn open(url: &str, wire: Wire, system: u8, component: u8) -> std::io::Result<Self> {
-        let udp = [("udpin:", true, false), ("udpout:", false, false), ("udpbcast:", false, true)]
-            .into_iter()
-            .find_map(|(p, server, bcast)| url.strip_prefix(p).map(|a| (a, server, bcast)));
+        let udp = [
+            ("udpin:", true, false),
+            ("udpout:", false, false),
+            ("udpbcast:", false, true),
+        ]
+        .into_iter()
+        .find_map(|(p, server, bcast)| url.strip_prefix(p).map(|a| (a, server, bcast)));
         let transport = if let Some((addr, server, bcast)) = udp {
             let target = addr.to_socket_addrs()?.next().ok_or_else(|| {
-                std::io::Error::new(ErrorKind::InvalidInput, format!("`{addr}` resolves to no address"))
+                std::io::Error::new(
+                    ErrorKind::InvalidInput,
+                    format!("`{addr}` resolves to no address"),
+                )
             })?;
             let socket = if server {
                 UdpSocket::bind(target)?
@@ -158,7 +165,7 @@ impl Port {
             conn.set_protocol_version(mavlink::MavlinkVersion::V2);
             // MAVLink 1 frames are passed on to be counted and refused by the Wire.
             conn.set_allow_recv_any_version(true);
-            Transport::Stream(conn)
+            Transport::Stream(Box::new(conn))
         };
         Ok(Self {
             transport,
@@ -279,7 +286,11 @@ impl VehicleLink {
             cause,
         };
         let wire = match spec.key {
-            Some(key) => Wire::signed(key.0, spec.config.signing_link_id, spec.config.require_signed),
+            Some(key) => Wire::signed(
+                key.0,
+                spec.config.signing_link_id,
+                spec.config.require_signed,
+            ),
             None => Wire::unsigned(),
         };
         let port = Arc::new(
@@ -449,7 +460,10 @@ impl RxThread {
                 Received::Timeout => {}
                 Received::Failed(e) => {
                     if let Some(n) = logs.io.hit(now_ns()) {
-                        tracing::warn!(vehicle = self.name.as_str(), "receive failed ({n} times): {e}");
+                        tracing::warn!(
+                            vehicle = self.name.as_str(),
+                            "receive failed ({n} times): {e}"
+                        );
                     }
                     std::thread::sleep(RECV_ERROR_BACKOFF);
                 }

@@ -9,8 +9,13 @@
 //!   vehicle's system and component, `MAV_FRAME_LOCAL_NED`, the command's type mask (2552:
 //!   position only, as the paper flew; 2048: with velocity and acceleration feed-forward),
 //!   `time_boot_ms` since the link started;
-//! - for every [`perch_ipc::MocapFrame`] (`mocap/frame`) sends VISION_POSITION_ESTIMATE of the
-//!   vehicle's own body (NED position, roll/pitch/yaw from the quaternion, `usec` = capture time);
+//! - for every [`perch_ipc::MocapFrame`] (`mocap/frame`), or every `vision_every`-th, sends the
+//!   vehicle's own body as VISION_POSITION_ESTIMATE (NED position, roll/pitch/yaw from the
+//!   quaternion, `usec` = capture time) or as ODOMETRY (`vision_message = "odometry"`: frame
+//!   LOCAL_FRD, child BODY_FRD, estimator type VISION, quaternion), with the pose covariance
+//!   from the mocap's mean marker error;
+//! - signs every frame it sends with the link's MAVLink 2 key when one is configured, verifies
+//!   signed frames, and with `require_signed` refuses unsigned ones (see "Signing" below);
 //! - when approved commands stop for `command_timeout_ms`, repeats the last approved position
 //!   with zero feed-forward (type mask 2552) at 50 Hz: a **link hold**, reported in
 //!   [`perch_ipc::VehicleState::link_hold`], counted and logged once;
@@ -69,12 +74,60 @@
 //! - **Vision.** Sent for a body only when it is tracked (`valid`), finite and its quaternion
 //!   is within 10 % of unit norm (it is normalised). Frames older than `vision_max_age_ms`
 //!   (optional key, 100 ms by default) on arrival are not forwarded: PX4 stamps vision on
-//!   arrival without TIMESYNC, so an old pose would be fused as new. The covariance is sent as
-//!   unknown (`covariance[0] = NaN`), so EKF2 uses its own noise parameters.
+//!   arrival without TIMESYNC, so an old pose would be fused as new.
+//! - **Vision message.** VISION_POSITION_ESTIMATE by default (what the paper's PX4 fused).
+//!   ODOMETRY on request, filled as PX4's `mavlink_receiver` (`handle_message_odometry`) reads
+//!   it: `frame_id` MAV_FRAME_LOCAL_FRD (PX4 takes LOCAL_NED or LOCAL_FRD; the arena's and a
+//!   lab's mocap frame is not aligned with true north, which is what FRD says),
+//!   `child_frame_id` MAV_FRAME_BODY_FRD (the frame of the velocity), `estimator_type`
+//!   MAV_ESTIMATOR_TYPE_VISION: PX4 publishes VISION, VIO, NAIVE and UNKNOWN to
+//!   `vehicle_visual_odometry`, which EKF2 fuses (with EKF2_EV_CTRL set), and MOCAP to
+//!   `vehicle_mocap_odometry`, which EKF2 does not fuse; GPS, LIDAR and AUTOPILOT are dropped.
+//!   The velocity is unknown (NaN, so EKF2 fuses the pose only) unless `odometry_velocity =
+//!   "mocap"` (the mocap's finite difference rotated into the body frame); body rates NaN,
+//!   `quality` 0 (unset: EKF2_EV_QMIN 0 takes it).
+//! - **Covariance from the mocap error.** Motive's mean marker error `e` (per body, metres;
+//!   [`perch_ipc::BodyPose::mean_error_m`]) is the residual of the markers against the rigid
+//!   body: the position sigma is `max(e, vision_sigma_floor_m)` (0.5 mm floor: Motive's
+//!   sub-millimetre residuals would otherwise tell EKF2 to trust the pose beyond what the
+//!   calibration gives), the attitude sigma `max(e / vision_lever_m, vision_sigma_floor_rad)`
+//!   (a marker at `lever` = 0.1 m from the centre moved by `e`; floor 0.005 rad), variances on
+//!   the diagonal (URT indices 0, 6, 11 and 15, 18, 20), no correlation. An error of 0 (not
+//!   reported, e.g. by the simulated sender) or not finite is unknown: `covariance[0] = NaN`,
+//!   and EKF2 uses EKF2_EVP_NOISE / EKF2_EVA_NOISE. The same for both messages. PX4 takes
+//!   the larger of the reported variance and its parameter's (EKF2_EV_NOISE_MD = 0).
+//! - **Decimation.** `vision_every = N` forwards the mocap frames whose sequence number
+//!   ([`perch_ipc::MocapFrame::seq`]) is 1, N+1, 2N+1, ...: a frame lost or stale at the link
+//!   does not shift the phase; a body untracked in a chosen frame is skipped, not moved on.
+//!   A count, not a rate: the mocap's rate is the clock (100 Hz from the arena; PX4 documents
+//!   30-50 Hz for vision, so N = 2 or 3 there).
+//! - **Framing.** The link frames UDP datagrams itself ([`scan`]) and checks every frame itself
+//!   ([`Wire::decode`]), because rust-mavlink's reader drops bad CRCs, bad signatures and
+//!   MAVLink 1 frames silently. Per datagram, each damaged stretch (garbage, a truncated frame,
+//!   a bad CRC or an unknown message id, unknown incompatibility flags) counts once in
+//!   `damaged`; a CRC-valid MAVLink 1 frame in `mavlink1`; a bad enum in `undecodable`; all
+//!   logged, rate-limited, never a panic (a property test feeds random bytes). Serial (and
+//!   TCP) stay framed by rust-mavlink (`recv_raw`), so only their damaged bytes go uncounted;
+//!   signatures, versions and enums are checked the same way there.
+//! - **Signing.** Per `[[link.vehicle]]`: `signing_key_file` holds the 32-byte secret,
+//!   written as `signing_key_format` = `hex` (64 digits, the default: printable and
+//!   unambiguous), `raw` (exactly 32 bytes) or `passphrase` (its SHA-256, as MAVProxy's
+//!   `signing setup` and QGroundControl derive a key; the trailing newline is not part of it).
+//!   A missing, unreadable, short or all-zero key, or `require_signed` without a key, is a
+//!   config error at start-up naming the entry. With a key, every frame sent is signed
+//!   (`signing_link_id`, timestamp in 10 µs since 2015 and strictly increasing); received
+//!   signed frames are verified with rust-mavlink's `SigningData` (the key, and a timestamp
+//!   that goes forward per link id, system and component, so a replay fails; a new stream
+//!   more than a minute old fails): a failure is `bad-signature`, also when unsigned frames
+//!   are allowed. `require_signed = true` refuses unsigned frames (`unsigned`). Without a key,
+//!   signed frames are taken unchecked (MAVLink's rule for a system without signing). The
+//!   arena does not check signatures (a PX4 without MAV_SIGN_CFG does the same).
 //! - **Incoming.** Only the configured component's HEARTBEAT and EXTENDED_SYS_STATE describe
 //!   the vehicle (a camera or companion of the same system does not make it "armed").
-//!   [`perch_ipc::VehicleState::rejected`] counts wrong-system messages *and* undecodable frames
-//!   (as its docs say); the stats split them into `rejected` and `undecodable`.
+//!   [`perch_ipc::VehicleState::rejected`] counts everything received and not used:
+//!   wrong-system messages, undecodable, damaged, MAVLink 1, unsigned and badly signed frames;
+//!   the stats split them into `rejected`, `undecodable`, `damaged`, `mavlink1`, `unsigned` and
+//!   `bad-signature`.
 //! - **Threads.** iceoryx2 ports stay in the main thread. A receiver thread per connection owns
 //!   nothing but the connection's read half and updates the vehicle's [`Telemetry`] behind a
 //!   mutex; the main thread reads it on every 20 ms tick, so a heartbeat change is published
@@ -87,10 +140,10 @@
 //!   logged at most once a second per vehicle; a `udpin` connection that has not heard its peer
 //!   writes nothing (not an error, logged once). Only a connection that cannot be opened at
 //!   start (a bad bind address, a missing serial device) ends the process, with a message.
-//! - **Transports.** Whatever rust-mavlink parses with the features built: `udpout:`, `udpin:`,
-//!   `udpbcast:` always, `serial:DEVICE:BAUD` with this crate's `serial` feature (it pulls the
-//!   `serialport` crate). UDP receives time out every 200 ms to see the stop flag. On serial,
-//!   rust-mavlink retries every read error itself, so undecodable frames are not counted there.
+//! - **Transports.** `udpout:`, `udpin:` (replies to the last sender, nothing before one is
+//!   heard) and `udpbcast:` on the link's own socket (as rust-mavlink's own UDP connection
+//!   behaves); `serial:DEVICE:BAUD` through rust-mavlink with this crate's `serial` feature (it
+//!   pulls the `serialport` crate). UDP receives time out every 200 ms to see the stop flag.
 //! - **Offboard protocol.** Start is taken in Idle, Done, LeftOffboard and Refused (so a new
 //!   Start may take back a vehicle that left OFFBOARD; nothing else does) and ignored (logged)
 //!   while a flight runs. Streaming waits for approved setpoints: the link never makes one up,
@@ -125,7 +178,7 @@
 //!   `ts1` is ours from the last 5 s gives the round trip (`timesync-rtt`) and the offset
 //!   `(2 tc1 - ts1 - now) / 2` (vehicle minus ours; PX4's formula), logged at info on the first
 //!   and every 30th sample, at debug otherwise.
-//! - **Counters.** [`perch_ipc::ProcessStats`] holds 8 counters and the link already uses 8, so
+//! - **Counters.** The link publishes 12 counters (of [`perch_ipc::STATS_COUNTERS`]);
 //!   COMMAND_LONGs sent, ACKs received and TIMESYNC requests answered are in the logs (and the
 //!   final "stopping" line) rather than in the stats.
 //! - **Figures.** `setpoint-latency` = datagram written minus `Command::origin_ns` (the guidance
@@ -150,8 +203,8 @@ pub use config::{
 pub use conn::{OpenLinkError, RateLimit, RxEvent, Sent, VehicleLink};
 pub use encode::{
     check_setpoint, gcs_heartbeat, hold_of, odometry_message, pose_covariance, quat_to_euler,
-    setpoint_message, type_mask, vision_message, EncodeError, Target, VisionNoise,
-    TYPE_MASK_FULL, TYPE_MASK_POSITION, URT_DIAGONAL,
+    setpoint_message, type_mask, vision_message, EncodeError, Target, VisionNoise, TYPE_MASK_FULL,
+    TYPE_MASK_POSITION, URT_DIAGONAL,
 };
 pub use offboard::{
     is_offboard, Flight, FlightConfig, FlightOut, HeartbeatView, Pending, Poll, Request, RetryRule,
@@ -160,4 +213,6 @@ pub use offboard::{
 pub use run::{missed_periods, run, Counters, LinkFigures, RunError, TICK};
 pub use stream::{CommandOutcome, SetpointStream, Slot, TickOutcome};
 pub use telemetry::{Incoming, LocalPosition, Telemetry};
-pub use wire::{key_from_bytes, load_key, scan, Damage, KeyError, KeyFormat, Reject, Scanned, Wire};
+pub use wire::{
+    key_from_bytes, load_key, scan, Damage, KeyError, KeyFormat, Reject, Scanned, Wire,
+};

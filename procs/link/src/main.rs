@@ -7,7 +7,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// perch's MAVLink 2 link to the two PX4 vehicles: streams the approved setpoints
-/// (SET_POSITION_TARGET_LOCAL_NED, 50 Hz) and the mocap poses (VISION_POSITION_ESTIMATE), sends
+/// (SET_POSITION_TARGET_LOCAL_NED, 50 Hz) and the mocap poses (VISION_POSITION_ESTIMATE or
+/// ODOMETRY; frames signed when the link has a MAVLink 2 key), sends
 /// the ground-station heartbeat, holds the last approved position when commands stop, and
 /// publishes the vehicles' status.
 #[derive(Debug, Parser)]
@@ -17,8 +18,10 @@ use std::process::ExitCode;
     after_help = "Example:\n  perch-link --config pipeline.toml --log-level debug\n\n\
 Reads the [link] section (gcs_system_id, gcs_component_id, command_timeout_ms,\n\
 heartbeat_timeout_ms, vision_max_age_ms, command_retries, command_retry_ms,\n\
-stream_before_offboard_ms, timesync_period_ms, message_interval_hz, rt,\n\
-[[link.vehicle]] name/url/system_id/component_id).\n\
+stream_before_offboard_ms, timesync_period_ms, message_interval_hz, vision_message,\n\
+vision_every, odometry_velocity, vision_sigma_floor_m, vision_sigma_floor_rad, vision_lever_m, rt,\n\
+[[link.vehicle]] name/url/system_id/component_id/signing_key_file/\n\
+signing_key_format/signing_link_id/require_signed).\n\
 Operator Start/Stop (perch/v1/<ns>/operator/request) run the PX4 offboard protocol.\n\
 The namespace comes from PERCH_NS, else [pipeline] namespace."
 )]

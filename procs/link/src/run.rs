@@ -12,8 +12,8 @@ use iceoryx2::prelude::*;
 use mavlink::dialects::common::{MavCmd, MavMessage, TIMESYNC_DATA};
 use perch_common::{now_ns, waitset, Figures, Inlet, Outlet, PerchNode, Shutdown, StatsOutlet};
 use perch_ipc::{
-    BodyPose, Command, FlightState, MocapFrame, OperatorOp, OperatorRequest, Phase, Topic, VehicleSetpoint,
-    VehicleState, VehicleStatus, BODY_FOLLOWER, VEHICLES,
+    BodyPose, Command, FlightState, MocapFrame, OperatorOp, OperatorRequest, Phase, Topic,
+    VehicleSetpoint, VehicleState, VehicleStatus, BODY_FOLLOWER, VEHICLES,
 };
 use std::time::Duration;
 
@@ -129,8 +129,6 @@ struct Link {
     setpoints_sent: [u64; VEHICLES],
     vision_sent: [u64; VEHICLES],
     last_follower_write_ns: Option<u64>,
-    /// Fresh mocap frames seen (the decimation counter).
-    fresh_frames: u64,
     /// The covariance model.
     noise: VisionNoise,
     drop_log: RateLimit,
@@ -231,7 +229,6 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         setpoints_sent: [0; VEHICLES],
         vision_sent: [0; VEHICLES],
         last_follower_write_ns: None,
-        fresh_frames: 0,
         noise,
         drop_log: RateLimit::new(Duration::from_secs(1)),
         publish_log: RateLimit::new(Duration::from_secs(5)),
@@ -460,11 +457,10 @@ impl Link {
             ));
             return;
         }
-        // Decimation: every Nth fresh frame is forwarded (the first one included).
+        // Decimation: the frames 1, N+1, 2N+1, ... of the mocap's sequence (a stale or lost
+        // frame does not shift the choice).
         let every = u64::from(self.settings.config.vision_every.max(1));
-        let k = self.fresh_frames;
-        self.fresh_frames += 1;
-        if k % every != 0 {
+        if !frame.seq.saturating_sub(1).is_multiple_of(every) {
             return;
         }
         for k in 0..self.vehicles.len() {

@@ -1,7 +1,7 @@
 //! What a vehicle tells the link: pure state, fed by the receiver thread.
 
-use mavlink::dialects::common::{MavCmd, MavMessage, MavModeFlag, MavResult};
 use crate::wire::{Damage, Reject};
+use mavlink::dialects::common::{MavCmd, MavMessage, MavModeFlag, MavResult};
 use mavlink::MavHeader;
 
 /// What became of one incoming message.

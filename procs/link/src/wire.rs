@@ -9,7 +9,7 @@ use mavlink::consts::{v2, CHECKSUM_SIZE, MAX_FRAME_SIZE, STX_SIZE};
 use mavlink::dialects::common::MavMessage;
 use mavlink::error::ParserError;
 use mavlink::{
-    calculate_crc, MAVLinkV2MessageRaw, MavHeader, Message, MavlinkVersion, SigningConfig,
+    calculate_crc, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message, SigningConfig,
     SigningData,
 };
 use std::path::{Path, PathBuf};
@@ -237,7 +237,10 @@ pub fn key_from_bytes(bytes: &[u8], format: KeyFormat) -> Result<[u8; 32], (&'st
             if text.len() != 64 {
                 return Err((
                     "hex",
-                    format!("{} characters, a key is 64 hex digits (32 bytes)", text.len()),
+                    format!(
+                        "{} characters, a key is 64 hex digits (32 bytes)",
+                        text.len()
+                    ),
                 ));
             }
             for (k, pair) in text.as_bytes().chunks(2).enumerate() {

@@ -381,23 +381,34 @@ fn vision_message_of_a_body() {
     let cov = v.covariance;
     for (k, i) in URT_DIAGONAL.into_iter().enumerate() {
         let want = if k < 3 { 1e-6 } else { 1e-4 };
-        assert!((f64::from(cov[i]) - want).abs() < want * 1e-4, "cov[{i}] = {}", cov[i]);
+        assert!(
+            (f64::from(cov[i]) - want).abs() < want * 1e-4,
+            "cov[{i}] = {}",
+            cov[i]
+        );
     }
-    let off: Vec<f32> = (0..21).filter(|i| !URT_DIAGONAL.contains(i)).map(|i| cov[i]).collect();
+    let off: Vec<f32> = (0..21)
+        .filter(|i| !URT_DIAGONAL.contains(i))
+        .map(|i| cov[i])
+        .collect();
     assert!(off.iter().all(|&c| c == 0.0), "no correlation: {off:?}");
     assert_eq!(v.reset_counter, 0);
 
     // no error known: the covariance is unknown
     let mut unknown = body;
     unknown.mean_error_m = 0.0;
-    let MavMessage::VISION_POSITION_ESTIMATE(u) = vision_message(&unknown, 0, &noise).unwrap() else {
+    let MavMessage::VISION_POSITION_ESTIMATE(u) = vision_message(&unknown, 0, &noise).unwrap()
+    else {
         panic!()
     };
     assert!(u.covariance[0].is_nan(), "covariance unknown");
 
     let mut bad = body;
     bad.position[0] = f64::NAN;
-    assert_eq!(vision_message(&bad, 0, &noise), Err(EncodeError::PoseNonFinite));
+    assert_eq!(
+        vision_message(&bad, 0, &noise),
+        Err(EncodeError::PoseNonFinite)
+    );
 }
 
 #[test]
@@ -438,11 +449,18 @@ fn odometry_of_a_body() {
         assert_eq!(o.time_usec, 9_000_001);
         assert_eq!(o.frame_id, MavFrame::MAV_FRAME_LOCAL_FRD);
         assert_eq!(o.child_frame_id, MavFrame::MAV_FRAME_BODY_FRD);
-        assert_eq!(o.estimator_type, MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION);
+        assert_eq!(
+            o.estimator_type,
+            MavEstimatorType::MAV_ESTIMATOR_TYPE_VISION
+        );
         assert_eq!([o.x, o.y, o.z], [0.5, -0.25, -1.5]);
         let q = quat_from_euler(0.0, 0.0, FRAC_PI_2);
         for k in 0..4 {
-            assert!((f64::from(o.q[k]) - q[k]).abs() < 1e-6, "q {:?} vs {q:?}", o.q);
+            assert!(
+                (f64::from(o.q[k]) - q[k]).abs() < 1e-6,
+                "q {:?} vs {q:?}",
+                o.q
+            );
         }
         assert!((f64::from(o.pose_covariance[0]) - 4e-6).abs() < 1e-10);
         assert!((f64::from(o.pose_covariance[18]) - 4e-4).abs() < 1e-8);
@@ -454,7 +472,10 @@ fn odometry_of_a_body() {
             assert!((o.vy + 1.0).abs() < 1e-6, "{}", o.vy);
             assert!((o.vz + 0.5).abs() < 1e-6, "{}", o.vz);
         } else {
-            assert!(o.vx.is_nan() && o.vy.is_nan() && o.vz.is_nan(), "velocity unknown");
+            assert!(
+                o.vx.is_nan() && o.vy.is_nan() && o.vz.is_nan(),
+                "velocity unknown"
+            );
         }
     }
     let mut bad = body;

@@ -103,7 +103,11 @@ fn signed_frames_verify_and_the_wrong_key_does_not() {
     let rx = Wire::signed(KEY, 0, true);
     let f = bytes(&tx, &heartbeat());
     assert_eq!(f[2] & 1, 1, "the signed flag is set");
-    assert_eq!(f.len(), 12 + 9 + 13, "header, HEARTBEAT's 9 bytes, CRC, signature");
+    assert_eq!(
+        f.len(),
+        12 + 9 + 13,
+        "header, HEARTBEAT's 9 bytes, CRC, signature"
+    );
     assert_eq!(f[f.len() - 13], 3, "the link id");
     let (h, m) = rx.decode(&f).expect("verifies");
     assert_eq!(
@@ -138,7 +142,9 @@ fn signed_frames_verify_and_the_wrong_key_does_not() {
     assert_eq!(rx.decode(&plain), Err(Reject::Unsigned(0)));
     assert!(Wire::signed(KEY, 0, false).decode(&plain).is_ok());
     // without a key, signed frames are taken unchecked
-    assert!(Wire::unsigned().decode(&bytes(&other, &heartbeat())).is_ok());
+    assert!(Wire::unsigned()
+        .decode(&bytes(&other, &heartbeat()))
+        .is_ok());
 }
 
 #[test]
@@ -275,8 +281,9 @@ fn vision_config_keys_are_checked() {
         let f = PipelineFile::parse(PathBuf::from("/x/p.toml"), &text).expect("toml");
         LinkSettings::from_file(&f)
     };
-    let s = load("vision_message = \"odometry\"\nvision_every = 3\nodometry_velocity = \"mocap\"\n")
-        .expect("valid");
+    let s =
+        load("vision_message = \"odometry\"\nvision_every = 3\nodometry_velocity = \"mocap\"\n")
+            .expect("valid");
     assert_eq!(s.config.vision_message, perch_link::VisionMessage::Odometry);
     assert_eq!(s.config.vision_every, 3);
     let d = load("").expect("defaults");
