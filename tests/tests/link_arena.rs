@@ -43,6 +43,10 @@ fn demo_flies_the_offboard_sequence_with_odometry_signing_and_loss() {
     set(&mut t, &["link", "vision_every"], 2.into());
     // a 25 % loss of heartbeats must not look like a lost vehicle to safety
     set(&mut t, &["link", "heartbeat_timeout_ms"], 5000.into());
+    // the follower's disarm is refused until PX4's land detector sees the touchdown (about
+    // 3 s, 6 of the default 8 retries): at 36 % round-trip loss the rest is not enough for an
+    // ACCEPTED ACK to come back, so this lossy link gets the budget it needs (10 s)
+    set(&mut t, &["link", "command_retries"], 20.into());
     set(&mut t, &["arena", "network", "up", "loss"], 0.15.into());
     set(&mut t, &["arena", "network", "down", "loss"], 0.25.into());
     if let Some(toml::Value::Array(vs)) = t
