@@ -73,7 +73,9 @@
 //!   nothing from Motive (frames included) for 3 s: connect again. In unicast Motive sends the
 //!   frames to the socket that sent CONNECT: the live source polls that socket and `listen`
 //!   (which may be `""` then) together, and only takes command-socket datagrams from the
-//!   server's address (others are counted and dropped). DISCONNECT is sent on exit.
+//!   server's address, or frames from the server's IP at another port (a server that streams
+//!   from its data socket, as the arena does from an ephemeral port; Motive's is 1511); others
+//!   are counted and dropped. DISCONNECT is sent on exit.
 //! - **Version** (`natnet_version`): a fixed version is kept even when SERVERINFO says
 //!   otherwise; the mismatch is logged and counted (`version-mismatch`) and frames that do not
 //!   decode under it are `malformed`: reported, never guessed. `"auto"` (needs `server`)

@@ -294,7 +294,12 @@ impl LiveSource {
             match c.socket.recv_from(&mut self.buf) {
                 Ok((n, from)) => {
                     let receive_ns = now_ns();
-                    if from != c.session.config().server {
+                    let server = c.session.config().server;
+                    // frames may come from the server's data port (the arena's, Motive's 1511)
+                    let frame_from_server = from.ip() == server.ip()
+                        && natnet::peek_message_id(&self.buf[..n])
+                            == Some(message_id::FRAMEOFDATA);
+                    if from != server && !frame_from_server {
                         c.strangers += 1;
                         if c.strangers.is_power_of_two() {
                             tracing::warn!(

@@ -2,13 +2,14 @@
 //! missing key never breaks a launch file; an unknown key is an error naming the key.
 
 use serde::Deserialize;
-use std::net::SocketAddr;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 
 /// `[arena]`.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ArenaConfig {
-    /// Where NatNet frames go (= `[mocap] listen`).
+    /// Where NatNet frames go (= `[mocap] listen`); "" for no fixed destination (frames then
+    /// go only to the CONNECTed clients, or to the multicast group).
     pub natnet_dest: String,
     /// NatNet version of the frames: "3.0" or "4.1".
     pub natnet_version: String,
@@ -20,6 +21,13 @@ pub struct ArenaConfig {
     pub clock_hz: u64,
     /// The NatNet command port (CONNECT, REQUEST_MODELDEF, KEEPALIVE); "" for none.
     pub natnet_command: String,
+    /// Multicast group the frames are sent to ("" = off: unicast only), as Motive's
+    /// "multicast" transmission type; SERVERINFO then advertises it.
+    pub natnet_multicast_group: String,
+    /// Address of the interface multicast frames leave on (IP_MULTICAST_IF).
+    pub natnet_multicast_interface: String,
+    /// The multicast data port (Motive's 1511); SERVERINFO's data port in multicast.
+    pub natnet_multicast_port: u16,
     /// Physics step, seconds (1 ms = 1 kHz).
     pub physics_dt_s: f64,
     /// Wake-up period of the process, seconds: each wake runs the physics steps due and
@@ -48,6 +56,9 @@ impl Default for ArenaConfig {
             seed: 1,
             clock_hz: 10_000_000,
             natnet_command: "".into(),
+            natnet_multicast_group: "".into(),
+            natnet_multicast_interface: "127.0.0.1".into(),
+            natnet_multicast_port: 1511,
             physics_dt_s: 0.001,
             tick_s: 0.005,
             vehicle: vec![VehicleConfig::target(), VehicleConfig::follower()],
@@ -378,9 +389,12 @@ impl ArenaConfig {
         if self.natnet_version_parsed().is_none() {
             return Err(bad("natnet_version", "must be \"3.0\" or \"4.1\""));
         }
-        self.natnet_dest
-            .parse::<SocketAddr>()
-            .map_err(|e| bad("natnet_dest", format!("`{}`: {e}", self.natnet_dest)))?;
+        if !self.natnet_dest.is_empty() {
+            self.natnet_dest
+                .parse::<SocketAddr>()
+                .map_err(|e| bad("natnet_dest", format!("`{}`: {e}", self.natnet_dest)))?;
+        }
+        self.natnet_multicast()?;
         if !self.natnet_command.is_empty() {
             self.natnet_command
                 .parse::<SocketAddr>()
@@ -459,6 +473,34 @@ impl ArenaConfig {
             return Err(bad("physics.ground_effect_max", "must be >= 1"));
         }
         Ok(())
+    }
+
+    /// The multicast destination (group:port) and the interface address, `None` when
+    /// `natnet_multicast_group` is "" (unicast only).
+    pub fn natnet_multicast(
+        &self,
+    ) -> Result<Option<(SocketAddrV4, Ipv4Addr)>, ArenaConfigError> {
+        let group = self.natnet_multicast_group.trim();
+        if group.is_empty() {
+            return Ok(None);
+        }
+        let g: Ipv4Addr = group
+            .parse()
+            .map_err(|e| bad("natnet_multicast_group", format!("`{group}`: {e}")))?;
+        if !g.is_multicast() {
+            return Err(bad(
+                "natnet_multicast_group",
+                format!("{g} is not a multicast address (224.0.0.0/4)"),
+            ));
+        }
+        let iface = self.natnet_multicast_interface.trim();
+        let i: Ipv4Addr = iface
+            .parse()
+            .map_err(|e| bad("natnet_multicast_interface", format!("`{iface}`: {e}")))?;
+        if self.natnet_multicast_port == 0 {
+            return Err(bad("natnet_multicast_port", "must be > 0"));
+        }
+        Ok(Some((SocketAddrV4::new(g, self.natnet_multicast_port), i)))
     }
 
     /// The NatNet version of the frames, if supported ("3.0" or "4.1").

@@ -95,8 +95,16 @@
 //!   optional dropped frames and tracking-lost intervals; camera ticks at `clock_hz` with
 //!   mid-exposure = the sample's time and transmit = `mocap.latency_s` (3 ms) later, the frame
 //!   sent then. NatNet 3.0 or 4.1, Motive's Y-up (via perch-mocap's encoder); MODELDEF is
-//!   encoded here (rigid bodies, no markers). Unicast push to `natnet_dest`, plus any client
-//!   that sent CONNECT on `natnet_command` (kept 30 s past its last KEEPALIVE). No multicast.
+//!   encoded here (rigid bodies, no markers). Unicast push to `natnet_dest` (unless ""), plus,
+//!   as Motive's "unicast" transmission type, any client that sent CONNECT on
+//!   `natnet_command` (kept 30 s past its last KEEPALIVE). With `natnet_multicast_group` set,
+//!   Motive's "multicast" type: frames to group:`natnet_multicast_port` (default 1511) out of
+//!   `natnet_multicast_interface` (IP_MULTICAST_IF, TTL 1, loopback on), no per-client copies
+//!   (a client would get each frame twice), and SERVERINFO says multicast, the group and that
+//!   port; in unicast SERVERINFO's data port is `natnet_dest`'s and the flag is clear (the
+//!   group field holds Motive's default 239.255.42.99, as Motive fills it). ECHOREQUEST is
+//!   answered with the arena clock (the frames' tick clock) at its arrival, so a client's echo
+//!   clock sync sees the arena's timeline.
 //! - **Network** ([`DelayLine`], [`MavWire`]): per direction latency + |N(0, jitter)| (so UDP
 //!   may reorder) and loss; Wi-Fi-like defaults 3 ms, 1.5 ms, 0.5 % (an estimate for an
 //!   uncongested lab network). [`MavWire`] is the vehicles' MAVLink side on simulated time

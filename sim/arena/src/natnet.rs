@@ -3,8 +3,9 @@
 //! here, in the layout perch-mocap's decoder reads.
 
 use crate::arena::MocapSample;
+use std::net::Ipv4Addr;
 use perch_mocap::{
-    encode_frame, encode_server_info, position_from_ned, quat_from_ned, CameraTicks, EncodeError,
+    encode_echo_response, encode_frame, encode_server_info, position_from_ned, quat_from_ned, CameraTicks, EncodeError,
     FrameOfData, NatNetVersion, RigidBody, Sender, ServerInfo, ServerStream, UpAxis,
 };
 
@@ -44,11 +45,15 @@ pub fn encode_sample(
     encode_frame(&frame_of(sample, clock_hz, latency_ns), version)
 }
 
-/// SERVERINFO of the arena: application "Motive" 3.1 (NatNet `version`), clock and data port.
+/// SERVERINFO of the arena: application "Motive" 3.1 (NatNet `version`), clock and data port,
+/// and, as Motive in its "multicast" transmission type, the multicast flag and group
+/// (`multicast`: the group; `None` = unicast, the group field then holds Motive's default
+/// 239.255.42.99 with the flag clear, as Motive sends it).
 pub fn server_info(
     version: NatNetVersion,
     clock_hz: u64,
     data_port: u16,
+    multicast: Option<Ipv4Addr>,
 ) -> Result<Vec<u8>, EncodeError> {
     encode_server_info(&ServerInfo {
         sender: Sender {
@@ -59,10 +64,27 @@ pub fn server_info(
         stream: Some(ServerStream {
             clock_hz,
             data_port,
-            multicast: false,
-            multicast_group: std::net::Ipv4Addr::new(239, 255, 42, 99),
+            multicast: multicast.is_some(),
+            multicast_group: multicast.unwrap_or(MOTIVE_MULTICAST_GROUP),
         }),
     })
+}
+
+/// Motive's default multicast group.
+pub const MOTIVE_MULTICAST_GROUP: Ipv4Addr = Ipv4Addr::new(239, 255, 42, 99);
+
+/// ECHORESPONSE (id 13) to an ECHOREQUEST (id 12): the request's stamp back and the arena
+/// clock (`clock_hz` ticks of `now_ns`) at its arrival, as Motive answers; `None` when the
+/// request is malformed (not 12 bytes: header + u64 stamp).
+pub fn echo_response(request: &[u8], now_ns: u64, clock_hz: u64) -> Option<Vec<u8>> {
+    let stamp = request.get(4..12)?;
+    if request.len() != 12 {
+        return None;
+    }
+    let mut s = [0u8; 8];
+    s.copy_from_slice(stamp);
+    let ticks = (now_ns as u128 * clock_hz as u128 / 1_000_000_000) as u64;
+    Some(encode_echo_response(u64::from_le_bytes(s), ticks))
 }
 
 /// MODELDEF (id 5) with one rigid-body description per `(name, id)`, no markers.

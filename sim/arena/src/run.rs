@@ -1,5 +1,6 @@
 //! The `perch-arena` process: the arena paced in real time on absolute deadlines, MAVLink per
-//! vehicle over UDP (udpin-like), NatNet frames to `natnet_dest`, ground truth on iceoryx2.
+//! vehicle over UDP (udpin-like), NatNet frames to `natnet_dest`, the CONNECTed clients
+//! (unicast) or the multicast group, ground truth on iceoryx2.
 
 use crate::arena::Arena;
 use crate::config::ArenaConfig;
@@ -63,6 +64,29 @@ fn bind(addr: &str, what: &str) -> Result<UdpSocket, RunError> {
     Ok(s)
 }
 
+/// The socket NatNet frames leave from: an ephemeral port of `dest`'s family; with
+/// `multicast`, IPv4, multicast sent on its interface (IP_MULTICAST_IF), TTL 1 (the lab's
+/// subnet), looped back to this machine's listeners.
+fn natnet_data_socket(
+    dest: Option<SocketAddr>,
+    multicast: Option<(std::net::SocketAddrV4, std::net::Ipv4Addr)>,
+) -> Result<UdpSocket, RunError> {
+    let v6 = multicast.is_none() && dest.is_some_and(|d| d.is_ipv6());
+    let data = bind(if v6 { "[::]:0" } else { "0.0.0.0:0" }, "NatNet data")?;
+    if let Some((group, iface)) = multicast {
+        let err = |cause| RunError::Bind {
+            addr: format!("{group} via {iface}"),
+            what: "NatNet multicast".into(),
+            cause,
+        };
+        let s = socket2::SockRef::from(&data);
+        s.set_multicast_if_v4(&iface).map_err(err)?;
+        s.set_multicast_ttl_v4(1).map_err(err)?;
+        s.set_multicast_loop_v4(true).map_err(err)?;
+    }
+    Ok(data)
+}
+
 /// Runs the arena until `shutdown` (or `max_sim_s` of simulated time).
 pub fn run(
     cfg: &ArenaConfig,
@@ -79,19 +103,23 @@ pub fn run(
         .iter()
         .map(|v| bind(&v.listen, &format!("MAVLink of {}", v.name)))
         .collect::<Result<_, _>>()?;
-    let dest: SocketAddr = cfg.natnet_dest.parse().map_err(|e| RunError::Bind {
-        addr: cfg.natnet_dest.clone(),
-        what: "natnet_dest".into(),
-        cause: std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("{e}")),
-    })?;
-    let data = bind(
-        if dest.is_ipv4() {
-            "0.0.0.0:0"
-        } else {
-            "[::]:0"
-        },
-        "NatNet data",
-    )?;
+    let dest: Option<SocketAddr> = if cfg.natnet_dest.is_empty() {
+        None
+    } else {
+        Some(cfg.natnet_dest.parse().map_err(|e| RunError::Bind {
+            addr: cfg.natnet_dest.clone(),
+            what: "natnet_dest".into(),
+            cause: std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("{e}")),
+        })?)
+    };
+    let multicast = cfg.natnet_multicast()?;
+    let data = natnet_data_socket(dest, multicast)?;
+    // SERVERINFO's data port: the multicast port, else where the unicast frames go
+    let data_port = match (multicast, dest) {
+        (Some((g, _)), _) => g.port(),
+        (None, Some(d)) => d.port(),
+        (None, None) => data.local_addr().map_or(0, |a| a.port()),
+    };
     let command = if cfg.natnet_command.is_empty() {
         None
     } else {
@@ -123,7 +151,7 @@ pub fn run(
     let mut timer = PeriodicTimer::new(Duration::from_secs_f64(cfg.tick_s));
     let start = now_ns();
     tracing::info!(
-        natnet = %cfg.natnet_dest, version = %version, rate_hz = cfg.rate_hz,
+        natnet = %cfg.natnet_dest, multicast = ?multicast, version = %version, rate_hz = cfg.rate_hz,
         target = %cfg.vehicle[0].listen, follower = %cfg.vehicle[1].listen,
         "arena running (seed {})", cfg.seed
     );
@@ -161,7 +189,13 @@ pub fn run(
                         if !clients.iter().any(|c| c.0 == src) {
                             clients.push((src, t0));
                         }
-                        natnet::server_info(version, cfg.clock_hz, dest.port()).ok()
+                        natnet::server_info(
+                            version,
+                            cfg.clock_hz,
+                            data_port,
+                            multicast.map(|(g, _)| *g.ip()),
+                        )
+                        .ok()
                     }
                     Some(4) => Some(natnet::model_def(version, &names)),
                     Some(10) => {
@@ -174,6 +208,12 @@ pub fn run(
                         clients.retain(|c| c.0 != src);
                         None
                     }
+                    // the arena clock (the frames' ticks) at the request's arrival
+                    Some(12) => natnet::echo_response(
+                        &buf[..n],
+                        now_ns().saturating_sub(start),
+                        cfg.clock_hz,
+                    ),
                     _ => None,
                 };
                 if let Some(r) = reply {
@@ -214,12 +254,20 @@ pub fn run(
             let Some((_, b)) = mocap_q.pop_front() else {
                 break;
             };
-            if data.send_to(&b, dest).is_ok() {
-                sum.frames_sent += 1;
+            let mut sent = false;
+            if let Some((g, _)) = multicast {
+                sent |= data.send_to(&b, g).is_ok();
             }
-            for c in &clients {
-                let _ = data.send_to(&b, c.0);
+            if let Some(d) = dest {
+                sent |= data.send_to(&b, d).is_ok();
             }
+            // Motive streams to its unicast clients only in the unicast transmission type
+            if multicast.is_none() {
+                for c in &clients {
+                    sent |= data.send_to(&b, c.0).is_ok();
+                }
+            }
+            sum.frames_sent += sent as u64;
         }
         work.record(now_ns().saturating_sub(t0));
         let w = wire.counters();

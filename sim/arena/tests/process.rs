@@ -5,48 +5,14 @@
 //! Needs the venv with pymavlink and natnetsdk: `PERCH_PYTHON`, else `<repo>/.venv/bin/python`.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
+use common::peers::{ports, python, spawn_arena as spawn};
 use perch_mocap::{decode, decode_frame, Message, NatNetVersion};
 use std::net::UdpSocket;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicU16, Ordering};
+use std::process::Command;
 use std::time::{Duration, Instant};
-
-static PORT: AtomicU16 = AtomicU16::new(0);
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// A block of 5 free-looking ports unique to this test run.
-fn ports() -> u16 {
-    let base = 20000 + (std::process::id() % 2000) as u16 * 10;
-    base + PORT.fetch_add(5, Ordering::SeqCst)
-}
-
-fn python() -> PathBuf {
-    let py = std::env::var_os("PERCH_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/python"));
-    let ok = Command::new(&py)
-        .args(["-c", "import pymavlink, natnetsdk"])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        ok,
-        "needs a Python with pymavlink and natnetsdk at {} (pip install -r tests/requirements.txt)",
-        py.display()
-    );
-    py
-}
-
-struct Reaped(Child);
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn config(base: u16, version: &str, network: bool) -> PathBuf {
     let net = if network {
@@ -63,16 +29,6 @@ fn config(base: u16, version: &str, network: bool) -> PathBuf {
     let p = std::env::temp_dir().join(format!("arena-{}-{base}.toml", std::process::id()));
     std::fs::write(&p, text).unwrap();
     p
-}
-
-fn spawn(cfg: &PathBuf) -> Reaped {
-    Reaped(
-        Command::new(env!("CARGO_BIN_EXE_perch-arena"))
-            .args(["--config", cfg.to_str().unwrap(), "--log-level", "warn"])
-            .stdin(Stdio::null())
-            .spawn()
-            .unwrap(),
-    )
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! Helpers of the library tests: a 50 Hz setpoint stream, arming and OFFBOARD as the link does.
 #![allow(dead_code, clippy::unwrap_used)]
 
+pub mod peers;
+
 use mavlink::dialects::common::{
     MavCmd, MavFrame, MavResult, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
