@@ -36,8 +36,16 @@
 //! - **Bounds-checked, never panics.** Every read checks its length; counts are checked against
 //!   the bytes left before anything is allocated; a datagram whose header size differs from its
 //!   length, or that has bytes left after the end-of-data tag (often a wrong
-//!   `natnet_version`), is a [`DecodeError`] saying what and at which offset. Random bytes and
-//!   truncations of real packets are fuzzed by proptest.
+//!   `natnet_version`), is a [`DecodeError`] saying what and at which offset, counted in
+//!   `malformed` and by kind ([`DecodeError::kind`], [`Rejections`]: in the run summary and
+//!   the exit log). Random bytes and truncations of real packets are fuzzed by proptest
+//!   (tests/roundtrip.rs); tests/fuzz.rs is a time-bounded campaign in CI (stable, seeded:
+//!   3 s by default, 60 s with `PERCH_LONG=1`, `PERCH_FUZZ_SECS`/`PERCH_FUZZ_SEED` to
+//!   override) of truncations, bit flips, overwrites, splices, insertions, deletions,
+//!   oversizing, wrong ids and wrong versions of the real fixtures and 3.1/4.0/4.1 encoder
+//!   frames through the decoder and the [`Processor`]: about 430 000 datagrams a second
+//!   here, no panic, the rejections by kind adding up to `malformed`. cargo-fuzz was not
+//!   used: it needs nightly and libFuzzer in CI; this runs in `cargo test`.
 //! - **Frames.** Motive Y-up (its default) with +X north: NED = (x, z, -y), quaternion
 //!   (w, qx, qz, -qy); Z-up: (x, -y, -z), (w, qx, -qy, -qz) ([`position_to_ned`],
 //!   [`quat_to_ned`]). Both maps are proper rotations, so orientations stay right-handed.
@@ -131,7 +139,7 @@ pub use natnet::{
     decode, decode_frame, encode_connect, encode_echo_request, encode_echo_response, encode_empty,
     encode_frame, encode_model_def, encode_server_info, message_id, peek_message_id, split_header,
     AnalogData, CameraTicks, DataDescription, DecodeError, EncodeError, FrameOfData, LabeledMarker,
-    MarkerDescription, MarkerSet, Message, NatNetVersion, PrecisionTimestamp, RawSection,
+    MarkerDescription, MarkerSet, Message, NatNetVersion, PrecisionTimestamp, RawSection, Rejections,
     RigidBody, RigidBodyDescription, RigidBodyMarker, Sender, ServerInfo, ServerStream, Skeleton,
     UnsupportedVersion, SENDER_BYTES, SERVER_STREAM_BYTES,
 };

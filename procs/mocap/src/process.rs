@@ -3,7 +3,7 @@
 //! binary all share it.
 
 use crate::convert::{FrameMapper, TimeSource};
-use crate::natnet::{self, message_id, DecodeError, Message, NatNetVersion};
+use crate::natnet::{self, message_id, DecodeError, Message, NatNetVersion, Rejections};
 use perch_ipc::MocapFrame;
 
 /// A backwards jump in frame numbers of more than this is a restart of the stream (Motive
@@ -21,6 +21,8 @@ pub struct Counters {
     pub frames: u64,
     /// Datagrams that did not decode (logged, never fatal).
     pub malformed: u64,
+    /// The same, by kind of [`DecodeError`] (in the exit log and the run summary).
+    pub rejected: Rejections,
     /// Frames missing between consecutive frame numbers (a frame number step of k > 1 counts
     /// k - 1; Motive's stream decimation shows up here too).
     pub gaps: u64,
@@ -136,6 +138,12 @@ impl Processor {
         &mut self.mapper
     }
 
+    fn reject(&mut self, e: DecodeError) -> Outcome {
+        self.counters.malformed += 1;
+        self.counters.rejected.add(&e);
+        Outcome::Malformed(e)
+    }
+
     /// Handles one datagram received at `receive_ns`.
     pub fn process(&mut self, datagram: &[u8], receive_ns: u64) -> Outcome {
         self.counters.datagrams += 1;
@@ -154,10 +162,7 @@ impl Processor {
                         clock_hz: None,
                     }
                 }
-                Err(e) => {
-                    self.counters.malformed += 1;
-                    Outcome::Malformed(e)
-                }
+                Err(e) => self.reject(e),
             };
         };
         let frame = if is_frame {
@@ -188,10 +193,7 @@ impl Processor {
         };
         let frame = match frame {
             Ok(f) => f,
-            Err(e) => {
-                self.counters.malformed += 1;
-                return Outcome::Malformed(e);
-            }
+            Err(e) => return self.reject(e),
         };
         let n = frame.frame_number;
         if let Some(last) = self.last_frame {
@@ -260,12 +262,15 @@ mod tests {
         )); // 10 back
         assert!(matches!(p.process(&dgram(1), 8), Outcome::Frame(_))); // restart
         let c = p.counters();
+        assert_eq!(c.rejected.get("truncated"), 1, "{c:?}"); // 3 bytes: no header
+        assert_eq!(c.rejected.total(), 1);
         assert_eq!(
             c,
             Counters {
                 datagrams: 8,
                 frames: 4,
                 malformed: 1,
+                rejected: c.rejected,
                 gaps: 2,
                 duplicates: 1,
                 out_of_order: 2,

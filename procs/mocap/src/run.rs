@@ -309,6 +309,7 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
         datagrams = c.datagrams,
         frames = c.frames,
         malformed = c.malformed,
+        rejected = %c.rejected.summary(),
         gaps = c.gaps,
         duplicates = c.duplicates,
         out_of_order = c.out_of_order,

@@ -251,6 +251,81 @@ pub enum DecodeError {
     },
 }
 
+impl DecodeError {
+    /// The kinds of rejection, in [`DecodeError::kind_index`] order (the names the stats,
+    /// the exit log and the fuzz harness count them by).
+    pub const KINDS: [&'static str; 8] = [
+        "truncated",
+        "bad-count",
+        "unterminated-string",
+        "length-mismatch",
+        "unexpected-message",
+        "section-size",
+        "trailing-bytes",
+        "unknown-description",
+    ];
+
+    /// The index of this error's kind in [`DecodeError::KINDS`].
+    pub fn kind_index(&self) -> usize {
+        match self {
+            DecodeError::Truncated { .. } => 0,
+            DecodeError::BadCount { .. } => 1,
+            DecodeError::UnterminatedString { .. } => 2,
+            DecodeError::LengthMismatch { .. } => 3,
+            DecodeError::UnexpectedMessage { .. } => 4,
+            DecodeError::SectionSize { .. } => 5,
+            DecodeError::TrailingBytes { .. } => 6,
+            DecodeError::UnknownDescription { .. } => 7,
+        }
+    }
+
+    /// This error's kind, e.g. `"truncated"`.
+    pub fn kind(&self) -> &'static str {
+        Self::KINDS[self.kind_index()]
+    }
+}
+
+/// Rejected datagrams counted by [`DecodeError::kind`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Rejections {
+    counts: [u64; DecodeError::KINDS.len()],
+}
+
+impl Rejections {
+    /// Counts one rejection.
+    pub fn add(&mut self, e: &DecodeError) {
+        self.counts[e.kind_index()] += 1;
+    }
+    /// The count of one kind (0 for a name that is not a kind).
+    pub fn get(&self, kind: &str) -> u64 {
+        DecodeError::KINDS
+            .iter()
+            .position(|k| *k == kind)
+            .map_or(0, |i| self.counts[i])
+    }
+    /// Every kind and its count, in [`DecodeError::KINDS`] order.
+    pub fn iter(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
+        DecodeError::KINDS.iter().copied().zip(self.counts.iter().copied())
+    }
+    /// All rejections.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+    /// The kinds seen, as `kind=count` separated by spaces (for logs).
+    pub fn summary(&self) -> String {
+        let v: Vec<String> = self
+            .iter()
+            .filter(|(_, n)| *n > 0)
+            .map(|(k, n)| format!("{k}={n}"))
+            .collect();
+        if v.is_empty() {
+            "none".into()
+        } else {
+            v.join(" ")
+        }
+    }
+}
+
 /// Encoding a message failed.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum EncodeError {
