@@ -157,6 +157,16 @@ pub enum SourceConfig {
         /// The command channel (`server = ""`: none, just listen).
         command: Option<CommandConfig>,
     },
+    /// The `mocap/frame` channel of a perch recording (MCAP from perch-recorder): frames
+    /// already mapped, so the NatNet version and body keys do not apply.
+    Recording {
+        /// The file (resolved against the config file's directory).
+        file: PathBuf,
+        /// The pace.
+        pace: Pace,
+        /// Start again at the end.
+        looping: bool,
+    },
     /// A pcap/pcapng capture.
     Replay {
         /// The file (resolved against the config file's directory).
@@ -367,9 +377,24 @@ impl MocapConfig {
                     looping: raw.replay_loop,
                 }
             }
+            "recording" => {
+                if raw.replay_file.trim().is_empty() {
+                    return Err(key_err(file, S, "replay_file")(
+                        "source is \"recording\" but no recording (.mcap) is given".into(),
+                    ));
+                }
+                SourceConfig::Recording {
+                    file: resolve(&file.path, &raw.replay_file),
+                    pace: raw
+                        .replay_pace
+                        .parse()
+                        .map_err(key_err(file, S, "replay_pace"))?,
+                    looping: raw.replay_loop,
+                }
+            }
             other => {
                 return Err(key_err(file, S, "source")(format!(
-                    "unknown source `{other}`: expected `live` or `replay`"
+                    "unknown source `{other}`: expected `live`, `replay` or `recording`"
                 )))
             }
         };

@@ -104,7 +104,9 @@ pub struct FrameMapper {
     clock_hz: u64,
     clock_offset_ns: Option<i64>,
     last_time: TimeSource,
-    last: [Option<(u64, [f64; 3])>; VEHICLES],
+    /// Per body: the time of its last valid pose (ns; camera clock when `true`, else the
+    /// capture time) and the pose.
+    last: [Option<(u64, bool, [f64; 3])>; VEHICLES],
 }
 
 /// How a frame's capture time was found.
@@ -224,6 +226,16 @@ impl FrameMapper {
             receive_ns,
             ..Default::default()
         };
+        // velocity's time base: the cameras' mid-exposure ticks when the frame has them (exact
+        // frame spacing, free of the receive-time jitter the capture estimate carries), else
+        // the capture time
+        let (vt, camera) = match frame.ticks {
+            Some(t) if self.clock_hz > 0 && t.mid_exposure > 0 => (
+                (t.mid_exposure as u128 * 1_000_000_000 / self.clock_hz as u128) as u64,
+                true,
+            ),
+            _ => (capture, false),
+        };
         for i in 0..VEHICLES {
             let id = self.ids[i];
             let pose = frame
@@ -231,8 +243,10 @@ impl FrameMapper {
                 .and_then(|b| self.pose(b))
                 .map(|(position, quat)| {
                     let velocity = match self.last[i] {
-                        Some((t0, p0)) if capture > t0 && capture - t0 <= MAX_VELOCITY_GAP_NS => {
-                            let dt = (capture - t0) as f64 * 1e-9;
+                        Some((t0, c0, p0))
+                            if c0 == camera && vt > t0 && vt - t0 <= MAX_VELOCITY_GAP_NS =>
+                        {
+                            let dt = (vt - t0) as f64 * 1e-9;
                             [
                                 (position[0] - p0[0]) / dt,
                                 (position[1] - p0[1]) / dt,
@@ -241,7 +255,7 @@ impl FrameMapper {
                         }
                         _ => [0.0; 3],
                     };
-                    self.last[i] = Some((capture, position));
+                    self.last[i] = Some((vt, camera, position));
                     BodyPose {
                         position,
                         velocity,

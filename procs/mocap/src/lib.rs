@@ -1,7 +1,7 @@
 //! # perch-mocap: OptiTrack Motive (NatNet) in, NED frames out
 //!
 //! The mocap process of perch. It receives NatNet frames from Motive (live UDP, unicast or
-//! multicast) or replays them from a pcap/pcapng capture, decodes them, picks the two rigid
+//! multicast) or replays them from a pcap/pcapng capture (or a perch recording), decodes them, picks the two rigid
 //! bodies (target = carrier, follower = lander), converts them to NED and publishes one
 //! [`perch_ipc::MocapFrame`] per new frame on `perch/v1/<ns>/mocap/frame` (send + notify),
 //! with its figures on `perch/v1/<ns>/mocap/stats` at 1 Hz. The crate also holds
@@ -53,8 +53,13 @@
 //!   non-finite, or with a quaternion far from unit has `valid = 0` and an all-zero pose: an old
 //!   pose is never reused. NatNet 2.5 has no tracking flag: a body present is taken as tracked.
 //! - **Velocity** is the finite difference between the last two consecutive valid frames of a
-//!   body over their capture times, unfiltered; zero (unknown) for the first frame, after an
-//!   invalid one, or across more than 0.5 s ([`FrameMapper`]).
+//!   body, unfiltered, over their mid-exposure camera ticks when the frames carry them and the
+//!   clock is known (the cameras' exact spacing), else over their capture times; zero
+//!   (unknown) for the first frame, after an invalid one, or across more than 0.5 s
+//!   ([`FrameMapper`]). Why ticks: a capture time estimated from the receive time carries the
+//!   receive jitter, and two frames received back to back after a stall (a loaded host) gave
+//!   tens of m/s over a dt of microseconds (tests/udp_loopback.rs saw 27-55 m/s for a body
+//!   moving at 0.03 m/s).
 //! - **Capture time** ([`TimeSource`], `time_source`): with `time_source = "echo"` (the
 //!   default) and an echo clock offset known, capture = the frame's mid-exposure ticks on
 //!   Motive's clock + the offset ([`capture_ns_echo`], [`ClockSync`]); otherwise (no command
@@ -105,7 +110,15 @@
 //!   NatNet id is 7, from pcap or pcapng (Ethernet, VLAN, loopback, raw IP, Linux cooked;
 //!   IPv4 fragments reassembled), paced at the recorded timestamps or as fast as possible, once
 //!   or in a loop. `pcap-file` 2.0 misreads pcapng timestamps as nanoseconds: they are
-//!   rescaled by the interface's `if_tsresol` ([`Capture`]).
+//!   rescaled by the interface's `if_tsresol` ([`Capture`]). `source = "recording"`
+//!   ([`RecordingSource`]) replays the `mocap/frame` channel of a perch recording (read by
+//!   perch-recorder's `read_recording`, not a second MCAP reader) at the recorded receive
+//!   times or fast, once or looped: each frame as recorded, its receive time moved to now and
+//!   its capture time keeping its recorded age ([`moved_to`]), through the same
+//!   frame-sequence checks ([`Processor::replayed`]), so downstream sees what it saw live.
+//!   Measured here: 200 frames (2 s recorded) replay fast in 0.07-0.2 s; at the recorded pace
+//!   never early, p50 65 us late (tests/recording.rs). serde_json's `float_roundtrip` is on
+//!   so the recorded f64s come back bit for bit.
 //! - **Stats** (`mocap/stats`): Figures `decode` (receive to publish, ns) and the counters
 //!   `datagrams`, `frames`, `malformed` (also logged, at most one warning a second),
 //!   `gaps`, `duplicates` (repeated frame numbers), `out-of-order` (late frames),
@@ -122,6 +135,7 @@ mod config;
 mod convert;
 mod natnet;
 mod process;
+mod recording;
 mod run;
 mod session;
 mod sim;
@@ -139,11 +153,12 @@ pub use natnet::{
     decode, decode_frame, encode_connect, encode_echo_request, encode_echo_response, encode_empty,
     encode_frame, encode_model_def, encode_server_info, message_id, peek_message_id, split_header,
     AnalogData, CameraTicks, DataDescription, DecodeError, EncodeError, FrameOfData, LabeledMarker,
-    MarkerDescription, MarkerSet, Message, NatNetVersion, PrecisionTimestamp, RawSection, Rejections,
-    RigidBody, RigidBodyDescription, RigidBodyMarker, Sender, ServerInfo, ServerStream, Skeleton,
-    UnsupportedVersion, SENDER_BYTES, SERVER_STREAM_BYTES,
+    MarkerDescription, MarkerSet, Message, NatNetVersion, PrecisionTimestamp, RawSection,
+    Rejections, RigidBody, RigidBodyDescription, RigidBodyMarker, Sender, ServerInfo, ServerStream,
+    Skeleton, UnsupportedVersion, SENDER_BYTES, SERVER_STREAM_BYTES,
 };
 pub use process::{Counters, Outcome, Processor, RESTART_JUMP};
+pub use recording::{moved_to, RecordingError, RecordingSource};
 pub use run::{
     apply_session, open_source, run, stat_counters, Applied, RateLimit, RunError, RunSummary,
     PROCESS, UNRESOLVED_ID,

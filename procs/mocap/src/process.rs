@@ -138,6 +138,44 @@ impl Processor {
         &mut self.mapper
     }
 
+    /// The frame-sequence checks of frame number `n`: `Some` (not newer: counted, not
+    /// published) or `None` (new: gaps and restarts counted, `frames` counted).
+    fn sequence(&mut self, n: i32) -> Option<Outcome> {
+        if let Some(last) = self.last_frame {
+            let step = n as i64 - last as i64;
+            if step <= 0 && -step <= RESTART_JUMP {
+                if step == 0 {
+                    self.counters.duplicates += 1;
+                } else {
+                    self.counters.out_of_order += 1;
+                }
+                return Some(Outcome::Duplicate {
+                    frame_number: n,
+                    last,
+                });
+            }
+            if step < 0 {
+                self.counters.restarts += 1;
+                self.mapper.reset();
+            } else if step > 1 {
+                self.counters.gaps += (step - 1) as u64;
+            }
+        }
+        self.last_frame = Some(n);
+        self.counters.frames += 1;
+        None
+    }
+
+    /// Handles a frame replayed from a perch recording (already decoded and mapped): counted
+    /// as a datagram and put through the same frame-sequence checks as a live one.
+    pub fn replayed(&mut self, frame: MocapFrame) -> Outcome {
+        self.counters.datagrams += 1;
+        match self.sequence(frame.frame_number as i32) {
+            Some(d) => d,
+            None => Outcome::Frame(frame),
+        }
+    }
+
     fn reject(&mut self, e: DecodeError) -> Outcome {
         self.counters.malformed += 1;
         self.counters.rejected.add(&e);
@@ -195,29 +233,9 @@ impl Processor {
             Ok(f) => f,
             Err(e) => return self.reject(e),
         };
-        let n = frame.frame_number;
-        if let Some(last) = self.last_frame {
-            let step = n as i64 - last as i64;
-            if step <= 0 && -step <= RESTART_JUMP {
-                if step == 0 {
-                    self.counters.duplicates += 1;
-                } else {
-                    self.counters.out_of_order += 1;
-                }
-                return Outcome::Duplicate {
-                    frame_number: n,
-                    last,
-                };
-            }
-            if step < 0 {
-                self.counters.restarts += 1;
-                self.mapper.reset();
-            } else if step > 1 {
-                self.counters.gaps += (step - 1) as u64;
-            }
+        if let Some(d) = self.sequence(frame.frame_number) {
+            return d;
         }
-        self.last_frame = Some(n);
-        self.counters.frames += 1;
         if frame.params.is_some_and(|p| p & 0x02 != 0) {
             self.models_changed = true;
         }

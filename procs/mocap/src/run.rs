@@ -3,6 +3,7 @@
 use crate::config::{BodyRef, MocapConfig, SourceConfig, TimeChoice};
 use crate::convert::FrameMapper;
 use crate::process::{Counters, Outcome, Processor};
+use crate::recording::RecordingSource;
 use crate::session::{Session, SessionConfig, SessionCounters};
 use crate::source::{Event, LiveSource, ReplaySource, Source, SourceError};
 use perch_common::{now_ns, Figures, NodeError, PerchNode, Shutdown, StatsOutlet};
@@ -158,6 +159,22 @@ pub fn open_source(cfg: &MocapConfig) -> Result<(Source, u64), SourceError> {
             );
             Ok((Source::Live(s), cfg.clock_hz))
         }
+        SourceConfig::Recording {
+            file,
+            pace,
+            looping,
+        } => {
+            let s = RecordingSource::open(file, *pace, *looping)?;
+            tracing::info!(
+                file = %file.display(),
+                frames = s.len(),
+                span_s = s.span_ns() as f64 * 1e-9,
+                pace = ?pace,
+                looping,
+                "replaying the mocap frames of a perch recording",
+            );
+            Ok((Source::Recording(s), cfg.clock_hz))
+        }
         SourceConfig::Replay {
             file,
             pace,
@@ -232,8 +249,22 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
                 &mut applied,
             );
         }
-        match source.poll() {
-            Event::Datagram { bytes, receive_ns } => match processor.process(bytes, receive_ns) {
+        // (the outcome, its receive time, the datagram's length: 0 for a recorded frame)
+        let step = match source.poll() {
+            Event::Datagram { bytes, receive_ns } => Some((
+                processor.process(bytes, receive_ns),
+                receive_ns,
+                bytes.len(),
+            )),
+            Event::Frame(f) => Some((processor.replayed(f), f.receive_ns, 0)),
+            Event::Idle => None,
+            Event::End => {
+                tracing::info!("end of the source");
+                break;
+            }
+        };
+        if let Some((outcome, receive_ns, len)) = step {
+            match outcome {
                 Outcome::Frame(frame) => {
                     let mut publish_ns = 0;
                     // (a struct update `..frame` here trips a rustc 1.95 ICE)
@@ -264,7 +295,7 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
                             malformed = processor.counters().malformed,
                             held_back = held,
                             "malformed datagram ({} bytes) dropped: {e}",
-                            bytes.len()
+                            len
                         );
                     }
                 }
@@ -287,11 +318,6 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
                         );
                     }
                 }
-            },
-            Event::Idle => {}
-            Event::End => {
-                tracing::info!("end of the capture");
-                break;
             }
         }
         if processor.take_models_changed() {

@@ -319,7 +319,9 @@ pub fn run_sim(
         // frame numbers count camera frames on the monotonic clock
         let frame_number = ((tick.deadline_ns / timer.period_ns()) % (i32::MAX as u64)) as i32;
         let now = now_ns();
-        let t_s = (tick.deadline_ns.saturating_sub(start)) as f64 * 1e-9;
+        // the scene at the frame's mid-exposure (its ticks say now - SIM_AGE_NS), so poses
+        // and ticks agree even when this thread wakes late (a loaded host), as Motive's do
+        let t_s = now.saturating_sub(SIM_AGE_NS).saturating_sub(start) as f64 * 1e-9;
         let bytes = encode_frame(&sim_frame(cfg, frame_number, t_s, now), NatNetVersion::V3_0)?;
         if let Some(c) = &command {
             if let Ok(g) = c.lock() {

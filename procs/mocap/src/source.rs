@@ -5,8 +5,10 @@
 
 use crate::capture::{Capture, CaptureError, CaptureStats};
 use crate::natnet::{self, message_id, Message, NatNetVersion, ServerInfo};
+use crate::recording::{RecordingError, RecordingSource};
 use crate::session::{Session, SessionConfig, Update};
 use perch_common::{now_ns, sleep_until_ns};
+use perch_ipc::MocapFrame;
 use socket2::{Domain, Protocol, Socket, Type};
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 use std::os::fd::AsRawFd;
@@ -22,7 +24,7 @@ pub const NATNET_DATA_PORT: u16 = 1511;
 pub const NATNET_COMMAND_PORT: u16 = 1510;
 
 /// What a source produced.
-#[derive(Debug, PartialEq, Eq)]
+#[derive(Debug, PartialEq)]
 pub enum Event<'a> {
     /// A datagram and when it was received (CLOCK_MONOTONIC ns).
     Datagram {
@@ -31,6 +33,8 @@ pub enum Event<'a> {
         /// Its receive time.
         receive_ns: u64,
     },
+    /// A frame already decoded and mapped (a perch recording), its times moved to now.
+    Frame(MocapFrame),
     /// Nothing within [`POLL`] (check for shutdown, publish stats, call again).
     Idle,
     /// The source has nothing more (a replay without loop came to its end).
@@ -53,6 +57,9 @@ pub enum SourceError {
     /// The capture could not be read.
     #[error(transparent)]
     Capture(#[from] CaptureError),
+    /// The perch recording could not be replayed.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
     /// The capture has no frame to replay.
     #[error("{path} holds no NatNet FRAMEOFDATA datagram from or to port {port} ({udp} UDP datagrams in {packets} packets)")]
     NoFrames {
@@ -297,8 +304,7 @@ impl LiveSource {
                     let server = c.session.config().server;
                     // frames may come from the server's data port (the arena's, Motive's 1511)
                     let frame_from_server = from.ip() == server.ip()
-                        && natnet::peek_message_id(&self.buf[..n])
-                            == Some(message_id::FRAMEOFDATA);
+                        && natnet::peek_message_id(&self.buf[..n]) == Some(message_id::FRAMEOFDATA);
                     if from != server && !frame_from_server {
                         c.strangers += 1;
                         if c.strangers.is_power_of_two() {
@@ -384,10 +390,100 @@ impl std::str::FromStr for Pace {
     }
 }
 
-/// One datagram to replay and its offset from the first one.
+/// When each item of a replay is due: at its recorded offset from the start (paced), or at
+/// once (fast); once or in a loop, a loop starting one mean interval after the last item.
+#[derive(Debug, Clone)]
+pub(crate) struct Schedule {
+    offsets: Vec<u64>,
+    pace: Pace,
+    looping: bool,
+    next: usize,
+    start_ns: Option<u64>,
+    loop_period_ns: u64,
+    loops: u64,
+}
+
+/// What a [`Schedule`] says now.
+pub(crate) enum Due {
+    /// Item `i` is due.
+    Item(usize),
+    /// Nothing yet (at most [`POLL`] was slept).
+    Idle,
+    /// No more items.
+    End,
+}
+
+impl Schedule {
+    /// `times_ns`: the items' recorded times in order (made monotonic: a clock that steps back
+    /// does not reorder them).
+    pub(crate) fn new(times_ns: impl IntoIterator<Item = u64>, pace: Pace, looping: bool) -> Self {
+        let mut offsets = Vec::new();
+        let (mut first, mut last) = (None, 0);
+        for t in times_ns {
+            let t0 = *first.get_or_insert(t);
+            last = t.saturating_sub(t0).max(last);
+            offsets.push(last);
+        }
+        let span = offsets.last().copied().unwrap_or(0);
+        let mean = if offsets.len() > 1 {
+            span / (offsets.len() as u64 - 1)
+        } else {
+            10_000_000
+        };
+        Self {
+            offsets,
+            pace,
+            looping,
+            next: 0,
+            start_ns: None,
+            loop_period_ns: span + mean.max(1),
+            loops: 0,
+        }
+    }
+    /// The span from the first to the last item, ns.
+    pub(crate) fn span_ns(&self) -> u64 {
+        self.offsets.last().copied().unwrap_or(0)
+    }
+    /// Completed passes.
+    pub(crate) fn loops(&self) -> u64 {
+        self.loops
+    }
+    /// The next item once its time has come (sleeps at most [`POLL`] per call).
+    pub(crate) fn poll(&mut self) -> Due {
+        if self.offsets.is_empty() {
+            return Due::End;
+        }
+        if self.next >= self.offsets.len() {
+            if !self.looping {
+                return Due::End;
+            }
+            self.next = 0;
+            self.loops += 1;
+            if let Some(s) = self.start_ns.as_mut() {
+                *s += self.loop_period_ns;
+            }
+        }
+        if self.pace == Pace::Recorded {
+            let start = *self.start_ns.get_or_insert_with(now_ns);
+            let due = start + self.offsets[self.next];
+            let now = now_ns();
+            if due > now {
+                let poll = POLL.as_nanos() as u64;
+                if due - now > poll {
+                    sleep_until_ns(now + poll);
+                    return Due::Idle;
+                }
+                sleep_until_ns(due);
+            }
+        }
+        self.next += 1;
+        Due::Item(self.next - 1)
+    }
+}
+
+/// One datagram to replay.
 #[derive(Debug, Clone)]
 struct Recorded {
-    offset_ns: u64,
     payload: Vec<u8>,
 }
 
@@ -398,12 +494,7 @@ pub struct ReplaySource {
     frames: Vec<Recorded>,
     server_info: Option<ServerInfo>,
     stats: CaptureStats,
-    pace: Pace,
-    looping: bool,
-    next: usize,
-    start_ns: Option<u64>,
-    loop_period_ns: u64,
-    loops: u64,
+    schedule: Schedule,
 }
 
 impl ReplaySource {
@@ -419,18 +510,13 @@ impl ReplaySource {
         let path = path.as_ref().to_path_buf();
         let capture = Capture::read(&path)?;
         let mut frames = Vec::new();
-        let mut first_ts = None;
-        let mut last_ts = 0;
+        let mut times = Vec::new();
         for d in capture.on_port(NATNET_DATA_PORT) {
             if natnet::peek_message_id(&d.payload) != Some(message_id::FRAMEOFDATA) {
                 continue;
             }
-            let t0 = *first_ts.get_or_insert(d.ts_ns);
-            // a capture's clock can step back (NTP): keep offsets monotonic
-            let offset_ns = d.ts_ns.saturating_sub(t0).max(last_ts);
-            last_ts = offset_ns;
+            times.push(d.ts_ns);
             frames.push(Recorded {
-                offset_ns,
                 payload: d.payload.clone(),
             });
         }
@@ -449,24 +535,12 @@ impl ReplaySource {
                 Ok(Message::ServerInfo(s)) => Some(s),
                 _ => None,
             });
-        // a loop starts one mean frame interval after the last frame
-        let span = frames.last().map_or(0, |f| f.offset_ns);
-        let mean = if frames.len() > 1 {
-            span / (frames.len() as u64 - 1)
-        } else {
-            10_000_000
-        };
         Ok(Self {
             path,
-            loop_period_ns: span + mean.max(1),
             frames,
             server_info,
             stats: capture.stats,
-            pace,
-            looping,
-            next: 0,
-            start_ns: None,
-            loops: 0,
+            schedule: Schedule::new(times, pace, looping),
         })
     }
 
@@ -484,7 +558,7 @@ impl ReplaySource {
     }
     /// The capture's duration from its first to its last frame, ns.
     pub fn span_ns(&self) -> u64 {
-        self.frames.last().map_or(0, |f| f.offset_ns)
+        self.schedule.span_ns()
     }
     /// The SERVERINFO found in the capture, if any.
     pub fn server_info(&self) -> Option<&ServerInfo> {
@@ -496,39 +570,18 @@ impl ReplaySource {
     }
     /// Completed passes over the capture.
     pub fn loops(&self) -> u64 {
-        self.loops
+        self.schedule.loops()
     }
 
     /// The next frame, once its time has come (at most [`POLL`] of sleep per call).
     pub fn poll(&mut self) -> Event<'_> {
-        if self.next >= self.frames.len() {
-            if !self.looping {
-                return Event::End;
-            }
-            self.next = 0;
-            self.loops += 1;
-            if let Some(s) = self.start_ns.as_mut() {
-                *s += self.loop_period_ns;
-            }
-        }
-        if self.pace == Pace::Recorded {
-            let start = *self.start_ns.get_or_insert_with(now_ns);
-            let due = start + self.frames[self.next].offset_ns;
-            let now = now_ns();
-            if due > now {
-                let poll = POLL.as_nanos() as u64;
-                if due - now > poll {
-                    sleep_until_ns(now + poll);
-                    return Event::Idle;
-                }
-                sleep_until_ns(due);
-            }
-        }
-        let i = self.next;
-        self.next += 1;
-        Event::Datagram {
-            bytes: &self.frames[i].payload,
-            receive_ns: now_ns(),
+        match self.schedule.poll() {
+            Due::End => Event::End,
+            Due::Idle => Event::Idle,
+            Due::Item(i) => Event::Datagram {
+                bytes: &self.frames[i].payload,
+                receive_ns: now_ns(),
+            },
         }
     }
 }
@@ -540,6 +593,8 @@ pub enum Source {
     Live(LiveSource),
     /// A recorded capture.
     Replay(ReplaySource),
+    /// A perch recording's `mocap/frame` channel.
+    Recording(RecordingSource),
 }
 
 impl Source {
@@ -547,14 +602,14 @@ impl Source {
     pub fn session(&self) -> Option<&Session> {
         match self {
             Source::Live(s) => s.session(),
-            Source::Replay(_) => None,
+            Source::Replay(_) | Source::Recording(_) => None,
         }
     }
     /// The same, mutable.
     pub fn session_mut(&mut self) -> Option<&mut Session> {
         match self {
             Source::Live(s) => s.session_mut(),
-            Source::Replay(_) => None,
+            Source::Replay(_) | Source::Recording(_) => None,
         }
     }
     /// The next datagram, [`Event::Idle`] after [`POLL`] without one, or [`Event::End`].
@@ -562,6 +617,7 @@ impl Source {
         match self {
             Source::Live(s) => s.poll(),
             Source::Replay(s) => s.poll(),
+            Source::Recording(s) => s.poll(),
         }
     }
 }

@@ -471,6 +471,7 @@ fn replay_source_reads_the_capture() {
             }
             perch_mocap::Event::Idle => {}
             perch_mocap::Event::End => break,
+            perch_mocap::Event::Frame(_) => panic!("a capture yields datagrams"),
         }
     }
     assert_eq!(n, 518);

@@ -106,7 +106,11 @@ fn corpus() -> Vec<(Vec<u8>, NatNetVersion)> {
     for p in all_fixture_packets().into_iter().skip(frames) {
         c.push((p, NatNetVersion::V3_0));
     }
-    for v in [NatNetVersion::V3_1, NatNetVersion::V4_0, NatNetVersion::V4_1] {
+    for v in [
+        NatNetVersion::V3_1,
+        NatNetVersion::V4_0,
+        NatNetVersion::V4_1,
+    ] {
         c.push((encoder_frame(v), v));
     }
     c
@@ -219,7 +223,12 @@ fn fuzzed_datagrams_never_panic_and_every_rejection_is_counted_by_kind() {
     let mut rng = Rng(seed);
     let mut processors: BTreeMap<NatNetVersion, Processor> = NatNetVersion::SUPPORTED
         .into_iter()
-        .map(|v| (v, Processor::new(v, FrameMapper::new(1, 2, UpAxis::Y, 10_000_000))))
+        .map(|v| {
+            (
+                v,
+                Processor::new(v, FrameMapper::new(1, 2, UpAxis::Y, 10_000_000)),
+            )
+        })
         .collect();
     // mutation -> outcome (frame, other, duplicate, or the rejection's kind) -> count
     let mut table: BTreeMap<&str, BTreeMap<&str, u64>> = BTreeMap::new();
@@ -256,7 +265,11 @@ fn fuzzed_datagrams_never_panic_and_every_rejection_is_counted_by_kind() {
                     e.kind()
                 }
             };
-            *table.entry(MUTATIONS[which]).or_default().entry(label).or_default() += 1;
+            *table
+                .entry(MUTATIONS[which])
+                .or_default()
+                .entry(label)
+                .or_default() += 1;
             // a frame cut short with its header unchanged must never decode
             if MUTATIONS[which] == "truncate"
                 && bytes.len() >= 4
@@ -311,5 +324,8 @@ fn fuzzed_datagrams_never_panic_and_every_rejection_is_counted_by_kind() {
         .filter(|(k, _)| DecodeError::KINDS.contains(k))
         .map(|(_, n)| *n)
         .sum();
-    assert!(rejected > inputs / 4 && rejected < inputs, "{rejected} of {inputs}");
+    assert!(
+        rejected > inputs / 4 && rejected < inputs,
+        "{rejected} of {inputs}"
+    );
 }

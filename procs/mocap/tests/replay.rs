@@ -62,6 +62,7 @@ fn drain(r: &mut ReplaySource, p: &mut Processor, max: usize) -> Vec<(u64, u64)>
             }
             Event::Idle => {}
             Event::End => break,
+            Event::Frame(_) => panic!("a capture yields datagrams"),
         }
     }
     out

@@ -477,9 +477,7 @@ impl ArenaConfig {
 
     /// The multicast destination (group:port) and the interface address, `None` when
     /// `natnet_multicast_group` is "" (unicast only).
-    pub fn natnet_multicast(
-        &self,
-    ) -> Result<Option<(SocketAddrV4, Ipv4Addr)>, ArenaConfigError> {
+    pub fn natnet_multicast(&self) -> Result<Option<(SocketAddrV4, Ipv4Addr)>, ArenaConfigError> {
         let group = self.natnet_multicast_group.trim();
         if group.is_empty() {
             return Ok(None);

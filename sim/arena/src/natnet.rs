@@ -3,11 +3,12 @@
 //! here, in the layout perch-mocap's decoder reads.
 
 use crate::arena::MocapSample;
-use std::net::Ipv4Addr;
 use perch_mocap::{
-    encode_echo_response, encode_frame, encode_server_info, position_from_ned, quat_from_ned, CameraTicks, EncodeError,
-    FrameOfData, NatNetVersion, RigidBody, Sender, ServerInfo, ServerStream, UpAxis,
+    encode_echo_response, encode_frame, encode_server_info, position_from_ned, quat_from_ned,
+    CameraTicks, EncodeError, FrameOfData, NatNetVersion, RigidBody, Sender, ServerInfo,
+    ServerStream, UpAxis,
 };
+use std::net::Ipv4Addr;
 
 /// The FRAMEOFDATA of a sample: Y-up, tracking bit per body, camera ticks on the arena clock
 /// (`clock_hz`): mid-exposure at the sample's time, transmit `latency_ns` later, data received

@@ -11,7 +11,7 @@ mod common;
 use common::peers::{ports, spawn_arena};
 use perch_common::{PerchNode, Shutdown};
 use perch_ipc::{ArenaTruth, MocapFrame, Topic, BODY_FOLLOWER, BODY_TARGET};
-use perch_mocap::{decode, encode_connect, client_sender, Message, MocapConfig, NatNetVersion};
+use perch_mocap::{client_sender, decode, encode_connect, Message, MocapConfig, NatNetVersion};
 use std::net::{Ipv4Addr, UdpSocket};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -109,7 +109,8 @@ fn live(mode: Mode) {
         let group = *group;
         // SERVERINFO advertises the multicast group and data port, as Motive does
         let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-        s.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
         let connect = encode_connect(&client_sender(None)).unwrap();
         let mut buf = vec![0u8; 2048];
         let deadline = Instant::now() + Duration::from_secs(10);
@@ -177,7 +178,11 @@ fn live(mode: Mode) {
         // multicast frames arrive before SERVERINFO: "auto" counts them, never guesses
         Mode::Multicast(_) => assert_eq!(c.frames + c.unversioned, c.datagrams, "{c:?}"),
     }
-    assert_eq!(c.duplicates + c.out_of_order, 0, "one copy of each frame: {c:?}");
+    assert_eq!(
+        c.duplicates + c.out_of_order,
+        0,
+        "one copy of each frame: {c:?}"
+    );
     assert!(summary.session.server_infos >= 1 && summary.session.model_defs >= 1);
     assert!(c.timed_echo > 0, "the arena answers ECHOREQUEST: {c:?}");
     let (mut pos_err, mut ang_err) = (0.0f64, 0.0f64);

@@ -91,7 +91,10 @@ fn full_frame(v: NatNetVersion) -> FrameOfData {
         markers: vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]],
     }];
     f.other_markers = vec![[7.0, 8.0, 9.0]];
-    f.rigid_bodies = vec![body(1, 1.0, !v.at_least(3, 0)), body(2, 2.0, !v.at_least(3, 0))];
+    f.rigid_bodies = vec![
+        body(1, 1.0, !v.at_least(3, 0)),
+        body(2, 2.0, !v.at_least(3, 0)),
+    ];
     f.skeletons = vec![Skeleton {
         id: 3,
         bones: vec![body(301, 3.0, !v.at_least(3, 0))],
@@ -196,9 +199,16 @@ fn assert_bodies(sdk: &Value, bodies: &[RigidBody], full: bool, ctx: &str) {
 
 /// The frame suffix the SDK read equals perch's.
 fn assert_suffix(sdk: &Value, f: &FrameOfData, v: NatNetVersion, ctx: &str) {
-    assert_eq!(sdk["frame"].as_i64().unwrap(), f.frame_number as i64, "{ctx}");
+    assert_eq!(
+        sdk["frame"].as_i64().unwrap(),
+        f.frame_number as i64,
+        "{ctx}"
+    );
     let (ts, want) = (sdk["timestamp"].as_f64().unwrap(), f.timestamp.unwrap());
-    assert!((ts - want).abs() <= 1e-12 * want.abs(), "{ctx}: {ts} {want}");
+    assert!(
+        (ts - want).abs() <= 1e-12 * want.abs(),
+        "{ctx}: {ts} {want}"
+    );
     let t = f.ticks.unwrap();
     assert_eq!(sdk["mid"].as_u64(), Some(t.mid_exposure), "{ctx}");
     assert_eq!(sdk["received"].as_u64(), Some(t.data_received), "{ctx}");
@@ -243,7 +253,11 @@ fn check(v: NatNetVersion) {
             assert_bodies(s, &f.rigid_bodies, true, &ctx);
             assert_suffix(s, &f, v, &ctx);
         }
-        untracked += f.rigid_bodies.iter().filter(|b| !b.tracking_valid()).count();
+        untracked += f
+            .rigid_bodies
+            .iter()
+            .filter(|b| !b.tracking_valid())
+            .count();
     }
     assert!(untracked >= 8, "tracking lost in some frames: {untracked}");
     println!(

@@ -305,7 +305,10 @@ impl Rejections {
     }
     /// Every kind and its count, in [`DecodeError::KINDS`] order.
     pub fn iter(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
-        DecodeError::KINDS.iter().copied().zip(self.counts.iter().copied())
+        DecodeError::KINDS
+            .iter()
+            .copied()
+            .zip(self.counts.iter().copied())
     }
     /// All rejections.
     pub fn total(&self) -> u64 {
