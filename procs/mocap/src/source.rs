@@ -24,6 +24,8 @@ pub const NATNET_DATA_PORT: u16 = 1511;
 pub const NATNET_COMMAND_PORT: u16 = 1510;
 
 /// What a source produced.
+// a recorded frame is moved out by value, once per frame: a copy, not an allocation
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, PartialEq)]
 pub enum Event<'a> {
     /// A datagram and when it was received (CLOCK_MONOTONIC ns).
