@@ -27,6 +27,15 @@
 //! assert!(!out.bodies[perch_ipc::BODY_TARGET].is_valid()); // body 1 is not in the frame
 //! ```
 //!
+//! ## Figures
+//! Decode time per frame (`cargo bench -p perch-mocap --bench decode`, criterion, 2-core VM
+//! shared with other builds, median of the 95 % interval): NatNet 3.0 Motive 2.1 fixture
+//! (336 B) 618 ns; 4.1 encoder frame of two bodies (202 B) 499 ns; 2.5 Motive 1.5 fixture
+//! (325 B, markers per body) 943 ns; the whole per-datagram path on the 3.0 fixture (decode,
+//! sequence checks, NED mapping: [`Processor::process`]) 765 ns. The mocap hop (datagram
+//! received -> frame published, the `decode` figure of `mocap/stats`) is a row of
+//! `./perch bench`'s table.
+//!
 //! ## Decisions
 //! - **Our own decoder, not the `natnet` crate.** `natnet` 0.1 is young and covers NatNet
 //!   3.0-4.1 only; perch's fixtures and arenas include Motive 1.x (NatNet 2.5-2.9). The decoder

@@ -310,6 +310,8 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
     let gate = find("safety", "gate");
     let compute = find("guidance", "compute");
     let vis_lat = find("link", "vision-latency");
+    // mocap's own hop: NatNet datagram received -> MocapFrame published (its `decode` figure)
+    let mocap_hop = find("mocap", "decode");
     let ratio = |a: Option<u64>, b: u64| a.map(|a| a as f64 / b.max(1) as f64);
     let cpu: Vec<Value> = perch_ipc::STATS_PROCESSES
         .iter()
@@ -349,6 +351,7 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
             "link_hop_and_write": cmd_hop.as_ref().map(wire_json),
         },
         "vision_latency": vis_lat.as_ref().map(wire_json),
+        "mocap_hop": mocap_hop.as_ref().map(wire_json),
         "ratios": {
             "wake_p50_minus_bare_us": wake.map(|w| (w.p50_ns as f64 - timer.quantile(0.5) as f64) / 1e3),
             "wake_p99_over_bare": ratio(wake.map(|w| w.p99_ns), timer.quantile(0.99)),
@@ -381,6 +384,7 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         ("setpoint latency tick->udp", "setpoint_latency"),
         ("setpoint hops publish->udp", "setpoint_hops"),
         ("vision latency natnet->udp", "vision_latency"),
+        ("mocap hop datagram->publish", "mocap_hop"),
     ] {
         let f = &r[key];
         if f.is_null() {
