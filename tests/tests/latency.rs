@@ -96,8 +96,15 @@ fn bench_pipeline_against_the_bare_baseline() {
     assert!(f(&r["vision_latency"]["p50_us"]) < 5_000.0);
     // mocap's hop, datagram received -> frame published: one per frame, a sane p50
     let mh = &r["mocap_hop"];
-    assert!(mh["count"].as_u64().unwrap_or(0) as f64 > 50.0 * seconds as f64, "{mh}");
-    assert!(f(&mh["p50_us"]) < 5_000.0, "mocap hop p50 {} us", mh["p50_us"]);
+    assert!(
+        mh["count"].as_u64().unwrap_or(0) as f64 > 50.0 * seconds as f64,
+        "{mh}"
+    );
+    assert!(
+        f(&mh["p50_us"]) < 5_000.0,
+        "mocap hop p50 {} us",
+        mh["p50_us"]
+    );
     for c in r["cpu"].as_array().into_iter().flatten() {
         let pct = f(&c["cpu_percent"]);
         assert!(
