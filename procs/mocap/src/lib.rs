@@ -97,7 +97,10 @@
 //!   (which may be `""` then) together, and only takes command-socket datagrams from the
 //!   server's address, or frames from the server's IP at another port (a server that streams
 //!   from its data socket, as the arena does from an ephemeral port; Motive's is 1511); others
-//!   are counted and dropped. DISCONNECT is sent on exit.
+//!   are counted and dropped. DISCONNECT is sent on exit. SERVERINFO's stream (multicast
+//!   flag, group, data port) is checked against how mocap listens ([`stream_mismatch`]): a
+//!   group or port not joined, or unicast while only a group is joined, is logged as a
+//!   warning saying which keys to set (the arena advertises its multicast as Motive does).
 //! - **Version** (`natnet_version`): a fixed version is kept even when SERVERINFO says
 //!   otherwise; the mismatch is logged and counted (`version-mismatch`) and frames that do not
 //!   decode under it are `malformed`: reported, never guessed. `"auto"` (needs `server`)
@@ -181,6 +184,6 @@ pub use sim::{
     SIM_CLIENT_TIMEOUT_NS,
 };
 pub use source::{
-    Event, LiveSource, Pace, ReplaySource, Source, SourceError, NATNET_COMMAND_PORT,
-    NATNET_DATA_PORT, POLL,
+    stream_mismatch, Event, LiveSource, Pace, ReplaySource, Source, SourceError,
+    NATNET_COMMAND_PORT, NATNET_DATA_PORT, POLL,
 };

@@ -4,7 +4,7 @@
 //! a shutdown between calls.
 
 use crate::capture::{Capture, CaptureError, CaptureStats};
-use crate::natnet::{self, message_id, Message, NatNetVersion, ServerInfo};
+use crate::natnet::{self, message_id, Message, NatNetVersion, ServerInfo, ServerStream};
 use crate::recording::{RecordingError, RecordingSource};
 use crate::session::{Session, SessionConfig, Update};
 use perch_common::{now_ns, sleep_until_ns};
@@ -81,6 +81,8 @@ pub enum SourceError {
 #[derive(Debug)]
 pub struct LiveSource {
     socket: Option<UdpSocket>,
+    /// The multicast group joined on the data socket.
+    group: Option<Ipv4Addr>,
     command: Option<Box<CommandClient>>,
     buf: Vec<u8>,
     errors: u64,
@@ -125,6 +127,7 @@ impl LiveSource {
     ) -> Result<Self, SourceError> {
         Ok(Self {
             socket: Some(bind_data(listen, multicast)?),
+            group: multicast.map(|(g, _)| g),
             command: None,
             buf: vec![0u8; 65536],
             errors: 0,
@@ -135,6 +138,7 @@ impl LiveSource {
     pub fn command_only(session: SessionConfig) -> Result<Self, SourceError> {
         Self {
             socket: None,
+            group: None,
             command: None,
             buf: vec![0u8; 65536],
             errors: 0,
@@ -327,8 +331,22 @@ impl LiveSource {
                         Update::Malformed(e) => {
                             tracing::warn!("malformed datagram from the server ({n} bytes): {e}");
                         }
+                        Update::ServerInfo => {
+                            let stream = c.session.server_info().and_then(|i| i.stream.as_ref());
+                            let port = self
+                                .socket
+                                .as_ref()
+                                .and_then(|d| d.local_addr().ok())
+                                .map(|a| a.port());
+                            if let Some(why) =
+                                stream.and_then(|s| stream_mismatch(s, self.group, port))
+                            {
+                                tracing::warn!("{why}");
+                            }
+                            return None;
+                        }
                         // the caller applies what the session learnt before the next frame
-                        Update::ServerInfo | Update::ModelDef | Update::Echo(_) => return None,
+                        Update::ModelDef | Update::Echo(_) => return None,
                         Update::EchoRejected(_) | Update::Ignored(_) => {}
                     }
                 }
@@ -336,6 +354,38 @@ impl LiveSource {
                 Err(e) => self.count_error(&e),
             }
         }
+    }
+}
+
+/// What is wrong between how the server says it streams (SERVERINFO) and how this source
+/// listens (`group`: the multicast group joined; `port`: the data socket's port), `None` when
+/// they agree: Motive multicasting to a group or port not joined, or streaming unicast while
+/// only a multicast group is joined, means no frame will arrive.
+pub fn stream_mismatch(
+    stream: &ServerStream,
+    group: Option<Ipv4Addr>,
+    port: Option<u16>,
+) -> Option<String> {
+    match (stream.multicast, group) {
+        (true, Some(g)) if g != stream.multicast_group || port != Some(stream.data_port) => {
+            Some(format!(
+                "Motive multicasts to {}:{} (SERVERINFO) but mocap joined {g} on port {}: set \
+                 multicast_group and listen to match, or no frame will arrive",
+                stream.multicast_group,
+                stream.data_port,
+                port.map_or("-".into(), |p| p.to_string())
+            ))
+        }
+        (true, None) if port != Some(stream.data_port) => Some(format!(
+            "Motive multicasts to {}:{} (SERVERINFO) but mocap joined no multicast group: set \
+             multicast_group = \"{}\" and listen = \"0.0.0.0:{}\", or no frame will arrive",
+            stream.multicast_group, stream.data_port, stream.multicast_group, stream.data_port
+        )),
+        (false, Some(g)) => Some(format!(
+            "Motive streams unicast (SERVERINFO) but mocap joined the multicast group {g}: the \
+             frames come to the command socket; multicast_group can be \"\""
+        )),
+        _ => None,
     }
 }
 
@@ -621,5 +671,40 @@ impl Source {
             Source::Replay(s) => s.poll(),
             Source::Recording(s) => s.poll(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stream(multicast: bool) -> ServerStream {
+        ServerStream {
+            clock_hz: 10_000_000,
+            data_port: 1511,
+            multicast,
+            multicast_group: Ipv4Addr::new(239, 255, 42, 99),
+        }
+    }
+
+    #[test]
+    fn a_stream_that_cannot_reach_this_source_is_reported() {
+        let g = Ipv4Addr::new(239, 255, 42, 99);
+        assert_eq!(stream_mismatch(&stream(true), Some(g), Some(1511)), None);
+        assert_eq!(stream_mismatch(&stream(false), None, None), None);
+        assert_eq!(stream_mismatch(&stream(false), None, Some(15511)), None);
+        let other = Ipv4Addr::new(239, 1, 1, 1);
+        let e = stream_mismatch(&stream(true), Some(other), Some(1511)).expect("group");
+        assert!(
+            e.contains("239.255.42.99:1511") && e.contains("239.1.1.1"),
+            "{e}"
+        );
+        assert!(stream_mismatch(&stream(true), Some(g), Some(1600)).is_some());
+        let e = stream_mismatch(&stream(true), None, None).expect("no group");
+        assert!(e.contains("multicast_group = \"239.255.42.99\""), "{e}");
+        // a plain listener on the data port gets multicast only by joining; on the port alone
+        // (a sender that unicasts to it) nothing is said
+        assert_eq!(stream_mismatch(&stream(true), None, Some(1511)), None);
+        assert!(stream_mismatch(&stream(false), Some(g), Some(1511)).is_some());
     }
 }
