@@ -840,3 +840,48 @@ pub struct ArenaTruth {
     /// Explicit padding, always 0.
     pub _pad: [u8; 6],
 }
+
+wire_enum!(
+    /// What an [`ArenaFault`] injects into the simulated arena.
+    FaultKind {
+        /// No mocap frames at all (every body) for the duration.
+        MocapDropout = 0 => "dropout",
+        /// One body's tracking-valid flag off (NatNet's `tracking_valid`), its pose still sent.
+        TrackingLost = 1 => "tracking-lost",
+        /// One body's position NaN in every frame.
+        NanPose = 2 => "nan",
+        /// One body's pose frozen: the values of the fault's first frame repeated bit for bit.
+        Frozen = 3 => "frozen",
+        /// An external force `force_n` (NED, N) on one body (the follower by default).
+        Gust = 4 => "gust",
+        /// Every MAVLink datagram to and from one vehicle dropped (both directions).
+        LinkCut = 5 => "link-cut",
+    }
+);
+
+/// [`ArenaFault::body`] for "every body / both vehicles".
+pub const FAULT_ALL_BODIES: u8 = 255;
+
+/// `perch/v1/<ns>/arena/fault`: a fault for the simulated arena to inject now, for
+/// `duration_ms` (tests and `perch fault`). The arena applies it at its next tick, ignores
+/// requests published before it started (the service's history) and repeats of an `id`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+#[type_name("perch.v1.ArenaFault")]
+#[repr(C)]
+pub struct ArenaFault {
+    /// A request id (unique per request; the publisher's clock is fine).
+    pub id: u64,
+    /// When it was requested, CLOCK_MONOTONIC ns.
+    pub publish_ns: u64,
+    /// The force of a gust, NED, newtons (other kinds: 0).
+    pub force_n: [f64; 3],
+    /// How long it lasts from when the arena applies it, ms (> 0).
+    pub duration_ms: u32,
+    /// [`FaultKind`] as u8.
+    pub kind: u8,
+    /// The body or vehicle: [`BODY_TARGET`], [`BODY_FOLLOWER`] or [`FAULT_ALL_BODIES`]
+    /// (ignored by a dropout, which takes every body).
+    pub body: u8,
+    /// Explicit padding, always 0.
+    pub _pad: [u8; 2],
+}

@@ -38,6 +38,8 @@ pub enum Topic {
     BenchHop,
     /// [`crate::ArenaTruth`] from the simulated arena.
     Truth,
+    /// [`crate::ArenaFault`] to the simulated arena (tests, `perch fault`).
+    Fault,
 }
 
 /// The stats topics of the pipeline's processes, in pipeline order.
@@ -88,6 +90,7 @@ impl Topic {
             Topic::Stats(p) => format!("{p}/stats"),
             Topic::BenchHop => "bench/hop".to_string(),
             Topic::Truth => "arena/truth".to_string(),
+            Topic::Fault => "arena/fault".to_string(),
         };
         format!("perch/{CONTRACT}/{ns}/{tail}")
     }

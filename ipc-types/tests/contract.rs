@@ -19,6 +19,7 @@ fn service_names_are_versioned_namespaced_and_distinct() {
         Topic::Stats("guidance"),
         Topic::BenchHop,
         Topic::Truth,
+        Topic::Fault,
     ];
     let names: BTreeSet<String> = topics.iter().map(|t| t.service_name("lab")).collect();
     assert_eq!(names.len(), topics.len(), "two topics share a service name");
@@ -54,6 +55,7 @@ fn type_names_carry_the_contract_version() {
             OperatorRequest::type_name(),
             BenchHop::type_name(),
             ArenaTruth::type_name(),
+            ArenaFault::type_name(),
         ]
     };
     let set: BTreeSet<&str> = names.iter().copied().collect();
