@@ -2,6 +2,7 @@
 //! the ground truth. Deterministic for a seed and the same inputs.
 
 use crate::config::{ArenaConfig, ArenaConfigError};
+use crate::fault::{ActiveFault, FaultError, FaultSpec, Faults};
 use crate::physics::{self, Body};
 use crate::preset::Preset;
 use crate::px4::Px4;
@@ -92,6 +93,9 @@ pub struct Arena {
     vision_loopback: Option<u64>,
     vision_queue: VecDeque<(u64, MocapSample)>,
     external: [Vector3<f64>; VEHICLES],
+    faults: Faults,
+    gust_applied: [[f64; 3]; VEHICLES],
+    frames_made: u64,
 }
 
 impl Arena {
@@ -137,6 +141,9 @@ impl Arena {
             vision_loopback: None,
             vision_queue: VecDeque::new(),
             external: [Vector3::zeros(); VEHICLES],
+            faults: Faults::default(),
+            gust_applied: [[0.0; 3]; VEHICLES],
+            frames_made: 0,
             cfg,
         })
     }
@@ -211,6 +218,71 @@ impl Arena {
         [f.x, f.y, f.z]
     }
 
+    /// Injects a fault from now (simulated time) for its duration (see [`crate::fault`]);
+    /// refused, counted and logged when invalid.
+    pub fn inject_fault(&mut self, spec: FaultSpec) -> Result<ActiveFault, FaultError> {
+        match self.faults.inject(spec, self.sim_ns) {
+            Ok(f) => {
+                tracing::info!(
+                    kind = %spec.kind, body = spec.body, duration_ms = spec.duration_ms,
+                    force_n = ?spec.force_n, sim_ms = self.sim_ns / 1_000_000, "fault injected"
+                );
+                self.apply_gusts();
+                Ok(f)
+            }
+            Err(e) => {
+                tracing::warn!(kind = %spec.kind, body = spec.body, "fault refused: {e}");
+                Err(e)
+            }
+        }
+    }
+    /// The faults in force and their counters.
+    pub fn faults(&self) -> &Faults {
+        &self.faults
+    }
+    /// The faults, mutable (the process counts the datagrams a link cut drops).
+    pub fn faults_mut(&mut self) -> &mut Faults {
+        &mut self.faults
+    }
+    /// True while vehicle `i`'s MAVLink is cut by a fault (the process drops its datagrams both
+    /// ways; the library's vision loopback stops for it too).
+    pub fn link_cut(&self, i: usize) -> bool {
+        self.faults.link_cut(i)
+    }
+    /// Mocap frames made so far (sent or not: a dropout still advances the cameras' clock).
+    pub fn frames_made(&self) -> u64 {
+        self.frames_made
+    }
+    fn expire_faults(&mut self) {
+        if self.faults.active().is_empty() {
+            return;
+        }
+        let done = self.faults.expire(self.sim_ns);
+        for f in &done {
+            tracing::info!(kind = %f.spec.kind, body = f.spec.body, sim_ms = self.sim_ns / 1_000_000, "fault ended");
+        }
+        if !done.is_empty() {
+            self.apply_gusts();
+        }
+    }
+    /// Keeps the gusts in force in the external force of each body (on top of what
+    /// [`Self::set_external_force`] set).
+    fn apply_gusts(&mut self) {
+        for i in 0..VEHICLES {
+            let g = self.faults.gust(i);
+            if g != self.gust_applied[i] {
+                let e = self.external[i];
+                let old = self.gust_applied[i];
+                self.external[i] = Vector3::new(
+                    e.x - old[0] + g[0],
+                    e.y - old[1] + g[1],
+                    e.z - old[2] + g[2],
+                );
+                self.gust_applied[i] = g;
+            }
+        }
+    }
+
     /// Mocap frames made since the last call (what Motive streamed), oldest first.
     pub fn take_frames(&mut self) -> Vec<MocapSample> {
         self.frames.drain(..).collect()
@@ -235,6 +307,7 @@ impl Arena {
     /// then the mocap frame if one is due.
     pub fn step(&mut self) {
         let dt = self.dt_ns as f64 * 1e-9;
+        self.expire_faults();
         // vision loopback (library use)
         if self.vision_loopback.is_some() {
             while let Some((due, _)) = self.vision_queue.front() {
@@ -246,7 +319,7 @@ impl Arena {
                 };
                 for i in 0..VEHICLES {
                     let b = f.bodies[i];
-                    if b.tracked {
+                    if b.tracked && !self.faults.link_cut(i) {
                         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
                             b.quat_wxyz[0],
                             b.quat_wxyz[1],
@@ -268,9 +341,11 @@ impl Arena {
         // mocap frame
         let due = (self.next_frame as f64 * self.frame_period_ns) as u64;
         if self.sim_ns >= due {
-            let f = self.make_frame();
-            if let Some(lat) = self.vision_loopback {
-                self.vision_queue.push_back((f.sim_ns + lat, f));
+            self.frames_made += 1;
+            if let Some(f) = self.make_frame() {
+                if let Some(lat) = self.vision_loopback {
+                    self.vision_queue.push_back((f.sim_ns + lat, f));
+                }
             }
             self.next_frame += 1;
         }
@@ -423,7 +498,8 @@ impl Arena {
         self.forces = forces;
     }
 
-    fn make_frame(&mut self) -> MocapSample {
+    /// The frame due now; None when a fault drops it (a random drop still returns it).
+    fn make_frame(&mut self) -> Option<MocapSample> {
         let m = self.cfg.mocap.clone();
         let t_s = self.sim_ns as f64 * 1e-9;
         let mut bodies = [MocapBody {
@@ -456,11 +532,14 @@ impl Arena {
                 tracked: !lost,
             };
         }
-        let sample = MocapSample {
+        let mut sample = MocapSample {
             frame_number: (self.next_frame % i32::MAX as u64) as i32,
             sim_ns: self.sim_ns,
             bodies,
         };
+        if !self.faults.apply_frame(&mut sample) {
+            return None;
+        }
         let dropped = m.frame_drop_prob > 0.0 && self.rng.random::<f64>() < m.frame_drop_prob;
         if !dropped {
             if self.frames.len() >= 1000 {
@@ -469,7 +548,7 @@ impl Arena {
             self.frames.push_back(sample);
             self.last_frame = Some(sample);
         }
-        sample
+        Some(sample)
     }
 
     /// The ground truth now (seq and publish_ns left 0 for the publisher to fill).

@@ -28,6 +28,10 @@ pub struct ArenaConfig {
     pub natnet_multicast_interface: String,
     /// The multicast data port (Motive's 1511); SERVERINFO's data port in multicast.
     pub natnet_multicast_port: u16,
+    /// A copy of every MAVLink datagram the vehicles receive goes to this UDP address, as it
+    /// arrived (before the network model and any fault): the independent checker's tap
+    /// (tests/py/checker.py). "" for none.
+    pub mavlink_tap: String,
     /// Physics step, seconds (1 ms = 1 kHz).
     pub physics_dt_s: f64,
     /// Wake-up period of the process, seconds: each wake runs the physics steps due and
@@ -59,6 +63,7 @@ impl Default for ArenaConfig {
             natnet_multicast_group: "".into(),
             natnet_multicast_interface: "127.0.0.1".into(),
             natnet_multicast_port: 1511,
+            mavlink_tap: "".into(),
             physics_dt_s: 0.001,
             tick_s: 0.005,
             vehicle: vec![VehicleConfig::target(), VehicleConfig::follower()],
@@ -399,6 +404,11 @@ impl ArenaConfig {
             self.natnet_command
                 .parse::<SocketAddr>()
                 .map_err(|e| bad("natnet_command", format!("`{}`: {e}", self.natnet_command)))?;
+        }
+        if !self.mavlink_tap.is_empty() {
+            self.mavlink_tap
+                .parse::<SocketAddr>()
+                .map_err(|e| bad("mavlink_tap", format!("`{}`: {e}", self.mavlink_tap)))?;
         }
         if self.vehicle.len() != 2 {
             return Err(bad(

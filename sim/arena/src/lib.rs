@@ -122,6 +122,7 @@
 
 mod arena;
 mod config;
+pub mod fault;
 mod mav;
 mod natnet;
 mod net;
@@ -139,6 +140,7 @@ pub use config::{
     ArenaConfig, ArenaConfigError, LinkImpairment, MocapNoiseConfig, NetworkConfig, PhysicsConfig,
     Px4Params, VehicleConfig,
 };
+pub use fault::{FaultError, FaultSpec, Faults};
 pub use mav::{MavCounters, MavVehicle, DEFAULT_INTERVAL_US, STREAMS};
 pub use natnet::{encode_sample, frame_of, model_def, server_info};
 pub use net::DelayLine;

@@ -7,7 +7,8 @@ use crate::config::ArenaConfig;
 use crate::natnet;
 use crate::wire::MavWire;
 use perch_common::{now_ns, Figures, PerchNode, PeriodicTimer, Shutdown, StatsOutlet};
-use perch_ipc::{ArenaTruth, Topic, VEHICLES};
+use crate::fault::FaultSpec;
+use perch_ipc::{ArenaFault, ArenaTruth, Topic, VEHICLES};
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
@@ -129,6 +130,12 @@ pub fn run(
     let mut truth_out = node
         .outlet::<ArenaTruth>(Topic::Truth)
         .map_err(|e| RunError::Ipc(e.to_string()))?;
+    let faults_in = node
+        .inlet_buffered::<ArenaFault>(Topic::Fault, 16)
+        .map_err(|e| RunError::Ipc(e.to_string()))?;
+    let tap: Option<SocketAddr> = cfg.mavlink_tap.parse().ok();
+    let mut last_fault_id = 0u64;
+    let mut frames_published = 0u64;
     let mut stats = StatsOutlet::new(&node, PROCESS).map_err(|e| RunError::Ipc(e.to_string()))?;
     let applied = cfg.rt.apply(PROCESS);
     for r in &applied.refused {
@@ -164,11 +171,31 @@ pub fn run(
         wake.miss(tick.skipped);
         let t0 = now_ns();
         let wall_sim = t0.saturating_sub(start);
+        // faults requested (those before this process started are the service's history)
+        while let Some(req) = faults_in.next() {
+            if req.publish_ns < start || req.id == last_fault_id {
+                continue;
+            }
+            last_fault_id = req.id;
+            match FaultSpec::from_request(&req) {
+                Ok(spec) => {
+                    let _ = arena.inject_fault(spec);
+                }
+                Err(e) => {
+                    arena.faults_mut().count_rejected();
+                    tracing::warn!(id = req.id, "fault request refused: {e}");
+                }
+            }
+        }
         // MAVLink in
         for i in 0..VEHICLES {
             loop {
                 match socks[i].recv_from(&mut buf) {
                     Ok((n, src)) => {
+                        // the checker's copy, as it arrived (before the network and any fault)
+                        if let Some(t) = tap {
+                            let _ = socks[i].send_to(&buf[..n], t);
+                        }
                         peers[i] = Some(src);
                         wire.send(i, arena.sim_ns(), &buf[..n]);
                     }
@@ -230,6 +257,10 @@ pub fn run(
                     Ok(b) => mocap_q.push_back((f.sim_ns + latency_ns, b)),
                     Err(e) => tracing::warn!("cannot encode a frame: {e}"),
                 }
+            }
+            // the truth at every camera frame, sent or not (a dropout does not stop the world)
+            while frames_published < arena.frames_made() {
+                frames_published += 1;
                 let truth = arena.truth();
                 let _ = truth_out.publish(|s, p| {
                     let mut t = truth;
@@ -273,6 +304,8 @@ pub fn run(
         let w = wire.counters();
         (sum.mav_in, sum.lost, sum.undecodable) = (w.up, w.lost, w.undecodable);
         let px = arena.px4s();
+        let fc = arena.faults().counters;
+        let active = arena.faults().active().len() as u64;
         stats.maybe_publish(
             &[&wake, &work],
             &[
@@ -286,6 +319,12 @@ pub fn run(
                     "setpoints-rejected",
                     px[0].rejected_setpoints + px[1].rejected_setpoints,
                 ),
+                ("faults", fc.injected),
+                ("faults-active", active),
+                ("faults-rejected", fc.rejected),
+                ("fault-frames-dropped", fc.frames_dropped),
+                ("fault-bodies-altered", fc.bodies_altered),
+                ("fault-datagrams-cut", fc.datagrams_cut),
             ],
         );
     }

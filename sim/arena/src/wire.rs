@@ -98,6 +98,11 @@ impl MavWire {
         let now = arena.sim_ns();
         for i in 0..VEHICLES {
             while let Some(d) = self.up[i].pop_due(now) {
+                // a link cut (fault injection) drops what arrives, both ways
+                if arena.link_cut(i) {
+                    arena.faults_mut().count_cut();
+                    continue;
+                }
                 let mut replies = Vec::new();
                 let mav = &mut self.mav[i];
                 self.counters.undecodable += parse_datagram(&d, |h, m| {
@@ -112,8 +117,13 @@ impl MavWire {
         let now = arena.sim_ns();
         for i in 0..VEHICLES {
             let body = arena.bodies()[i];
+            let cut = arena.link_cut(i);
             for m in self.mav[i].poll(arena.px4(i), &body) {
-                self.push_down(i, now, &m);
+                if cut {
+                    arena.faults_mut().count_cut();
+                } else {
+                    self.push_down(i, now, &m);
+                }
             }
         }
     }
