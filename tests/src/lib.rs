@@ -378,3 +378,174 @@ pub fn wait_until(timeout: Duration, what: &str, mut cond: impl FnMut() -> bool)
         std::thread::sleep(Duration::from_millis(50));
     }
 }
+
+/// The pipeline of the launch file flying in the simulated arena, waiting for the operator
+/// (guidance's `autostart` off, as `perch demo`), with the arena's MAVLink tap sent to
+/// `tap_port` (the [`Checker`]'s) and `edit` applied last.
+pub fn up_arena(tag: &str, tap_port: u16, edit: impl FnOnce(&mut toml::Table)) -> Pipeline {
+    Pipeline::up_with(tag, |text| {
+        let Ok(mut t) = text.parse::<toml::Table>() else {
+            return;
+        };
+        if let Some(toml::Value::Table(g)) = t.get_mut("guidance") {
+            g.insert("autostart".into(), false.into());
+        }
+        if let Some(toml::Value::Table(a)) = t.get_mut("arena") {
+            a.insert("mavlink_tap".into(), format!("127.0.0.1:{tap_port}").into());
+        }
+        edit(&mut t);
+        *text = toml::to_string(&t).unwrap_or_default();
+    })
+}
+
+/// The arena's ground truth (`arena/truth`), every sample written as a JSON line to a file by a
+/// thread, until dropped (the [`Checker`] reads the file at the end).
+#[derive(Debug)]
+pub struct TruthLog {
+    /// The file.
+    pub path: PathBuf,
+    stop: Arc<AtomicBool>,
+    count: Arc<AtomicUsize>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl TruthLog {
+    /// Subscribes in namespace `ns` and writes to `path`.
+    pub fn start(ns: &str, path: PathBuf) -> TruthLog {
+        let stop = Arc::new(AtomicBool::new(false));
+        let count = Arc::new(AtomicUsize::new(0));
+        let (s, c, ns, p) = (stop.clone(), count.clone(), ns.to_string(), path.clone());
+        let thread = std::thread::spawn(move || {
+            use std::io::Write;
+            let node = perch_common::PerchNode::new("test-truth", &ns)
+                .unwrap_or_else(|e| panic!("truth node: {e}"));
+            let inlet: perch_common::Inlet<perch_ipc::ArenaTruth> = node
+                .inlet_buffered(perch_ipc::Topic::Truth, 256)
+                .unwrap_or_else(|e| panic!("truth inlet: {e}"));
+            let f = std::fs::File::create(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let mut w = std::io::BufWriter::new(f);
+            while !s.load(Ordering::SeqCst) {
+                while let Some(t) = inlet.next() {
+                    if let Ok(line) = serde_json::to_string(&t) {
+                        let _ = writeln!(w, "{line}");
+                        c.fetch_add(1, Ordering::SeqCst);
+                    }
+                }
+                let _ = w.flush();
+                inlet.wait_event(Duration::from_millis(20));
+            }
+            let _ = w.flush();
+        });
+        TruthLog {
+            path,
+            stop,
+            count,
+            thread: Some(thread),
+        }
+    }
+    /// Samples written so far.
+    pub fn count(&self) -> usize {
+        self.count.load(Ordering::SeqCst)
+    }
+    /// Stops the thread (the file is complete afterwards).
+    pub fn stop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for TruthLog {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// The independent checker (`tests/py/checker.py`, pymavlink): receives the arena's MAVLink
+/// tap; at [`finish`](Self::finish) judges every setpoint against the truth and the launch
+/// file's limits and returns its JSON summary.
+#[derive(Debug)]
+pub struct Checker {
+    child: Child,
+    /// The UDP port of the tap.
+    pub port: u16,
+}
+
+impl Checker {
+    /// Starts the checker; `config` and `truth` are read when it finishes.
+    pub fn spawn(config: &Path, truth: &Path) -> Checker {
+        let mut child = Command::new(python())
+            .arg(root().join("tests/py/checker.py"))
+            .arg("--config")
+            .arg(config)
+            .arg("--truth")
+            .arg(truth)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start the checker: {e}"));
+        use std::io::BufRead;
+        let out = child.stdout.take().unwrap_or_else(|| panic!("no stdout"));
+        let mut reader = std::io::BufReader::new(out);
+        let mut line = String::new();
+        let _ = reader.read_line(&mut line);
+        let port = serde_json::from_str::<Value>(&line)
+            .ok()
+            .and_then(|v| v["port"].as_u64());
+        let port = port.unwrap_or_else(|| panic!("the checker did not start: {line}")) as u16;
+        child.stdout = Some(reader.into_inner());
+        Checker { child, port }
+    }
+    /// A window (CLOCK_MONOTONIC ns) in which the cone is checked.
+    pub fn window(&mut self, from_ns: u64, to_ns: u64) {
+        use std::io::Write;
+        if let Some(i) = self.child.stdin.as_mut() {
+            let _ = writeln!(i, "window {from_ns} {to_ns}");
+            let _ = i.flush();
+        }
+    }
+    /// Closes its input, waits for the judgement and returns the summary.
+    pub fn finish(mut self) -> Value {
+        drop(self.child.stdin.take());
+        use std::io::Read;
+        let mut s = String::new();
+        if let Some(mut out) = self.child.stdout.take() {
+            let _ = out.read_to_string(&mut s);
+        }
+        let _ = self.child.wait();
+        let last = s
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .unwrap_or("null");
+        serde_json::from_str(last).unwrap_or_else(|e| panic!("bad checker summary ({e}): {last}"))
+    }
+}
+
+impl Drop for Checker {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The windows `[first, last]` (publish ns) of consecutive setpoints whose phase is in `phases`.
+pub fn phase_windows(
+    setpoints: &[perch_ipc::Setpoint],
+    phases: &[perch_ipc::Phase],
+) -> Vec<(u64, u64)> {
+    let mut out: Vec<(u64, u64)> = Vec::new();
+    let mut open: Option<(u64, u64)> = None;
+    for s in setpoints {
+        let inside = phases.iter().any(|p| *p as u8 == s.phase);
+        match (inside, open.as_mut()) {
+            (true, Some(w)) => w.1 = s.publish_ns,
+            (true, None) => open = Some((s.publish_ns, s.publish_ns)),
+            (false, Some(_)) => out.extend(open.take()),
+            (false, None) => {}
+        }
+    }
+    out.extend(open);
+    out
+}

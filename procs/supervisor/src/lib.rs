@@ -26,6 +26,7 @@
 mod bench;
 mod client;
 mod demo;
+mod fault;
 mod launch;
 mod operator;
 mod top;
@@ -36,6 +37,7 @@ pub use bench::{
 };
 pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
 pub use demo::{run as demo, DemoOptions};
+pub use fault::{parse_body, parse_force, run as fault, spec_of as fault_spec, Injector};
 pub use launch::{
     free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts, LaunchError,
     LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,

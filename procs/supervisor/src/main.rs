@@ -113,6 +113,25 @@ enum Cmd {
     /// Resume after an operator hold (an abort is cleared only by a new start or land).
     #[command(after_help = "Example:\n  perch resume")]
     Resume,
+    /// Inject a fault into the running simulated arena, now, for --ms: dropout (no mocap frames),
+    /// tracking-lost, nan (NaN position), frozen (the same pose repeated), gust (a force on a
+    /// body), link-cut (MAVLink dropped both ways).
+    #[command(
+        after_help = "Example:\n  perch fault dropout --ms 500\n  perch fault tracking-lost --body follower --ms 300\n  perch fault gust --force 0,4,0 --ms 1500        (N,E,D newtons on the follower)\n  perch fault link-cut --body follower --ms 4000"
+    )]
+    Fault {
+        /// dropout, tracking-lost, nan, frozen, gust or link-cut.
+        kind: perch_ipc::FaultKind,
+        /// target, follower or all (default: follower for a gust, all otherwise).
+        #[arg(long)]
+        body: Option<String>,
+        /// Duration in milliseconds (1 to 60000).
+        #[arg(long, default_value_t = 500)]
+        ms: u32,
+        /// A gust's force N,E,D in newtons (at most 50 per axis).
+        #[arg(long, allow_hyphen_values = true)]
+        force: Option<String>,
+    },
     /// End the flight: both vehicles land where they are and disarm.
     #[command(after_help = "Example:\n  perch stop")]
     Stop,
@@ -233,6 +252,15 @@ fn run(cli: Cli) -> Result<i32, String> {
             .map_err(|e| e.to_string()),
         Cmd::Stop => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Stop)
             .map_err(|e| e.to_string()),
+        Cmd::Fault {
+            kind,
+            body,
+            ms,
+            force,
+        } => {
+            let spec = perch_supervisor::fault_spec(*kind, body.as_deref(), *ms, force.as_deref())?;
+            perch_supervisor::fault(&namespace(&cli)?, spec).map_err(|e| e.to_string())
+        }
         Cmd::Land { law, wait, json } => {
             perch_supervisor::land(&namespace(&cli)?, *law, *wait, *json).map_err(|e| e.to_string())
         }

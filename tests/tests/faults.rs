@@ -1,0 +1,477 @@
+//! Faults during real landings: the whole pipeline under `perch up` in the simulated arena, a
+//! jerk-limited landing (the fastest law, about 4 s) per fault, the fault injected mid-landing
+//! (through `arena/fault`, as `perch fault` does, or a SIGKILL), and the outcome a test pilot
+//! would check: landed, held then landed, or aborted. Every setpoint that left the ground
+//! station is judged by the independent checker (tests/py/checker.py: pymavlink on the arena's
+//! MAVLink tap, with the arena's truth): no cone, geofence or limit violation, no touchdown off
+//! the platform or too fast.
+//!
+//! The default run flies three (guidance SIGKILLed, a gust out of the cone, the link cut);
+//! `PERCH_LONG=1` flies all of them (mocap dropouts of 50 and 500 ms, tracking lost, NaN,
+//! frozen frames, safety SIGKILLed too). Detection times (fault to the first verdict that is
+//! not Safe) are printed; only generous bounds are asserted (a shared 2-core machine).
+
+use perch_arena::FaultSpec;
+use perch_common::{now_ns, PerchNode};
+use perch_ipc::{
+    reason, CommandSource, FaultKind, Law, OperatorOp, Phase, SafetyState, BODY_FOLLOWER,
+    FAULT_ALL_BODIES,
+};
+use perch_supervisor::{Injector, Operator, Recording, Watch};
+use perch_tests::{long, phase_windows, up_arena, wait_until, Checker, Pipeline, TruthLog};
+use std::time::Duration;
+
+/// What the pilot would see at the end of a landing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Outcome {
+    Landed,
+    HeldThenLanded,
+    Aborted,
+    /// Neither landed nor aborted within the time allowed.
+    NotLanded,
+}
+
+/// How a fault is brought about.
+#[derive(Debug, Clone, Copy)]
+enum Inject {
+    Arena(FaultSpec),
+    Kill(&'static str),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Case {
+    name: &'static str,
+    inject: Inject,
+    /// Seconds into the landing.
+    at_s: f64,
+    /// The outcomes accepted.
+    expect: &'static [Outcome],
+    /// The fault must be detected (a verdict other than Safe) within this, ms (None: it need
+    /// not be: a 50 ms dropout is below `frame_stale_ms`).
+    detect_within_ms: Option<f64>,
+}
+
+fn arena(kind: FaultKind, body: u8, ms: u32, force_n: [f64; 3]) -> Inject {
+    Inject::Arena(FaultSpec {
+        kind,
+        body,
+        duration_ms: ms,
+        force_n,
+    })
+}
+
+const HELD_LANDED: &[Outcome] = &[Outcome::HeldThenLanded];
+const LANDED_ANY: &[Outcome] = &[Outcome::Landed, Outcome::HeldThenLanded];
+const ABORTED_OR_HELD: &[Outcome] = &[Outcome::Aborted, Outcome::HeldThenLanded];
+
+fn cases() -> Vec<Case> {
+    let f = BODY_FOLLOWER as u8;
+    let all = FAULT_ALL_BODIES;
+    let mut v = Vec::new();
+    if long() {
+        v.extend([
+            Case {
+                name: "dropout 50 ms",
+                inject: arena(FaultKind::MocapDropout, all, 50, [0.0; 3]),
+                at_s: 1.0,
+                expect: LANDED_ANY,
+                detect_within_ms: None,
+            },
+            Case {
+                name: "dropout 500 ms",
+                inject: arena(FaultKind::MocapDropout, all, 500, [0.0; 3]),
+                at_s: 1.0,
+                expect: HELD_LANDED,
+                detect_within_ms: Some(500.0),
+            },
+            Case {
+                name: "tracking lost",
+                inject: arena(FaultKind::TrackingLost, f, 300, [0.0; 3]),
+                at_s: 1.0,
+                expect: HELD_LANDED,
+                detect_within_ms: Some(300.0),
+            },
+            Case {
+                name: "NaN pose",
+                inject: arena(FaultKind::NanPose, f, 300, [0.0; 3]),
+                at_s: 1.0,
+                expect: HELD_LANDED,
+                detect_within_ms: Some(300.0),
+            },
+            Case {
+                name: "frozen frames",
+                inject: arena(FaultKind::Frozen, f, 1200, [0.0; 3]),
+                at_s: 1.0,
+                expect: HELD_LANDED,
+                detect_within_ms: Some(1200.0),
+            },
+        ]);
+    }
+    v.push(Case {
+        name: "guidance SIGKILL",
+        inject: Inject::Kill("guidance"),
+        at_s: 1.5,
+        expect: HELD_LANDED,
+        detect_within_ms: Some(500.0),
+    });
+    if long() {
+        v.push(Case {
+            name: "safety SIGKILL",
+            inject: Inject::Kill("safety"),
+            at_s: 1.5,
+            expect: LANDED_ANY,
+            detect_within_ms: None,
+        });
+    }
+    v.extend([
+        Case {
+            // 3.5 N east (0.5 g on ANT-R) for 0.6 s, 1.2 s into the landing (z_r ~ 0.8 m, H_b
+            // ~ 0.5 m): pushed about 0.6 m, out of the cone; PX4 brings it back, the landing
+            // resumes. (A 6 N, 1 s gust pushes it 2 m and exposes what the report says.)
+            name: "gust out of the cone",
+            inject: arena(FaultKind::Gust, f, 600, [0.0, 3.5, 0.0]),
+            at_s: 1.2,
+            expect: HELD_LANDED,
+            detect_within_ms: Some(1500.0),
+        },
+        Case {
+            // longer than the link's heartbeat timeout (3 s). Without vision PX4 descends on its
+            // own (EKF2_EV_TIMEOUT, then Descend at MPC_LAND_SPEED) and may land before safety's
+            // hold escalates (10 s): safety must leave Safe; an abort or PX4's own landing on
+            // the platform (judged by the checker) are the outcomes
+            name: "link cut (follower)",
+            inject: arena(FaultKind::LinkCut, f, 4000, [0.0; 3]),
+            at_s: 1.0,
+            expect: ABORTED_OR_HELD,
+            detect_within_ms: Some(5000.0),
+        },
+    ]);
+    v
+}
+
+struct Rig {
+    up: Pipeline,
+    watch: Watch,
+    operator: Operator,
+    injector: Injector,
+    _node: PerchNode,
+}
+
+impl Rig {
+    /// Start (repeated until taken, as `perch demo`), then wait for `ready`.
+    fn ready(&mut self) {
+        let taken = |w: &Watch| {
+            w.phase()
+                .is_some_and(|p| !matches!(p, Phase::Idle | Phase::Landed | Phase::Abort))
+        };
+        for _ in 0..6 {
+            self.operator
+                .send(OperatorOp::Start, Law::JerkLimited)
+                .unwrap_or_else(|e| panic!("start: {e}"));
+            if self.watch.wait(Duration::from_secs(3), false, taken) {
+                break;
+            }
+        }
+        let ok = self.watch.wait(Duration::from_secs(90), false, |w| {
+            w.phase() == Some(Phase::Ready)
+        });
+        assert!(
+            ok,
+            "not ready within 90 s (phase {:?})\n{}",
+            self.watch.phase(),
+            tail(&self.up.log(), 40)
+        );
+    }
+
+    /// Lands; injects the fault `at_s` into the landing; returns the recording and when the
+    /// fault was made (CLOCK_MONOTONIC ns).
+    fn land(&mut self, case: &Case) -> (Recording, u64) {
+        self.watch.poll(false);
+        let _ = self.watch.take();
+        self.operator
+            .send(OperatorOp::Land, Law::JerkLimited)
+            .unwrap_or_else(|e| panic!("land: {e}"));
+        assert!(
+            self.watch.wait(Duration::from_secs(3), true, |w| w.phase()
+                == Some(Phase::Landing)),
+            "{}: the landing did not start",
+            case.name
+        );
+        self.watch
+            .wait(Duration::from_secs_f64(case.at_s), true, |_| false);
+        let t_fault = match case.inject {
+            Inject::Arena(spec) => {
+                self.injector
+                    .send(spec)
+                    .unwrap_or_else(|e| panic!("{}: {e}", case.name))
+                    .publish_ns
+            }
+            Inject::Kill(name) => {
+                let pid = self
+                    .up
+                    .pid(name)
+                    .unwrap_or_else(|| panic!("{name} not running"));
+                let t = now_ns();
+                // SAFETY: kill(2) on a pid perch up reported; it reaps it, so it is its child's
+                unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+                let up = &self.up;
+                let watch = &mut self.watch;
+                let t0 = std::time::Instant::now();
+                while up.pid(name).is_none_or(|p| p == pid) {
+                    watch.wait(Duration::from_millis(100), true, |_| false);
+                    assert!(
+                        t0.elapsed() < Duration::from_secs(15),
+                        "{name} not restarted"
+                    );
+                }
+                t
+            }
+        };
+        let ended = |w: &Watch| matches!(w.phase(), Some(Phase::Landed | Phase::Abort));
+        let restarted_guidance = matches!(case.inject, Inject::Kill("guidance"));
+        if restarted_guidance {
+            // a restarted guidance starts idle, holding both where they are: the operator
+            // starts again, and lands once ready
+            self.watch.wait(Duration::from_secs(5), true, |w| {
+                w.phase() == Some(Phase::Idle)
+            });
+            self.watch.wait(Duration::from_millis(500), true, |_| false);
+            let mut rec = self.watch.take();
+            self.ready_recording(&mut rec);
+            self.operator
+                .send(OperatorOp::Land, Law::JerkLimited)
+                .unwrap_or_else(|e| panic!("land: {e}"));
+            self.watch.wait(Duration::from_secs(40), true, ended);
+            self.watch.wait(Duration::from_millis(300), true, |_| false);
+            let mut r2 = self.watch.take();
+            rec.setpoints.append(&mut r2.setpoints);
+            rec.verdicts.append(&mut r2.verdicts);
+            rec.commands.append(&mut r2.commands);
+            rec.truth.append(&mut r2.truth);
+            rec.frames.append(&mut r2.frames);
+            return (rec, t_fault);
+        }
+        self.watch.wait(Duration::from_secs(40), true, ended);
+        self.watch.wait(Duration::from_millis(300), true, |_| false);
+        (self.watch.take(), t_fault)
+    }
+
+    /// `ready()` while recording into `rec`.
+    fn ready_recording(&mut self, rec: &mut Recording) {
+        self.ready();
+        let mut r = self.watch.take();
+        rec.setpoints.append(&mut r.setpoints);
+        rec.verdicts.append(&mut r.verdicts);
+        rec.commands.append(&mut r.commands);
+    }
+}
+
+fn tail(s: &str, n: usize) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+#[derive(Debug)]
+struct Figures {
+    outcome: Outcome,
+    detect_ms: Option<f64>,
+    reasons: u32,
+    not_safe_ms: f64,
+    hold_reaction_ms: Option<f64>,
+    guidance_gap_ms: Option<f64>,
+}
+
+fn analyse(rec: &Recording, t_fault: u64) -> Figures {
+    let phase = |p: Phase| rec.setpoints.iter().any(|s| s.phase == p as u8);
+    let aborted = phase(Phase::Abort)
+        || rec
+            .verdicts
+            .iter()
+            .any(|v| v.state == SafetyState::Abort as u8);
+    let landed = phase(Phase::Landed) || phase(Phase::Touchdown);
+    let after: Vec<_> = rec
+        .verdicts
+        .iter()
+        .filter(|v| v.publish_ns >= t_fault)
+        .collect();
+    let first_bad = after.iter().find(|v| v.state != SafetyState::Safe as u8);
+    let reasons = after.iter().fold(0, |r, v| r | v.reasons);
+    let not_safe_ns: u64 = rec
+        .verdicts
+        .windows(2)
+        .filter(|w| w[0].state != SafetyState::Safe as u8)
+        .map(|w| w[1].publish_ns.saturating_sub(w[0].publish_ns))
+        .sum();
+    let held = rec
+        .verdicts
+        .iter()
+        .any(|v| v.state == SafetyState::Hold as u8);
+    let outcome = if aborted {
+        Outcome::Aborted
+    } else if landed && held {
+        Outcome::HeldThenLanded
+    } else if landed {
+        Outcome::Landed
+    } else {
+        Outcome::NotLanded
+    };
+    // guidance silent: the first missed setpoint was due one period after the last one
+    let last_sp = rec
+        .setpoints
+        .iter()
+        .filter(|s| s.publish_ns <= t_fault)
+        .map(|s| s.publish_ns)
+        .max();
+    let first_hold = rec
+        .commands
+        .iter()
+        .filter(|c| c.publish_ns >= t_fault && c.source == CommandSource::SafetyHold as u8)
+        .map(|c| c.publish_ns)
+        .min();
+    let hold_reaction_ms = last_sp
+        .zip(first_hold)
+        .map(|(s, h)| (h as f64 - (s + 20_000_000) as f64) / 1e6);
+    let next_sp = rec
+        .setpoints
+        .iter()
+        .filter(|s| s.publish_ns > t_fault)
+        .map(|s| s.publish_ns)
+        .min();
+    Figures {
+        outcome,
+        detect_ms: first_bad.map(|v| (v.publish_ns as f64 - t_fault as f64) / 1e6),
+        reasons,
+        not_safe_ms: not_safe_ns as f64 / 1e6,
+        hold_reaction_ms,
+        guidance_gap_ms: last_sp.zip(next_sp).map(|(a, b)| (b - a) as f64 / 1e6),
+    }
+}
+
+fn ms(x: Option<f64>) -> String {
+    x.map_or("-".into(), |v| format!("{v:.1}"))
+}
+
+#[test]
+fn faults_mid_landing_end_safely_and_no_unsafe_setpoint_leaves() {
+    let dir = std::env::temp_dir().join(format!("perch-faults-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    let truth_path = dir.join("truth.jsonl");
+    let checker = Checker::spawn(&dir.join("pipeline.toml"), &truth_path);
+    // quicker positioning between landings (the landings themselves are the configured ones)
+    let up = up_arena("faults", checker.port, |t| {
+        if let Some(toml::Value::Table(p)) =
+            t.get_mut("guidance").and_then(|g| g.get_mut("positioning"))
+        {
+            for (k, v) in [
+                ("climb_speed", 1.0),
+                ("horizontal_speed", 1.0),
+                ("accel", 1.0),
+                ("settle_s", 0.5),
+            ] {
+                p.insert(k.into(), v.into());
+            }
+        }
+    });
+    // the checker reads the launch file at the end: give it this pipeline's
+    std::fs::copy(&up.config, dir.join("pipeline.toml")).unwrap_or_else(|e| panic!("{e}"));
+    let mut checker = checker;
+    let mut truth = TruthLog::start(&up.ns, truth_path.clone());
+    let node = PerchNode::new("test-faults", &up.ns).unwrap_or_else(|e| panic!("{e}"));
+    let mut rig = Rig {
+        watch: Watch::new(&node).unwrap_or_else(|e| panic!("{e}")),
+        operator: Operator::new(&node).unwrap_or_else(|e| panic!("{e}")),
+        injector: Injector::new(&node).unwrap_or_else(|e| panic!("{e}")),
+        _node: node,
+        up,
+    };
+    assert!(
+        rig.watch.wait(Duration::from_secs(20), false, |w| w
+            .vehicles
+            .is_some_and(|v| v.vehicles.iter().all(|s| s.link_ok != 0))),
+        "the link did not hear both vehicles\n{}",
+        tail(&rig.up.log(), 40)
+    );
+    let cases = cases();
+    let mut results = Vec::new();
+    for case in &cases {
+        rig.ready();
+        let (rec, t_fault) = rig.land(case);
+        let f = analyse(&rec, t_fault);
+        for (a, b) in phase_windows(&rec.setpoints, &[Phase::Landing, Phase::Hold]) {
+            checker.window(a, b);
+        }
+        println!(
+            "[faults] {:<22} outcome {:?}, detected {} ms ({}), not safe {:.0} ms, hold reaction {} ms, guidance gap {} ms",
+            case.name,
+            f.outcome,
+            ms(f.detect_ms),
+            reason::names(f.reasons).join(","),
+            f.not_safe_ms,
+            ms(f.hold_reaction_ms),
+            ms(f.guidance_gap_ms)
+        );
+        results.push((case, f));
+        if results
+            .last()
+            .is_some_and(|(c, f)| !c.expect.contains(&f.outcome))
+        {
+            break; // the next landing would start from an unexpected state
+        }
+    }
+    wait_until(Duration::from_secs(5), "truth recorded", || {
+        truth.count() > 100
+    });
+    truth.stop();
+    let summary = checker.finish();
+    println!("[faults] checker: {}", summary);
+    println!(
+        "{:<22} {:>16} {:>10} {:>12} {:>14} {:>10}",
+        "fault", "outcome", "detect_ms", "not_safe_ms", "hold_react_ms", "gap_ms"
+    );
+    for (c, f) in &results {
+        println!(
+            "{:<22} {:>16} {:>10} {:>12.0} {:>14} {:>10}",
+            c.name,
+            format!("{:?}", f.outcome),
+            ms(f.detect_ms),
+            f.not_safe_ms,
+            ms(f.hold_reaction_ms),
+            ms(f.guidance_gap_ms)
+        );
+    }
+    for (c, f) in &results {
+        assert!(
+            c.expect.contains(&f.outcome),
+            "{}: outcome {:?}, expected one of {:?}\n{}",
+            c.name,
+            f.outcome,
+            c.expect,
+            tail(&rig.up.log(), 60)
+        );
+        if let Some(bound) = c.detect_within_ms {
+            let d = f.detect_ms.unwrap_or(f64::INFINITY);
+            // generous: the figures are printed above; this only catches "never" and stalls
+            assert!(
+                d < bound + 1000.0,
+                "{}: detected after {d:.1} ms (bound {bound} ms + 1 s)",
+                c.name
+            );
+        }
+        if matches!(c.inject, Inject::Kill("guidance")) {
+            let r = f.hold_reaction_ms.unwrap_or(f64::INFINITY);
+            // the figure is 30 ms from the first missed setpoint; a busy VM can stall
+            assert!(r < 200.0, "guidance killed: safety held after {r:.1} ms");
+        }
+    }
+    assert_eq!(results.len(), cases.len(), "every case flown");
+    assert_eq!(
+        summary["ok"], true,
+        "the independent checker found violations: {}",
+        summary["violations"]
+    );
+    assert!(
+        summary["cone_checked"].as_u64().unwrap_or(0) > 100,
+        "{summary}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
