@@ -125,3 +125,36 @@ fn a_link_cut_stops_the_vision_of_its_vehicle() {
     a.run_for(0.2);
     assert!(a.px4(BODY_FOLLOWER).position_valid(), "vision again");
 }
+
+#[test]
+fn a_link_cut_silences_the_mavlink_wire_both_ways() {
+    use perch_arena::MavWire;
+    let cfg = perch_arena::ArenaConfig::default().ideal();
+    let mut a = Arena::new(cfg.clone(), 7).unwrap();
+    let mut wire = MavWire::new(&cfg);
+    let mut heard = |a: &mut Arena, wire: &mut MavWire, secs: f64| {
+        let end = a.sim_ns() + (secs * 1e9) as u64;
+        let mut n = 0;
+        while a.sim_ns() < end {
+            wire.step(a);
+            while wire.recv(BODY_FOLLOWER, a.sim_ns()).is_some() {
+                n += 1;
+            }
+        }
+        n
+    };
+    assert!(
+        heard(&mut a, &mut wire, 1.5) > 10,
+        "telemetry before the cut"
+    );
+    a.inject_fault(spec(FaultKind::LinkCut, BODY_FOLLOWER, 1000))
+        .unwrap();
+    // what was already on the way still arrives (a few ms of network), then nothing
+    heard(&mut a, &mut wire, 0.05);
+    assert_eq!(heard(&mut a, &mut wire, 0.9), 0, "silence during the cut");
+    assert!(a.faults().counters.datagrams_cut > 10);
+    assert!(
+        heard(&mut a, &mut wire, 1.5) > 10,
+        "telemetry after the cut"
+    );
+}
