@@ -18,6 +18,10 @@ checks, with the limits of the launch file's [safety] section:
   H_tf = |NE_f^o - NE_t| < H_b = cone_m * z_r + cone_q, z_r = D_t - D_f^o (rigid-body origins,
   as perch-safety), taken no lower than contact_z_r_m (a set-point pressed below the platform
   after contact is the land detector's, not a descent beside the carrier);
+- the cone on the truth (the paper's rule, eq. 29: outside the cone the descent stops), in the
+  same windows: while the follower is truly outside the cone (true H_tf >= H_b of its true z_r)
+  for longer than --cone-grace-ms (safety's detection: a frame's age plus a verdict), no
+  follower setpoint may command it more than --descent-tol-m below its true z_r;
 - every touchdown in the truth: not off the platform, closing no faster than touchdown_speed_mps.
 
 The first stdout line is {"port": N}; the last is the JSON summary. Exit 0 when nothing was
@@ -77,7 +81,7 @@ def norm(v):
 def check(setpoints, truth, windows, lim, undecodable):
     """Returns the summary: counts, figures and the violations (the first 50 of each rule)."""
     violations = {"frame": [], "nonfinite": [], "geofence": [], "velocity": [], "accel": [],
-                  "cone": [], "touchdown": [], "off_platform": []}
+                  "cone": [], "cone_descent": [], "touchdown": [], "off_platform": []}
 
     def bad(rule, **kw):
         if len(violations[rule]) < 50:
@@ -89,6 +93,18 @@ def check(setpoints, truth, windows, lim, undecodable):
     hi = [m - lim["geofence_margin_m"] for m in lim["geofence_max_ned"]]
     truth = sorted(truth, key=lambda t: t["publish_ns"])
     tt = [t["publish_ns"] for t in truth]
+    # the follower truly outside the cone since (publish ns of the streak's first sample)
+    outside_since = []
+    since = None
+    for t in truth:
+        tp, fp = t["bodies"][0]["position"], t["bodies"][1]["position"]
+        z = tp[2] - fp[2]
+        h = math.hypot(fp[0] - tp[0], fp[1] - tp[1])
+        out = not h < lim["cone_m"] * z + lim["cone_q"] and not t.get("in_contact")
+        since = (since if since is not None else t["publish_ns"]) if out else None
+        outside_since.append(since)
+    grace_ns = int(lim["cone_grace_ms"] * 1e6)
+    descents_judged = 0
     ti = 0
     cone_checked = 0
     worst_cone = None  # the largest H_tf / H_b seen in a window
@@ -143,6 +159,15 @@ def check(setpoints, truth, windows, lim, undecodable):
             worst_cone = {"ratio": ratio, "h_tf": h_tf, "h_b": h_b, "z_r": z_r, "t_ns": t}
         if not h_tf < h_b:  # eq. 29: safe iff H_tf < H_b
             bad("cone", t_ns=t, h_tf=h_tf, h_b=h_b, z_r=z_r, pos=pos, target=target)
+        since = outside_since[ti]
+        if since is not None and t - since > grace_ns:
+            descents_judged += 1
+            fol = truth[ti]["bodies"][1]["position"]
+            z_true = target[2] - fol[2]
+            z_cmd = target[2] - pos[2]
+            if z_cmd < z_true - lim["descent_tol_m"]:
+                bad("cone_descent", t_ns=t, outside_ms=(t - since) / 1e6, z_r_true=z_true,
+                    z_r_cmd=z_cmd, h_tf_true=math.hypot(fol[0] - target[0], fol[1] - target[1]))
     # touchdowns: each new record of the arena
     touchdowns = []
     seen = set()
@@ -170,6 +195,7 @@ def check(setpoints, truth, windows, lim, undecodable):
         "follower_setpoints": len(follower),
         "in_windows": in_window,
         "cone_checked": cone_checked,
+        "outside_cone_judged": descents_judged,
         "worst_cone": worst_cone,
         "max_velocity_mps": max_v,
         "max_accel_mps2": max_a,
@@ -189,6 +215,10 @@ def main():
     ap.add_argument("--port", type=int, default=0, help="UDP port of the tap (0: any free one)")
     ap.add_argument("--config", required=True, help="the launch file ([safety] limits, system ids)")
     ap.add_argument("--truth", required=True, help="JSON lines of arena/truth, read at the end")
+    ap.add_argument("--cone-grace-ms", type=float, default=250.0,
+                    help="time the follower may be outside the cone before a descent counts (250)")
+    ap.add_argument("--descent-tol-m", type=float, default=0.05,
+                    help="a setpoint this far below the true z_r is a descent (0.05 m)")
     args = ap.parse_args()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
@@ -233,6 +263,8 @@ def main():
     # read at the end: the launch file may be written after the tap's port is known
     try:
         lim = limits_of(args.config)
+        lim["cone_grace_ms"] = args.cone_grace_ms
+        lim["descent_tol_m"] = args.descent_tol_m
     except (OSError, tomllib.TOMLDecodeError) as e:
         print(f"checker: cannot read {args.config}: {e}", file=sys.stderr)
         return 2

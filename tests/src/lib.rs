@@ -6,6 +6,12 @@
 //! user's pipeline), independent MAVLink peers written on pymavlink, and UDP taps on the vehicle
 //! ports. Nothing here is mocked: processes are real, sockets are real, kills are SIGKILL.
 //!
+//! In the simulated arena ([`up_arena`]) the independent [`Checker`] (`tests/py/checker.py`,
+//! pymavlink) receives the arena's MAVLink tap and, with the truth a [`TruthLog`] wrote, judges
+//! every setpoint that left the ground station: cone (commanded, and no descent while truly
+//! outside it), geofence, velocity and acceleration limits, touchdowns on the platform and not
+//! too fast. Faults go in through [`perch_supervisor::Injector`] (`perch fault`).
+//!
 //! ```no_run
 //! let up = perch_tests::Pipeline::up("doc");
 //! let status = up.status();

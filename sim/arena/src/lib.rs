@@ -91,6 +91,23 @@
 //! - **External forces** ([`Arena::set_external_force`]): a constant force per body (NED, N),
 //!   added to the others each step until changed, for fault injection (gusts, pushes). Measured:
 //!   0.4 m g east for 0.5 s on a hovering ANT-R pushes it 0.33 m; PX4's loops bring it back.
+//! - **Fault injection** ([`fault`], [`Arena::inject_fault`]): from the simulated time of the
+//!   request, for its duration (1 ms to 60 s): `dropout` (no frame is sent, every body; the
+//!   cameras' clock and the truth run on), `tracking-lost` (the body's tracking-valid flag off,
+//!   its pose still sent, as Motive does), `nan` (its position NaN), `frozen` (its pose of the
+//!   fault's first frame repeated bit for bit while the frame numbers count on), `gust` (a force
+//!   on one body, at most 50 N per axis, through [`Arena::set_external_force`] on top of what a
+//!   test set there), `link-cut` (every MAVLink datagram of that vehicle dropped both ways by
+//!   [`MavWire`], the library's vision loopback stopped too). The process takes
+//!   [`perch_ipc::ArenaFault`] requests on `arena/fault` (`perch fault`), ignores those older
+//!   than itself (the service's history) and repeated ids, logs each start and end, and counts
+//!   them in `arena/stats` (`faults`, `faults-active`, `faults-rejected`,
+//!   `fault-frames-dropped`, `fault-bodies-altered`, `fault-datagrams-cut`). Invalid requests
+//!   are refused with the reason ([`FaultError`]) and counted.
+//! - **Tap**: `mavlink_tap` gets a copy of every datagram the vehicles receive, as it arrived
+//!   (before the network model and any fault): what left the ground station, for the
+//!   independent checker of the tests (`tests/py/checker.py`). The truth is published at every
+//!   camera frame, sent or dropped.
 //! - **Mocap**: frames at `rate_hz` on the simulated clock, noise per axis (0.3 mm, 1 mrad),
 //!   optional dropped frames and tracking-lost intervals; camera ticks at `clock_hz` with
 //!   mid-exposure = the sample's time and transmit = `mocap.latency_s` (3 ms) later, the frame
