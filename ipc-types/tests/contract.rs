@@ -99,6 +99,21 @@ fn sizes_are_fixed_and_aligned() {
 }
 
 #[test]
+fn arena_fault_is_fixed_and_its_kinds_round_trip() {
+    assert_eq!(size_of::<ArenaFault>(), 48);
+    assert_eq!(size_of::<ArenaFault>() % align_of::<ArenaFault>(), 0);
+    for k in FaultKind::ALL {
+        assert_eq!(FaultKind::try_from(*k as u8), Ok(*k));
+        assert_eq!(k.as_str().parse::<FaultKind>(), Ok(*k));
+    }
+    assert!(FaultKind::try_from(6).is_err());
+    assert!("wind"
+        .parse::<FaultKind>()
+        .unwrap_err()
+        .contains("link-cut"));
+}
+
+#[test]
 fn enums_round_trip_and_reject_bad_values() {
     for l in Law::ALL {
         assert_eq!(Law::try_from(*l as u8), Ok(*l));

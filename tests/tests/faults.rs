@@ -35,6 +35,8 @@ enum Outcome {
 #[derive(Debug, Clone, Copy)]
 enum Inject {
     Arena(FaultSpec),
+    /// The same, through the `perch fault` command line.
+    Cli(FaultSpec),
     Kill(&'static str),
 }
 
@@ -122,7 +124,12 @@ fn cases() -> Vec<Case> {
         // hold escalates (10 s): safety must leave Safe; an abort or PX4's own landing on the
         // platform (judged by the checker) are the outcomes
         name: "link cut (follower)",
-        inject: arena(FaultKind::LinkCut, BODY_FOLLOWER as u8, 4000, [0.0; 3]),
+        inject: Inject::Cli(FaultSpec {
+            kind: FaultKind::LinkCut,
+            body: BODY_FOLLOWER as u8,
+            duration_ms: 4000,
+            force_n: [0.0; 3],
+        }),
         at_s: 1.0,
         expect: ABORTED_OR_HELD,
         detect_within_ms: Some(5000.0),
@@ -210,6 +217,31 @@ impl Rig {
                     .unwrap_or_else(|e| panic!("{}: {e}", case.name))
                     .publish_ns
             }
+            Inject::Cli(spec) => {
+                let t = now_ns();
+                let body = ["target", "follower"]
+                    .get(spec.body as usize)
+                    .copied()
+                    .unwrap_or("all");
+                let ms = spec.duration_ms.to_string();
+                let f = spec.force_n;
+                let force = format!("{},{},{}", f[0], f[1], f[2]);
+                let (code, out) = self.up.perch(&[
+                    "fault",
+                    spec.kind.as_str(),
+                    "--body",
+                    body,
+                    "--ms",
+                    &ms,
+                    "--force",
+                    &force,
+                ]);
+                assert!(
+                    code == 0 && out.contains("sent"),
+                    "perch fault: {code} {out}"
+                );
+                t
+            }
             Inject::Kill(name) => {
                 let pid = self
                     .up
@@ -288,7 +320,7 @@ struct Figures {
 fn analyse(rec: &Recording, t_fault: u64, case: &Case) -> Figures {
     let horizon = t_fault
         + match case.inject {
-            Inject::Arena(s) => s.duration_ms as u64 * 1_000_000,
+            Inject::Arena(s) | Inject::Cli(s) => s.duration_ms as u64 * 1_000_000,
             Inject::Kill(_) => 0,
         }
         + 1_000_000_000;
@@ -432,6 +464,11 @@ fn fly(cases: &[Case], tag: &str) {
         "the link did not hear both vehicles\n{}",
         tail(&rig.up.log(), 40)
     );
+    // bad input to `perch fault` is refused with the reason, nothing sent
+    let (code, out) = rig.up.perch(&["fault", "nan", "--ms", "0"]);
+    assert_eq!(code, 2, "perch fault --ms 0: {out}");
+    let (code, _) = rig.up.perch(&["fault", "gust", "--force", "0,99,0"]);
+    assert_eq!(code, 2, "a 99 N gust");
     let mut results = Vec::new();
     let mut window_case: Vec<usize> = Vec::new();
     for case in cases {

@@ -98,13 +98,15 @@ pub fn spec_of(
 
 /// `perch fault`: publishes the fault once the arena listens, then prints what was sent.
 pub fn run(ns: &str, spec: FaultSpec) -> Result<i32, ClientError> {
+    spec.validate()
+        .map_err(|e| ClientError::Usage(format!("fault refused: {e}")))?;
     let node = PerchNode::new(&format!("fault-{}", std::process::id()), ns).map_err(ipc)?;
     // the arena publishes its truth: no truth, no arena to hear the fault
     let mut truth = node
         .inlet::<perch_ipc::ArenaTruth>(Topic::Truth)
         .map_err(ipc)?;
     if crate::client::wait_latest(&mut truth, std::time::Duration::from_millis(1500)).is_none() {
-        return Err(ClientError::Refused(format!(
+        return Err(ClientError::Usage(format!(
             "no simulated arena is running in namespace `{ns}` (no arena/truth within 1.5 s)"
         )));
     }
