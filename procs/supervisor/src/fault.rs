@@ -134,6 +134,7 @@ pub fn run(ns: &str, spec: FaultSpec) -> Result<i32, ClientError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

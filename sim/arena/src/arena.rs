@@ -270,7 +270,10 @@ impl Arena {
     fn apply_gusts(&mut self) {
         for i in 0..VEHICLES {
             let g = self.faults.gust(i);
-            if g != self.gust_applied[i] {
+            // exact: the same sum of the same requests is the same force
+            #[allow(clippy::float_cmp)]
+            let changed = g != self.gust_applied[i];
+            if changed {
                 let e = self.external[i];
                 let old = self.gust_applied[i];
                 self.external[i] = Vector3::new(

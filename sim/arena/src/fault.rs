@@ -84,6 +84,8 @@ impl FaultSpec {
             .force_n
             .iter()
             .any(|f| !f.is_finite() || f.abs() > MAX_GUST_N);
+        // exactly zero: a force on another kind is a mistake of the caller's
+        #[allow(clippy::float_cmp)]
         let stray = self.kind != FaultKind::Gust && self.force_n.iter().any(|f| *f != 0.0);
         if bad || stray {
             return Err(FaultError::Force(self.force_n));
@@ -139,12 +141,11 @@ impl Faults {
     /// Starts `spec` at `now_ns` (simulated) for its duration; refused (and counted) when
     /// invalid or when [`MAX_ACTIVE`] are active.
     pub fn inject(&mut self, spec: FaultSpec, now_ns: u64) -> Result<ActiveFault, FaultError> {
-        let r = spec.validate().and_then(|_| {
-            if self.active.len() >= MAX_ACTIVE {
-                Err(FaultError::TooMany)
-            } else {
-                Ok(())
-            }
+        let full = self.active.len() >= MAX_ACTIVE;
+        let r = spec.validate().and(if full {
+            Err(FaultError::TooMany)
+        } else {
+            Ok(())
         });
         if let Err(e) = r {
             self.counters.rejected += 1;
@@ -251,6 +252,7 @@ pub fn default_body(kind: FaultKind) -> u8 {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::float_cmp)]
 mod tests {
     use super::*;
     use perch_ipc::BODY_TARGET;

@@ -1,6 +1,6 @@
 //! Fault injection through the arena library: each kind changes what it should (frames, the
 //! tracking flag, the pose, the follower's motion, the vision link) for its duration only.
-#![allow(clippy::unwrap_used)]
+#![allow(clippy::unwrap_used, clippy::float_cmp)]
 
 mod common;
 use common::*;
@@ -132,7 +132,7 @@ fn a_link_cut_silences_the_mavlink_wire_both_ways() {
     let cfg = perch_arena::ArenaConfig::default().ideal();
     let mut a = Arena::new(cfg.clone(), 7).unwrap();
     let mut wire = MavWire::new(&cfg);
-    let mut heard = |a: &mut Arena, wire: &mut MavWire, secs: f64| {
+    let heard = |a: &mut Arena, wire: &mut MavWire, secs: f64| {
         let end = a.sim_ns() + (secs * 1e9) as u64;
         let mut n = 0;
         while a.sim_ns() < end {
