@@ -50,7 +50,9 @@ pub struct LinkConfig {
     #[serde(default = "default_lever_m")]
     pub vision_lever_m: f64,
     /// Retransmissions of a COMMAND_LONG (OFFBOARD, arm, disarm, land, message intervals)
-    /// after its first send, until COMMAND_ACK accepts and the heartbeat shows it. Optional, 8.
+    /// after its first send, until COMMAND_ACK accepts and the heartbeat shows it. Optional, 16:
+    /// 8 s at 500 ms, enough for the follower's disarm, which PX4 refuses until its land
+    /// detector fires (about 3 s after touchdown), with a Wi-Fi's losses on top.
     #[serde(default = "default_command_retries")]
     pub command_retries: u32,
     /// Between two sends of a COMMAND_LONG, ms. Optional, 500.
@@ -114,7 +116,7 @@ pub enum OdometryVelocity {
 }
 
 fn default_command_retries() -> u32 {
-    8
+    16
 }
 fn default_command_retry_ms() -> u64 {
     500

@@ -351,7 +351,7 @@ fn offboard_config_keys_default_and_are_checked() {
             c.stream_before_offboard_ms,
             c.timesync_period_ms
         ),
-        (8, 500, 1000, 1000)
+        (16, 500, 1000, 1000)
     );
     assert_eq!(
         (
