@@ -115,7 +115,10 @@ impl Arena {
             }
             Body::at_rest(p, v.start_yaw)
         });
-        let px4 = [0, 1].map(|i| Px4::new(cfg.vehicle[i].system_id, cfg.px4, presets[i]));
+        let px4 = [0, 1].map(|i| {
+            let params = cfg.vehicle_params(i);
+            Px4::new(params.MAV_SYS_ID as u8, params, presets[i])
+        });
         let dt_ns = (cfg.physics_dt_s * 1e9).round() as u64;
         let frame_period_ns = 1e9 / cfg.rate_hz;
         Ok(Self {

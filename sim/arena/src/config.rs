@@ -1,7 +1,9 @@
 //! The `[arena]` section of the launch file. Every sub-table and key has a default, so a
 //! missing key never breaks a launch file; an unknown key is an error naming the key.
 
+pub use crate::params::Px4Params;
 use serde::Deserialize;
+use std::collections::BTreeMap;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 
 /// `[arena]`.
@@ -95,6 +97,11 @@ pub struct VehicleConfig {
     /// Initial heading, rad.
     #[serde(default)]
     pub start_yaw: f64,
+    /// This vehicle's PX4 parameters over `[arena.px4]`, e.g. `{ EKF2_EV_CTRL = 0 }` (a set-up
+    /// mistake to seed); `MAV_SYS_ID` here overrides `system_id` (the vehicle then speaks with
+    /// it). Unknown names are errors.
+    #[serde(default)]
+    pub params: BTreeMap<String, f64>,
 }
 
 impl VehicleConfig {
@@ -108,6 +115,7 @@ impl VehicleConfig {
             preset: "CARRIER-1".into(),
             start_ned: [0.0, 0.0, 0.0],
             start_yaw: 0.0,
+            params: BTreeMap::new(),
         }
     }
     /// The default follower: ANT-R, system 2, body 2, UDP 14541, 2 m east of the target.
@@ -120,6 +128,7 @@ impl VehicleConfig {
             preset: "ANT-R".into(),
             start_ned: [0.0, 2.0, 0.0],
             start_yaw: 0.0,
+            params: BTreeMap::new(),
         }
     }
 }
@@ -262,100 +271,6 @@ impl Default for LinkImpairment {
     }
 }
 
-/// `[arena.px4]`: PX4 parameters, PX4's defaults (v1.14) unless stated.
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-#[allow(non_snake_case)]
-pub struct Px4Params {
-    /// Position P gain, horizontal, 1/s.
-    pub MPC_XY_P: f64,
-    /// Position P gain, vertical, 1/s.
-    pub MPC_Z_P: f64,
-    /// Velocity P gain, horizontal, (m/s²)/(m/s).
-    pub MPC_XY_VEL_P_ACC: f64,
-    /// Velocity I gain, horizontal.
-    pub MPC_XY_VEL_I_ACC: f64,
-    /// Velocity D gain, horizontal.
-    pub MPC_XY_VEL_D_ACC: f64,
-    /// Velocity P gain, vertical.
-    pub MPC_Z_VEL_P_ACC: f64,
-    /// Velocity I gain, vertical.
-    pub MPC_Z_VEL_I_ACC: f64,
-    /// Velocity D gain, vertical.
-    pub MPC_Z_VEL_D_ACC: f64,
-    /// Largest horizontal velocity, m/s.
-    pub MPC_XY_VEL_MAX: f64,
-    /// Largest upward velocity, m/s.
-    pub MPC_Z_VEL_MAX_UP: f64,
-    /// Largest downward velocity, m/s.
-    pub MPC_Z_VEL_MAX_DN: f64,
-    /// Horizontal acceleration of the auto modes (hold, land), m/s² (not applied to offboard
-    /// setpoints, as in PX4).
-    pub MPC_ACC_HOR: f64,
-    /// Largest tilt in the air, degrees.
-    pub MPC_TILTMAX_AIR: f64,
-    /// Least collective thrust, normalised.
-    pub MPC_THR_MIN: f64,
-    /// Largest collective thrust, normalised.
-    pub MPC_THR_MAX: f64,
-    /// Descent speed of AUTO.LAND, m/s.
-    pub MPC_LAND_SPEED: f64,
-    /// Yaw P gain (attitude loop), 1/s.
-    pub MC_YAW_P: f64,
-    /// Largest yaw rate, deg/s.
-    pub MC_YAWRATE_MAX: f64,
-    /// Offboard loss timeout, s.
-    pub COM_OF_LOSS_T: f64,
-    /// Failsafe reaction delay (hold before the action), s.
-    pub COM_FAIL_ACT_T: f64,
-    /// Disarm this long after a landing, s.
-    pub COM_DISARM_LAND: f64,
-    /// Disarm this long after arming without a take-off, s.
-    pub COM_DISARM_PRFLT: f64,
-    /// External vision delay that EKF2 assumes, ms.
-    pub EKF2_EV_DELAY: f64,
-    /// Vision older than this makes the local position invalid, s (engineering estimate of
-    /// EKF2's dead-reckoning with a lost vision aid).
-    pub EKF2_EV_TIMEOUT: f64,
-    /// Land detector: largest vertical speed when landed, m/s.
-    pub LNDMC_Z_VEL_MAX: f64,
-    /// Land detector: time the landed conditions must hold, s.
-    pub LNDMC_TRIG_TIME: f64,
-}
-
-impl Default for Px4Params {
-    fn default() -> Self {
-        Self {
-            MPC_XY_P: 0.95,
-            MPC_Z_P: 1.0,
-            MPC_XY_VEL_P_ACC: 1.8,
-            MPC_XY_VEL_I_ACC: 0.4,
-            MPC_XY_VEL_D_ACC: 0.2,
-            MPC_Z_VEL_P_ACC: 4.0,
-            MPC_Z_VEL_I_ACC: 2.0,
-            MPC_Z_VEL_D_ACC: 0.0,
-            MPC_XY_VEL_MAX: 12.0,
-            MPC_Z_VEL_MAX_UP: 3.0,
-            MPC_Z_VEL_MAX_DN: 1.5,
-            MPC_ACC_HOR: 3.0,
-            MPC_TILTMAX_AIR: 45.0,
-            MPC_THR_MIN: 0.12,
-            MPC_THR_MAX: 1.0,
-            MPC_LAND_SPEED: 0.7,
-            MC_YAW_P: 2.8,
-            MC_YAWRATE_MAX: 200.0,
-            COM_OF_LOSS_T: 1.0,
-            COM_FAIL_ACT_T: 5.0,
-            COM_DISARM_LAND: 2.0,
-            COM_DISARM_PRFLT: 10.0,
-            EKF2_EV_DELAY: 5.0,
-            EKF2_EV_TIMEOUT: 0.3,
-            LNDMC_Z_VEL_MAX: 0.25,
-            LNDMC_TRIG_TIME: 1.0,
-        }
-    }
-}
-
 /// The `[arena]` section is not usable.
 #[derive(Debug, thiserror::Error)]
 pub enum ArenaConfigError {
@@ -441,7 +356,25 @@ impl ArenaConfig {
                 return Err(bad(key("start_ned"), "must be finite"));
             }
         }
-        if self.vehicle[0].system_id == self.vehicle[1].system_id {
+        for (name, _) in crate::params::PARAMS {
+            let v = self.px4.get(name).unwrap_or(f64::NAN);
+            crate::params::check_value(name, v)
+                .map_err(|e| bad(format!("px4.{name}"), e.to_string()))?;
+        }
+        for (i, v) in self.vehicle.iter().enumerate() {
+            for (name, value) in &v.params {
+                crate::params::check_value(name, *value)
+                    .map_err(|e| bad(format!("vehicle[{i}].params.{name}"), e.to_string()))?;
+            }
+            let id = self.vehicle_params(i).MAV_SYS_ID;
+            if !(1.0..=255.0).contains(&id) {
+                return Err(bad(
+                    format!("vehicle[{i}].params.MAV_SYS_ID"),
+                    "must be 1..=255",
+                ));
+            }
+        }
+        if self.vehicle_params(0).MAV_SYS_ID == self.vehicle_params(1).MAV_SYS_ID {
             return Err(bad("vehicle", "the two system ids must differ"));
         }
         if self.vehicle[0].body_id == self.vehicle[1].body_id {
@@ -509,6 +442,19 @@ impl ArenaConfig {
             return Err(bad("natnet_multicast_port", "must be > 0"));
         }
         Ok(Some((SocketAddrV4::new(g, self.natnet_multicast_port), i)))
+    }
+
+    /// The PX4 parameters of vehicle `i`: `[arena.px4]`, MAV_SYS_ID = its `system_id`, then its
+    /// own `params`.
+    pub fn vehicle_params(&self, i: usize) -> Px4Params {
+        let mut p = self.px4;
+        if let Some(v) = self.vehicle.get(i) {
+            p.MAV_SYS_ID = f64::from(v.system_id);
+            for (name, value) in &v.params {
+                p.set(name, *value);
+            }
+        }
+        p
     }
 
     /// The NatNet version of the frames, if supported ("3.0" or "4.1").

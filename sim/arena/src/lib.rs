@@ -143,6 +143,7 @@ pub mod fault;
 mod mav;
 mod natnet;
 mod net;
+mod params;
 mod physics;
 mod preset;
 mod px4;
@@ -161,6 +162,10 @@ pub use fault::{FaultError, FaultSpec, Faults};
 pub use mav::{MavCounters, MavVehicle, DEFAULT_INTERVAL_US, STREAMS};
 pub use natnet::{encode_sample, frame_of, model_def, server_info};
 pub use net::DelayLine;
+pub use params::{
+    check_value, decode_value, encode_value, param_index, param_type, ParamError, ParamType,
+    BARO_OFFSET_M, PARAMS,
+};
 pub use perch_ipc::{ArenaTruth, BODY_FOLLOWER, BODY_TARGET};
 pub use physics::{
     attitude_of, cheeseman_bennett, friction, normal_force, overlap, wake_fraction, Actuation, Body,

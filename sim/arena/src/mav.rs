@@ -8,7 +8,7 @@ use mavlink::dialects::common::{
     MavVtolState, ATTITUDE_DATA, COMMAND_ACK_DATA, EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA,
     LOCAL_POSITION_NED_DATA, STATUSTEXT_DATA, TIMESYNC_DATA,
 };
-use mavlink::dialects::common::{MavEstimatorType, MavFrame};
+use mavlink::dialects::common::{MavEstimatorType, MavFrame, MavParamType, PARAM_VALUE_DATA};
 use mavlink::MavHeader;
 use rand_distr::num_traits::FromPrimitive;
 
@@ -32,6 +32,11 @@ pub struct MavCounters {
     pub vision: u64,
     /// ODOMETRY refused (not VISION/VIO, or a frame other than LOCAL_NED/LOCAL_FRD).
     pub odometry_rejected: u64,
+    /// PARAM_VALUEs sent (reads, lists, sets).
+    pub params_sent: u64,
+    /// Parameter requests refused: an unknown name or index, a PARAM_SET of the wrong type or
+    /// value.
+    pub params_rejected: u64,
 }
 
 /// The MAVLink side of one vehicle.
@@ -125,6 +130,40 @@ impl MavVehicle {
                     self.counters.vision += 1;
                 }
             }
+            MavMessage::PARAM_REQUEST_READ(r) if for_me(r.target_system, r.target_component) => {
+                let name = param_name(&r.param_id);
+                let found = if r.param_index >= 0 {
+                    crate::params::PARAMS
+                        .get(r.param_index as usize)
+                        .map(|(n, _)| *n)
+                } else {
+                    crate::params::PARAMS
+                        .iter()
+                        .map(|(n, _)| *n)
+                        .find(|n| *n == name)
+                };
+                match found {
+                    Some(n) => out.extend(self.param_value(px4, n)),
+                    None => self.counters.params_rejected += 1,
+                }
+            }
+            MavMessage::PARAM_REQUEST_LIST(r) if for_me(r.target_system, r.target_component) => {
+                for (n, _) in crate::params::PARAMS {
+                    out.extend(self.param_value(px4, n));
+                }
+            }
+            MavMessage::PARAM_SET(m) if for_me(m.target_system, m.target_component) => {
+                let name = param_name(&m.param_id);
+                let Some(ty) = crate::params::param_type(&name) else {
+                    self.counters.params_rejected += 1;
+                    return out;
+                };
+                let value = crate::params::decode_value(ty, m.param_value);
+                if m.param_type as u8 != ty.mav() || px4.set_param(&name, value).is_err() {
+                    self.counters.params_rejected += 1;
+                }
+                out.extend(self.param_value(px4, &name));
+            }
             MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
                 out.push(MavMessage::TIMESYNC(TIMESYNC_DATA {
                     tc1: px4.now_ns() as i64,
@@ -136,6 +175,22 @@ impl MavVehicle {
             _ => {}
         }
         out
+    }
+
+    /// PARAM_VALUE of one parameter of the table (bytewise for INT32, as PX4).
+    fn param_value(&mut self, px4: &Px4, name: &str) -> Option<MavMessage> {
+        let i = crate::params::param_index(name)?;
+        let (_, ty) = crate::params::PARAMS[i];
+        let v = px4.params().get(name)?;
+        self.counters.params_sent += 1;
+        Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: crate::params::encode_value(ty, v),
+            param_count: crate::params::PARAMS.len() as u16,
+            param_index: i as u16,
+            param_id: name.into(),
+            param_type: MavParamType::from_u8(ty.mav())
+                .unwrap_or(MavParamType::MAV_PARAM_TYPE_REAL32),
+        }))
     }
 
     /// The telemetry due at the autopilot's current time: HEARTBEAT at 1 Hz, the streams at
@@ -213,4 +268,10 @@ impl MavVehicle {
         }
         out
     }
+}
+
+/// A PARAM_* message's 16-byte id as text (NUL-padded; all 16 bytes used when 16 long).
+fn param_name(id: &[u8; 16]) -> String {
+    let end = id.iter().position(|&b| b == 0).unwrap_or(16);
+    String::from_utf8_lossy(&id[..end]).into_owned()
 }

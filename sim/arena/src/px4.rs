@@ -197,6 +197,8 @@ pub struct Px4 {
     pub rejected_setpoints: u64,
     /// Vision messages refused (non-finite).
     pub rejected_vision: u64,
+    /// Vision messages not fused because EKF2_EV_CTRL has no horizontal position bit.
+    pub unfused_vision: u64,
 }
 
 impl Px4 {
@@ -240,6 +242,7 @@ impl Px4 {
             texts: VecDeque::new(),
             rejected_setpoints: 0,
             rejected_vision: 0,
+            unfused_vision: 0,
         }
     }
 
@@ -297,6 +300,21 @@ impl Px4 {
             .iter()
             .find(|(id, _)| *id == msg_id)
             .map(|(_, us)| *us)
+    }
+    /// The parameters.
+    pub fn params(&self) -> &Px4Params {
+        &self.params
+    }
+    /// Sets a parameter (PARAM_SET): checked against the table; effective at once, except
+    /// MAV_SYS_ID, which PX4 applies at the next boot.
+    pub fn set_param(&mut self, name: &str, value: f64) -> Result<(), crate::params::ParamError> {
+        crate::params::check_value(name, value)?;
+        self.params.set(name, value);
+        self.text(6, format!("param {name} = {value}"));
+        Ok(())
+    }
+    fn ev_ctrl(&self) -> i64 {
+        self.params.EKF2_EV_CTRL as i64
     }
     /// STATUSTEXTs to send (severity, text), oldest first.
     pub fn take_texts(&mut self) -> Vec<(u8, String)> {
@@ -389,6 +407,11 @@ impl Px4 {
     fn arm(&mut self) -> MavResult {
         if self.armed {
             return MavResult::MAV_RESULT_ACCEPTED;
+        }
+        if (0.0..=3.0).contains(&self.params.COM_RC_IN_MODE) {
+            // the arena has no RC transmitter: PX4's "no manual control input" arming check
+            self.text(3, "Arming denied: no manual control input (COM_RC_IN_MODE)");
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
         }
         if self.mode.needs_position() && !self.est.valid {
             self.text(3, "Arming denied: no valid local position (vision)");
@@ -550,6 +573,16 @@ impl Px4 {
             self.rejected_vision += 1;
             return false;
         }
+        if self.ev_ctrl() & 1 == 0 {
+            if self.unfused_vision == 0 {
+                self.text(
+                    4,
+                    "EKF2: vision not fused (EKF2_EV_CTRL has no horizontal position)",
+                );
+            }
+            self.unfused_vision += 1;
+            return false;
+        }
         let z = Vector3::from(position);
         self.est.yaw = yaw;
         if !self.est.valid {
@@ -571,7 +604,10 @@ impl Px4 {
                 .or(self.est.history.front())
                 .map(|(_, p)| *p)
                 .unwrap_or(self.est.p);
-            let e = z - past;
+            let mut e = z - past;
+            if self.ev_ctrl() & 2 == 0 {
+                e.z = 0.0; // the height is the barometer's (see propagate)
+            }
             let dp = e * EV_GAIN_P;
             self.est.p += dp;
             self.est.v += e * EV_GAIN_V;
@@ -610,6 +646,11 @@ impl Px4 {
         if self.est.valid {
             self.est.p += self.est.v * dt + truth.a * (0.5 * dt * dt);
             self.est.v += truth.a * dt;
+            if self.ev_ctrl() & 2 == 0 {
+                // no vision height: the barometer's, BARO_OFFSET_M off the vision origin
+                self.est.p.z = truth.p.z + crate::params::BARO_OFFSET_M;
+                self.est.v.z = truth.v.z;
+            }
             let age = self
                 .est
                 .last_vision_ns

@@ -73,7 +73,8 @@ impl MavWire {
                 .map(|_| DelayLine::new(cfg.network.down))
                 .collect(),
             mav: (0..VEHICLES).map(|_| MavVehicle::new()).collect(),
-            system_id: [0, 1].map(|i| cfg.vehicle[i].system_id),
+            // MAV_SYS_ID: the vehicle's system_id unless its params override it
+            system_id: [0, 1].map(|i| cfg.vehicle_params(i).MAV_SYS_ID as u8),
             seq: [0; VEHICLES],
             rng: ChaCha8Rng::seed_from_u64(cfg.seed ^ NETWORK_SEED),
             counters: WireCounters::default(),
