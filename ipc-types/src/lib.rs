@@ -32,7 +32,9 @@
 //! ```
 
 mod messages;
+mod preflight;
 mod topics;
 
 pub use messages::*;
+pub use preflight::*;
 pub use topics::*;

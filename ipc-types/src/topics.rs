@@ -40,6 +40,8 @@ pub enum Topic {
     Truth,
     /// [`crate::ArenaFault`] to the simulated arena (tests, `perch fault`).
     Fault,
+    /// [`crate::LinkPreflight`] from link: parameters, autopilot, local position, TIMESYNC.
+    Preflight,
 }
 
 /// The stats topics of the pipeline's processes, in pipeline order.
@@ -91,6 +93,7 @@ impl Topic {
             Topic::BenchHop => "bench/hop".to_string(),
             Topic::Truth => "arena/truth".to_string(),
             Topic::Fault => "arena/fault".to_string(),
+            Topic::Preflight => "link/preflight".to_string(),
         };
         format!("perch/{CONTRACT}/{ns}/{tail}")
     }

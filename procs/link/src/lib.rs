@@ -191,6 +191,7 @@ mod config;
 mod conn;
 mod encode;
 mod offboard;
+mod preflight;
 mod run;
 mod stream;
 mod telemetry;
@@ -209,6 +210,10 @@ pub use encode::{
 pub use offboard::{
     is_offboard, Flight, FlightConfig, FlightOut, HeartbeatView, Pending, Poll, Request, RetryRule,
     Setup, SetupOut, Transition, PX4_CUSTOM_MODE_AUTO_LAND, PX4_CUSTOM_MODE_OFFBOARD,
+};
+pub use preflight::{
+    bytewise, decode_param_value, report as preflight_report, ParamReader, RoundTrips,
+    PARAM_MAX_AGE_NS, PARAM_PERIOD_NS, REPORT_NS,
 };
 pub use run::{missed_periods, run, Counters, LinkFigures, RunError, TICK};
 pub use stream::{CommandOutcome, SetpointStream, Slot, TickOutcome};

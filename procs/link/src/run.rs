@@ -153,6 +153,11 @@ struct Link {
     commands_sent: u64,
     acks: u64,
     timesync_answered: u64,
+    /// `link/preflight`: per vehicle the parameter reads and the TIMESYNC round trips.
+    preflight: Outlet<perch_ipc::LinkPreflight>,
+    param_readers: Vec<crate::preflight::ParamReader>,
+    round_trips: Vec<crate::preflight::RoundTrips>,
+    next_preflight_ns: u64,
 }
 
 /// Runs the link until `shutdown` is requested.
@@ -162,6 +167,7 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
     let frames: Inlet<MocapFrame> = node.inlet(Topic::Frame)?;
     let operator: Inlet<OperatorRequest> = node.inlet(Topic::Operator)?;
     let status = node.outlet::<VehicleStatus>(Topic::Vehicles)?;
+    let preflight = node.outlet::<perch_ipc::LinkPreflight>(Topic::Preflight)?;
     let stats = StatsOutlet::new(&node, "link")?;
     let mut vehicles = Vec::new();
     for spec in &settings.vehicles {
@@ -237,6 +243,10 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         last_status: None,
         last_status_ns: 0,
         next_heartbeat_ns: start_ns,
+        preflight,
+        param_readers: vec![Default::default(); n],
+        round_trips: vec![Default::default(); n],
+        next_preflight_ns: start_ns,
     };
 
     let ws = waitset().map_err(RunError::WaitSet)?;
@@ -525,6 +535,7 @@ impl Link {
         }
         // The offboard protocol, the set-up commands and TIMESYNC.
         self.protocol_tick(now);
+        self.preflight_tick(now);
         // Status at 10 Hz and on every change.
         let states = self.states(now);
         let changed = self.last_status.is_some_and(|last| {
@@ -589,6 +600,38 @@ impl Link {
         self.counters.bad_signature = badsig;
         self.counters.send_errors = send_err;
         out
+    }
+
+    /// The pre-flight parameter reads due, and the `link/preflight` report every REPORT_NS.
+    fn preflight_tick(&mut self, now: u64) {
+        for k in 0..self.vehicles.len() {
+            let t = self.vehicles[k].telemetry();
+            for m in self.param_readers[k].due(now, &t) {
+                self.write(k, &m);
+            }
+        }
+        if now < self.next_preflight_ns {
+            return;
+        }
+        self.next_preflight_ns = now + crate::preflight::REPORT_NS;
+        let mut vehicles = [perch_ipc::VehicleReport::default(); VEHICLES];
+        for (k, v) in self.vehicles.iter().enumerate() {
+            let t = v.telemetry();
+            vehicles[v.spec.index] =
+                crate::preflight::report(&t, &self.param_readers[k], &self.round_trips[k]);
+        }
+        if let Err(e) = self
+            .preflight
+            .publish(|seq, publish_ns| perch_ipc::LinkPreflight {
+                seq,
+                publish_ns,
+                vehicles,
+            })
+        {
+            if let Some(n) = self.publish_log.hit(now) {
+                tracing::warn!("{e} ({n} times since the last report)");
+            }
+        }
     }
 
     fn publish_status(&mut self, states: [VehicleState; VEHICLES], now: u64) {
@@ -872,6 +915,7 @@ impl Link {
                 }
                 RxEvent::TimeSync { rtt_ns, offset_ns } => {
                     self.figures.timesync_rtt.record(rtt_ns);
+                    self.round_trips[k].add(rtt_ns);
                     let (last, n) = &mut self.offsets[k];
                     *last = offset_ns;
                     *n += 1;

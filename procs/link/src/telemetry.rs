@@ -41,6 +41,8 @@ pub enum Incoming {
     },
     /// A LOCAL_POSITION_NED of the autopilot (kept in [`Telemetry::local_position`]).
     LocalPosition,
+    /// A PARAM_VALUE of one of [`perch_ipc::PREFLIGHT_PARAMS`] (kept in [`Telemetry::params`]).
+    Param,
     /// From a system id other than the vehicle's: dropped and counted.
     Rejected {
         /// The sender's system id.
@@ -103,6 +105,18 @@ pub struct Telemetry {
     /// The ground station's system id: COMMAND_ACKs addressed to another system are ignored
     /// (0: accept any).
     pub gcs_system_id: u8,
+    /// The autopilot's HEARTBEAT: MAV_AUTOPILOT and MAV_TYPE (0 until heard).
+    pub autopilot: u8,
+    /// MAV_TYPE of the autopilot's HEARTBEAT.
+    pub mav_type: u8,
+    /// HEARTBEATs from another system id (a vehicle with the wrong MAV_SYS_ID), and the last id.
+    pub foreign_heartbeats: u64,
+    /// The system id of the last foreign HEARTBEAT (0: none).
+    pub foreign_system_id: u8,
+    /// LOCAL_POSITION_NED messages received.
+    pub local_positions: u64,
+    /// The parameters of [`perch_ipc::PREFLIGHT_PARAMS`] the vehicle reported.
+    pub params: [perch_ipc::ParamReading; perch_ipc::PREFLIGHT_PARAM_COUNT],
 }
 
 impl Telemetry {
@@ -119,6 +133,10 @@ impl Telemetry {
     pub fn on_message(&mut self, header: &MavHeader, msg: &MavMessage, now_ns: u64) -> Incoming {
         if header.system_id != u32::from(self.system_id) {
             self.rejected += 1;
+            if matches!(msg, MavMessage::HEARTBEAT(_)) {
+                self.foreign_heartbeats += 1;
+                self.foreign_system_id = header.system_id as u8;
+            }
             return Incoming::Rejected {
                 system_id: header.system_id,
             };
@@ -142,6 +160,8 @@ impl Telemetry {
                 self.base_mode = base_mode;
                 self.system_status = system_status;
                 self.armed = armed;
+                self.autopilot = hb.autopilot as u8;
+                self.mav_type = hb.mavtype as u8;
                 Incoming::Heartbeat { changed }
             }
             MavMessage::EXTENDED_SYS_STATE(s) if autopilot => {
@@ -179,7 +199,25 @@ impl Telemetry {
                     position: [p.x, p.y, p.z],
                     velocity: [p.vx, p.vy, p.vz],
                 };
+                self.local_positions += 1;
                 Incoming::LocalPosition
+            }
+            MavMessage::PARAM_VALUE(v) if autopilot => {
+                match crate::preflight::decode_param_value(
+                    v,
+                    crate::preflight::bytewise(self.autopilot),
+                ) {
+                    Some((slot, value)) => {
+                        self.params[slot] = perch_ipc::ParamReading {
+                            value,
+                            received_ns: now_ns,
+                            param_type: v.param_type as u8,
+                            _pad: [0; 7],
+                        };
+                        Incoming::Param
+                    }
+                    None => Incoming::Ignored,
+                }
             }
             _ => Incoming::Ignored,
         }
