@@ -16,6 +16,7 @@ pub const KNOWN_SECTIONS: &[&str] = &[
     "arena",
     "recorder",
     "demo",
+    "preflight",
     "process",
 ];
 
@@ -191,6 +192,9 @@ pub struct IsolatedPorts {
     pub natnet: u16,
     /// Where each vehicle's MAVLink is sent (index as `[[link.vehicle]]`).
     pub vehicles: Vec<u16>,
+    /// The NatNet command port (the arena's `natnet_command`, `[mocap] server`'s and
+    /// `[preflight] natnet_server`'s port when they are set).
+    pub natnet_command: u16,
 }
 
 /// Rewrites a launch file so that it runs beside any other instance: its own namespace and its
@@ -205,8 +209,9 @@ pub fn isolate(
         .and_then(|l| l.get("vehicle"))
         .and_then(|v| v.as_array())
         .map_or(0, |a| a.len());
-    let ports = free_udp_ports(1 + n_vehicles)?;
+    let ports = free_udp_ports(2 + n_vehicles)?;
     let natnet = ports[0];
+    let command = ports[n_vehicles + 1];
     let set = |t: &mut toml::Table, sec: &str, key: &str, v: toml::Value| {
         if let Some(toml::Value::Table(s)) = t.get_mut(sec) {
             s.insert(key.into(), v);
@@ -234,10 +239,33 @@ pub fn isolate(
         "natnet_dest",
         format!("127.0.0.1:{natnet}").into(),
     );
+    // the NatNet command port (the arena's server, mocap's and preflight's clients), when used
+    let command_addr = format!("127.0.0.1:{command}");
+    let has = |t: &toml::Table, sec: &str, key: &str| {
+        t.get(sec)
+            .and_then(|s| s.get(key))
+            .and_then(|v| v.as_str())
+            .is_some_and(|v| !v.trim().is_empty())
+    };
+    if has(&t, "arena", "natnet_command") {
+        set(
+            &mut t,
+            "arena",
+            "natnet_command",
+            command_addr.clone().into(),
+        );
+    }
+    if has(&t, "mocap", "server") {
+        set(&mut t, "mocap", "server", "127.0.0.1".into());
+        set(&mut t, "mocap", "command_port", i64::from(command).into());
+    }
+    if has(&t, "preflight", "natnet_server") {
+        set(&mut t, "preflight", "natnet_server", command_addr.into());
+    }
     // the link's vehicles and the arena's PX4s, matched by name
     let mut by_name = std::collections::BTreeMap::new();
     if let Some(toml::Value::Array(vs)) = t.get_mut("link").and_then(|l| l.get_mut("vehicle")) {
-        for (v, port) in vs.iter_mut().zip(&ports[1..]) {
+        for (v, port) in vs.iter_mut().zip(&ports[1..=n_vehicles]) {
             if let toml::Value::Table(v) = v {
                 v.insert("url".into(), format!("udpout:127.0.0.1:{port}").into());
                 if let Some(n) = v.get("name").and_then(|n| n.as_str()) {
@@ -264,7 +292,8 @@ pub fn isolate(
         t,
         IsolatedPorts {
             natnet,
-            vehicles: ports[1..].to_vec(),
+            vehicles: ports[1..=n_vehicles].to_vec(),
+            natnet_command: command,
         },
     ))
 }

@@ -4,7 +4,8 @@
 //! processes in order, reaps and restarts them by policy, and stops them in reverse order on
 //! Ctrl-C, SIGTERM or `perch down`. The other commands talk to a running pipeline over its
 //! iceoryx2 services: `status`, `echo`, `swap`, `restart`, `down`; `bench` measures the machine's
-//! limits and the pipeline's timing in one run.
+//! limits and the pipeline's timing in one run; `preflight` checks Motive's and PX4's set-up
+//! before a flight (see [`preflight`](crate::preflight())).
 //!
 //! ```
 //! use perch_supervisor::{LaunchFile, RestartPolicy};
@@ -29,6 +30,7 @@ mod demo;
 mod fault;
 mod launch;
 mod operator;
+mod preflight;
 mod top;
 mod up;
 
@@ -45,6 +47,10 @@ pub use launch::{
 pub use operator::{
     land, land_once, paper_row, plot_options, print_reports, recorded_law, recording_from_mcap,
     report, report_file, simple as operator, Operator, Recording, Watch,
+};
+pub use preflight::{
+    check_param, evaluate, observe, probe_server, render as render_preflight, run as preflight,
+    Expected, Item, Observed, PreflightConfig, PreflightError, ServerSeen, Status,
 };
 pub use top::run as top;
 pub use up::{run as up, UpError, STOP_GRACE};

@@ -181,6 +181,18 @@ enum Cmd {
         #[arg(long, default_value = "plots")]
         out: PathBuf,
     },
+    /// The pre-flight check (pipeline up, vehicles disarmed on the floor): Motive (server,
+    /// model definitions, tracking, marker error, up axis), each vehicle (heartbeat, PX4,
+    /// disarmed, TIMESYNC, the PX4 parameters perch needs), vision fused, and the optional
+    /// geometry step. Exit 0 only when nothing fails.
+    #[command(
+        after_help = "Example:\n  perch up &\n  perch preflight\n  perch preflight --config lab.toml --json | jq '.items[] | select(.status != \"pass\")'"
+    )]
+    Preflight {
+        /// One JSON object (the same items) instead of the checklist.
+        #[arg(long)]
+        json: bool,
+    },
     /// (internal) the sending half of bench's bare hop.
     #[command(name = "__hop-sender", hide = true)]
     HopSender {
@@ -291,6 +303,10 @@ fn run(cli: Cli) -> Result<i32, String> {
                 println!("{}", f.path.display());
             }
             Ok(0)
+        }
+        Cmd::Preflight { json } => {
+            perch_supervisor::preflight(&cli.config, &namespace(&cli)?, *json, &shutdown)
+                .map_err(|e| e.to_string())
         }
         Cmd::HopSender { seconds } => {
             perch_supervisor::hop_sender(&namespace(&cli)?, *seconds).map_err(|e| e.to_string())
