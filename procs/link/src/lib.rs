@@ -30,6 +30,11 @@
 //!   land both on Stop (see the module `offboard` and the decisions below);
 //! - asks each vehicle for EXTENDED_SYS_STATE and LOCAL_POSITION_NED at set rates
 //!   (MAV_CMD_SET_MESSAGE_INTERVAL) once its heartbeat is seen, and again when it comes back;
+//! - reads the PX4 parameters `perch preflight` checks (PARAM_REQUEST_READ after the first
+//!   heartbeat, again when unanswered after 1 s or older than 10 s; PX4's bytewise integers
+//!   decoded) and publishes `link/preflight` at 2 Hz with them, the autopilot, heartbeats from
+//!   other system ids, LOCAL_POSITION_NED and the TIMESYNC round trips (module `preflight`:
+//!   the link owns the vehicles' endpoints, so the check reads through it);
 //! - answers the vehicles' TIMESYNC requests and sends its own at 1 Hz: the round trip is the
 //!   `timesync-rtt` figure, the offset (vehicle clock minus ours) is logged.
 //!

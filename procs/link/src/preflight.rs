@@ -144,6 +144,7 @@ pub fn report(t: &Telemetry, reader: &ParamReader, rtt: &RoundTrips) -> VehicleR
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)]
 mod tests {
     use super::*;
     use mavlink::MavHeader;

@@ -309,6 +309,22 @@ fn tilt_deg(q: [f64; 4]) -> f64 {
     zz.clamp(-1.0, 1.0).acos().to_degrees()
 }
 
+/// The speed of the mean velocity of some poses (finite differences of single frames are
+/// noisy: 0.3 mm of noise at 100 Hz is several cm/s), m/s.
+fn mean_speed<'a>(poses: impl Iterator<Item = &'a perch_ipc::BodyPose>) -> f64 {
+    let (mut sum, mut n) = ([0.0f64; 3], 0usize);
+    for p in poses {
+        for (s, v) in sum.iter_mut().zip(p.velocity) {
+            *s += v;
+        }
+        n += 1;
+    }
+    if n == 0 {
+        return 0.0;
+    }
+    (sum.iter().map(|v| (v / n as f64).powi(2)).sum::<f64>()).sqrt()
+}
+
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
@@ -522,7 +538,7 @@ fn motive_items(exp: &Expected, obs: &Observed, out: &mut Vec<Item>) {
             .map(|s| s.vehicles[i].armed != 0)
             .unwrap_or(false);
         let last = tracked[tracked.len() - 1];
-        let speed = last.velocity.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let speed = mean_speed(tracked.iter());
         if armed || speed > REST_SPEED_MPS {
             out.push(item(
                 G,
@@ -581,7 +597,7 @@ pub fn check_param(
     let bit = |b: i64| (v as i64) & b != 0;
     match name {
         "MAV_SYS_ID" => match exp.system_ids[vehicle] {
-            Some(id) if v == f64::from(id) => (Pass, format!("{id}"), "the link's system_id".into()),
+            Some(id) if v.round() as i64 == i64::from(id) => (Pass, format!("{id}"), "the link's system_id".into()),
             Some(id) => (
                 Fail,
                 format!("{id}"),
@@ -606,7 +622,7 @@ pub fn check_param(
             }
         }
         "EKF2_HGT_REF" => {
-            if v == 3.0 {
+            if v.round() as i64 == 3 {
                 (Pass, "3 (vision)".into(), "the height from mocap".into())
             } else {
                 (Warn, "3 (vision)".into(),
@@ -944,9 +960,9 @@ fn geometry_item(exp: &Expected, obs: &Observed, out: &mut Vec<Item>) {
     let horiz =
         ((t.position[0] - f.position[0]).powi(2) + (t.position[1] - f.position[1]).powi(2)).sqrt();
     let z_r = t.position[2] - f.position[2];
-    let still = [t, f]
+    let still = [BODY_TARGET, BODY_FOLLOWER]
         .iter()
-        .all(|b| b.velocity.iter().map(|v| v * v).sum::<f64>().sqrt() < REST_SPEED_MPS);
+        .all(|&i| mean_speed(both.iter().map(|f| &f.bodies[i])) < REST_SPEED_MPS);
     if !(horiz < 0.3 && z_r > 0.0 && z_r < 0.6 && still) {
         out.push(item(
             "geometry",

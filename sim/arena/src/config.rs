@@ -374,7 +374,7 @@ impl ArenaConfig {
                 ));
             }
         }
-        if self.vehicle_params(0).MAV_SYS_ID == self.vehicle_params(1).MAV_SYS_ID {
+        if self.vehicle_params(0).MAV_SYS_ID as u8 == self.vehicle_params(1).MAV_SYS_ID as u8 {
             return Err(bad("vehicle", "the two system ids must differ"));
         }
         if self.vehicle[0].body_id == self.vehicle[1].body_id {

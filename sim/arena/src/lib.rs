@@ -136,6 +136,20 @@
 //!   50 Hz, LOCAL_POSITION_NED 30 Hz (while valid), EXTENDED_SYS_STATE 5 Hz, all settable by
 //!   MAV_CMD_SET_MESSAGE_INTERVAL; TIMESYNC answered; STATUSTEXT for refusals and failsafes.
 //!   Ground truth on `arena/truth` at the mocap rate, stats on `arena/stats` at 1 Hz.
+//! - **PX4 parameters** ([`PARAMS`], [`Px4Params`]): one table of PX4's names, MAVLink types and
+//!   defaults (v1.14, set up for mocap: EKF2_EV_CTRL 15, EKF2_HGT_REF 3, COM_RC_IN_MODE 4,
+//!   COM_OBL_RC_ACT 5), served as PX4 does: PARAM_REQUEST_READ by name or index,
+//!   PARAM_REQUEST_LIST (every parameter, in index order), PARAM_SET (checked, answered with
+//!   the value); INT32 values travel **bytewise** in PARAM_VALUE's float
+//!   (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE, PX4's `memcpy`), so pymavlink users unpack
+//!   them with `struct`. `[arena.px4]` sets both vehicles, a vehicle's `params = { ... }` one
+//!   (tests seed set-up mistakes that way). Honoured where cheap: EKF2_EV_CTRL without bit 1 =
+//!   vision not fused (no local position, arming refused), without bit 2 = the height from a
+//!   baro [`BARO_OFFSET_M`] (0.3 m) off the vision origin; COM_RC_IN_MODE 0-3 = arming refused
+//!   (the arena has no RC transmitter: PX4's "no manual control input"); MAV_SYS_ID = the
+//!   system id the vehicle speaks with (a PARAM_SET of it applies at the next boot, as PX4);
+//!   COM_OF_LOSS_T, COM_DISARM_LAND, MPC_Z_VEL_MAX_DN as the commander and controller above.
+//!   EKF2_HGT_REF and COM_OBL_RC_ACT are reported, not modelled.
 
 mod arena;
 mod config;

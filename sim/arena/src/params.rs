@@ -223,6 +223,7 @@ pub fn check_value(name: &str, value: f64) -> Result<ParamType, ParamError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp, clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -1,6 +1,6 @@
 //! The arena's PX4 parameters: the parameter protocol (read by name and index, list, set) and
 //! the parameters the arena honours (EKF2_EV_CTRL, COM_RC_IN_MODE, MAV_SYS_ID), per vehicle.
-#![allow(clippy::unwrap_used)]
+#![allow(clippy::unwrap_used, clippy::float_cmp)]
 
 mod common;
 use common::*;
