@@ -64,43 +64,24 @@ fn arena(kind: FaultKind, body: u8, ms: u32, force_n: [f64; 3]) -> Inject {
 
 const HELD_LANDED: &[Outcome] = &[Outcome::HeldThenLanded];
 const LANDED_ANY: &[Outcome] = &[Outcome::Landed, Outcome::HeldThenLanded];
+const HELD_OR_FAILSAFE: &[Outcome] = &[
+    Outcome::HeldThenLanded,
+    Outcome::Aborted,
+    Outcome::NotLanded,
+];
 const ABORTED_OR_HELD: &[Outcome] = &[Outcome::Aborted, Outcome::HeldThenLanded];
 
 fn cases() -> Vec<Case> {
-    let f = BODY_FOLLOWER as u8;
     let all = FAULT_ALL_BODIES;
     let mut v = Vec::new();
     if long() {
-        v.extend([
-            Case {
-                name: "dropout 50 ms",
-                inject: arena(FaultKind::MocapDropout, all, 50, [0.0; 3]),
-                at_s: 1.0,
-                expect: LANDED_ANY,
-                detect_within_ms: None,
-            },
-            Case {
-                name: "dropout 500 ms",
-                inject: arena(FaultKind::MocapDropout, all, 500, [0.0; 3]),
-                at_s: 1.0,
-                expect: HELD_LANDED,
-                detect_within_ms: Some(500.0),
-            },
-            Case {
-                name: "tracking lost",
-                inject: arena(FaultKind::TrackingLost, f, 300, [0.0; 3]),
-                at_s: 1.0,
-                expect: HELD_LANDED,
-                detect_within_ms: Some(300.0),
-            },
-            Case {
-                name: "NaN pose",
-                inject: arena(FaultKind::NanPose, f, 300, [0.0; 3]),
-                at_s: 1.0,
-                expect: HELD_LANDED,
-                detect_within_ms: Some(300.0),
-            },
-        ]);
+        v.extend([Case {
+            name: "dropout 50 ms",
+            inject: arena(FaultKind::MocapDropout, all, 50, [0.0; 3]),
+            at_s: 1.0,
+            expect: LANDED_ANY,
+            detect_within_ms: None,
+        }]);
     }
     v.push(Case {
         name: "guidance SIGKILL",
@@ -134,6 +115,45 @@ fn cases() -> Vec<Case> {
         expect: ABORTED_OR_HELD,
         detect_within_ms: Some(5000.0),
     });
+    v
+}
+
+/// The faults that blind PX4 too, each in its own pipeline (an abort ends that flight: PX4,
+/// landed in its failsafe, is not taken back into OFFBOARD, so nothing is chained after it).
+fn failsafe_cases() -> Vec<Case> {
+    let mut v = Vec::new();
+    {
+        // the faults that blind PX4 too (the link forwards no vision for an untracked or
+        // NaN body): 300 ms reaches EKF2_EV_TIMEOUT (0.3 s), the follower's PX4 may descend on
+        // its own (a failsafe: safety aborts) or the hold may bridge it (then it lands)
+        v.extend([
+            Case {
+                name: "tracking lost",
+                inject: arena(FaultKind::TrackingLost, BODY_FOLLOWER as u8, 300, [0.0; 3]),
+                at_s: 1.0,
+                expect: ABORTED_OR_HELD,
+                detect_within_ms: Some(300.0),
+            },
+            Case {
+                name: "NaN pose",
+                inject: arena(FaultKind::NanPose, BODY_FOLLOWER as u8, 300, [0.0; 3]),
+                at_s: 1.0,
+                expect: ABORTED_OR_HELD,
+                detect_within_ms: Some(300.0),
+            },
+        ]);
+        // last: no vision for 0.5 s is past EKF2_EV_TIMEOUT (0.3 s) for both vehicles, so both
+        // PX4s descend on their own (as PX4 does; no ground station can take them back into
+        // OFFBOARD): safety must hold at once; whether the follower comes down on the platform
+        // is PX4's doing, judged by the checker (no crash, no off-platform touchdown)
+        v.push(Case {
+            name: "dropout 500 ms",
+            inject: arena(FaultKind::MocapDropout, FAULT_ALL_BODIES, 500, [0.0; 3]),
+            at_s: 1.0,
+            expect: HELD_OR_FAILSAFE,
+            detect_within_ms: Some(500.0),
+        });
+    }
     v
 }
 
@@ -400,6 +420,11 @@ fn ms(x: Option<f64>) -> String {
 #[test]
 fn faults_mid_landing_end_safely_and_no_unsafe_setpoint_leaves() {
     fly(&cases(), "faults");
+    if long() {
+        for (i, c) in failsafe_cases().iter().enumerate() {
+            fly(std::slice::from_ref(c), &format!("fs{i}"));
+        }
+    }
 }
 
 /// A lateral gust mid-landing pushes the follower out of the cone: safety holds, PX4 brings it
@@ -571,7 +596,7 @@ fn fly(cases: &[Case], tag: &str) {
         summary["violations"]
     );
     assert!(
-        summary["cone_checked"].as_u64().unwrap_or(0) > 100,
+        summary["cone_checked"].as_u64().unwrap_or(0) > 25 * cases.len() as u64,
         "{summary}"
     );
     let _ = std::fs::remove_dir_all(&dir);
