@@ -72,7 +72,7 @@ fn sizes_are_fixed_and_aligned() {
     assert_eq!(size_of::<MocapFrame>(), 40 + 2 * 96);
     assert_eq!(size_of::<VehicleSetpoint>(), 88);
     assert_eq!(size_of::<Setpoint>(), 48 + 2 * 88 + 32 + 8);
-    assert_eq!(size_of::<Command>(), 40 + 2 * 88 + 32 + 8);
+    assert_eq!(size_of::<Command>(), 48 + 2 * 88 + 32 + 8);
     for (name, size, align) in [
         (
             "MocapFrame",

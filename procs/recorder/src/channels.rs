@@ -2,8 +2,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 use perch_ipc::{
-    ArenaTruth, Command, MocapFrame, OperatorRequest, ProcessStats, Setpoint, SupervisorStatus,
-    Topic, VehicleStatus, Verdict, STATS_PROCESSES,
+    ArenaFault, ArenaTruth, Command, MocapFrame, OperatorRequest, ProcessStats, Setpoint,
+    SupervisorStatus, Topic, VehicleStatus, Verdict, STATS_PROCESSES,
 };
 use serde::Serialize;
 use serde_json::{json, Map, Value};
@@ -72,6 +72,19 @@ impl Recordable for OperatorRequest {
     }
 }
 
+/// Faults injected into the simulated arena (tests, `perch fault`): like operator requests,
+/// identified by a request id, recorded but not gap-checked, so a recording shows when a
+/// fault began beside what the pipeline did about it.
+impl Recordable for ArenaFault {
+    const SCHEMA: &'static str = "perch.v1.ArenaFault";
+    fn seq(&self) -> Option<u64> {
+        None
+    }
+    fn publish_ns(&self) -> u64 {
+        self.publish_ns
+    }
+}
+
 /// One recorded channel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ChannelSpec {
@@ -118,6 +131,7 @@ pub fn recorded_channels() -> Vec<ChannelSpec> {
         spec::<OperatorRequest>(Topic::Operator),
         spec::<ArenaTruth>(Topic::Truth),
         spec::<SupervisorStatus>(Topic::SupervisorStatus),
+        spec::<ArenaFault>(Topic::Fault),
     ];
     for p in STATS_PROCESSES {
         v.push(spec::<ProcessStats>(Topic::Stats(p)));
@@ -182,11 +196,12 @@ mod tests {
     #[test]
     fn every_service_of_the_pipeline_has_a_channel_and_an_object_schema() {
         let ch = recorded_channels();
-        assert_eq!(ch.len(), 12);
+        assert_eq!(ch.len(), 13);
+        assert!(ch.iter().any(|c| c.name == "/arena/fault" && !c.has_seq));
         let mut names: Vec<_> = ch.iter().map(|c| c.name.clone()).collect();
         names.sort();
         names.dedup();
-        assert_eq!(names.len(), 12, "channel names are unique");
+        assert_eq!(names.len(), 13, "channel names are unique");
         for c in &ch {
             let s: Value = serde_json::from_str(&c.schema).expect("valid JSON");
             assert_eq!(s["type"], "object", "{}", c.name);

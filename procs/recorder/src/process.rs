@@ -10,8 +10,8 @@ use perch_common::{
     now_ns, waitset, Figures, Inlet, Ipc, NodeError, PerchNode, Shutdown, StatsOutlet,
 };
 use perch_ipc::{
-    ArenaTruth, Command, MocapFrame, OpenError, OperatorRequest, ProcessStats, Setpoint,
-    SupervisorStatus, Topic, VehicleStatus, Verdict,
+    ArenaFault, ArenaTruth, Command, MocapFrame, OpenError, OperatorRequest, ProcessStats,
+    Setpoint, SupervisorStatus, Topic, VehicleStatus, Verdict,
 };
 use std::time::Duration;
 
@@ -94,6 +94,7 @@ fn open_sources(node: &PerchNode, sink: &Sink) -> Result<Vec<Box<dyn Source>>, O
             Topic::Operator => source::<OperatorRequest>(node, c.topic),
             Topic::Truth => source::<ArenaTruth>(node, c.topic),
             Topic::SupervisorStatus => source::<SupervisorStatus>(node, c.topic),
+            Topic::Fault => source::<ArenaFault>(node, c.topic),
             // the channel list holds nothing else (see channels::recorded_channels)
             _ => source::<ProcessStats>(node, c.topic),
         })

@@ -9,7 +9,7 @@ use perch_ipc::{
     ArenaTruth, Command, MocapFrame, OperatorRequest, Phase, ProcessStats, Setpoint,
     SupervisorStatus, Topic, VehicleStatus, Verdict,
 };
-use perch_recorder::{read_recording, Recording};
+use perch_recorder::{read_recording, recorded_channels, Recording};
 use std::collections::BTreeMap;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -116,7 +116,12 @@ fn collect(files: &[PathBuf]) -> (BTreeMap<String, Vec<u64>>, Vec<Recording>) {
     for f in files {
         let r = read_recording(f).expect("readable");
         assert!(r.truncated.is_none(), "{}: {:?}", f.display(), r.truncated);
-        assert_eq!(r.channels.len(), 12, "every channel in {}", f.display());
+        assert_eq!(
+            r.channels.len(),
+            recorded_channels().len(),
+            "every channel in {}",
+            f.display()
+        );
         for c in &r.channels {
             assert_eq!(c.message_encoding, "json");
             assert_eq!(c.schema_encoding, "jsonschema");
