@@ -430,22 +430,21 @@ fn faults_mid_landing_end_safely_and_no_unsafe_setpoint_leaves() {
 /// A lateral gust mid-landing pushes the follower out of the cone: safety holds, PX4 brings it
 /// back, the landing resumes and touches down on the platform.
 #[test]
-#[ignore = "fails with the current safety: after the cone exit the hold is anchored to the \
-            approved z_r^o (the reference, below the follower), so the follower is commanded \
-            down beside the carrier; and the cone is re-entered at H_b - 2 cm while still \
-            swinging, resumed, left again lower (checker: cone_descent). Run with --ignored"]
 fn gust_out_of_the_cone_holds_then_lands_on_the_platform() {
     fly(&[gust_case()], "gust");
 }
 
 /// The follower's mocap pose frozen for 1.2 s mid-landing: safety holds once the pose has been
-/// identical for `frozen_ms`, and the landing resumes and touches down softly.
+/// identical for `frozen_ms` (50 ms), and the landing resumes and touches down softly. (Both
+/// this and the gust failed the checker with the session's first safety: holds anchored to
+/// the reference below the follower, `frozen_ms` 500; they pass since the campaign's fixes.)
 #[test]
-#[ignore = "fails with the current pipeline: the link forwards the frozen pose to PX4 as vision, \
-            so PX4's estimate stops while the follower descends; safety holds only after \
-            frozen_ms (500 ms) and the follower hits the platform at about -2.3 m/s (checker: \
-            touchdown). Run with --ignored"]
 fn frozen_frames_hold_then_land_softly() {
+    // a pipeline of its own (about 15 s): with the long campaigns only
+    if !long() {
+        eprintln!("frozen frames: PERCH_LONG=1 runs it");
+        return;
+    }
     fly(&[frozen_case()], "frozen");
 }
 
