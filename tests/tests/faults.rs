@@ -69,7 +69,7 @@ const HELD_OR_FAILSAFE: &[Outcome] = &[
     Outcome::Aborted,
     Outcome::NotLanded,
 ];
-const ABORTED_OR_HELD: &[Outcome] = &[Outcome::Aborted, Outcome::HeldThenLanded];
+const ABORTED: &[Outcome] = &[Outcome::Aborted];
 
 fn cases() -> Vec<Case> {
     let all = FAULT_ALL_BODIES;
@@ -100,10 +100,11 @@ fn cases() -> Vec<Case> {
         });
     }
     v.push(Case {
-        // longer than the link's heartbeat timeout (3 s). Without vision PX4 descends on its
-        // own (EKF2_EV_TIMEOUT, then Descend at MPC_LAND_SPEED) and may land before safety's
-        // hold escalates (10 s): safety must leave Safe; an abort or PX4's own landing on the
-        // platform (judged by the checker) are the outcomes
+        // longer than the link's heartbeat timeout (3 s). Without setpoints and vision PX4
+        // takes over (offboard loss, then Descend at MPC_LAND_SPEED on EKF2_EV_TIMEOUT):
+        // safety sees the link lost and the follower out of OFFBOARD in its failsafe, and
+        // aborts (`abort_reasons`: vehicle-link, vehicle-failsafe: at once); the checker judges what PX4
+        // did meanwhile
         name: "link cut (follower)",
         inject: Inject::Cli(FaultSpec {
             kind: FaultKind::LinkCut,
@@ -112,7 +113,7 @@ fn cases() -> Vec<Case> {
             force_n: [0.0; 3],
         }),
         at_s: 1.0,
-        expect: ABORTED_OR_HELD,
+        expect: ABORTED,
         detect_within_ms: Some(5000.0),
     });
     v
@@ -131,14 +132,14 @@ fn failsafe_cases() -> Vec<Case> {
                 name: "tracking lost",
                 inject: arena(FaultKind::TrackingLost, BODY_FOLLOWER as u8, 300, [0.0; 3]),
                 at_s: 1.0,
-                expect: ABORTED_OR_HELD,
+                expect: ABORTED,
                 detect_within_ms: Some(300.0),
             },
             Case {
                 name: "NaN pose",
                 inject: arena(FaultKind::NanPose, BODY_FOLLOWER as u8, 300, [0.0; 3]),
                 at_s: 1.0,
-                expect: ABORTED_OR_HELD,
+                expect: ABORTED,
                 detect_within_ms: Some(300.0),
             },
         ]);

@@ -190,7 +190,7 @@ fn default_escalation_phases() -> Vec<String> {
 }
 
 fn default_abort_reasons() -> Vec<String> {
-    vec!["vehicle-failsafe".to_string()]
+    vec!["vehicle-failsafe".to_string(), "vehicle-link".to_string()]
 }
 
 impl Default for SafetyConfig {

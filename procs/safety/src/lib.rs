@@ -129,9 +129,11 @@
 //!   a restart of the process; Resume clears only an operator hold. A restarted safety
 //!   sees the last operator request again when its publisher is still alive (iceoryx2 history
 //!   1), so an abort then survives the restart: the safe side.
-//! - **At once**: a reason of `abort_reasons` (default `vehicle-failsafe`) in a phase of
-//!   `escalation_phases` aborts without a hold first: a vehicle that left OFFBOARD on its own
-//!   flies PX4's failsafe, the link never takes it back, so the landing cannot go on.
+//! - **At once**: a reason of `abort_reasons` (default `vehicle-failsafe`, `vehicle-link`) in
+//!   a phase of `escalation_phases` aborts without a hold first: a vehicle that left OFFBOARD on
+//!   its own flies PX4's failsafe, the link never takes it back, so the landing cannot go on;
+//!   a vehicle whose link is lost (no heartbeat for `heartbeat_timeout_ms`) gets nothing the
+//!   ground station sends and is in PX4's offboard-loss failsafe by then (COM_OF_LOSS_T 1 s).
 //! - **Escalation**: a Hold with any reason other than `operator-hold` (an operator's hold waits
 //!   for the operator), in a phase of `escalation_phases` (all but idle and landed), lasting
 //!   longer than `hold_escalation_ms` (10 s; 0 = never) becomes an Abort that keeps the hold's

@@ -235,8 +235,29 @@ fn failsafe_reported() {
 }
 
 #[test]
-fn vehicle_reasons_in_the_supervisor() {
+fn a_lost_vehicle_link_aborts_the_landing_by_default() {
     let mut s = Supervisor::new(&cfg()).expect("valid");
+    s.on_frame(frame(1, T0, TGT, FOL), T0);
+    s.on_setpoint(setpoint(1, T0, Phase::Landing, TGT, FOL), T0);
+    s.on_vehicles(flying());
+    assert_eq!(state(&s.evaluate(T0)), SafetyState::Safe);
+    let mut st = flying();
+    st.vehicles[BODY_FOLLOWER].link_ok = 0;
+    s.on_vehicles(st);
+    let d = s.evaluate(T0);
+    assert_eq!(state(&d), SafetyState::Abort);
+    assert_ne!(d.verdict.reasons & reason::VEHICLE_LINK, 0);
+    // latched: the link coming back does not resume this landing
+    s.on_vehicles(flying());
+    assert_eq!(state(&s.evaluate(T0)), SafetyState::Abort);
+}
+
+#[test]
+fn vehicle_reasons_in_the_supervisor() {
+    // without vehicle-link in abort_reasons, a lost link holds and recovers
+    let mut c = cfg();
+    c.abort_reasons = vec!["vehicle-failsafe".into()];
+    let mut s = Supervisor::new(&c).expect("valid");
     s.on_frame(frame(1, T0, TGT, FOL), T0);
     s.on_setpoint(setpoint(1, T0, Phase::Landing, TGT, FOL), T0);
     s.on_vehicles(flying());
