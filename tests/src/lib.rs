@@ -284,18 +284,7 @@ impl Peer {
 
     /// Waits for the peer to finish and returns its JSON summary.
     pub fn finish(mut self) -> Value {
-        use std::io::Read;
-        let mut s = String::new();
-        if let Some(mut out) = self.child.stdout.take() {
-            let _ = out.read_to_string(&mut s);
-        }
-        let _ = self.child.wait();
-        let last = s
-            .lines()
-            .rev()
-            .find(|l| !l.trim().is_empty())
-            .unwrap_or("null");
-        serde_json::from_str(last).unwrap_or_else(|e| panic!("bad peer summary ({e}): {last}"))
+        last_json_line(&mut self.child, "peer")
     }
 }
 
@@ -514,18 +503,7 @@ impl Checker {
     /// Closes its input, waits for the judgement and returns the summary.
     pub fn finish(mut self) -> Value {
         drop(self.child.stdin.take());
-        use std::io::Read;
-        let mut s = String::new();
-        if let Some(mut out) = self.child.stdout.take() {
-            let _ = out.read_to_string(&mut s);
-        }
-        let _ = self.child.wait();
-        let last = s
-            .lines()
-            .rev()
-            .find(|l| !l.trim().is_empty())
-            .unwrap_or("null");
-        serde_json::from_str(last).unwrap_or_else(|e| panic!("bad checker summary ({e}): {last}"))
+        last_json_line(&mut self.child, "checker")
     }
 }
 
@@ -554,4 +532,21 @@ pub fn phase_windows(
     }
     out.extend(open);
     out
+}
+
+/// Reads a Python helper's stdout to its end, reaps it, and parses its last non-empty line
+/// (the JSON summary every helper prints last).
+fn last_json_line(child: &mut Child, what: &str) -> Value {
+    use std::io::Read;
+    let mut s = String::new();
+    if let Some(mut out) = child.stdout.take() {
+        let _ = out.read_to_string(&mut s);
+    }
+    let _ = child.wait();
+    let last = s
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("null");
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("bad {what} summary ({e}): {last}"))
 }

@@ -26,6 +26,7 @@ mod logging;
 mod process;
 mod rt;
 mod shutdown;
+mod splitmix;
 mod stats;
 
 pub use clock::*;
@@ -35,4 +36,5 @@ pub use logging::*;
 pub use process::*;
 pub use rt::*;
 pub use shutdown::*;
+pub use splitmix::*;
 pub use stats::*;

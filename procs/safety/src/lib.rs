@@ -246,5 +246,7 @@ pub use checks::{
 };
 pub use config::{ConfigError, InvalidValue, SafetyConfig};
 pub use process::{run, Counters, RunError};
-pub use supervisor::{Change, Decision, Measures, OperatorError, Supervisor, TYPE_MASK_POSITION};
+pub use supervisor::{
+    passthrough, Change, Decision, Measures, OperatorError, Supervisor, TYPE_MASK_POSITION,
+};
 pub use track::MocapTrack;

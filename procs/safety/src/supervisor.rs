@@ -501,8 +501,9 @@ impl Supervisor {
     }
 }
 
-/// The approved guidance setpoint, unchanged.
-fn passthrough(sp: &Setpoint) -> Command {
+/// The command that approves a guidance setpoint unchanged (what a Safe verdict sends; also
+/// what a harness without the gate delivers, so both carry the same fields).
+pub fn passthrough(sp: &Setpoint) -> Command {
     Command {
         setpoint_seq: sp.seq,
         origin_ns: sp.tick_ns,

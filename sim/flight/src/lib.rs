@@ -41,9 +41,9 @@ use perch_arena::{main_mode, Arena, ArenaConfig, ArenaConfigError, MocapBody, Mo
 use perch_common::Tick;
 use perch_guidance::{Guidance, GuidanceConfig, LandRefused, ReferenceTarget};
 use perch_ipc::{
-    ArenaTruth, BodyPose, Command, CommandSource, FlightState, Law as WireLaw, MocapFrame,
-    OperatorOp, OperatorRequest, Phase, SafetyState, Setpoint, VehicleSetpoint, VehicleStatus,
-    Verdict, BODY_FOLLOWER, BODY_TARGET, VEHICLES,
+    ArenaTruth, BodyPose, Command, FlightState, Law as WireLaw, MocapFrame, OperatorOp,
+    OperatorRequest, Phase, Setpoint, VehicleSetpoint, VehicleStatus, Verdict, BODY_FOLLOWER,
+    BODY_TARGET, VEHICLES,
 };
 use perch_safety::{Decision, InvalidValue, SafetyConfig, Supervisor};
 use std::collections::VecDeque;
@@ -504,16 +504,7 @@ impl Flight {
                 self.decision = Some(d);
                 d.command
             }
-            None => sp.map(|sp| Command {
-                setpoint_seq: sp.seq,
-                origin_ns: sp.tick_ns,
-                vehicles: sp.vehicles,
-                reference: sp.reference,
-                state: SafetyState::Safe as u8,
-                source: CommandSource::Guidance as u8,
-                phase: sp.phase,
-                ..Default::default()
-            }),
+            None => sp.as_ref().map(perch_safety::passthrough),
         };
         if let Some(c) = command {
             self.deliver(&c);
