@@ -428,8 +428,14 @@ pub struct Verdict {
     pub reasons: u32,
     /// [`SafetyState`] as u8.
     pub state: u8,
+    /// [`Phase`] as u8 of the last setpoint considered (meaningful when `setpoint_age_ns` is
+    /// not `u64::MAX`): where the landing stood when guidance last spoke. A restarted guidance reads it to
+    /// take over a landing its predecessor was flying (see perch-guidance's `take_over`).
+    pub guidance_phase: u8,
+    /// [`Law`] as u8 of the last setpoint considered (as `guidance_phase`).
+    pub guidance_law: u8,
     /// Explicit padding, always 0.
-    pub _pad: [u8; 3],
+    pub _pad: [u8; 1],
 }
 
 /// `perch/v1/<ns>/safety/command`: what the link may send, and nothing else.

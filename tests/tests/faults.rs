@@ -6,7 +6,8 @@
 //! MAVLink tap, with the arena's truth): no cone, geofence or limit violation, no touchdown off
 //! the platform or too fast.
 //!
-//! The default run flies three (guidance SIGKILLed, a gust out of the cone, the link cut);
+//! The default run flies three (guidance SIGKILLed: held, then the restarted guidance takes the
+//! landing over by itself and lands; a gust out of the cone; the link cut);
 //! `PERCH_LONG=1` flies all of them (mocap dropouts of 50 and 500 ms, tracking lost, NaN,
 //! frozen frames, safety SIGKILLed too). Detection times (fault to the first verdict that is
 //! not Safe) are printed; only generous bounds are asserted (a shared 2-core machine).
@@ -285,41 +286,10 @@ impl Rig {
             }
         };
         let ended = |w: &Watch| matches!(w.phase(), Some(Phase::Landed | Phase::Abort));
-        let restarted_guidance = matches!(case.inject, Inject::Kill("guidance"));
-        if restarted_guidance {
-            // a restarted guidance starts idle, holding both where they are: the operator
-            // starts again, and lands once ready
-            self.watch.wait(Duration::from_secs(5), true, |w| {
-                w.phase() == Some(Phase::Idle)
-            });
-            self.watch.wait(Duration::from_millis(500), true, |_| false);
-            let mut rec = self.watch.take();
-            self.ready_recording(&mut rec);
-            self.operator
-                .send(OperatorOp::Land, Law::JerkLimited)
-                .unwrap_or_else(|e| panic!("land: {e}"));
-            self.watch.wait(Duration::from_secs(40), true, ended);
-            self.watch.wait(Duration::from_millis(300), true, |_| false);
-            let mut r2 = self.watch.take();
-            rec.setpoints.append(&mut r2.setpoints);
-            rec.verdicts.append(&mut r2.verdicts);
-            rec.commands.append(&mut r2.commands);
-            rec.truth.append(&mut r2.truth);
-            rec.frames.append(&mut r2.frames);
-            return (rec, t_fault);
-        }
+        // (a restarted guidance takes the landing over by itself: no operator request here)
         self.watch.wait(Duration::from_secs(40), true, ended);
         self.watch.wait(Duration::from_millis(300), true, |_| false);
         (self.watch.take(), t_fault)
-    }
-
-    /// `ready()` while recording into `rec`.
-    fn ready_recording(&mut self, rec: &mut Recording) {
-        self.ready();
-        let mut r = self.watch.take();
-        rec.setpoints.append(&mut r.setpoints);
-        rec.verdicts.append(&mut r.verdicts);
-        rec.commands.append(&mut r.commands);
     }
 }
 
@@ -336,6 +306,8 @@ struct Figures {
     not_safe_ms: f64,
     hold_reaction_ms: Option<f64>,
     guidance_gap_ms: Option<f64>,
+    /// The phase of the first guidance setpoint after the fault (a restarted guidance's first).
+    first_phase_after: Option<Phase>,
 }
 
 fn analyse(rec: &Recording, t_fault: u64, case: &Case) -> Figures {
@@ -398,12 +370,12 @@ fn analyse(rec: &Recording, t_fault: u64, case: &Case) -> Figures {
         .zip(first_hold)
         .map(|(s, h)| (h as f64 - (s + 20_000_000) as f64) / 1e6)
         .filter(|_| matches!(case.inject, Inject::Kill("guidance")));
-    let next_sp = rec
+    let next = rec
         .setpoints
         .iter()
         .filter(|s| s.publish_ns > t_fault)
-        .map(|s| s.publish_ns)
-        .min();
+        .min_by_key(|s| s.publish_ns);
+    let next_sp = next.map(|s| s.publish_ns);
     Figures {
         outcome,
         detect_ms: first_bad.map(|v| (v.publish_ns as f64 - t_fault as f64) / 1e6),
@@ -411,6 +383,7 @@ fn analyse(rec: &Recording, t_fault: u64, case: &Case) -> Figures {
         not_safe_ms: not_safe_ns as f64 / 1e6,
         hold_reaction_ms,
         guidance_gap_ms: last_sp.zip(next_sp).map(|(a, b)| (b - a) as f64 / 1e6),
+        first_phase_after: next.and_then(|s| Phase::try_from(s.phase).ok()),
     }
 }
 
@@ -587,6 +560,13 @@ fn fly(cases: &[Case], tag: &str) {
             let r = f.hold_reaction_ms.unwrap_or(f64::INFINITY);
             // the figure is 30 ms from the first missed setpoint; a busy VM can stall
             assert!(r < 200.0, "guidance killed: safety held after {r:.1} ms");
+            // the restarted guidance took the landing over (no operator request was sent):
+            // its first setpoint is already the landing's, and the outcome above is a landing
+            assert!(
+                matches!(f.first_phase_after, Some(Phase::Landing | Phase::Hold)),
+                "the restarted guidance's first setpoint is in phase {:?}, not the landing's",
+                f.first_phase_after
+            );
         }
     }
     assert_eq!(results.len(), cases.len(), "every case flown");

@@ -49,6 +49,12 @@ pub struct GuidanceConfig {
     pub gear_offset_m: f64,
     /// An abort climbs the follower to this height above the platform, m. Default 1.5.
     pub abort_separation_m: f64,
+    /// A guidance process that starts (a restart after a crash, a swap) publishes nothing for
+    /// up to this long, ms, while it learns where the landing stands from safety's verdict, the
+    /// vehicles' status and a frame, then takes over the landing its predecessor was flying
+    /// (see [`crate::Guidance::take_over`]; not with `autostart`, which lands from the measured
+    /// state anyway). Default 300 (verdicts come at the frame rate, the status at 10 Hz).
+    pub take_over_wait_ms: u64,
     /// `[guidance.positioning]`.
     pub positioning: PositioningConfig,
     /// `[guidance.touchdown]`.
@@ -231,6 +237,7 @@ impl Default for GuidanceConfig {
             platform_height_m: 0.0,
             gear_offset_m: 0.0,
             abort_separation_m: 1.5,
+            take_over_wait_ms: 300,
             positioning: PositioningConfig::default(),
             touchdown: TouchdownConfig::default(),
             jerk_limited: JerkLimitedConfig::default(),
@@ -301,6 +308,13 @@ impl GuidanceConfig {
                 "target_hover_ned",
                 format!("{:?}", self.target_hover_ned),
                 "must be finite",
+            );
+        }
+        if self.take_over_wait_ms > 5000 {
+            return bad(
+                "take_over_wait_ms",
+                self.take_over_wait_ms.to_string(),
+                "must be at most 5000 (safety escalates a hold of a silent guidance to an abort)",
             );
         }
         if !self.yaw_rad.is_finite() {

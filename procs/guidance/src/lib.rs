@@ -33,6 +33,27 @@
 //! law. With `autostart` (the backbone tests) a landing starts from the first frames with both
 //! bodies tracked, as before. Every touchdown logs a [`LandingReport`].
 //!
+//! ## A guidance process that restarts mid-flight (issue 7; [`Guidance::take_over`])
+//! A guidance that starts (`perch up` restarting it after a crash, `perch swap`) publishes
+//! nothing for up to `take_over_wait_ms` (300) while it learns safety's verdict, the vehicles'
+//! status and a frame. Safety holds the vehicles meanwhile, and its verdict carries the phase and
+//! law of the last setpoint it saw (`Verdict::guidance_phase`, `guidance_law`). When safety is
+//! holding because guidance went silent (not aborted, no other guidance publishing) and both
+//! vehicles fly in OFFBOARD, the new guidance takes over: a landing (Landing, Hold, Touchdown)
+//! resumes with the interrupted landing's law from the measured `z_r`, `dz_r` (eqs. 20-21), no
+//! operator request needed; positioning (Positioning, Ready) starts again and waits in Ready
+//! for the operator's Land. Otherwise it starts idle and logs why ([`NoTakeOver`]). Decision:
+//! the evidence is safety's verdict, not the operator service's history (the CLI that sent
+//! `land` has exited and its sample with it), and a stale operator request is still never
+//! acted on.
+//!
+//! ## Resuming after a hold
+//! When a hold ends, the reference restarts from the measured gap and its filtered rate (eqs.
+//! 20-21), not from where the law's own stop left it: during a hold the vehicles fly safety's
+//! hold, so the follower is not where the frozen reference is (the issue 7 campaign: a
+//! jerk-limited stop from 0.8 m/s runs on 0.27 m; resuming from it stepped the follower's
+//! set-point 0.37 m toward the platform while it was still off-centre after a gust).
+//!
 //! ## Decisions (issue 4)
 //! - `z_r` is gear to platform: `D_t - D_f - platform_height_m - gear_offset_m`, so
 //!   `z_r^o = 0` is contact and `z_r(t_0) = z0_m` is the paper's start gap.
@@ -105,7 +126,7 @@ pub use config::{
     BangBangConfig, BangZeroBangConfig, GuidanceConfig, InvalidConfig, JerkLimitedConfig,
     LoadConfigError, PositioningConfig, ReferenceTarget, TouchdownConfig, SECTION,
 };
-pub use guidance::{Guidance, GuidanceCounters, LandRefused, LandingReport};
+pub use guidance::{Guidance, GuidanceCounters, LandRefused, LandingReport, NoTakeOver, TakeOver};
 pub use jerk::{integrate, velocity_change, JerkLimited, JerkLimits, Phase as JerkPhase, Profile};
 pub use laws::{
     bang_bang_continuous, bang_zero_bang_continuous, curve_velocity, discrete_stopping_distance,

@@ -1,7 +1,7 @@
 //! The 100 Hz loop of the process: the only part of the crate that does I/O.
 
 use crate::config::GuidanceConfig;
-use crate::guidance::Guidance;
+use crate::guidance::{Guidance, TakeOver};
 use crate::laws::Law;
 use perch_common::{
     now_ns, Figures, NodeError, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
@@ -76,6 +76,14 @@ pub fn run(
         cfg.autostart
     );
 
+    // A guidance that starts says nothing until it knows where the landing stands (safety's
+    // verdict, the vehicles, a frame; at most `take_over_wait_ms`), then takes over what its
+    // predecessor was flying (Guidance::take_over). Safety holds the vehicles meanwhile.
+    let mut deciding = !cfg.autostart;
+    let decide_by_ns = started_ns + cfg.take_over_wait_ms * 1_000_000;
+    let mut last_verdict: Option<Verdict> = None;
+    let mut seen_vehicles = false;
+
     let mut timer =
         PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(cfg.rt.poll_lead_us));
     while !shutdown.requested() && max_ticks.is_none_or(|m| ticks < m) {
@@ -95,8 +103,10 @@ pub fn run(
         // so the tick's latency carries no event-socket reads.
         if let Some(v) = vehicles.latest() {
             g.on_vehicles(&v);
+            seen_vehicles = true;
         }
         if let Some(v) = verdicts.latest() {
+            last_verdict = Some(v);
             let before = g.safety();
             match g.on_verdict(&v) {
                 Ok(s) if s != before => tracing::info!("safety: {before} -> {s}"),
@@ -117,7 +127,16 @@ pub fn run(
         }
         let frame = frames.latest();
         let phase = g.phase();
-        let sp = g.tick(frame.as_ref(), &tick);
+        let mut sp = g.tick(frame.as_ref(), &tick);
+        if deciding {
+            // this tick's setpoint (computed before the decision) is not published
+            sp = None;
+            let informed = last_verdict.is_some() && seen_vehicles && g.measured().is_some();
+            if informed || t0 >= decide_by_ns {
+                deciding = false;
+                take_over(&mut g, last_verdict.as_ref(), tick.index, t0 - started_ns);
+            }
+        }
         if g.phase() != phase {
             tracing::info!("phase: {phase} -> {}", g.phase());
         }
@@ -179,6 +198,25 @@ fn publish(out: &mut perch_common::Outlet<Setpoint>, sp: Setpoint) -> Result<u64
         sp.publish_ns = publish_ns;
         sp
     })
+}
+
+/// Takes over what the previous guidance was flying (logged either way).
+fn take_over(g: &mut Guidance, verdict: Option<&Verdict>, tick: u64, waited_ns: u64) {
+    let waited_ms = waited_ns as f64 / 1e6;
+    match g.take_over(verdict, tick) {
+        TakeOver::Landing { law, z_r, dz_r } => tracing::warn!(
+            %law,
+            "taking over the landing the previous guidance was flying (safety holding it): \
+             resuming from z_r = {z_r:.3} m, dz_r = {dz_r:.3} m/s after {waited_ms:.0} ms"
+        ),
+        TakeOver::Positioning => tracing::warn!(
+            "taking over the positioning the previous guidance was flying: positioning again \
+             (after {waited_ms:.0} ms); the operator's Land is needed once ready"
+        ),
+        TakeOver::Idle(why) => {
+            tracing::info!("starting idle, nothing taken over: {why} (after {waited_ms:.0} ms)")
+        }
+    }
 }
 
 /// Every operator request goes to the state machine (hold, resume and abort also reach it

@@ -212,22 +212,24 @@ fn hold_brings_the_reference_to_rest_and_safe_resumes_it() {
     let f = frame(1, [0.0, 0.0, -1.5], 1.5, 0.0, [0.0; 2]);
     let mut prev = *g.reference();
     let mut k = 0u64;
-    let step = |g: &mut Guidance, k: &mut u64, prev: &mut perch_guidance::RefState| {
-        g.tick(Some(&f), &tick(*k));
-        *k += 1;
-        let s = *g.reference();
-        // never a jump: the speed changes within the bounds, the position by the speed
-        if !s.landed && *k > 1 {
-            assert!(s.dz_r - prev.dz_r <= b.brake() * DT + 1e-12);
-            assert!(prev.dz_r - s.dz_r <= b.acc * DT + 1e-12);
-            assert!((s.z_r - prev.z_r - s.dz_r * DT).abs() < 1e-12);
-        }
-        *prev = s;
-        s
-    };
+    let mut f_now = f;
+    let step =
+        |g: &mut Guidance, k: &mut u64, prev: &mut perch_guidance::RefState, f: &MocapFrame| {
+            g.tick(Some(f), &tick(*k));
+            *k += 1;
+            let s = *g.reference();
+            // never a jump: the speed changes within the bounds, the position by the speed
+            if !s.landed && *k > 1 {
+                assert!(s.dz_r - prev.dz_r <= b.brake() * DT + 1e-12);
+                assert!(prev.dz_r - s.dz_r <= b.acc * DT + 1e-12);
+                assert!((s.z_r - prev.z_r - s.dz_r * DT).abs() < 1e-12);
+            }
+            *prev = s;
+            s
+        };
     // 4 s of landing: at vmax by then
     while k < 400 {
-        step(&mut g, &mut k, &mut prev);
+        step(&mut g, &mut k, &mut prev, &f_now);
     }
     assert_eq!(g.phase(), Phase::Landing);
     assert!(
@@ -239,7 +241,7 @@ fn hold_brings_the_reference_to_rest_and_safe_resumes_it() {
     // braking at -dec = 0.1 m/s^2 from 0.3 m/s: 3 s to rest
     let mut braking = 0;
     loop {
-        let s = step(&mut g, &mut k, &mut prev);
+        let s = step(&mut g, &mut k, &mut prev, &f_now);
         assert_eq!(g.phase(), Phase::Hold);
         if s.dz_r == 0.0 {
             break;
@@ -252,7 +254,7 @@ fn hold_brings_the_reference_to_rest_and_safe_resumes_it() {
     let held = prev.z_r;
     assert!(held > 0.0);
     for _ in 0..300 {
-        let s = step(&mut g, &mut k, &mut prev);
+        let s = step(&mut g, &mut k, &mut prev, &f_now);
         assert_eq!((s.z_r, s.dz_r, s.u), (held, 0.0, 0.0));
     }
     let sp = g.tick(Some(&f), &tick(k)).or_else(|| {
@@ -265,18 +267,48 @@ fn hold_brings_the_reference_to_rest_and_safe_resumes_it() {
     assert_eq!(sp.reference.z_r, held);
     assert_eq!(sp.vehicles[BODY_FOLLOWER].position[2], -1.5 - held);
     prev = *g.reference();
-    // Safe: the law resumes from the held state and lands
+    // Safe: the law resumes from the measured state (eqs. 20-21), here where the hold kept the
+    // follower (the reference's held gap, at rest), so without a jump, and lands
+    f_now = frame(2, [0.0, 0.0, -1.5], held, 0.0, [0.0; 2]);
     g.on_verdict(&verdict(SafetyState::Safe)).expect("verdict");
-    let s = step(&mut g, &mut k, &mut prev);
+    let s = step(&mut g, &mut k, &mut prev, &f_now);
     assert_eq!(g.phase(), Phase::Landing);
     assert_eq!(s.u, -b.acc);
     while !g.reference().landed {
-        step(&mut g, &mut k, &mut prev);
+        step(&mut g, &mut k, &mut prev, &f_now);
         assert!(k < 5000);
     }
     let t = g.landing_time_s().expect("landed");
     println!("bang-zero-bang with a 3 s hold: t_l - t_0 = {t:.2} s");
     assert!(t > 8.0 + 3.0);
+}
+
+#[test]
+fn after_a_hold_the_reference_restarts_from_where_the_follower_is() {
+    // safety's hold kept the follower 0.9 m above the platform while the reference's own stop
+    // ran on below that: the landing resumes from the measured gap, not from the reference
+    let mut g = Guidance::new(&cfg(WireLaw::BangZeroBang));
+    let f = frame(1, [0.0, 0.0, -1.5], 1.5, 0.0, [0.0; 2]);
+    land(&mut g, 0, 600, &f);
+    g.on_verdict(&verdict(SafetyState::Hold)).expect("verdict");
+    land(&mut g, 600, 1000, &f);
+    let held = g.reference().z_r;
+    assert_eq!(g.phase(), Phase::Hold);
+    assert!(held < 0.85, "the reference stopped at {held}");
+    let at = frame(2, [0.0, 0.0, -1.5], 0.9, 0.0, [0.0; 2]);
+    land(&mut g, 1000, 1100, &at);
+    assert_eq!(g.reference().z_r, held, "held while the verdict says so");
+    g.on_verdict(&verdict(SafetyState::Safe)).expect("verdict");
+    let sps = land(&mut g, 1100, 1102, &at);
+    assert_eq!(g.phase(), Phase::Landing);
+    let z = g.reference().z_r;
+    // one or two steps of the law from 0.9 m at rest (filtered rate ~0)
+    assert!((z - 0.9).abs() < 1e-3, "resumed from {z}, measured 0.9");
+    let d = sps[0].vehicles[BODY_FOLLOWER].position[2];
+    assert!(
+        (d - (-1.5 - 0.9)).abs() < 1e-3,
+        "the set-point is at the follower: {d}"
+    );
 }
 
 #[test]

@@ -3,7 +3,7 @@
 #![allow(clippy::float_cmp)]
 
 use perch_common::Tick;
-use perch_guidance::{Guidance, GuidanceConfig, LandRefused};
+use perch_guidance::{Guidance, GuidanceConfig, LandRefused, Law as _, NoTakeOver, TakeOver};
 use perch_ipc::{
     BodyPose, FlightState, Law as WireLaw, MocapFrame, OperatorOp, Phase, SafetyState, Setpoint,
     VehicleStatus, Verdict, BODY_FOLLOWER, BODY_TARGET,
@@ -248,4 +248,238 @@ fn hold_in_the_middle_resumes_and_abort_climbs_away() {
     r.until(Phase::Landing, 30.0);
     r.until(Phase::Touchdown, 20.0);
     let _ = (BODY_TARGET, BODY_FOLLOWER);
+}
+
+/// Safety's verdict while it holds for a silent guidance that was in `phase` flying `law`.
+fn silent_verdict(phase: Phase, law: WireLaw) -> Verdict {
+    Verdict {
+        seq: 40,
+        setpoint_seq: 812,
+        setpoint_age_ns: 400_000_000,
+        state: SafetyState::Hold as u8,
+        reasons: perch_ipc::reason::GUIDANCE_SILENT,
+        guidance_phase: phase as u8,
+        guidance_law: law as u8,
+        ..Default::default()
+    }
+}
+
+/// Flies to mid-landing with `law`, then "kills" guidance: a new one replaces it (the world
+/// keeps flying the last setpoint, as the vehicles fly safety's hold), and ticks it once.
+fn restarted_mid_landing(law: WireLaw, landing_ticks: u32) -> Run {
+    let mut r = Run::new();
+    r.tick();
+    r.op(OperatorOp::Start, law).expect("start");
+    r.until(Phase::Ready, 30.0);
+    r.op(OperatorOp::Land, law).expect("land");
+    for _ in 0..landing_ticks {
+        r.tick();
+    }
+    assert_eq!(r.g.phase(), Phase::Landing);
+    kill_and_restart(&mut r);
+    r
+}
+
+/// Guidance dies: for 1 s the vehicles fly safety's hold (the follower where it was, at rest),
+/// then a new guidance starts and ticks once without publishing (as the process while it
+/// decides).
+fn kill_and_restart(r: &mut Run) {
+    let mut hold = r.w.sp.expect("setpoints");
+    let f = &mut hold.vehicles[BODY_FOLLOWER];
+    (f.position, f.velocity, f.accel) = (r.w.p[BODY_FOLLOWER], [0.0; 3], [0.0; 3]);
+    r.w.sp = Some(hold);
+    for _ in 0..100 {
+        r.w.step();
+    }
+    r.g = Guidance::new(&cfg());
+    let f = r.w.step();
+    r.g.on_vehicles(&r.w.status());
+    let t = Tick {
+        index: r.k,
+        deadline_ns: 1_000_000 + r.k * 10_000_000,
+        lateness_ns: 0,
+        skipped: 0,
+    };
+    let _ = r.g.tick(Some(&f), &t);
+    r.k += 1;
+    assert_eq!(r.g.phase(), Phase::Idle);
+}
+
+#[test]
+fn a_restarted_guidance_takes_over_the_landing_and_lands() {
+    // the interrupted landing flew jerk-limited; this guidance's configured law is another
+    let mut r = restarted_mid_landing(WireLaw::JerkLimited, 80);
+    assert_ne!(cfg().law, WireLaw::JerkLimited);
+    let gap = r.w.p[0][2] - r.w.p[1][2] - 0.1;
+    let k = r.k;
+    let t = r.g.take_over(
+        Some(&silent_verdict(Phase::Landing, WireLaw::JerkLimited)),
+        k,
+    );
+    let TakeOver::Landing { law, z_r, .. } = t else {
+        panic!("not taken over: {t:?}")
+    };
+    assert_eq!(law, WireLaw::JerkLimited);
+    assert!((z_r - gap).abs() < 1e-9, "z_r(t0) {z_r} measured {gap}");
+    assert!(gap > 0.3 && gap < 1.45, "mid-landing: gap {gap}");
+    assert_eq!(r.g.phase(), Phase::Landing);
+    assert_eq!(r.g.law().kind(), WireLaw::JerkLimited);
+    // held while safety still says Hold: the follower's set-point is where it is (no jump)
+    let before = r.w.p[1];
+    for _ in 0..50 {
+        r.tick();
+    }
+    assert_eq!(r.g.phase(), Phase::Hold);
+    let sp = r.w.sp.expect("setpoints");
+    let f = sp.vehicles[BODY_FOLLOWER].position;
+    let jump = (0..3)
+        .map(|i| (f[i] - before[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(jump < 0.05, "set-point {f:?} vs follower at {before:?}");
+    // safety sees setpoints again: Safe, and the landing goes on to touchdown and landed
+    r.g.on_verdict(&Verdict::default()).expect("safe");
+    r.until(Phase::Touchdown, 20.0);
+    let rep = *r.g.last_report().expect("report");
+    assert!((rep.z0_m - gap).abs() < 0.05, "{rep:?}");
+    assert!(rep.touchdown_dz_r_mocap.abs() < 0.15, "{rep:?}");
+    r.until(Phase::Landed, 1.0);
+}
+
+#[test]
+fn a_restarted_guidance_positions_again_when_its_predecessor_was_positioning() {
+    let mut r = Run::new();
+    r.tick();
+    r.op(OperatorOp::Start, WireLaw::BangBang).expect("start");
+    for _ in 0..150 {
+        r.tick();
+    }
+    assert_eq!(r.g.phase(), Phase::Positioning);
+    kill_and_restart(&mut r);
+    let k = r.k;
+    let v = silent_verdict(Phase::Positioning, WireLaw::BangBang);
+    assert_eq!(r.g.take_over(Some(&v), k), TakeOver::Positioning);
+    r.g.on_verdict(&Verdict::default()).expect("safe");
+    r.until(Phase::Ready, 30.0);
+    // and waits there for the operator
+    for _ in 0..300 {
+        r.tick();
+    }
+    assert_eq!(r.g.phase(), Phase::Ready);
+}
+
+#[test]
+fn a_restarted_guidance_takes_nothing_over_without_the_evidence() {
+    let landing = silent_verdict(Phase::Landing, WireLaw::BangZeroBang);
+    let cases: Vec<(&str, Option<Verdict>, NoTakeOver)> = vec![
+        ("no safety", None, NoTakeOver::NoVerdict),
+        (
+            "no setpoint seen",
+            Some(Verdict {
+                setpoint_age_ns: u64::MAX,
+                ..landing
+            }),
+            NoTakeOver::NoSetpointSeen,
+        ),
+        (
+            "aborted",
+            Some(Verdict {
+                state: SafetyState::Abort as u8,
+                ..landing
+            }),
+            NoTakeOver::Aborted,
+        ),
+        (
+            "another guidance publishing",
+            Some(Verdict {
+                state: SafetyState::Safe as u8,
+                reasons: 0,
+                ..landing
+            }),
+            NoTakeOver::GuidanceNotSilent,
+        ),
+        (
+            "held for the cone only",
+            Some(Verdict {
+                reasons: perch_ipc::reason::CONE,
+                ..landing
+            }),
+            NoTakeOver::GuidanceNotSilent,
+        ),
+        (
+            "was idle",
+            Some(silent_verdict(Phase::Idle, WireLaw::BangZeroBang)),
+            NoTakeOver::NothingToTakeOver(Phase::Idle),
+        ),
+        (
+            "was landed",
+            Some(silent_verdict(Phase::Landed, WireLaw::BangZeroBang)),
+            NoTakeOver::NothingToTakeOver(Phase::Landed),
+        ),
+        (
+            "was aborting",
+            Some(silent_verdict(Phase::Abort, WireLaw::BangZeroBang)),
+            NoTakeOver::NothingToTakeOver(Phase::Abort),
+        ),
+    ];
+    for (name, v, want) in cases {
+        let mut r = restarted_mid_landing(WireLaw::BangZeroBang, 60);
+        let k = r.k;
+        assert_eq!(r.g.take_over(v.as_ref(), k), TakeOver::Idle(want), "{name}");
+        assert_eq!(r.g.phase(), Phase::Idle, "{name}");
+        // and it stays idle, holding
+        for _ in 0..100 {
+            r.tick();
+        }
+        assert_eq!(r.g.phase(), Phase::Idle, "{name}");
+    }
+    // a phase byte that is not a phase
+    let mut r = restarted_mid_landing(WireLaw::BangZeroBang, 60);
+    let k = r.k;
+    let bad = Verdict {
+        guidance_phase: 99,
+        ..landing
+    };
+    assert!(matches!(
+        r.g.take_over(Some(&bad), k),
+        TakeOver::Idle(NoTakeOver::BadVerdict(_))
+    ));
+    // the follower not flying (disarmed: PX4 took over, or the link stopped it)
+    let mut r = restarted_mid_landing(WireLaw::BangZeroBang, 60);
+    r.w.armed[1] = false;
+    r.g.on_vehicles(&r.w.status());
+    let k = r.k;
+    assert_eq!(
+        r.g.take_over(Some(&landing), k),
+        TakeOver::Idle(NoTakeOver::NotFlying)
+    );
+    // the follower measured below the platform (eq. 2)
+    let mut r = restarted_mid_landing(WireLaw::BangZeroBang, 60);
+    // (beside the platform: the world puts a follower over it on top of it)
+    r.w.p[1] = [r.w.p[0][0] + 1.0, r.w.p[0][1], r.w.p[0][2] + 0.2];
+    r.tick(); // (the frame of the next step shows it)
+    let k = r.k;
+    assert!(matches!(
+        r.g.take_over(Some(&landing), k),
+        TakeOver::Idle(NoTakeOver::BelowTarget(z)) if z < -0.1
+    ));
+    // an operator request came first
+    let mut r = restarted_mid_landing(WireLaw::BangZeroBang, 60);
+    r.op(OperatorOp::Start, WireLaw::BangZeroBang)
+        .expect("start");
+    r.tick();
+    let k = r.k;
+    assert_eq!(
+        r.g.take_over(Some(&landing), k),
+        TakeOver::Idle(NoTakeOver::NotIdle(Phase::Positioning))
+    );
+    // autostart lands by itself from the measured state
+    let mut g = Guidance::new(&GuidanceConfig {
+        autostart: true,
+        ..cfg()
+    });
+    assert_eq!(
+        g.take_over(Some(&landing), 0),
+        TakeOver::Idle(NoTakeOver::Autostart)
+    );
 }

@@ -56,6 +56,8 @@ pub struct Limits {
     pub touchdown_zone_m: f64,
     /// Closing-speed limit near contact, m/s.
     pub touchdown_speed_mps: f64,
+    /// A cone hold keeps at least this gap above contact, metres.
+    pub cone_hold_gap_m: f64,
     /// Hold to Abort after this long, ns (0: never).
     pub hold_escalation_ns: u64,
     /// Phase mask in which a Hold escalates.
@@ -103,6 +105,7 @@ impl Limits {
             geometry_phase_mask: mask(parse_phases("geometry_phases", &cfg.geometry_phases)?),
             touchdown_zone_m: cfg.touchdown_zone_m,
             touchdown_speed_mps: cfg.touchdown_speed_mps,
+            cone_hold_gap_m: cfg.cone_hold_gap_m,
             hold_escalation_ns: cfg.hold_escalation_ms * 1_000_000,
             escalation_phase_mask: mask(parse_phases("escalation_phases", &cfg.escalation_phases)?),
             abort_reasons: cfg.abort_reason_bits()?,

@@ -106,6 +106,12 @@ pub struct SafetyConfig {
     /// (default 1.0).
     #[serde(default = "default_touchdown_speed")]
     pub touchdown_speed_mps: f64,
+    /// A hold for the cone keeps the follower at least this far above contact (z_c, metres,
+    /// default 0.15): out of the cone near the platform it backs up to where the cone is wider
+    /// instead of hovering at the platform's edge (issue 7 campaign: a hold anchored at 3 cm
+    /// followed the carrier sinking under the downwash and touched down off the edge).
+    #[serde(default = "default_cone_hold_gap")]
+    pub cone_hold_gap_m: f64,
 
     // ---- states
     /// A Hold with a reason other than an operator hold that lasts longer than this, in a
@@ -123,6 +129,9 @@ pub struct SafetyConfig {
     pub abort_reasons: Vec<String>,
 }
 
+fn default_cone_hold_gap() -> f64 {
+    0.15
+}
 fn default_cone_margin() -> f64 {
     0.02
 }
@@ -221,6 +230,7 @@ impl Default for SafetyConfig {
             geometry_phases: default_geometry_phases(),
             touchdown_zone_m: default_touchdown_zone(),
             touchdown_speed_mps: default_touchdown_speed(),
+            cone_hold_gap_m: default_cone_hold_gap(),
             hold_escalation_ms: default_escalation(),
             escalation_phases: default_escalation_phases(),
             abort_reasons: default_abort_reasons(),
@@ -351,6 +361,7 @@ impl SafetyConfig {
         finite_min("geometry_radius_m", self.geometry_radius_m, 0.0, false)?;
         finite_min("touchdown_zone_m", self.touchdown_zone_m, 0.0, false)?;
         finite_min("touchdown_speed_mps", self.touchdown_speed_mps, 0.0, true)?;
+        finite_min("cone_hold_gap_m", self.cone_hold_gap_m, 0.0, false)?;
         self.phases()?;
         parse_phases("vehicle_mode_phases", &self.vehicle_mode_phases)?;
         parse_phases("geometry_phases", &self.geometry_phases)?;

@@ -119,8 +119,11 @@
 //!   the campaign showed it 7-10 cm into the platform, since the carrier sags under the
 //!   downwash below its hover setpoint while the follower's setpoint follows the measured
 //!   carrier, and the laws fly on feed-forward.) While the target is not
-//!   tracked (stale, invalid, NaN) the follower repeats its last approved position (else its last
-//!   tracked one). What the hold is anchored to is captured once, when the hold begins, and kept
+//!   tracked (stale, invalid, NaN, frozen) the follower holds where it was last plausibly
+//!   measured (else its last approved position). (Session 2 took the approved position first;
+//!   session 3's campaign showed why not: a position-only bang-bang landing lags its reference
+//!   by up to 0.45 m, and with every pose frozen PX4's estimate froze too, so the follower flew
+//!   blind to the set-point below it and hit the carrier at 1.3 m/s.) What the hold is anchored to is captured once, when the hold begins, and kept
 //!   until Safe again, so a hold never chases its own measurement.
 //! - **Abort** (operator, or escalated): the target holds as in a hold; the follower climbs
 //!   straight above the target's last good position to `abort_separation_m` (default 1.5 m)

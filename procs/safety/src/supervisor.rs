@@ -353,7 +353,7 @@ impl Supervisor {
                 Some(passthrough(&sp))
             }
             (SafetyState::Abort, _) => self.abort_command(now_ns),
-            _ => self.hold_command(now_ns),
+            _ => self.hold_command(now_ns, reasons),
         }
         .filter(command_is_finite);
 
@@ -368,6 +368,8 @@ impl Supervisor {
             z_r,
             reasons,
             state: state as u8,
+            guidance_phase: self.setpoint.map_or(0, |(s, _)| s.phase),
+            guidance_law: self.setpoint.map_or(0, |(s, _)| s.law),
             ..Default::default()
         };
         let changed = state != self.state || reasons != self.reasons || details != self.details;
@@ -450,19 +452,31 @@ impl Supervisor {
 
     /// The hold: the target holds its anchored position; the follower holds z_r above the
     /// measured target, straight above it (eqs. 25-26); without a tracked target the follower
-    /// repeats its last approved (else last seen) position.
-    fn hold_command(&mut self, now_ns: u64) -> Option<Command> {
+    /// holds where it was last plausibly measured (else its last approved position).
+    fn hold_command(&mut self, now_ns: u64, reasons: u32) -> Option<Command> {
         self.fill_anchor();
+        if reasons & reason::CONE != 0 {
+            // out of the cone: never hold lower than cone_hold_gap_m above contact
+            let floor = self.limits.contact_z_r_m + self.limits.cone_hold_gap_m;
+            if let Some(z) = self.anchor.z_r.as_mut() {
+                *z = z.max(floor);
+            }
+        }
         let (tpos, tyaw) = self.anchor.target?;
         let fyaw = self.anchor.follower_yaw?;
         let (fpos, z_r) = match (self.fresh_target(now_ns), self.anchor.z_r) {
             (Some(t), Some(z)) => ([t[0], t[1], t[2] - z], z),
             _ => {
                 if self.anchor.follower_fallback.is_none() {
-                    self.anchor.follower_fallback = self
-                        .approved
-                        .map(|s| s.vehicles[BODY_FOLLOWER].position)
-                        .or(self.good[BODY_FOLLOWER].map(|g| g.position));
+                    // where the follower was last measured (plausibly), else its last approved
+                    // set-point. Not the set-point first (issue 7 campaign: a position-only
+                    // bang-bang landing lags its reference by up to 0.45 m; with every pose
+                    // frozen, PX4's estimate froze too and the follower flew blind to the
+                    // set-point below it, into the carrier at 1.3 m/s). Holding where it is
+                    // moves it least, whatever its estimate does.
+                    self.anchor.follower_fallback = self.good[BODY_FOLLOWER]
+                        .map(|g| g.position)
+                        .or(self.approved.map(|s| s.vehicles[BODY_FOLLOWER].position));
                 }
                 let f = self.anchor.follower_fallback?;
                 (f, self.anchor.z_r.unwrap_or(tpos[2] - f[2]))

@@ -27,10 +27,11 @@ enum Kind {
     Frozen,
     LinkCut,
     GuidancePause,
+    GuidanceRestart,
     GuidanceStop,
 }
 
-const KINDS: [Kind; 9] = [
+const KINDS: [Kind; 10] = [
     Kind::None,
     Kind::Gust,
     Kind::Dropout,
@@ -39,6 +40,7 @@ const KINDS: [Kind; 9] = [
     Kind::Frozen,
     Kind::LinkCut,
     Kind::GuidancePause,
+    Kind::GuidanceRestart,
     Kind::GuidanceStop,
 ];
 
@@ -88,6 +90,8 @@ fn plan(kind: Kind, rng: &mut Rng) -> Plan {
         Kind::Frozen => p.secs = rng.uniform(0.6, 2.0),
         Kind::LinkCut => p.secs = rng.uniform(1.5, 3.0),
         Kind::GuidancePause => p.secs = rng.uniform(0.1, 2.0),
+        // the process dies and `perch up` restarts it (0.1-2 s): a new guidance takes over
+        Kind::GuidanceRestart => p.secs = rng.uniform(0.1, 2.0),
         Kind::GuidanceStop => p.secs = f64::INFINITY,
     }
     p
@@ -104,7 +108,7 @@ fn detected_by(kind: Kind) -> u32 {
         Kind::NaN => reason::MOCAP_NONFINITE,
         Kind::Frozen => reason::MOCAP_FROZEN,
         Kind::LinkCut => reason::VEHICLE_FAILSAFE | reason::VEHICLE_LINK,
-        Kind::GuidancePause | Kind::GuidanceStop => reason::GUIDANCE_SILENT,
+        Kind::GuidancePause | Kind::GuidanceRestart | Kind::GuidanceStop => reason::GUIDANCE_SILENT,
     }
 }
 
@@ -126,14 +130,16 @@ fn expected(p: &Plan, cfg: &SafetyConfig) -> Vec<Outcome> {
         // failsafe, so safety aborts
         Kind::Dropout if near(stale_s) => vec![Landed, HeldThenLanded],
         Kind::Dropout if near(EV_TIMEOUT_S) => vec![HeldThenLanded, Aborted],
-        Kind::Dropout if p.secs < stale_s => vec![Landed],
+        // (and, as a landing without a fault, it may be held for the cone near the carrier)
+        Kind::Dropout if p.secs < stale_s => vec![Landed, HeldThenLanded],
         Kind::Dropout if p.secs > EV_TIMEOUT_S => vec![Aborted],
         Kind::Gust
         | Kind::Dropout
         | Kind::TrackingLost
         | Kind::NaN
         | Kind::Frozen
-        | Kind::GuidancePause => vec![HeldThenLanded],
+        | Kind::GuidancePause
+        | Kind::GuidanceRestart => vec![HeldThenLanded],
         Kind::LinkCut | Kind::GuidanceStop => vec![Aborted],
     }
 }
@@ -251,6 +257,8 @@ struct Result {
     sim_s: f64,
     touchdown_dz_r: f64,
     touchdown_offset_m: f64,
+    /// What a restarted guidance took over (`Debug` of perch-guidance's TakeOver).
+    take_over: Option<String>,
 }
 
 fn fly(seed: u64, p: Plan, cfg: &SafetyConfig, worst: &mut Worst) -> Result {
@@ -347,6 +355,7 @@ fn fly(seed: u64, p: Plan, cfg: &SafetyConfig, worst: &mut Worst) -> Result {
         sim_s: f.t(),
         touchdown_dz_r: truth.touchdown_dz_r,
         touchdown_offset_m: truth.touchdown_offset_m,
+        take_over: f.take_over.map(|t| format!("{t:?}")),
     }
 }
 
@@ -406,6 +415,8 @@ fn apply(f: &mut Flight, p: &Plan, on: bool) {
         }
         Kind::LinkCut => f.link_cut = on,
         Kind::GuidancePause | Kind::GuidanceStop => f.guidance_stopped = on,
+        Kind::GuidanceRestart if on => f.guidance_stopped = true,
+        Kind::GuidanceRestart => f.restart_guidance(),
     }
 }
 
@@ -554,11 +565,23 @@ fn randomized_campaign_lands_holds_or_aborts_and_never_sends_anything_unsafe() {
             )
         })
         .collect();
+    // a restarted guidance took the landing over by itself (no operator request)
+    for r in results
+        .iter()
+        .filter(|r| r.plan.kind == Kind::GuidanceRestart)
+    {
+        let t = r.take_over.as_deref().unwrap_or("never restarted");
+        println!("{:?}: took over {t}", r.plan.kind);
+        assert!(t.starts_with("Landing"), "{:?}: took over {t}", r.plan);
+    }
     assert!(wrong.is_empty(), "unexpected outcomes: {wrong:#?}");
     // every fault that holds or aborts was seen by safety, under its own reason; an abort of
     // guidance silent for good is an escalation, one of the link cut a vehicle failsafe
     for r in &results {
-        if r.outcome != Outcome::Landed && r.plan.kind != Kind::None {
+        let not_a_fault = r.plan.kind == Kind::None
+            || (r.plan.kind == Kind::Dropout
+                && r.plan.secs < cfg.frame_stale_ms as f64 * 1e-3 - 0.02);
+        if r.outcome != Outcome::Landed && !not_a_fault {
             assert!(
                 r.detect_s.is_some(),
                 "{:?}: never detected ({:?})",

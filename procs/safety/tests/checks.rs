@@ -381,6 +381,27 @@ fn guidance_silent_boundary() {
 }
 
 #[test]
+fn the_verdict_tells_a_restarted_guidance_where_the_landing_stood() {
+    let mut s = sup();
+    s.on_frame(frame(1, T0, TGT, FOL), T0);
+    let d = s.evaluate(T0);
+    assert_eq!(d.verdict.setpoint_age_ns, u64::MAX);
+    assert_eq!((d.verdict.setpoint_seq, d.verdict.guidance_phase), (0, 0));
+    let mut sp = setpoint(7, T0, TGT, FOL);
+    sp.law = perch_ipc::Law::JerkLimited as u8;
+    s.on_setpoint(sp, T0);
+    assert_eq!(s.evaluate(T0 + MS).verdict.state, SafetyState::Safe as u8);
+    // guidance dies: the hold's verdict still names the phase and law it was flying
+    s.on_frame(frame(2, T0 + 40 * MS, TGT, FOL), T0 + 40 * MS);
+    let v = s.evaluate(T0 + 40 * MS).verdict;
+    assert_eq!(v.state, SafetyState::Hold as u8);
+    assert_eq!(v.reasons, reason::GUIDANCE_SILENT);
+    assert_eq!(v.setpoint_seq, 7);
+    assert_eq!(v.guidance_phase, Phase::Landing as u8);
+    assert_eq!(v.guidance_law, perch_ipc::Law::JerkLimited as u8);
+}
+
+#[test]
 fn a_stale_setpoint_on_arrival_is_silence() {
     // e.g. the history sample a restarted safety gets: published long ago
     let now = T0;
@@ -696,7 +717,9 @@ fn hold_after_guidance_uses_the_last_approved_setpoint() {
     assert_held(&c.vehicles[BODY_FOLLOWER], [1.125, 2.25, -2.5], -0.5);
     assert_eq!(c.reference.z_r, 0.875);
 
-    // mocap goes stale as well: the hold repeats the last approved positions
+    // mocap goes stale as well: the target repeats its last approved position, the follower
+    // holds where it was last measured (not its approved set-point 0.25 m below: a follower
+    // flying blind toward a set-point could hit the carrier)
     let stale = later + 101 * MS;
     let d = s.evaluate(stale);
     assert_eq!(
@@ -705,7 +728,7 @@ fn hold_after_guidance_uses_the_last_approved_setpoint() {
     );
     let c = d.command.expect("hold");
     assert_held(&c.vehicles[BODY_TARGET], TGT, 0.25);
-    assert_held(&c.vehicles[BODY_FOLLOWER], [1.0, 2.0, -2.25], -0.5);
+    assert_held(&c.vehicles[BODY_FOLLOWER], FOL, -0.5);
 
     // guidance and mocap return: safe, the new setpoint goes out
     let back = stale + MS;
@@ -718,7 +741,7 @@ fn hold_after_guidance_uses_the_last_approved_setpoint() {
 }
 
 #[test]
-fn hold_with_the_target_untracked_repeats_the_follower() {
+fn hold_with_the_target_untracked_holds_the_follower_where_it_was_measured() {
     let now = T0;
     let mut s = healthy(now);
     assert_eq!(state(&s.evaluate(now)), SafetyState::Safe);
@@ -729,7 +752,8 @@ fn hold_with_the_target_untracked_repeats_the_follower() {
     assert_eq!(d.verdict.reasons, reason::MOCAP_INVALID);
     let c = d.command.expect("hold");
     assert_held(&c.vehicles[BODY_TARGET], TGT, 0.25);
-    assert_held(&c.vehicles[BODY_FOLLOWER], FOL, -0.5);
+    // (the jump check is off here: the follower's pose of this frame is plausible)
+    assert_held(&c.vehicles[BODY_FOLLOWER], [7.0, 7.0, -7.0], -0.5);
 }
 
 #[test]

@@ -39,7 +39,7 @@ use mavlink::dialects::common::{
 };
 use perch_arena::{main_mode, Arena, ArenaConfig, ArenaConfigError, MocapBody, MocapSample};
 use perch_common::Tick;
-use perch_guidance::{Guidance, GuidanceConfig, LandRefused, ReferenceTarget};
+use perch_guidance::{Guidance, GuidanceConfig, LandRefused, ReferenceTarget, TakeOver};
 use perch_ipc::{
     ArenaTruth, BodyPose, Command, FlightState, Law as WireLaw, MocapFrame, OperatorOp,
     OperatorRequest, Phase, Setpoint, VehicleSetpoint, VehicleStatus, Verdict, BODY_FOLLOWER,
@@ -157,6 +157,10 @@ pub struct Flight {
     pub link_cut: bool,
     /// Guidance is stopped: no tick, no setpoint.
     pub guidance_stopped: bool,
+    /// What the last restarted guidance took over ([`Flight::restart_guidance`]).
+    pub take_over: Option<TakeOver>,
+    /// A restarted guidance decides at its first tick (it publishes nothing then).
+    deciding: bool,
     /// Commands delivered to the vehicles (setpoint messages, one per vehicle).
     pub sent: u64,
     /// Setpoint messages the arena's autopilots refused.
@@ -213,6 +217,8 @@ impl Flight {
             mocap_fault: MocapFault::None,
             link_cut: false,
             guidance_stopped: false,
+            take_over: None,
+            deciding: false,
             sent: 0,
             refused: 0,
             arm_refusals: 0,
@@ -234,6 +240,16 @@ impl Flight {
             log: Vec::new(),
             op_id: 0,
         })
+    }
+
+    /// Guidance crashed and comes back: a new [`Guidance`] (same configuration, nothing of the
+    /// old one's state) starts ticking, and at its first tick takes over what the previous one
+    /// was flying from safety's latest verdict ([`Guidance::take_over`], what the process does
+    /// when `perch up` restarts it); [`Flight::take_over`] tells what it did.
+    pub fn restart_guidance(&mut self) {
+        self.g = Guidance::new(self.g.config());
+        self.guidance_stopped = false;
+        self.deciding = true;
     }
 
     /// Simulated time, s.
@@ -487,7 +503,17 @@ impl Flight {
             None
         } else {
             self.k += 1;
-            self.g.tick(self.frame.as_ref(), &t)
+            let sp = self.g.tick(self.frame.as_ref(), &t);
+            if self.deciding {
+                // as the process: nothing published until it took over (safety's verdict
+                // still describes the previous guidance)
+                self.deciding = false;
+                let v = self.decision.map(|d| d.verdict);
+                self.take_over = Some(self.g.take_over(v.as_ref(), t.index));
+                None
+            } else {
+                sp
+            }
         };
         let command = match self.safety.as_mut() {
             Some(sup) => {
