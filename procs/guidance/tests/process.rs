@@ -362,7 +362,7 @@ fn the_process_obeys_land_requests_and_verdicts() {
     let start = Instant::now();
     let mut mark = Instant::now();
     // the follower hovers 1.5 m above the target
-    let bodies = [body([0.0, 0.0, -1.5]), body([0.0, 0.0, -3.0])];
+    let mut bodies = [body([0.0, 0.0, -1.5]), body([0.0, 0.0, -3.0])];
     while step != Step::Resumed {
         assert!(
             start.elapsed() < Duration::from_secs(30),
@@ -440,6 +440,9 @@ fn the_process_obeys_land_requests_and_verdicts() {
                 Step::Holding => {
                     if phase == Phase::Hold && r.dz_r == 0.0 {
                         held_z = r.z_r;
+                        // the follower is held there (by safety, in the pipeline): the landing
+                        // resumes from the measured gap
+                        bodies[1] = body([0.0, 0.0, -1.5 - held_z]);
                         step = Step::Held;
                         mark = Instant::now();
                     } else if phase == Phase::Hold {
@@ -454,7 +457,7 @@ fn the_process_obeys_land_requests_and_verdicts() {
                         }
                     } else {
                         assert_eq!(phase, Phase::Landing);
-                        // resumed from the held state, no jump
+                        // resumed from the measured state (where it was held), no jump
                         assert!(
                             r.z_r <= held_z && r.z_r > held_z - 0.001,
                             "{r:?} vs {held_z}"
