@@ -76,15 +76,9 @@ fn baseline(
     rt: perch_common::RtConfig,
     shutdown: &Shutdown,
 ) -> Result<(Figures, Figures), BenchError> {
-    let ns = format!("bench{}b", std::process::id());
-    let node = PerchNode::new("bench", &ns).map_err(setup)?;
-    let inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16).map_err(setup)?;
-    let exe = std::env::current_exe().map_err(setup)?;
-    let mut sender = Command::new(exe)
-        .args(["__hop-sender", "--seconds", &seconds.to_string()])
-        .env(perch_ipc::NAMESPACE_ENV, &ns)
-        .spawn()
-        .map_err(setup)?;
+    // One after the other, each alone: run side by side, the timer thread's wake-ups kept the
+    // receiving CPU awake whenever the hop's phase fell near them, and the hop's p50 flipped
+    // between ~11 and ~40 us from run to run (session 3, 2-core VM).
     let timer_thread = std::thread::spawn(move || {
         // the same real-time settings as the guidance loop, so the two are comparable
         rt.apply("bench-bare-timer");
@@ -99,6 +93,18 @@ fn baseline(
         }
         f
     });
+    let timer = timer_thread
+        .join()
+        .map_err(|_| setup("the timer thread panicked"))?;
+    let ns = format!("bench{}b", std::process::id());
+    let node = PerchNode::new("bench", &ns).map_err(setup)?;
+    let inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16).map_err(setup)?;
+    let exe = std::env::current_exe().map_err(setup)?;
+    let mut sender = Command::new(exe)
+        .args(["__hop-sender", "--seconds", &seconds.to_string()])
+        .env(perch_ipc::NAMESPACE_ENV, &ns)
+        .spawn()
+        .map_err(setup)?;
     let mut hop = Figures::new("bare-hop", 0);
     let until = now_ns() + ((seconds + 3.0) * 1e9) as u64;
     loop {
@@ -113,9 +119,6 @@ fn baseline(
     }
     let _ = sender.kill();
     let _ = sender.wait();
-    let timer = timer_thread
-        .join()
-        .map_err(|_| setup("the timer thread panicked"))?;
     Ok((timer, hop))
 }
 
