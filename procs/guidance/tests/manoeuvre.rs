@@ -110,7 +110,8 @@ impl Run {
             log: Vec::new(),
         }
     }
-    fn tick(&mut self) {
+    /// Steps the world and ticks guidance once; returns the setpoint (not yet flown).
+    fn step(&mut self) -> Option<Setpoint> {
         let f = self.w.step();
         self.g.on_vehicles(&self.w.status());
         let t = Tick {
@@ -119,7 +120,11 @@ impl Run {
             lateness_ns: 0,
             skipped: 0,
         };
-        if let Some(sp) = self.g.tick(Some(&f), &t) {
+        self.k += 1;
+        self.g.tick(Some(&f), &t)
+    }
+    fn tick(&mut self) {
+        if let Some(sp) = self.step() {
             self.log.push(format!("{sp:?}"));
             self.w.sp = Some(sp);
         }
@@ -127,7 +132,6 @@ impl Run {
         if self.g.phase() == Phase::Touchdown {
             self.w.armed[1] = false;
         }
-        self.k += 1;
     }
     fn until(&mut self, phase: Phase, max_s: f64) {
         let end = self.k + (max_s / DT) as u64;
@@ -292,16 +296,7 @@ fn kill_and_restart(r: &mut Run) {
         r.w.step();
     }
     r.g = Guidance::new(&cfg());
-    let f = r.w.step();
-    r.g.on_vehicles(&r.w.status());
-    let t = Tick {
-        index: r.k,
-        deadline_ns: 1_000_000 + r.k * 10_000_000,
-        lateness_ns: 0,
-        skipped: 0,
-    };
-    let _ = r.g.tick(Some(&f), &t);
-    r.k += 1;
+    let _ = r.step();
     assert_eq!(r.g.phase(), Phase::Idle);
 }
 
