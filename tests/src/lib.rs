@@ -248,6 +248,20 @@ impl Drop for Pipeline {
     }
 }
 
+/// The first line a helper process writes on its piped stdout, read a byte at a time so that
+/// nothing after it is taken from the pipe (its final summary is read later from the same pipe).
+fn first_line(child: &mut Child) -> String {
+    use std::io::Read;
+    let mut line = Vec::new();
+    if let Some(out) = child.stdout.as_mut() {
+        let mut b = [0u8; 1];
+        while matches!(out.read(&mut b), Ok(1)) && b[0] != b'\n' {
+            line.push(b[0]);
+        }
+    }
+    String::from_utf8_lossy(&line).into_owned()
+}
+
 /// A pymavlink vehicle peer (`tests/py/mav_peer.py`) on a UDP port.
 #[derive(Debug)]
 pub struct Peer {
@@ -272,13 +286,8 @@ impl Peer {
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start the pymavlink peer: {e}"));
         // the first line says the port is bound
-        use std::io::BufRead;
-        let out = child.stdout.take().unwrap_or_else(|| panic!("no stdout"));
-        let mut reader = std::io::BufReader::new(out);
-        let mut line = String::new();
-        let _ = reader.read_line(&mut line);
+        let line = first_line(&mut child);
         assert!(line.contains("port"), "the peer did not start: {line}");
-        child.stdout = Some(reader.into_inner());
         Peer { child }
     }
 
@@ -480,16 +489,11 @@ impl Checker {
             .stdout(Stdio::piped())
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start the checker: {e}"));
-        use std::io::BufRead;
-        let out = child.stdout.take().unwrap_or_else(|| panic!("no stdout"));
-        let mut reader = std::io::BufReader::new(out);
-        let mut line = String::new();
-        let _ = reader.read_line(&mut line);
+        let line = first_line(&mut child);
         let port = serde_json::from_str::<Value>(&line)
             .ok()
             .and_then(|v| v["port"].as_u64());
         let port = port.unwrap_or_else(|| panic!("the checker did not start: {line}")) as u16;
-        child.stdout = Some(reader.into_inner());
         Checker { child, port }
     }
     /// A window (CLOCK_MONOTONIC ns) in which the cone is checked.

@@ -312,6 +312,10 @@ impl Guidance {
     pub fn law(&self) -> &AnyLaw {
         &self.law
     }
+    /// The vehicles' last status from the link (None before the first).
+    pub fn vehicles(&self) -> Option<&VehicleStatus> {
+        self.vehicles.as_ref()
+    }
     /// The last safety state seen (Safe until a verdict arrives).
     pub fn safety(&self) -> SafetyState {
         self.safety

@@ -82,7 +82,6 @@ pub fn run(
     let mut deciding = !cfg.autostart;
     let decide_by_ns = started_ns + cfg.take_over_wait_ms * 1_000_000;
     let mut last_verdict: Option<Verdict> = None;
-    let mut seen_vehicles = false;
 
     let mut timer =
         PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(cfg.rt.poll_lead_us));
@@ -103,10 +102,11 @@ pub fn run(
         // so the tick's latency carries no event-socket reads.
         if let Some(v) = vehicles.latest() {
             g.on_vehicles(&v);
-            seen_vehicles = true;
         }
         if let Some(v) = verdicts.latest() {
-            last_verdict = Some(v);
+            if deciding {
+                last_verdict = Some(v);
+            }
             let before = g.safety();
             match g.on_verdict(&v) {
                 Ok(s) if s != before => tracing::info!("safety: {before} -> {s}"),
@@ -131,7 +131,8 @@ pub fn run(
         if deciding {
             // this tick's setpoint (computed before the decision) is not published
             sp = None;
-            let informed = last_verdict.is_some() && seen_vehicles && g.measured().is_some();
+            let informed =
+                last_verdict.is_some() && g.vehicles().is_some() && g.measured().is_some();
             if informed || t0 >= decide_by_ns {
                 deciding = false;
                 take_over(&mut g, last_verdict.as_ref(), tick.index, t0 - started_ns);

@@ -270,6 +270,23 @@ fn wait_for<T>(what: &str, timeout: Duration, mut f: impl FnMut() -> Option<T>) 
     }
 }
 
+/// Prints the link's counters and returns a reader that panics on a missing one.
+fn counters(stats: &ProcessStats) -> impl Fn(&str) -> u64 + '_ {
+    println!(
+        "counters: {:?}",
+        stats
+            .counters()
+            .iter()
+            .map(|c| (c.name.as_str(), c.value))
+            .collect::<Vec<_>>()
+    );
+    move |n: &str| {
+        stats
+            .counter(n)
+            .unwrap_or_else(|| panic!("counter {n} missing"))
+    }
+}
+
 #[test]
 fn link_against_two_pymavlink_vehicles() {
     let py = python();
@@ -593,19 +610,7 @@ fn link_against_two_pymavlink_vehicles() {
     assert!(t.setpoints_sent > 100 && f.setpoints_sent > 100);
     assert!(t.vision_sent > 100 && f.vision_sent > 100);
 
-    let c = |n: &str| {
-        stats
-            .counter(n)
-            .unwrap_or_else(|| panic!("counter {n} missing"))
-    };
-    println!(
-        "counters: {:?}",
-        stats
-            .counters()
-            .iter()
-            .map(|c| (c.name.as_str(), c.value))
-            .collect::<Vec<_>>()
-    );
+    let c = counters(&stats);
     assert!(c("setpoints") >= 2 * 140, "setpoints {}", c("setpoints"));
     assert!(c("vision") >= 2 * 300, "vision {}", c("vision"));
     assert!(c("heartbeats-in") >= 4);
@@ -903,19 +908,7 @@ fn signed_links_odometry_and_decimation_against_pymavlink() {
         "only signed, verified heartbeats count"
     );
     assert!(status.vehicles[BODY_TARGET].heartbeats >= 3);
-    let c = |n: &str| {
-        stats
-            .counter(n)
-            .unwrap_or_else(|| panic!("counter {n} missing"))
-    };
-    println!(
-        "counters: {:?}",
-        stats
-            .counters()
-            .iter()
-            .map(|c| (c.name.as_str(), c.value))
-            .collect::<Vec<_>>()
-    );
+    let c = counters(&stats);
     assert!(sent(&tj, "unsigned") >= 3);
     assert_eq!(
         c("unsigned"),
