@@ -77,6 +77,21 @@ impl PerchNode {
     ) -> Result<Inlet<T>, OpenError> {
         Inlet::open(self, topic, buffer)
     }
+    /// A latest-value subscriber on `topic` without a listener (see [`Reader`]).
+    pub fn reader<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+    ) -> Result<Reader<T>, OpenError> {
+        Reader::open(self, topic, topic.qos().latest_buffer)
+    }
+    /// A subscriber without a listener that buffers up to `buffer` samples.
+    pub fn reader_buffered<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic: Topic,
+        buffer: usize,
+    ) -> Result<Reader<T>, OpenError> {
+        Reader::open(self, topic, buffer)
+    }
 }
 
 fn port_err(topic: Topic, ns: &str, what: &'static str, e: impl Debug) -> OpenError {
@@ -149,32 +164,26 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
     }
 }
 
-/// A subscriber plus the listener of the paired event service.
+/// A subscriber alone, for a process that reads its inputs on its own clock and never waits
+/// for them (guidance): no listener, so publishers send it no notifications and it reads no
+/// event sockets.
 #[derive(Debug)]
-pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
+pub struct Reader<T: Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Subscriber<Ipc, T, ()>,
-    /// The listener, to attach to a WaitSet or wait on.
-    pub listener: Listener<Ipc>,
     errors: std::cell::Cell<u64>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
-    /// Opens the topic's services and creates the ports.
+impl<T: Debug + ZeroCopySend + Copy + 'static> Reader<T> {
+    /// Opens the topic's publish-subscribe service and creates the subscriber.
     pub fn open(node: &PerchNode, topic: Topic, buffer: usize) -> Result<Self, OpenError> {
         let ps = topic.pubsub::<T, Ipc>(&node.node, &node.ns)?;
-        let ev = topic.event::<Ipc>(&node.node, &node.ns)?;
         let subscriber = ps
             .subscriber_builder()
             .buffer_size(buffer.max(1))
             .create()
             .map_err(|e| port_err(topic, &node.ns, "subscriber", e))?;
-        let listener = ev
-            .listener_builder()
-            .create()
-            .map_err(|e| port_err(topic, &node.ns, "listener", e))?;
         Ok(Self {
             subscriber,
-            listener,
             errors: std::cell::Cell::new(0),
         })
     }
@@ -207,6 +216,39 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     pub fn has_samples(&self) -> bool {
         self.subscriber.has_samples().unwrap_or(true)
     }
+    /// Receive errors counted so far.
+    pub fn errors(&self) -> u64 {
+        self.errors.get()
+    }
+}
+
+/// A subscriber plus the listener of the paired event service. Reads as its [`Reader`]
+/// (`next`, `latest`, `has_samples`, `errors`).
+#[derive(Debug)]
+pub struct Inlet<T: Debug + ZeroCopySend + Copy + 'static> {
+    reader: Reader<T>,
+    /// The listener, to attach to a WaitSet or wait on.
+    pub listener: Listener<Ipc>,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> std::ops::Deref for Inlet<T> {
+    type Target = Reader<T>;
+    fn deref(&self) -> &Reader<T> {
+        &self.reader
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
+    /// Opens the topic's services and creates the ports.
+    pub fn open(node: &PerchNode, topic: Topic, buffer: usize) -> Result<Self, OpenError> {
+        let reader = Reader::open(node, topic, buffer)?;
+        let ev = topic.event::<Ipc>(&node.node, &node.ns)?;
+        let listener = ev
+            .listener_builder()
+            .create()
+            .map_err(|e| port_err(topic, &node.ns, "listener", e))?;
+        Ok(Self { reader, listener })
+    }
     /// Consumes pending notifications without blocking.
     pub fn drain_events(&self) {
         let _ = self.listener.try_wait(|_| {});
@@ -214,10 +256,6 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     /// Blocks up to `timeout` for a notification (then drains them all).
     pub fn wait_event(&self, timeout: std::time::Duration) -> bool {
         matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
-    }
-    /// Receive errors counted so far.
-    pub fn errors(&self) -> u64 {
-        self.errors.get()
     }
 }
 

@@ -52,10 +52,12 @@ pub fn run(
 ) -> Result<RunSummary, RunError> {
     cfg.rt.apply(PROCESS);
     let node = PerchNode::new(PROCESS, ns)?;
-    let frames = node.inlet::<MocapFrame>(Topic::Frame)?;
-    let verdicts = node.inlet::<Verdict>(Topic::Verdict)?;
-    let vehicles = node.inlet::<VehicleStatus>(Topic::Vehicles)?;
-    let operator = node.inlet_buffered::<OperatorRequest>(Topic::Operator, 16)?;
+    // Readers, not inlets: guidance runs on its timer and never waits for an input, so it
+    // takes no notifications (no event-socket reads in a tick, none sent to it).
+    let frames = node.reader::<MocapFrame>(Topic::Frame)?;
+    let verdicts = node.reader::<Verdict>(Topic::Verdict)?;
+    let vehicles = node.reader::<VehicleStatus>(Topic::Vehicles)?;
+    let operator = node.reader_buffered::<OperatorRequest>(Topic::Operator, 16)?;
     let mut setpoints = node.outlet::<Setpoint>(Topic::Setpoint)?;
     let mut stats = StatsOutlet::new(&node, PROCESS)?;
 
@@ -97,9 +99,7 @@ pub fn run(
             tracing::warn!("stalled: {} ticks skipped", tick.skipped);
         }
 
-        // The inputs are read from shared memory (no system call); their notifications are
-        // consumed only after the setpoint is out (guidance runs on its timer, not on them),
-        // so the tick's latency carries no event-socket reads.
+        // The inputs are read from shared memory (no system call).
         if let Some(v) = vehicles.latest() {
             g.on_vehicles(&v);
         }
@@ -154,10 +154,6 @@ pub fn run(
         }
         ticks += 1;
         compute.record(now_ns().saturating_sub(t0));
-        frames.drain_events();
-        verdicts.drain_events();
-        vehicles.drain_events();
-        operator.drain_events();
         let c = g.counters();
         stats.maybe_publish(
             &[&wake, &compute],

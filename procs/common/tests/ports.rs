@@ -1,0 +1,50 @@
+//! The iceoryx2 ports every process uses: an [`Outlet`] reaches a listener-less [`Reader`]
+//! (guidance's inputs) and an [`Inlet`] (which is also woken), over real shared memory.
+
+use perch_common::PerchNode;
+use perch_ipc::{BenchHop, Topic};
+use std::time::Duration;
+
+fn hop(seq: u64, publish_ns: u64) -> BenchHop {
+    BenchHop {
+        seq,
+        publish_ns,
+        ..BenchHop::default()
+    }
+}
+
+#[test]
+fn a_reader_takes_samples_without_a_listener_and_an_inlet_is_woken() {
+    let ns = format!("ports{}", std::process::id());
+    let node = PerchNode::new("ports-test", &ns).expect("node");
+    let reader = node
+        .reader_buffered::<BenchHop>(Topic::BenchHop, 8)
+        .expect("reader");
+    let inlet = node
+        .inlet_buffered::<BenchHop>(Topic::BenchHop, 8)
+        .expect("inlet");
+    let mut outlet = node.outlet::<BenchHop>(Topic::BenchHop).expect("outlet");
+
+    assert!(!reader.has_samples());
+    assert_eq!(reader.latest(), None);
+    for _ in 0..3 {
+        outlet.publish(hop).expect("publish");
+    }
+    assert_eq!(outlet.seq(), 3);
+
+    // the reader sees them in order, from shared memory
+    assert!(reader.has_samples());
+    let first = reader.next().expect("first sample");
+    let newest = reader.latest().expect("the newest sample");
+    assert_eq!((first.seq, newest.seq), (1, 3));
+    assert!(newest.publish_ns >= first.publish_ns && first.publish_ns > 0);
+    assert!(!reader.has_samples());
+    assert_eq!(reader.errors(), 0);
+
+    // the inlet was notified and holds its own copy of the three
+    assert!(inlet.wait_event(Duration::from_secs(1)), "no notification");
+    let seqs: Vec<u64> = std::iter::from_fn(|| inlet.next()).map(|h| h.seq).collect();
+    assert_eq!(seqs, [1, 2, 3]);
+    inlet.drain_events();
+    assert!(!inlet.wait_event(Duration::from_millis(1)));
+}
