@@ -129,55 +129,137 @@ struct VehicleTap {
     vision: u64,
     heartbeats: u64,
     intervals: Figures,
+    /// Kernel receive time of the last setpoint (CLOCK_REALTIME ns, used only for intervals).
     last_setpoint_ns: u64,
 }
 
-fn tap_vehicles(socks: Vec<UdpSocket>, stop_at_ns: u64, measure_from_ns: u64) -> Vec<VehicleTap> {
-    let handles: Vec<_> = socks
-        .into_iter()
-        .map(|s| {
-            std::thread::spawn(move || {
-                let mut tap = VehicleTap {
-                    setpoints: 0,
-                    vision: 0,
-                    heartbeats: 0,
-                    intervals: Figures::new("setpoint-interval", 20_000_000),
-                    last_setpoint_ns: 0,
-                };
-                let _ = s.set_read_timeout(Some(Duration::from_millis(100)));
-                let mut buf = [0u8; 2048];
-                while now_ns() < stop_at_ns {
-                    let Ok(n) = s.recv(&mut buf) else { continue };
-                    let now = now_ns();
-                    if now < measure_from_ns {
-                        continue;
-                    }
-                    for id in mavlink2_ids(&buf[..n]) {
-                        match id {
-                            MSG_SET_POSITION_TARGET_LOCAL_NED => {
-                                tap.setpoints += 1;
-                                if tap.last_setpoint_ns != 0 {
-                                    let iv = now - tap.last_setpoint_ns;
-                                    tap.intervals.record(iv);
-                                    if iv > 30_000_000 {
-                                        tap.intervals.miss(
-                                            ((iv as f64 / 20e6).round() as u64).saturating_sub(1),
-                                        );
-                                    }
-                                }
-                                tap.last_setpoint_ns = now;
-                            }
-                            MSG_VISION_POSITION_ESTIMATE => tap.vision += 1,
-                            MSG_HEARTBEAT => tap.heartbeats += 1,
-                            _ => {}
+impl VehicleTap {
+    fn new() -> Self {
+        Self {
+            setpoints: 0,
+            vision: 0,
+            heartbeats: 0,
+            intervals: Figures::new("setpoint-interval", 20_000_000),
+            last_setpoint_ns: 0,
+        }
+    }
+
+    fn on_datagram(&mut self, datagram: &[u8], stamp_ns: u64) {
+        for id in mavlink2_ids(datagram) {
+            match id {
+                MSG_SET_POSITION_TARGET_LOCAL_NED => {
+                    self.setpoints += 1;
+                    if self.last_setpoint_ns != 0 {
+                        let iv = stamp_ns.saturating_sub(self.last_setpoint_ns);
+                        self.intervals.record(iv);
+                        if iv > 30_000_000 {
+                            self.intervals
+                                .miss(((iv as f64 / 20e6).round() as u64).saturating_sub(1));
                         }
                     }
+                    self.last_setpoint_ns = stamp_ns;
                 }
-                tap
-            })
-        })
-        .collect();
-    handles.into_iter().filter_map(|h| h.join().ok()).collect()
+                MSG_VISION_POSITION_ESTIMATE => self.vision += 1,
+                MSG_HEARTBEAT => self.heartbeats += 1,
+                _ => {}
+            }
+        }
+    }
+}
+
+/// How often the vehicle tap drains its sockets.
+const TAP_DRAIN: Duration = Duration::from_millis(2);
+
+/// The vehicles' stand-in. A real vehicle is across a network, so the link's write never wakes
+/// it; a local receiver blocked in `recv` would be woken inside the link's `send_to` on
+/// loopback (about 4 us a datagram on this VM), charging the bench's stand-in to the pipeline.
+/// So nobody waits on these sockets: one thread drains them without blocking every
+/// [`TAP_DRAIN`] and times each datagram with the kernel's receive stamp (`SO_TIMESTAMPNS`,
+/// taken in the link's write on loopback), so the setpoint intervals are those at the link's
+/// output, not the tap's wake-ups.
+fn tap_vehicles(socks: Vec<UdpSocket>, stop_at_ns: u64, measure_from_ns: u64) -> Vec<VehicleTap> {
+    let mut taps: Vec<VehicleTap> = socks.iter().map(|_| VehicleTap::new()).collect();
+    for s in &socks {
+        if let Err(e) = s.set_nonblocking(true).and_then(|()| enable_rx_stamps(s)) {
+            eprintln!("bench: vehicle tap socket set-up failed: {e}");
+        }
+    }
+    let mut timer = PeriodicTimer::new(TAP_DRAIN);
+    let mut buf = [0u8; 2048];
+    while now_ns() < stop_at_ns {
+        timer.wait();
+        let measuring = now_ns() >= measure_from_ns;
+        for (s, tap) in socks.iter().zip(taps.iter_mut()) {
+            while let Ok((n, stamp_ns)) = recv_stamped(s, &mut buf) {
+                if measuring {
+                    tap.on_datagram(&buf[..n], stamp_ns);
+                }
+            }
+        }
+    }
+    taps
+}
+
+fn enable_rx_stamps(s: &UdpSocket) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    let on: libc::c_int = 1;
+    // SAFETY: setsockopt on an open socket with a c_int option value of the right size.
+    let rc = unsafe {
+        libc::setsockopt(
+            s.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_TIMESTAMPNS,
+            (&on as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+/// One datagram without blocking and its kernel receive time (CLOCK_REALTIME ns; the time the
+/// datagram is read when the kernel gave no stamp).
+fn recv_stamped(s: &UdpSocket, buf: &mut [u8]) -> std::io::Result<(usize, u64)> {
+    use std::os::fd::AsRawFd;
+    let mut iov = libc::iovec {
+        iov_base: buf.as_mut_ptr().cast(),
+        iov_len: buf.len(),
+    };
+    // room for one SCM_TIMESTAMPNS control message, u64-aligned
+    let mut control = [0u64; 8];
+    // SAFETY: msghdr is plain data; all-zero is a valid empty header, filled in below.
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.as_mut_ptr().cast();
+    msg.msg_controllen = std::mem::size_of_val(&control) as _;
+    // SAFETY: the header points at `iov` (into `buf`) and `control`, both live for the call.
+    let n = unsafe { libc::recvmsg(s.as_raw_fd(), &mut msg, libc::MSG_DONTWAIT) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    let mut stamp = None;
+    // SAFETY: the CMSG macros walk the control buffer the kernel filled, bounded by
+    // msg_controllen; SCM_TIMESTAMPNS carries one timespec.
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(&msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts = std::ptr::read_unaligned(libc::CMSG_DATA(c) as *const libc::timespec);
+                stamp = Some(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64);
+            }
+            c = libc::CMSG_NXTHDR(&msg, c);
+        }
+    }
+    let stamp = stamp.unwrap_or_else(|| {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    });
+    Ok((n as usize, stamp))
 }
 
 /// The message ids of the MAVLink 2 frames in a datagram (only timing is taken here; the tests
