@@ -58,6 +58,14 @@ fn bench_pipeline_against_the_bare_baseline() {
     assert!(
         r["bare_hop_latency"]["count"].as_u64().unwrap_or(0) as f64 > 0.9 * 100.0 * seconds as f64
     );
+    // and the bare hop again after the pipeline, bracketing it
+    assert!(
+        r["bare_hop_latency_after"]["count"].as_u64().unwrap_or(0) as f64
+            > 0.9 * 100.0 * (seconds as f64 / 2.0).clamp(2.0, 10.0),
+        "{}",
+        r["bare_hop_latency_after"]
+    );
+    assert!(f(&r["ratios"]["hop_p50_after_over_before"]) > 0.0);
     // 50 Hz setpoints to both vehicles, no gap over 100 ms
     for v in r["vehicles"].as_array().into_iter().flatten() {
         let rate = f(&v["setpoint_rate_hz"]);

@@ -70,15 +70,15 @@ fn wire_json(f: &LoopFigures) -> Value {
         "p999_us": f.p999_ns as f64 / 1e3, "max_us": f.max_ns as f64 / 1e3})
 }
 
-/// The bare baseline: timer lateness and hop latency, measured at the same time.
+/// The bare baseline: timer lateness, then hop latency, one after the other, each alone (run
+/// side by side, the timer thread's wake-ups kept the receiving CPU awake whenever the hop's
+/// phase fell near them, and the hop's p50 flipped between ~11 and ~40 us from run to run;
+/// session 3, 2-core VM).
 fn baseline(
     seconds: f64,
     rt: perch_common::RtConfig,
     shutdown: &Shutdown,
 ) -> Result<(Figures, Figures), BenchError> {
-    // One after the other, each alone: run side by side, the timer thread's wake-ups kept the
-    // receiving CPU awake whenever the hop's phase fell near them, and the hop's p50 flipped
-    // between ~11 and ~40 us from run to run (session 3, 2-core VM).
     let timer_thread = std::thread::spawn(move || {
         // the same real-time settings as the guidance loop, so the two are comparable
         rt.apply("bench-bare-timer");
@@ -96,7 +96,14 @@ fn baseline(
     let timer = timer_thread
         .join()
         .map_err(|_| setup("the timer thread panicked"))?;
-    let ns = format!("bench{}b", std::process::id());
+    let hop = bare_hop(seconds, "b", shutdown)?;
+    Ok((timer, hop))
+}
+
+/// The bare hop: a `perch __hop-sender` process publishes and notifies at 100 Hz, this one
+/// waits on the listener and takes the sample (namespace suffix `tag`).
+fn bare_hop(seconds: f64, tag: &str, shutdown: &Shutdown) -> Result<Figures, BenchError> {
+    let ns = format!("bench{}{tag}", std::process::id());
     let node = PerchNode::new("bench", &ns).map_err(setup)?;
     let inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16).map_err(setup)?;
     let exe = std::env::current_exe().map_err(setup)?;
@@ -119,8 +126,17 @@ fn baseline(
     }
     let _ = sender.kill();
     let _ = sender.wait();
-    Ok((timer, hop))
+    Ok(hop)
 }
+
+/// How long the second bare hop, after the pipeline, runs for a bench of `seconds`.
+fn after_seconds(seconds: f64) -> f64 {
+    (seconds / 2.0).clamp(2.0, 10.0)
+}
+
+/// The hop's drift over the run (p50 after / p50 before) beyond which the machine's speed
+/// changed too much for the ratios to mean much; the report says so.
+const DRIFT_WARN: f64 = 1.4;
 
 /// What the vehicle endpoints saw.
 #[derive(Debug)]
@@ -381,6 +397,10 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         .collect();
     stop_children(&mut children);
     let _ = std::fs::remove_dir_all(&dir);
+    // the bare hop again, so the pipeline is bracketed: a VM's speed changes within minutes
+    let after = after_seconds(seconds);
+    eprintln!("bench: the bare iceoryx2 hop again for {after} s ...");
+    let hop_after = bare_hop(after, "a", shutdown)?;
 
     let find = |proc_: &str, name: &str| -> Option<LoopFigures> {
         let i = perch_ipc::STATS_PROCESSES
@@ -424,6 +444,7 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "seconds": seconds,
         "bare_timer_lateness": figures_json(&timer),
         "bare_hop_latency": figures_json(&hop),
+        "bare_hop_latency_after": figures_json(&hop_after),
         "guidance_wake_lateness": wake.as_ref().map(wire_json),
         "setpoint_latency": sp_lat.as_ref().map(wire_json),
         "setpoint_hops": sp_hops.as_ref().map(wire_json),
@@ -443,6 +464,9 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
             "setpoint_latency_p50_over_hop": ratio(sp_lat.map(|w| w.p50_ns), hop.quantile(0.5)),
             "setpoint_hops_p50_over_hop": ratio(sp_hops.map(|w| w.p50_ns), hop.quantile(0.5)),
             "vision_latency_p50_over_hop": ratio(vis_lat.map(|w| w.p50_ns), hop.quantile(0.5)),
+            "setpoint_latency_p50_over_hop_after":
+                ratio(sp_lat.map(|w| w.p50_ns), hop_after.quantile(0.5)),
+            "hop_p50_after_over_before": ratio(Some(hop_after.quantile(0.5)), hop.quantile(0.5)),
         },
         "vehicles": vehicles,
         "cpu": cpu,
@@ -466,6 +490,7 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         ("bare timer lateness", "bare_timer_lateness"),
         ("guidance wake lateness", "guidance_wake_lateness"),
         ("bare iceoryx2 hop", "bare_hop_latency"),
+        ("bare iceoryx2 hop, after", "bare_hop_latency_after"),
         ("setpoint latency tick->udp", "setpoint_latency"),
         ("setpoint hops publish->udp", "setpoint_hops"),
         ("vision latency natnet->udp", "vision_latency"),
@@ -508,6 +533,18 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         ra["setpoint_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
         ra["setpoint_hops_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
         ra["vision_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
+    );
+    let drift = ra["hop_p50_after_over_before"].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "bare hop p50 after the pipeline / before: {drift:.2}; setpoint latency p50 / hop p50 after: {:.2}{}",
+        ra["setpoint_latency_p50_over_hop_after"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        if drift > DRIFT_WARN || drift < 1.0 / DRIFT_WARN {
+            " (the machine's speed changed during the run: the ratios compare different moments)"
+        } else {
+            ""
+        }
     );
     let b = &r["setpoint_breakdown"];
     let p50 = |k: &str| b[k]["p50_us"].as_f64().unwrap_or(f64::NAN);

@@ -76,12 +76,13 @@ enum Cmd {
     /// Stop a running `perch up` from another shell.
     #[command(after_help = "Example:\n  perch down")]
     Down,
-    /// Measure the machine's bare timer and iceoryx2 hop, then the pipeline, in one run.
+    /// Measure the machine's bare timer and iceoryx2 hop, then the pipeline, then the bare hop
+    /// again (half as long, 2-10 s), in one run.
     #[command(
         after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json"
     )]
     Bench {
-        /// Seconds for each part.
+        /// Seconds for each part (the bare hop after the pipeline: half, 2-10 s).
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
         /// Print the report as one JSON object.
