@@ -540,7 +540,7 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         ra["setpoint_latency_p50_over_hop_after"]
             .as_f64()
             .unwrap_or(f64::NAN),
-        if drift > DRIFT_WARN || drift < 1.0 / DRIFT_WARN {
+        if drift.is_finite() && !(1.0 / DRIFT_WARN..=DRIFT_WARN).contains(&drift) {
             " (the machine's speed changed during the run: the ratios compare different moments)"
         } else {
             ""
