@@ -1011,3 +1011,78 @@ fn signed_links_odometry_and_decimation_against_pymavlink() {
     let _ = std::fs::remove_file(&log);
     let _ = std::fs::remove_file(&keyfile);
 }
+
+/// The service's history hands a (re)started link the last command when the next is sent;
+/// the link's latest-value subscriber (buffer 1, safe overflow) keeps only the newer, so no
+/// stale setpoint reaches a vehicle microseconds before its replacement.
+#[test]
+fn a_started_link_writes_the_newest_command_not_the_history() {
+    let py = python();
+    let dir = std::env::temp_dir();
+    let target = spawn_peer(&py, &["--sysid", "1"]);
+    let follower = spawn_peer(&py, &["--sysid", "2"]);
+    let ns = unique("ts");
+    // long enough that the older command is still fresh when the newer one comes
+    let config = write_config(
+        &dir,
+        &[
+            ("target", format!("udpout:127.0.0.1:{}", target.port), 1),
+            ("follower", format!("udpout:127.0.0.1:{}", follower.port), 2),
+        ],
+        10_000,
+    );
+    let log = dir.join(format!("{ns}.log"));
+    let node = PerchNode::new("linktest", &ns).expect("node");
+    let mut cmd_out = node.outlet::<Command>(Topic::Command).expect("command");
+    let stats_in = node
+        .inlet::<ProcessStats>(Topic::Stats("link"))
+        .expect("stats");
+    let command = |k: u64| {
+        move |seq, now| Command {
+            seq,
+            setpoint_seq: k + 1,
+            origin_ns: now,
+            publish_ns: now,
+            vehicles: [target_setpoint(k), follower_setpoint(k)],
+            ..Default::default()
+        }
+    };
+    // command 0 before the link starts: it stays in the service's history
+    cmd_out.publish(command(0)).expect("publish");
+    let mut link = spawn_link(&config, &ns, &log);
+    wait_for("the link's first stats", Duration::from_secs(10), || {
+        stats_in.latest()
+    });
+    // command 1: the link receives 0 (history) and 1 together
+    let sent_ns = now_ns();
+    cmd_out.publish(command(1)).expect("publish");
+    let stats = wait_for("stats after command 1", Duration::from_secs(3), || {
+        stats_in.latest().filter(|s| s.publish_ns > sent_ns)
+    });
+    let c = counters(&stats);
+    assert_eq!(c("setpoints"), 2, "one setpoint per vehicle");
+    assert_eq!(c("dropped-inputs"), 0);
+    link.signal(libc::SIGTERM);
+    let status = link.wait_for(Duration::from_secs(5));
+    assert!(status.is_some_and(|s| s.success()), "{status:?}");
+
+    for (peer, make) in [
+        (
+            target.finish(),
+            target_setpoint as fn(u64) -> VehicleSetpoint,
+        ),
+        (follower.finish(), follower_setpoint),
+    ] {
+        let sps: Vec<[f32; 3]> = peer["setpoints"]
+            .as_array()
+            .expect("setpoints")
+            .iter()
+            .map(pos)
+            .collect();
+        assert_eq!(
+            sps,
+            vec![f32s(make(1).position)],
+            "only command 1 reached the vehicle"
+        );
+    }
+}
