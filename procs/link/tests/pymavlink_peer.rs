@@ -69,6 +69,14 @@ fn write_config(dir: &Path, vehicles: &[(&str, String, u8)], timeout_ms: u64) ->
     write_config_with(dir, &vehicles, timeout_ms, "")
 }
 
+/// Target (system 1) and follower (system 2) over udpout to local ports.
+fn two_vehicles(target_port: u16, follower_port: u16) -> [(&'static str, String, u8); 2] {
+    [
+        ("target", format!("udpout:127.0.0.1:{target_port}"), 1),
+        ("follower", format!("udpout:127.0.0.1:{follower_port}"), 2),
+    ]
+}
+
 /// A launch file with extra `[link]` lines and extra lines per vehicle.
 fn write_config_with(
     dir: &Path,
@@ -304,15 +312,8 @@ fn link_against_two_pymavlink_vehicles() {
     );
     let follower = spawn_peer(&py, &["--sysid", "2", "--wrong-sysid", "9"]);
     let ns = unique("tl");
-    let config = write_config(
-        &dir,
-        &[
-            ("target", format!("udpout:127.0.0.1:{}", target.port), 1),
-            ("follower", format!("udpout:127.0.0.1:{}", follower.port), 2),
-        ],
-        // generous, so a stalled test thread on a loaded machine does not start a hold early
-        150,
-    );
+    // generous, so a stalled test thread on a loaded machine does not start a hold early
+    let config = write_config(&dir, &two_vehicles(target.port, follower.port), 150);
     let log = dir.join(format!("{ns}.log"));
     let node = PerchNode::new("linktest", &ns).expect("node");
     let mut cmd_out = node.outlet::<Command>(Topic::Command).expect("command");
@@ -665,14 +666,7 @@ fn a_silent_vehicle_does_not_stop_the_other() {
         s.local_addr().expect("addr").port()
     };
     let ns = unique("tls");
-    let config = write_config(
-        &dir,
-        &[
-            ("target", format!("udpout:127.0.0.1:{}", target.port), 1),
-            ("follower", format!("udpout:127.0.0.1:{closed}"), 2),
-        ],
-        60,
-    );
+    let config = write_config(&dir, &two_vehicles(target.port, closed), 60);
     let log = dir.join(format!("{ns}.log"));
     let node = PerchNode::new("linktest", &ns).expect("node");
     let mut cmd_out = node.outlet::<Command>(Topic::Command).expect("command");
@@ -1023,14 +1017,7 @@ fn a_started_link_writes_the_newest_command_not_the_history() {
     let follower = spawn_peer(&py, &["--sysid", "2"]);
     let ns = unique("ts");
     // long enough that the older command is still fresh when the newer one comes
-    let config = write_config(
-        &dir,
-        &[
-            ("target", format!("udpout:127.0.0.1:{}", target.port), 1),
-            ("follower", format!("udpout:127.0.0.1:{}", follower.port), 2),
-        ],
-        10_000,
-    );
+    let config = write_config(&dir, &two_vehicles(target.port, follower.port), 10_000);
     let log = dir.join(format!("{ns}.log"));
     let node = PerchNode::new("linktest", &ns).expect("node");
     let mut cmd_out = node.outlet::<Command>(Topic::Command).expect("command");
