@@ -61,7 +61,7 @@ fn bench_pipeline_against_the_bare_baseline() {
     // and the bare hop again after the pipeline, bracketing it
     assert!(
         r["bare_hop_latency_after"]["count"].as_u64().unwrap_or(0) as f64
-            > 0.9 * 100.0 * (seconds as f64 / 2.0).clamp(2.0, 10.0),
+            > 0.9 * 100.0 * f(&r["bare_hop_after_seconds"]),
         "{}",
         r["bare_hop_latency_after"]
     );

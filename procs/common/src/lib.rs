@@ -4,7 +4,8 @@
 //! ([`PeriodicTimer`]), latency figures ([`Figures`]) and the stats they are published in
 //! ([`StatsOutlet`]), the iceoryx2 publish+notify / subscribe pairs every process uses ([`Outlet`],
 //! [`Inlet`], and [`Reader`] for a process that reads on its own clock), opt-in real-time
-//! settings ([`RtConfig`]), shutdown on Ctrl-C or SIGTERM ([`Shutdown`]), the launch file's sections ([`PipelineFile`]) and logging ([`init_logging`]).
+//! settings ([`RtConfig`]), shutdown on Ctrl-C or SIGTERM ([`Shutdown`]), the launch file's
+//! sections ([`PipelineFile`]) and logging ([`init_logging`]).
 //!
 //! ```
 //! use perch_common::{PeriodicTimer, Figures, now_ns};

@@ -207,6 +207,19 @@ struct Fed {
     frames: Vec<(u64, [bool; 2])>,
 }
 
+/// Command `k` (setpoint `k + 1`, both vehicles) for its guidance tick at `origin_ns`, to
+/// publish.
+fn command(k: u64, origin_ns: u64) -> impl FnOnce(u64, u64) -> Command {
+    move |seq, now| Command {
+        seq,
+        setpoint_seq: k + 1,
+        origin_ns,
+        publish_ns: now,
+        vehicles: [target_setpoint(k), follower_setpoint(k)],
+        ..Default::default()
+    }
+}
+
 /// Publishes frames at 100 Hz for `ticks` (numbered on from earlier calls) and commands at
 /// 50 Hz for the ticks below `command_ticks`, watching the vehicle status as it goes.
 fn feed(
@@ -249,14 +262,7 @@ fn feed(
         if tick < command_ticks && tick % 2 == 0 {
             let k = tick / 2;
             cmd_out
-                .publish(|seq, now| Command {
-                    seq,
-                    setpoint_seq: k + 1,
-                    origin_ns: deadline,
-                    publish_ns: now,
-                    vehicles: [target_setpoint(k), follower_setpoint(k)],
-                    ..Default::default()
-                })
+                .publish(command(k, deadline))
                 .expect("publish command");
             fed.commands.push(k);
         }
@@ -1024,25 +1030,15 @@ fn a_started_link_writes_the_newest_command_not_the_history() {
     let stats_in = node
         .inlet::<ProcessStats>(Topic::Stats("link"))
         .expect("stats");
-    let command = |k: u64| {
-        move |seq, now| Command {
-            seq,
-            setpoint_seq: k + 1,
-            origin_ns: now,
-            publish_ns: now,
-            vehicles: [target_setpoint(k), follower_setpoint(k)],
-            ..Default::default()
-        }
-    };
     // command 0 before the link starts: it stays in the service's history
-    cmd_out.publish(command(0)).expect("publish");
+    cmd_out.publish(command(0, now_ns())).expect("publish");
     let mut link = spawn_link(&config, &ns, &log);
     wait_for("the link's first stats", Duration::from_secs(10), || {
         stats_in.latest()
     });
     // command 1: the link receives 0 (history) and 1 together
     let sent_ns = now_ns();
-    cmd_out.publish(command(1)).expect("publish");
+    cmd_out.publish(command(1, sent_ns)).expect("publish");
     let stats = wait_for("stats after command 1", Duration::from_secs(3), || {
         stats_in.latest().filter(|s| s.publish_ns > sent_ns)
     });

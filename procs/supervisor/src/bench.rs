@@ -445,6 +445,7 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "bare_timer_lateness": figures_json(&timer),
         "bare_hop_latency": figures_json(&hop),
         "bare_hop_latency_after": figures_json(&hop_after),
+        "bare_hop_after_seconds": after,
         "guidance_wake_lateness": wake.as_ref().map(wire_json),
         "setpoint_latency": sp_lat.as_ref().map(wire_json),
         "setpoint_hops": sp_hops.as_ref().map(wire_json),
