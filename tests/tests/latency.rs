@@ -87,6 +87,22 @@ fn bench_pipeline_against_the_bare_baseline() {
         );
         assert!(v["heartbeats"].as_u64().unwrap_or(0) as f64 >= 0.8 * seconds as f64);
     }
+    // the processes' figures cover the measured window, not the warm-up: each window lasts the
+    // run plus at most the stats period, and guidance's 100 Hz wake-ups fit in it
+    let windows = &r["figures_window_s"];
+    for p in ["mocap", "guidance", "safety", "link"] {
+        let w = f(&windows[p]);
+        assert!(
+            (seconds as f64 - 0.1..seconds as f64 + 2.6).contains(&w),
+            "{p}'s figures cover {w} s of a {seconds} s run"
+        );
+    }
+    let wakes = r["guidance_wake_lateness"]["count"].as_u64().unwrap_or(0) as f64;
+    let w = f(&windows["guidance"]);
+    assert!(
+        (0.9 * 100.0 * w..=100.0 * w + 5.0).contains(&wakes),
+        "{wakes} guidance wake-ups in a window of {w} s: the warm-up was counted, or ticks lost"
+    );
     // generous sanity bounds relative to what a 2-core VM does (figures: see the table)
     let wake = &r["guidance_wake_lateness"];
     assert!(

@@ -92,6 +92,14 @@ impl PeriodicTimer {
     }
     /// Sleeps until the next deadline and returns the tick.
     pub fn wait(&mut self) -> Tick {
+        self.wait_then(|_| ())
+    }
+    /// Like [`wait`](Self::wait), but runs `early(index)` for the coming tick as soon as the
+    /// timer wakes, `lead` before the deadline, then spins to the deadline. Work that needs no
+    /// fresh input (reading slow inputs, housekeeping) so stays off the path from the deadline
+    /// to the tick's output. With no spin lead, `early` runs after the wake-up. Should `early`
+    /// outlast the lead, the tick is late by the difference and says so in `lateness_ns`.
+    pub fn wait_then(&mut self, early: impl FnOnce(u64)) -> Tick {
         let mut skipped = 0;
         let now = now_ns();
         let deadline = self.next_deadline_ns();
@@ -103,9 +111,11 @@ impl PeriodicTimer {
         let deadline = self.next_deadline_ns();
         if self.spin_lead_ns > 0 {
             sleep_until_ns(deadline - self.spin_lead_ns);
+            early(self.next);
             spin_until(|| (now_ns() >= deadline).then_some(()), deadline);
         } else {
             sleep_until_ns(deadline);
+            early(self.next);
         }
         let woke = now_ns();
         let tick = Tick {

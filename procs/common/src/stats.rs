@@ -29,6 +29,11 @@ impl Figures {
     pub fn record(&mut self, ns: u64) {
         self.hist.saturating_record(ns.max(1));
     }
+    /// Forgets every sample and missed deadline (the figures start again from now).
+    pub fn reset(&mut self) {
+        self.hist.reset();
+        self.missed = 0;
+    }
     /// Counts missed deadlines.
     pub fn miss(&mut self, n: u64) {
         self.missed += n;
@@ -69,6 +74,28 @@ pub fn cpu_time_ns() -> u64 {
     tv(ru.ru_utime) + tv(ru.ru_stime)
 }
 
+/// The environment variable that makes the loop figures start at a CLOCK_MONOTONIC time (ns):
+/// the samples before it (a warm-up) are dropped from every [`Figures`] passed to
+/// [`StatsOutlet::maybe_publish`]. `perch bench` sets it on the processes it starts so that
+/// their figures cover its measured window only. Counters are not affected.
+pub const FIGURES_FROM_ENV: &str = "PERCH_FIGURES_FROM_NS";
+
+/// `FIGURES_FROM_ENV`'s value: a time in ns, none when unset, an error when not a number.
+pub fn figures_from_env() -> Result<Option<u64>, String> {
+    match std::env::var(FIGURES_FROM_ENV) {
+        Err(std::env::VarError::NotPresent) => Ok(None),
+        Err(e) => Err(format!("{FIGURES_FROM_ENV}: {e}")),
+        Ok(v) => parse_figures_from(&v).map(Some),
+    }
+}
+
+/// Parses a [`FIGURES_FROM_ENV`] value (a CLOCK_MONOTONIC time in ns).
+pub fn parse_figures_from(value: &str) -> Result<u64, String> {
+    value.trim().parse::<u64>().map_err(|e| {
+        format!("{FIGURES_FROM_ENV}={value:?} is not a CLOCK_MONOTONIC time in ns: {e}")
+    })
+}
+
 /// Publishes a process's [`ProcessStats`] on `perch/v1/<ns>/<process>/stats`.
 #[derive(Debug)]
 pub struct StatsOutlet {
@@ -76,6 +103,8 @@ pub struct StatsOutlet {
     process: &'static str,
     started_ns: u64,
     next_ns: u64,
+    /// When the figures drop their samples so far and start again ([`FIGURES_FROM_ENV`]).
+    figures_from_ns: Option<u64>,
 }
 
 impl StatsOutlet {
@@ -84,21 +113,46 @@ impl StatsOutlet {
         node: &crate::PerchNode,
         process: &'static str,
     ) -> Result<Self, perch_ipc::OpenError> {
+        let figures_from_ns = figures_from_env().unwrap_or_else(|e| {
+            tracing::error!("{e}: ignored, the figures cover the whole run");
+            None
+        });
         Ok(Self {
             outlet: node.outlet(Topic::Stats(process))?,
             process,
             started_ns: now_ns(),
             next_ns: 0,
+            figures_from_ns,
         })
     }
+    /// Drops the samples recorded before `from_ns` (CLOCK_MONOTONIC): the first
+    /// [`maybe_publish`](Self::maybe_publish) at or after it resets the figures passed to it.
+    /// Set from [`FIGURES_FROM_ENV`] at creation.
+    pub fn figures_from(&mut self, from_ns: Option<u64>) {
+        self.figures_from_ns = from_ns;
+    }
     /// Publishes if a second has passed since the last publication; returns true if it did.
-    pub fn maybe_publish(&mut self, loops: &[&Figures], counters: &[(&'static str, u64)]) -> bool {
+    /// Call it once per loop iteration: it is also where a pending figures reset happens
+    /// ([`figures_from`](Self::figures_from)), so its lag is one iteration.
+    pub fn maybe_publish(
+        &mut self,
+        loops: &mut [&mut Figures],
+        counters: &[(&'static str, u64)],
+    ) -> bool {
         let now = now_ns();
+        if self.figures_from_ns.is_some_and(|t| now >= t) {
+            self.figures_from_ns = None;
+            for f in loops.iter_mut() {
+                f.reset();
+            }
+            tracing::info!("loop figures reset: they cover the samples from now on");
+        }
         if now < self.next_ns {
             return false;
         }
         self.next_ns = now + 1_000_000_000;
-        self.publish(loops, counters);
+        let loops: Vec<&Figures> = loops.iter().map(|f| &**f).collect();
+        self.publish(&loops, counters);
         true
     }
     /// Publishes now.

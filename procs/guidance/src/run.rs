@@ -88,7 +88,38 @@ pub fn run(
     let mut timer =
         PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(cfg.rt.poll_lead_us));
     while !shutdown.requested() && max_ticks.is_none_or(|m| ticks < m) {
-        let tick = timer.wait();
+        // The slow inputs (vehicles, verdicts, operator requests) are read when the timer
+        // wakes, `poll_lead_us` before the deadline, so that only the frame read, the step and
+        // the publish lie between the deadline and the setpoint. All from shared memory (no
+        // system call). A verdict that lands in the lead is read at the next tick, as one
+        // landing just after the deadline always was.
+        let tick = timer.wait_then(|index| {
+            if let Some(v) = vehicles.latest() {
+                g.on_vehicles(&v);
+            }
+            if let Some(v) = verdicts.latest() {
+                if deciding {
+                    last_verdict = Some(v);
+                }
+                let before = g.safety();
+                match g.on_verdict(&v) {
+                    Ok(s) if s != before => tracing::info!("safety: {before} -> {s}"),
+                    Ok(_) => {}
+                    Err(e) => tracing::warn!(seq = v.seq, "verdict rejected: {e}"),
+                }
+            }
+            while let Some(req) = operator.next() {
+                // a late joiner gets the last request (history 1): only requests made after start
+                if req.publish_ns < started_ns || req.id == last_request {
+                    continue;
+                }
+                last_request = req.id;
+                if let Err(e) = handle_request(&mut g, &req, index) {
+                    refused += 1;
+                    tracing::warn!(id = req.id, "operator request refused: {e}");
+                }
+            }
+        });
         let t0 = now_ns();
         wake.record(tick.lateness_ns);
         if tick.lateness_ns >= period_ns {
@@ -99,32 +130,6 @@ pub fn run(
             tracing::warn!("stalled: {} ticks skipped", tick.skipped);
         }
 
-        // The inputs are read from shared memory (no system call).
-        if let Some(v) = vehicles.latest() {
-            g.on_vehicles(&v);
-        }
-        if let Some(v) = verdicts.latest() {
-            if deciding {
-                last_verdict = Some(v);
-            }
-            let before = g.safety();
-            match g.on_verdict(&v) {
-                Ok(s) if s != before => tracing::info!("safety: {before} -> {s}"),
-                Ok(_) => {}
-                Err(e) => tracing::warn!(seq = v.seq, "verdict rejected: {e}"),
-            }
-        }
-        while let Some(req) = operator.next() {
-            // a late joiner gets the last request (history 1): only requests made after start
-            if req.publish_ns < started_ns || req.id == last_request {
-                continue;
-            }
-            last_request = req.id;
-            if let Err(e) = handle_request(&mut g, &req, tick.index) {
-                refused += 1;
-                tracing::warn!(id = req.id, "operator request refused: {e}");
-            }
-        }
         let frame = frames.latest();
         let phase = g.phase();
         let mut sp = g.tick(frame.as_ref(), &tick);
@@ -156,7 +161,7 @@ pub fn run(
         compute.record(now_ns().saturating_sub(t0));
         let c = g.counters();
         stats.maybe_publish(
-            &[&wake, &compute],
+            &mut [&mut wake, &mut compute],
             &[
                 ("ticks", ticks),
                 ("setpoints", published),

@@ -668,15 +668,15 @@ impl Link {
 
     fn publish_stats_maybe(&mut self) {
         let counters = self.counter_list();
-        let f = &self.figures;
+        let f = &mut self.figures;
         self.stats.maybe_publish(
-            &[
-                &f.setpoint_latency,
-                &f.setpoint_hops,
-                &f.command_hop,
-                &f.vision_latency,
-                &f.setpoint_interval,
-                &f.timesync_rtt,
+            &mut [
+                &mut f.setpoint_latency,
+                &mut f.setpoint_hops,
+                &mut f.command_hop,
+                &mut f.vision_latency,
+                &mut f.setpoint_interval,
+                &mut f.timesync_rtt,
             ],
             &counters,
         );

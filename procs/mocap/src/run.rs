@@ -326,7 +326,10 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
                 s.request_model(now_ns());
             }
         }
-        stats.maybe_publish(&[&decode], &stat_counters(&processor, source.session()));
+        stats.maybe_publish(
+            &mut [&mut decode],
+            &stat_counters(&processor, source.session()),
+        );
     }
     stats.publish(&[&decode], &stat_counters(&processor, source.session()));
     let session = source.session().map(|s| s.counters()).unwrap_or_default();

@@ -204,7 +204,7 @@ pub fn run(cfg: &RecorderConfig, ns: &str, shutdown: &Shutdown) -> Result<SinkTo
             print_events(&mut sink);
             let t = sink.totals();
             stats.maybe_publish(
-                &[&lag, &wake],
+                &mut [&mut lag, &mut wake],
                 &[
                     ("messages", t.messages),
                     ("gaps", t.missing),

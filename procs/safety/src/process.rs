@@ -432,7 +432,7 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
 
         let c = out.counters;
         stats.maybe_publish(
-            &[&gate, &hold_reaction, &hold_wake],
+            &mut [&mut gate, &mut hold_reaction, &mut hold_wake],
             &[
                 ("commands", c.commands),
                 ("holds", c.holds),

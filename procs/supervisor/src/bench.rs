@@ -8,11 +8,13 @@
 //!    copy (own namespace, own UDP ports) fed by the two-body NatNet sender, while this process
 //!    plays both vehicles' UDP endpoints and timestamps every MAVLink datagram the link writes.
 //!
-//! Figures of the pipeline come from the processes' own stats (histograms kept since each process
-//! started, so the warm-up is included) and from the datagrams seen at the vehicle ports.
+//! Figures of the pipeline come from the processes' own stats and from the datagrams seen at the
+//! vehicle ports. Both cover the measured window only: the processes are started with
+//! `PERCH_FIGURES_FROM_NS` at the end of the warm-up, when their histograms drop what they hold
+//! (start-up, first connections) and start again.
 
 use crate::launch::{resolve_command, write_isolated, LaunchFile};
-use perch_common::{now_ns, Figures, Inlet, PerchNode, PeriodicTimer, Shutdown};
+use perch_common::{now_ns, Figures, Inlet, PerchNode, PeriodicTimer, Reader, Shutdown};
 use perch_ipc::{BenchHop, LoopFigures, ProcessStats, Topic};
 use serde_json::{json, Value};
 use std::net::UdpSocket;
@@ -295,9 +297,28 @@ pub fn mavlink2_ids(mut b: &[u8]) -> Vec<u32> {
     ids
 }
 
-fn latest_stats(node: &PerchNode, process: &'static str) -> Option<ProcessStats> {
-    let mut i: Inlet<ProcessStats> = node.inlet(Topic::Stats(process)).ok()?;
-    crate::client::wait_latest(&mut i, Duration::from_millis(1500))
+/// Each process's first stats sample published at or after `t_ns` (they publish at 1 Hz), none
+/// for a process that published none within `timeout` after `t_ns`.
+fn stats_at(
+    readers: &[Option<Reader<ProcessStats>>],
+    t_ns: u64,
+    timeout: Duration,
+) -> Vec<Option<ProcessStats>> {
+    let until = t_ns + timeout.as_nanos() as u64;
+    let mut found: Vec<Option<ProcessStats>> = vec![None; readers.len()];
+    loop {
+        for (r, f) in readers.iter().zip(found.iter_mut()) {
+            while let (None, Some(s)) = (&f, r.as_ref().and_then(|r| r.next())) {
+                if s.publish_ns >= t_ns {
+                    *f = Some(s);
+                }
+            }
+        }
+        if found.iter().all(Option::is_some) || now_ns() >= until {
+            return found;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 fn stop_children(children: &mut [(String, Child)]) {
@@ -340,6 +361,10 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         .map(|p| UdpSocket::bind(("127.0.0.1", *p)))
         .collect::<Result<_, _>>()
         .map_err(setup)?;
+    let warmup = 2.0;
+    let t0 = now_ns();
+    let measure_from = t0 + (warmup * 1e9) as u64;
+    let stop_at = measure_from + (seconds * 1e9) as u64;
     let mut children = Vec::new();
     // the two-body NatNet sender stands in for Motive (whatever the launch file uses)
     let sender = vec![
@@ -361,33 +386,28 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         let child = Command::new(&argv[0])
             .args(&argv[1..])
             .env(perch_ipc::NAMESPACE_ENV, &ns)
+            .env(perch_common::FIGURES_FROM_ENV, measure_from.to_string())
             .process_group(0)
             .spawn()
             .map_err(|e| setup(format!("cannot start `{}`: {e}", argv[0])))?;
         children.push((name.to_string(), child));
     }
-    let warmup = 2.0;
     eprintln!("bench: the pipeline for {warmup} s warm-up + {seconds} s ...");
-    let t0 = now_ns();
-    let measure_from = t0 + (warmup * 1e9) as u64;
-    let stop_at = measure_from + (seconds * 1e9) as u64;
     let node = PerchNode::new("bench-reader", &ns).map_err(setup)?;
     let tap_thread = std::thread::spawn(move || tap_vehicles(socks, stop_at, measure_from));
-    // CPU at the start of the measurement
-    while now_ns() < measure_from && !shutdown.requested() {
+    // The processes' stats (1 Hz) are read as they come: the first sample after the warm-up
+    // (CPU at the start) and the first after the end (CPU and figures over the window, which
+    // so lasts `seconds` to `seconds` + 1 s; `figures_window_s` says how long for each).
+    let readers: Vec<Option<Reader<ProcessStats>>> = perch_ipc::STATS_PROCESSES
+        .iter()
+        .map(|p| node.reader_buffered(Topic::Stats(p), 4).ok())
+        .collect();
+    let stats_timeout = Duration::from_millis(2500);
+    let cpu0 = stats_at(&readers, measure_from, stats_timeout);
+    while now_ns() < stop_at && !shutdown.requested() {
         std::thread::sleep(Duration::from_millis(20));
     }
-    let cpu0: Vec<Option<ProcessStats>> = perch_ipc::STATS_PROCESSES
-        .iter()
-        .map(|p| latest_stats(&node, p))
-        .collect();
-    while now_ns() < stop_at + 1_200_000_000 && !shutdown.requested() {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let end: Vec<Option<ProcessStats>> = perch_ipc::STATS_PROCESSES
-        .iter()
-        .map(|p| latest_stats(&node, p))
-        .collect();
+    let end = stats_at(&readers, stop_at, stats_timeout);
     let taps = tap_thread
         .join()
         .map_err(|_| setup("the vehicle tap panicked"))?;
@@ -431,6 +451,14 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
             json!({"process": p, "cpu_percent": pct})
         })
         .collect();
+    let windows: serde_json::Map<String, Value> = perch_ipc::STATS_PROCESSES
+        .iter()
+        .zip(&end)
+        .map(|(p, e)| {
+            let w = e.map(|e| e.publish_ns.saturating_sub(measure_from) as f64 / 1e9);
+            (p.to_string(), json!(w))
+        })
+        .collect();
     let vehicles: Vec<Value> = taps
         .iter()
         .enumerate()
@@ -442,6 +470,8 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         .collect();
     Ok(json!({
         "seconds": seconds,
+        // how long each process's figures ran (from the end of the warm-up to its stats sample)
+        "figures_window_s": windows,
         "bare_timer_lateness": figures_json(&timer),
         "bare_hop_latency": figures_json(&hop),
         "bare_hop_latency_after": figures_json(&hop_after),
@@ -568,6 +598,16 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         })
         .collect();
     println!("cpu (of one core): {}", cpu.join(", "));
+    let windows: Vec<String> = r["figures_window_s"]
+        .as_object()
+        .into_iter()
+        .flatten()
+        .map(|(p, w)| format!("{p} {:.1} s", w.as_f64().unwrap_or(f64::NAN)))
+        .collect();
+    println!(
+        "the processes' figures cover the time after the warm-up: {}",
+        windows.join(", ")
+    );
     if let Some(d) = r["processes_died"].as_array().filter(|d| !d.is_empty()) {
         println!("processes that died during the bench: {d:?}");
     }

@@ -307,7 +307,7 @@ pub fn run(
         let fc = arena.faults().counters;
         let active = arena.faults().active().len() as u64;
         stats.maybe_publish(
-            &[&wake, &work],
+            &mut [&mut wake, &mut work],
             &[
                 ("sim-ms", arena.sim_ns() / 1_000_000),
                 ("frames", sum.frames_sent),
