@@ -58,7 +58,16 @@ fn bench_pipeline_against_the_bare_baseline() {
     assert!(
         r["bare_hop_latency"]["count"].as_u64().unwrap_or(0) as f64 > 0.9 * 100.0 * seconds as f64
     );
-    // and the bare hop again after the pipeline, bracketing it
+    // and the baseline again after the pipeline, bracketing it
+    assert!(
+        r["bare_timer_lateness_after"]["count"]
+            .as_u64()
+            .unwrap_or(0) as f64
+            > 0.9 * 100.0 * f(&r["bare_hop_after_seconds"]),
+        "{}",
+        r["bare_timer_lateness_after"]
+    );
+    assert!(f(&r["ratios"]["wake_p99_over_bare_after"]) >= 0.0);
     assert!(
         r["bare_hop_latency_after"]["count"].as_u64().unwrap_or(0) as f64
             > 0.9 * 100.0 * f(&r["bare_hop_after_seconds"]),

@@ -1,12 +1,15 @@
 //! `perch bench`: the machine's limits and the pipeline's figures, measured in one run.
 //!
-//! 1. The bare baseline, for `seconds`: a bare absolute-deadline 100 Hz timer loop (a thread of
-//!    this process) and, at the same time, a bare iceoryx2 publish+notify hop between two
-//!    processes (a child `perch __hop-sender` publishes at 100 Hz; this process blocks on the
-//!    event and records now - publish time).
+//! 1. The bare baseline, for `seconds` each, one after the other: a bare absolute-deadline
+//!    100 Hz timer loop (a thread of this process, sleeping to each deadline, with guidance's
+//!    real-time settings) and a bare iceoryx2 publish+notify hop between two processes (a child
+//!    `perch __hop-sender` publishes at 100 Hz; this process blocks on the event and records
+//!    now - publish time).
 //! 2. The pipeline, for `seconds` after a warm-up: the launch file's processes in an isolated
 //!    copy (own namespace, own UDP ports) fed by the two-body NatNet sender, while this process
 //!    plays both vehicles' UDP endpoints and timestamps every MAVLink datagram the link writes.
+//! 3. The bare baseline again, half as long (2-10 s each), so the pipeline is bracketed: a VM's
+//!    speed changes within minutes, and the report gives the ratios against both brackets.
 //!
 //! Figures of the pipeline come from the processes' own stats and from the datagrams seen at the
 //! vehicle ports. Both cover the measured window only: the processes are started with
@@ -350,7 +353,7 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
     eprintln!(
         "bench: bare timer loop (rt as guidance: {rt:?}) and bare iceoryx2 hop for {seconds} s ..."
     );
-    let (timer, hop) = baseline(seconds, rt, shutdown)?;
+    let (timer, hop) = baseline(seconds, rt.clone(), shutdown)?;
     let ns = format!("bench{}p", std::process::id());
     let dir = std::env::temp_dir().join(format!("perch-bench-{}", std::process::id()));
     let (path, ports) = write_isolated(config, &dir, &ns).map_err(setup)?;
@@ -417,10 +420,10 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         .collect();
     stop_children(&mut children);
     let _ = std::fs::remove_dir_all(&dir);
-    // the bare hop again, so the pipeline is bracketed: a VM's speed changes within minutes
+    // the baseline again, so the pipeline is bracketed: a VM's speed changes within minutes
     let after = after_seconds(seconds);
-    eprintln!("bench: the bare iceoryx2 hop again for {after} s ...");
-    let hop_after = bare_hop(after, "a", shutdown)?;
+    eprintln!("bench: the bare timer loop and the bare iceoryx2 hop again, {after} s each ...");
+    let (timer_after, hop_after) = baseline(after, rt, shutdown)?;
 
     let find = |proc_: &str, name: &str| -> Option<LoopFigures> {
         let i = perch_ipc::STATS_PROCESSES
@@ -474,6 +477,7 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "figures_window_s": windows,
         "bare_timer_lateness": figures_json(&timer),
         "bare_hop_latency": figures_json(&hop),
+        "bare_timer_lateness_after": figures_json(&timer_after),
         "bare_hop_latency_after": figures_json(&hop_after),
         "bare_hop_after_seconds": after,
         "guidance_wake_lateness": wake.as_ref().map(wire_json),
@@ -492,6 +496,7 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "ratios": {
             "wake_p50_minus_bare_us": wake.map(|w| (w.p50_ns as f64 - timer.quantile(0.5) as f64) / 1e3),
             "wake_p99_over_bare": ratio(wake.map(|w| w.p99_ns), timer.quantile(0.99)),
+            "wake_p99_over_bare_after": ratio(wake.map(|w| w.p99_ns), timer_after.quantile(0.99)),
             "setpoint_latency_p50_over_hop": ratio(sp_lat.map(|w| w.p50_ns), hop.quantile(0.5)),
             "setpoint_hops_p50_over_hop": ratio(sp_hops.map(|w| w.p50_ns), hop.quantile(0.5)),
             "vision_latency_p50_over_hop": ratio(vis_lat.map(|w| w.p50_ns), hop.quantile(0.5)),
@@ -519,6 +524,7 @@ pub fn print_table(r: &Value, to_stderr: bool) {
     );
     for (name, key) in [
         ("bare timer lateness", "bare_timer_lateness"),
+        ("bare timer lateness, after", "bare_timer_lateness_after"),
         ("guidance wake lateness", "guidance_wake_lateness"),
         ("bare iceoryx2 hop", "bare_hop_latency"),
         ("bare iceoryx2 hop, after", "bare_hop_latency_after"),
@@ -567,10 +573,11 @@ pub fn print_table(r: &Value, to_stderr: bool) {
     );
     let drift = ra["hop_p50_after_over_before"].as_f64().unwrap_or(f64::NAN);
     println!(
-        "bare hop p50 after the pipeline / before: {drift:.2}; setpoint latency p50 / hop p50 after: {:.2}{}",
+        "bare hop p50 after the pipeline / before: {drift:.2}; setpoint latency p50 / hop p50 after: {:.2}; wake p99 / bare p99 after: {:.2}{}",
         ra["setpoint_latency_p50_over_hop_after"]
             .as_f64()
             .unwrap_or(f64::NAN),
+        ra["wake_p99_over_bare_after"].as_f64().unwrap_or(f64::NAN),
         if drift.is_finite() && !(1.0 / DRIFT_WARN..=DRIFT_WARN).contains(&drift) {
             " (the machine's speed changed during the run: the ratios compare different moments)"
         } else {
