@@ -112,6 +112,17 @@ pub struct PublishError {
     pub cause: String,
 }
 
+/// A sample of an [`Outlet`] loaned ahead of its publication ([`Outlet::loan`]).
+pub struct Loan<T: Debug + ZeroCopySend + Copy + 'static>(
+    iceoryx2::sample_mut_uninit::SampleMutUninit<Ipc, std::mem::MaybeUninit<T>, ()>,
+);
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Debug for Loan<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Loan")
+    }
+}
+
 /// A publisher plus the notifier of the paired event service: `publish` sends then notifies.
 #[derive(Debug)]
 pub struct Outlet<T: Debug + ZeroCopySend + Copy + 'static> {
@@ -144,16 +155,38 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
     /// Builds the message with `make(seq, publish_ns)`, sends it and notifies the listeners.
     /// Returns the sequence number used.
     pub fn publish(&mut self, make: impl FnOnce(u64, u64) -> T) -> Result<u64, PublishError> {
+        self.publish_loaned(None, make)
+    }
+    /// Loans a sample now, to publish it later with [`publish_loaned`](Self::publish_loaned):
+    /// the loan's cost (reclaiming the samples subscribers gave back, taking a chunk of shared
+    /// memory; ~10 us on a slow VM) is then paid off the path, e.g. in a timer's lead. A loan
+    /// that is dropped unpublished goes back to the pool.
+    pub fn loan(&self) -> Result<Loan<T>, PublishError> {
+        self.publisher
+            .loan_uninit()
+            .map(Loan)
+            .map_err(|e| PublishError {
+                service: self.service.clone(),
+                cause: format!("{e:?}"),
+            })
+    }
+    /// [`publish`](Self::publish) into a sample loaned earlier ([`loan`](Self::loan)), or into
+    /// a new one when `loan` is none (so a failed early loan costs only its time).
+    pub fn publish_loaned(
+        &mut self,
+        loan: Option<Loan<T>>,
+        make: impl FnOnce(u64, u64) -> T,
+    ) -> Result<u64, PublishError> {
+        let sample = match loan {
+            Some(l) => l,
+            None => self.loan()?,
+        };
         let err = |cause: String| PublishError {
             service: self.service.clone(),
             cause,
         };
         self.seq += 1;
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| err(format!("{e:?}")))?;
-        let sample = sample.write_payload(make(self.seq, now_ns()));
+        let sample = sample.0.write_payload(make(self.seq, now_ns()));
         sample.send().map_err(|e| err(format!("{e:?}")))?;
         self.notifier.notify().map_err(|e| err(format!("{e:?}")))?;
         Ok(self.seq)

@@ -48,3 +48,32 @@ fn a_reader_takes_samples_without_a_listener_and_an_inlet_is_woken() {
     inlet.drain_events();
     assert!(!inlet.wait_event(Duration::from_millis(1)));
 }
+
+#[test]
+fn a_sample_loaned_ahead_is_published_in_order_and_an_unpublished_loan_goes_back() {
+    let ns = format!("loans{}", std::process::id());
+    let node = PerchNode::new("loans-test", &ns).expect("node");
+    let inlet = node
+        .inlet_buffered::<BenchHop>(Topic::BenchHop, 8)
+        .expect("inlet");
+    let mut outlet = node.outlet::<BenchHop>(Topic::BenchHop).expect("outlet");
+
+    // loaned ahead, then published: numbered and stamped at the publish, not at the loan
+    let loan = outlet.loan().expect("loan");
+    let loaned_at = perch_common::now_ns();
+    let seq = outlet.publish_loaned(Some(loan), hop).expect("publish");
+    assert_eq!(seq, 1);
+    // a loan dropped unpublished (guidance's tick without a setpoint) returns to the pool:
+    // far more of them than the pool holds, and publishing still works
+    for _ in 0..1000 {
+        drop(outlet.loan().expect("loan after dropped loans"));
+    }
+    assert_eq!(outlet.publish_loaned(None, hop).expect("publish"), 2);
+    assert_eq!(outlet.publish(hop).expect("publish"), 3);
+
+    assert!(inlet.wait_event(Duration::from_secs(1)), "no notification");
+    let got: Vec<BenchHop> = std::iter::from_fn(|| inlet.next()).collect();
+    assert_eq!(got.iter().map(|h| h.seq).collect::<Vec<_>>(), [1, 2, 3]);
+    assert!(got[0].publish_ns >= loaned_at, "stamped at the loan");
+    assert_eq!(outlet.seq(), 3);
+}

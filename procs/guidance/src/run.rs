@@ -88,12 +88,18 @@ pub fn run(
     let mut timer =
         PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(cfg.rt.poll_lead_us));
     while !shutdown.requested() && max_ticks.is_none_or(|m| ticks < m) {
-        // The slow inputs (vehicles, verdicts, operator requests) are read when the timer
-        // wakes, `poll_lead_us` before the deadline, so that only the frame read, the step and
-        // the publish lie between the deadline and the setpoint. All from shared memory (no
+        // The slow inputs (vehicles, verdicts, operator requests) are read and the setpoint's
+        // sample is loaned when the timer wakes, `poll_lead_us` before the deadline, so that
+        // only the frame read, the step and the send lie between the deadline and the setpoint. All from shared memory (no
         // system call). A verdict that lands in the lead is read at the next tick, as one
         // landing just after the deadline always was.
+        let mut loan = None;
         let tick = timer.wait_then(|index| {
+            if index.is_multiple_of(cfg.setpoint_every) {
+                // the setpoint's sample too, so the loan's cost is off the path (a failed
+                // loan is tried again at the publish, where its error is counted)
+                loan = setpoints.loan().ok();
+            }
             if let Some(v) = vehicles.latest() {
                 g.on_vehicles(&v);
             }
@@ -147,7 +153,7 @@ pub fn run(
             tracing::info!("phase: {phase} -> {}", g.phase());
         }
         if let Some(sp) = sp {
-            match publish(&mut setpoints, sp) {
+            match publish(&mut setpoints, loan.take(), sp) {
                 Ok(_) => published += 1,
                 Err(e) => {
                     publish_errors += 1;
@@ -193,8 +199,12 @@ pub fn run(
     })
 }
 
-fn publish(out: &mut perch_common::Outlet<Setpoint>, sp: Setpoint) -> Result<u64, PublishError> {
-    out.publish(move |seq, publish_ns| {
+fn publish(
+    out: &mut perch_common::Outlet<Setpoint>,
+    loan: Option<perch_common::Loan<Setpoint>>,
+    sp: Setpoint,
+) -> Result<u64, PublishError> {
+    out.publish_loaned(loan, move |seq, publish_ns| {
         let mut sp = sp;
         sp.seq = seq;
         sp.publish_ns = publish_ns;
