@@ -177,6 +177,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
         loan: Option<Loan<T>>,
         make: impl FnOnce(u64, u64) -> T,
     ) -> Result<u64, PublishError> {
+        // every attempt is numbered (a failed one leaves a gap that subscribers see as a loss;
+        // safety relies on it to name the verdict a command goes with)
+        self.seq += 1;
         let sample = match loan {
             Some(l) => l,
             None => self.loan()?,
@@ -185,7 +188,6 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
             service: self.service.clone(),
             cause,
         };
-        self.seq += 1;
         let sample = sample.0.write_payload(make(self.seq, now_ns()));
         sample.send().map_err(|e| err(format!("{e:?}")))?;
         self.notifier.notify().map_err(|e| err(format!("{e:?}")))?;
