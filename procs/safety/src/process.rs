@@ -63,6 +63,9 @@ struct Outputs {
     commands: Outlet<Command>,
     counters: Counters,
     last_had_command: bool,
+    /// A command sample loaned before the poll window's spin, so the loan is off the
+    /// setpoint -> command path; the next command is published into it.
+    loan: Option<perch_common::Loan<Command>>,
 }
 
 impl Outputs {
@@ -81,7 +84,7 @@ impl Outputs {
         match d.command {
             Some(mut c) => {
                 let mut at = 0;
-                match self.commands.publish(|seq, now| {
+                match self.commands.publish_loaned(self.loan.take(), |seq, now| {
                     at = now;
                     c.seq = seq;
                     c.publish_ns = now;
@@ -233,6 +236,7 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
         commands: node.outlet(Topic::Command)?,
         counters: Counters::default(),
         last_had_command: true,
+        loan: None,
     };
     let mut stats = StatsOutlet::new(&node, "safety")?;
     let mut gate = Figures::new("gate", 0);
@@ -356,8 +360,12 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
             fresh = Some(s);
         }
         if let Some(p) = poll_at.filter(|p| fresh.is_none() && now + MS >= *p) {
-            // the window opens within the millisecond: sleep to it, then spin for the setpoint
+            // the window opens within the millisecond: sleep to it, loan the command's sample,
+            // then spin for the setpoint
             sleep_until_ns(p);
+            if out.loan.is_none() {
+                out.loan = out.commands.loan().ok(); // a failed loan is retried at the publish
+            }
             if let Some(s) =
                 perch_common::spin_until(|| setpoints.latest(), p + 2 * lead_ns + 200_000)
             {
