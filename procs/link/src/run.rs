@@ -268,14 +268,18 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
     // A sample arrived after its notification was consumed: serve it without waiting.
     let mut pending = false;
     while !shutdown.requested() {
-        let (mut got_tick, mut got_event) = (false, false);
+        // which listeners fired: only theirs are drained (an empty drain is a system call)
+        let (mut got_tick, mut got_cmd, mut got_frame, mut got_op) = (false, false, false, false);
         ws.wait_and_process_once_with_timeout(
             |id| {
                 if id.has_event_from(&tick) {
                     got_tick = true;
-                } else if id.has_event_from(&gc) || id.has_event_from(&gf) || id.has_event_from(&go)
-                {
-                    got_event = true;
+                } else if id.has_event_from(&gc) {
+                    got_cmd = true;
+                } else if id.has_event_from(&gf) {
+                    got_frame = true;
+                } else if id.has_event_from(&go) {
+                    got_op = true;
                 }
                 CallbackProgression::Continue
             },
@@ -297,9 +301,13 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         while let Some(frame) = frames.next() {
             link.on_frame(&frame);
         }
-        if got_event {
+        if got_cmd {
             commands.drain_events();
+        }
+        if got_frame {
             frames.drain_events();
+        }
+        if got_op {
             operator.drain_events();
         }
         pending = commands.has_samples() || operator.has_samples() || frames.has_samples();

@@ -427,10 +427,17 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
 
         // now the notifications (after the command, off the latency path); a sample that
         // came in meanwhile is served at once by the next turn instead of waiting
-        if ev.setpoint || ev.frame || ev.operator || ev.vehicles {
+        // (only the listeners that fired: an empty drain is a system call)
+        if ev.setpoint {
             setpoints.drain_events();
+        }
+        if ev.frame {
             frames.drain_events();
+        }
+        if ev.operator {
             operator.drain_events();
+        }
+        if ev.vehicles {
             vehicles.drain_events();
         }
         pending = setpoints.has_samples()
