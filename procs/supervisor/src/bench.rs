@@ -479,6 +479,7 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "bare_hop_latency": figures_json(&hop),
         "bare_timer_lateness_after": figures_json(&timer_after),
         "bare_hop_latency_after": figures_json(&hop_after),
+        // how long the timer loop and the hop ran each in the bracket after the pipeline
         "bare_hop_after_seconds": after,
         "guidance_wake_lateness": wake.as_ref().map(wire_json),
         "setpoint_latency": sp_lat.as_ref().map(wire_json),
