@@ -16,7 +16,8 @@ pub struct RtConfig {
     /// Timer slack in ns (0: keep the kernel's 50 us default). 1 makes wake-ups as exact as the
     /// kernel can.
     pub timer_slack_ns: u64,
-    /// Phase-locked polling, µs (0: off). A periodic loop wakes this long before each deadline
+    /// Phase-locked polling, µs (0: off). A periodic loop wakes this long before each deadline,
+    /// does there what needs no fresh input (guidance: its slow inputs, the setpoint's loan)
     /// and spins to it; an event-driven process spin-polls its periodic input from this long
     /// before the input is due. It trades a little CPU (lead / period: 0.5 % at 100 µs every
     /// 20 ms) for the event wake-up's latency (tens of µs on a VM).

@@ -90,9 +90,9 @@ pub fn run(
     while !shutdown.requested() && max_ticks.is_none_or(|m| ticks < m) {
         // The slow inputs (vehicles, verdicts, operator requests) are read and the setpoint's
         // sample is loaned when the timer wakes, `poll_lead_us` before the deadline, so that
-        // only the frame read, the step and the send lie between the deadline and the setpoint. All from shared memory (no
-        // system call). A verdict that lands in the lead is read at the next tick, as one
-        // landing just after the deadline always was.
+        // only the frame read, the step and the send lie between the deadline and the
+        // setpoint. All from shared memory (no system call). A verdict that lands in the lead
+        // is read at the next tick, as one landing just after the deadline always was.
         let mut loan = None;
         let tick = timer.wait_then(|index| {
             if index.is_multiple_of(cfg.setpoint_every) {
