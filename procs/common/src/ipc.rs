@@ -165,10 +165,13 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
         self.publisher
             .loan_uninit()
             .map(Loan)
-            .map_err(|e| PublishError {
-                service: self.service.clone(),
-                cause: format!("{e:?}"),
-            })
+            .map_err(|e| self.error(e))
+    }
+    fn error(&self, cause: impl Debug) -> PublishError {
+        PublishError {
+            service: self.service.clone(),
+            cause: format!("{cause:?}"),
+        }
     }
     /// [`publish`](Self::publish) into a sample loaned earlier ([`loan`](Self::loan)), or into
     /// a new one when `loan` is none (so a failed early loan costs only its time).
@@ -184,13 +187,9 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Outlet<T> {
             Some(l) => l,
             None => self.loan()?,
         };
-        let err = |cause: String| PublishError {
-            service: self.service.clone(),
-            cause,
-        };
         let sample = sample.0.write_payload(make(self.seq, now_ns()));
-        sample.send().map_err(|e| err(format!("{e:?}")))?;
-        self.notifier.notify().map_err(|e| err(format!("{e:?}")))?;
+        sample.send().map_err(|e| self.error(e))?;
+        self.notifier.notify().map_err(|e| self.error(e))?;
         Ok(self.seq)
     }
     /// The last sequence number published.

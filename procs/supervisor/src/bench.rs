@@ -134,7 +134,8 @@ fn bare_hop(seconds: f64, tag: &str, shutdown: &Shutdown) -> Result<Figures, Ben
     Ok(hop)
 }
 
-/// How long the second bare hop, after the pipeline, runs for a bench of `seconds`.
+/// How long the baseline after the pipeline (timer loop, then hop) runs, each, for a bench of
+/// `seconds`.
 fn after_seconds(seconds: f64) -> f64 {
     (seconds / 2.0).clamp(2.0, 10.0)
 }
@@ -311,9 +312,12 @@ fn stats_at(
     let mut found: Vec<Option<ProcessStats>> = vec![None; readers.len()];
     loop {
         for (r, f) in readers.iter().zip(found.iter_mut()) {
-            while let (None, Some(s)) = (&f, r.as_ref().and_then(|r| r.next())) {
+            let (Some(r), None) = (r, &f) else { continue };
+            // older samples (before `t_ns`) are read and dropped; later ones stay buffered
+            while let Some(s) = r.next() {
                 if s.publish_ns >= t_ns {
                     *f = Some(s);
+                    break;
                 }
             }
         }
