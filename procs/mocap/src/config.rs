@@ -82,6 +82,8 @@ struct RawMocap {
     replay_pace: String,
     #[serde(default)]
     replay_loop: bool,
+    #[serde(default = "default_linger")]
+    replay_end_linger_ms: u64,
     #[serde(default)]
     rt: RtConfig,
 }
@@ -97,6 +99,9 @@ fn default_listen() -> String {
 }
 fn default_iface() -> String {
     "0.0.0.0".into()
+}
+fn default_linger() -> u64 {
+    1000
 }
 fn default_pace() -> String {
     "recorded".into()
@@ -195,6 +200,12 @@ pub struct MocapConfig {
     pub follower: BodyRef,
     /// How capture times are found.
     pub time_source: TimeChoice,
+    /// How long a replay that has ended (not looping) keeps its ports open before mocap
+    /// exits, ms (`replay_end_linger_ms`, default 1000). iceoryx2 hands a publisher's samples
+    /// only to subscribers that connected while it lived: a fast replay is over in a few ms,
+    /// and a subscriber that had not yet run its connection update (it does so on its next
+    /// receive) would otherwise get none of it.
+    pub end_linger_ms: u64,
     /// Real-time settings.
     pub rt: RtConfig,
 }
@@ -406,6 +417,7 @@ impl MocapConfig {
             target,
             follower,
             time_source,
+            end_linger_ms: raw.replay_end_linger_ms,
             rt: raw.rt,
         })
     }
@@ -635,6 +647,12 @@ mod tests {
                 looping: false
             }
         );
+        assert_eq!(m.end_linger_ms, 1000, "the default linger");
+        let m = MocapConfig::from_file(&file(
+            "[mocap]\nsource = \"recording\"\nreplay_file = \"r.mcap\"\nreplay_end_linger_ms = 0\ntarget_body_id = 1\nfollower_body_id = 2\n",
+        ))
+        .expect("valid");
+        assert_eq!(m.end_linger_ms, 0);
     }
 
     #[test]

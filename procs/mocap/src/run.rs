@@ -210,7 +210,23 @@ pub fn open_source(cfg: &MocapConfig) -> Result<(Source, u64), SourceError> {
     }
 }
 
-/// Runs the process until `shutdown` or the end of a replay: publishes one [`MocapFrame`] per
+/// At the end of a replay: keeps the ports open for `linger_ms` (or until a stop is asked)
+/// so that a subscriber still connecting receives what was published, running `tick` every
+/// 10 ms meanwhile (the stats keep coming).
+fn linger(linger_ms: u64, shutdown: &Shutdown, mut tick: impl FnMut()) {
+    tracing::info!(
+        linger_ms,
+        "end of the source: the ports stay open {linger_ms} ms for late subscribers"
+    );
+    let until = now_ns() + linger_ms * 1_000_000;
+    while !shutdown.requested() && now_ns() < until {
+        tick();
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+/// Runs the process until `shutdown` or the end of a replay (plus
+/// `replay_end_linger_ms`): publishes one [`MocapFrame`] per
 /// new frame on `mocap/frame` of namespace `ns` and its stats on `mocap/stats`.
 pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummary, RunError> {
     let (mut source, clock_hz) = open_source(cfg)?;
@@ -259,7 +275,12 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
             Event::Frame(f) => Some((processor.replayed(f), f.receive_ns, 0)),
             Event::Idle => None,
             Event::End => {
-                tracing::info!("end of the source");
+                linger(cfg.end_linger_ms, shutdown, || {
+                    stats.maybe_publish(
+                        &mut [&mut decode],
+                        &stat_counters(&processor, source.session()),
+                    );
+                });
                 break;
             }
         };

@@ -111,6 +111,15 @@ fn assert_same(got: &MocapFrame, want: &MocapFrame) {
 
 /// Runs mocap on the recording and collects what it publishes (a buffered inlet sees all).
 fn replay_through_run(config: &Path, want: usize) -> (Vec<MocapFrame>, perch_mocap::RunSummary) {
+    replay_through_run_reading_after(config, want, Duration::ZERO)
+}
+
+/// As [`replay_through_run`], the test's subscriber first reading `late` after mocap starts.
+fn replay_through_run_reading_after(
+    config: &Path,
+    want: usize,
+    late: Duration,
+) -> (Vec<MocapFrame>, perch_mocap::RunSummary) {
     let cfg = MocapConfig::load(config).expect("config");
     let ns = format!(
         "mrec{}x{}",
@@ -126,6 +135,7 @@ fn replay_through_run(config: &Path, want: usize) -> (Vec<MocapFrame>, perch_moc
         let (cfg, ns, shutdown) = (cfg.clone(), ns.clone(), shutdown.clone());
         std::thread::spawn(move || perch_mocap::run(&cfg, &ns, &shutdown))
     };
+    std::thread::sleep(late);
     let mut got = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(30);
     while got.len() < want && Instant::now() < deadline {
@@ -168,6 +178,28 @@ fn a_recording_replays_fast_through_mocap_frame_as_recorded() {
         "the tracking loss replays as invalid, never as an old pose"
     );
     println!("{FRAMES} recorded frames replayed fast in {elapsed:.3} s (2 s recorded)");
+}
+
+/// A fast replay is over in a few ms. iceoryx2 hands a publisher's samples only to the
+/// subscribers that connected (on their own next receive) while it lived: mocap keeps its
+/// ports `replay_end_linger_ms` after the end, so a consumer that reads 300 ms late (a busy
+/// recorder, a loaded machine: CI lost all 200 frames once) still gets every frame.
+#[test]
+fn a_subscriber_reading_late_still_gets_the_whole_fast_replay() {
+    let dir = temp_dir("late");
+    let (file, recorded) = record(&dir);
+    let config = write_config(&dir, &file, "fast", false);
+    let t0 = Instant::now();
+    let (got, summary) =
+        replay_through_run_reading_after(&config, FRAMES, Duration::from_millis(300));
+    assert_eq!(got.len(), FRAMES, "{summary:?}");
+    for (g, w) in got.iter().zip(&recorded) {
+        assert_same(g, w);
+    }
+    println!(
+        "a subscriber 300 ms late got all {FRAMES} frames ({:?} in all)",
+        t0.elapsed()
+    );
 }
 
 #[test]

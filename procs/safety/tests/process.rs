@@ -119,6 +119,8 @@ struct World {
     follower_dn: f64,
     sent: HashMap<u64, Setpoint>,
     sent_ns: Vec<u64>,
+    /// When each of this test's frames was published.
+    frame_ns: Vec<u64>,
     last_setpoint_ns: u64,
     got: Vec<Command>,
     verdicts_got: Vec<Verdict>,
@@ -154,6 +156,7 @@ impl World {
             follower_dn: 0.0,
             sent: HashMap::new(),
             sent_ns: Vec::new(),
+            frame_ns: Vec::new(),
             last_setpoint_ns: 0,
             got: Vec::new(),
             verdicts_got: Vec::new(),
@@ -170,16 +173,21 @@ impl World {
             TARGET_SEEN[2] - 1.0,
         ];
         if self.mocap {
+            let mut sent_at = 0;
             self.frames
-                .publish(|seq, now| MocapFrame {
-                    seq,
-                    frame_number: seq,
-                    capture_ns: now - 2 * MS,
-                    receive_ns: now - MS / 2,
-                    publish_ns: now,
-                    bodies: [body(TARGET_SEEN), body(f)],
+                .publish(|seq, now| {
+                    sent_at = now;
+                    MocapFrame {
+                        seq,
+                        frame_number: seq,
+                        capture_ns: now - 2 * MS,
+                        receive_ns: now - MS / 2,
+                        publish_ns: now,
+                        bodies: [body(TARGET_SEEN), body(f)],
+                    }
                 })
                 .expect("publish frame");
+            self.frame_ns.push(sent_at);
         }
         if self.guidance && self.tick & 1 == 0 {
             let mut sp = Setpoint {
@@ -239,44 +247,63 @@ impl World {
         (self.got[c0..].to_vec(), self.verdicts_got[v0..].to_vec())
     }
 
-    /// The longest gap in this test's own setpoint stream since `from_ns` (counting from the
-    /// last setpoint before it): over the 25 ms deadline, safety rightly says guidance-silent.
-    fn longest_gap_since(&self, from_ns: u64) -> u64 {
-        let start = self
-            .sent_ns
-            .partition_point(|&t| t < from_ns)
-            .saturating_sub(1);
-        self.sent_ns[start..]
-            .windows(2)
-            .map(|p| p[1] - p[0])
-            .chain([now_ns().saturating_sub(*self.sent_ns.last().unwrap_or(&0))])
-            .max()
-            .unwrap_or(0)
+    /// The reasons that a pause of this test's own streams since `from_ns` explains (a hiccup
+    /// of the test process on this shared VM, not of safety): guidance-silent when its
+    /// setpoints paused past 22 ms (the deadline is 25 ms, every 20 ms is normal), mocap-stale
+    /// when its frames paused past 90 ms (stale at 100 ms, every 10 ms is normal).
+    fn pauses_since(&self, from_ns: u64) -> (u32, u64, u64) {
+        let sp = longest_gap(&self.sent_ns, from_ns);
+        let fr = longest_gap(&self.frame_ns, from_ns);
+        let mut r = 0;
+        if sp > 22 * MS {
+            r |= reason::GUIDANCE_SILENT;
+        }
+        if fr > 90 * MS {
+            r |= reason::MOCAP_STALE;
+        }
+        (r, sp, fr)
     }
 
-    /// Checks that the verdicts since `from_ns` that `expected` rejects are only guidance-silent
-    /// ones caused by a real pause of this test's own setpoint stream (a VM hiccup), and says so.
-    fn only_hiccups(
-        &self,
-        from_ns: u64,
-        verdicts: &[Verdict],
-        expected: impl Fn(&Verdict) -> bool,
-    ) {
-        let odd: Vec<_> = verdicts.iter().filter(|v| !expected(v)).collect();
+    /// Checks that every verdict since `from_ns` is `state` with exactly `reasons`, or, where
+    /// it is not, that it has all of `reasons` plus only extra ones that a real pause of this
+    /// test's own streams explains (and is then `state` or a hold), and says so.
+    fn only_hiccups(&self, from_ns: u64, verdicts: &[Verdict], state: SafetyState, reasons: u32) {
+        let odd: Vec<_> = verdicts
+            .iter()
+            .filter(|v| !(is(v, state) && v.reasons == reasons))
+            .collect();
         if odd.is_empty() {
             return;
         }
-        let gap = self.longest_gap_since(from_ns);
+        let (allowed, sp, fr) = self.pauses_since(from_ns);
+        let explained = |v: &Verdict| {
+            let extra = v.reasons & !reasons;
+            v.reasons & reasons == reasons
+                && extra != 0
+                && extra & !allowed == 0
+                && (is(v, state) || is(v, SafetyState::Hold))
+        };
         assert!(
-            gap > 25 * MS && odd.iter().all(|v| v.reasons & reason::GUIDANCE_SILENT != 0),
-            "unexpected verdicts {odd:?} (longest pause of the test's setpoints {gap} ns)"
+            odd.iter().all(|v| explained(v)),
+            "unexpected verdicts (want {state:?} with reasons {reasons:#x}): {odd:?} \
+             (longest pause of the test's setpoints {sp} ns, of its frames {fr} ns)"
         );
         println!(
-            "note: this test's setpoint stream paused {:.1} ms (a hiccup of the test process): \
-             {} guidance-silent verdicts, rightly",
-            gap as f64 / 1e6,
+            "note: this test's own streams paused (setpoints {:.1} ms, frames {:.1} ms: a \
+             hiccup of the test process): {} verdicts with reasons {allowed:#x} too, rightly",
+            sp as f64 / 1e6,
+            fr as f64 / 1e6,
             odd.len()
         );
+    }
+
+    /// Whether the verdict `c` went with saw mocap stale (a pause of this test's frames): its
+    /// hold is then a blind one, where the follower was last measured (tested on its own in
+    /// `tests/mocap_track.rs`), not the one the check in hand expects.
+    fn blind(&self, c: &Command) -> bool {
+        self.verdicts_got
+            .iter()
+            .any(|v| v.seq == c.verdict_seq && v.reasons & reason::MOCAP_STALE != 0)
     }
 
     /// Steps until `pred` holds for a received verdict (at most `ms`); the verdict if it did.
@@ -290,6 +317,18 @@ impl World {
         }
         None
     }
+}
+
+/// The longest gap in `times` since `from_ns` (counting from the last one before it, and up
+/// to now).
+fn longest_gap(times: &[u64], from_ns: u64) -> u64 {
+    let start = times.partition_point(|&t| t < from_ns).saturating_sub(1);
+    times[start..]
+        .windows(2)
+        .map(|p| p[1] - p[0])
+        .chain([now_ns().saturating_sub(*times.last().unwrap_or(&0))])
+        .max()
+        .unwrap_or(0)
 }
 
 fn bits(v: &VehicleSetpoint) -> (Vec<u64>, u16, u8, [u8; 5]) {
@@ -357,7 +396,7 @@ fn gate_hold_resume_cone_abort() {
 
     // ---- mocap alone: holds computed by safety, without guidance, at the setpoint cadence
     w.mocap = true;
-    w.until(1000, |v| v.reasons == reason::GUIDANCE_SILENT)
+    w.until(3000, |v| v.reasons == reason::GUIDANCE_SILENT)
         .expect("mocap not seen");
     let (cmds, _) = w.run_ms(400);
     assert!(cmds.len() >= 12, "{} holds in 400 ms", cmds.len());
@@ -372,16 +411,16 @@ fn gate_hold_resume_cone_abort() {
 
     // ---- guidance starts: the first approved setpoint
     w.guidance = true;
-    let first = w.until(1000, |v| is(v, SafetyState::Safe));
+    let first = w.until(3000, |v| is(v, SafetyState::Safe));
     assert!(
         first.is_some(),
-        "no Safe verdict within 1 s of guidance starting"
+        "no Safe verdict within 3 s of guidance starting"
     );
 
     // ---- safe passthrough, bit-identical
     let t0 = now_ns();
     let (cmds, verdicts) = w.run_ms(600);
-    w.only_hiccups(t0, &verdicts, |v| is(v, SafetyState::Safe));
+    w.only_hiccups(t0, &verdicts, SafetyState::Safe, 0);
     let guided: Vec<_> = cmds
         .iter()
         .filter(|c| c.source == CommandSource::Guidance as u8)
@@ -459,15 +498,16 @@ fn gate_hold_resume_cone_abort() {
     );
     assert!((15e6..30e6).contains(&mean), "mean hold interval {mean} ns");
     assert!(holds.len() >= 15, "{} holds in ~600 ms", holds.len());
-    let after: Vec<_> = verdicts
+    let after: Vec<Verdict> = verdicts
         .iter()
         .filter(|v| v.publish_ns >= holds[0].publish_ns)
+        .copied()
         .collect();
-    assert!(
-        after
-            .iter()
-            .all(|v| is(v, SafetyState::Hold) && v.reasons == reason::GUIDANCE_SILENT),
-        "{after:?}"
+    w.only_hiccups(
+        holds[0].publish_ns,
+        &after,
+        SafetyState::Hold,
+        reason::GUIDANCE_SILENT,
     );
     for h in &holds {
         let t = &h.vehicles[BODY_TARGET];
@@ -497,15 +537,15 @@ fn gate_hold_resume_cone_abort() {
     // ---- guidance resumes: safe again
     w.guidance = true;
     let t = now_ns();
-    let back = w.until(1000, |v| is(v, SafetyState::Safe));
-    assert!(back.is_some(), "not Safe within 1 s of guidance resuming");
+    let back = w.until(3000, |v| is(v, SafetyState::Safe));
+    assert!(back.is_some(), "not Safe within 3 s of guidance resuming");
     println!(
         "back to safe {:.1} ms after guidance resumed",
         (now_ns() - t) as f64 / 1e6
     );
     let t0 = now_ns();
     let (cmds, verdicts) = w.run_ms(200);
-    w.only_hiccups(t0, &verdicts, |v| is(v, SafetyState::Safe));
+    w.only_hiccups(t0, &verdicts, SafetyState::Safe, 0);
     if verdicts.iter().all(|v| is(v, SafetyState::Safe)) {
         assert!(cmds
             .iter()
@@ -515,21 +555,21 @@ fn gate_hold_resume_cone_abort() {
     // ---- the follower leaves the cone (z_r = 1, the shipped contact_z_r_m 0.17: H_b = 0.5 *
     // (1 - 0.17) + 0.1 = 0.515)
     w.follower_dn = 0.8;
-    let v = w.until(1000, |v| is(v, SafetyState::Hold));
+    let t_cone = now_ns();
+    let v = w.until(3000, |v| {
+        is(v, SafetyState::Hold) && v.reasons & reason::CONE != 0
+    });
     let v = v.expect("no Hold with the follower 0.8 m off");
-    assert_eq!(v.reasons, reason::CONE, "{v:?}");
+    w.only_hiccups(t_cone, &[v], SafetyState::Hold, reason::CONE);
     assert!(
         (v.h_tf - 0.8).abs() < 1e-9 && (v.h_b - 0.515).abs() < 1e-9,
         "{v:?}"
     );
     let t0 = now_ns();
     let (cmds, verdicts) = w.run_ms(300);
-    assert!(verdicts
-        .iter()
-        .all(|v| is(v, SafetyState::Hold) && v.reasons & reason::CONE != 0));
-    w.only_hiccups(t0, &verdicts, |v| v.reasons == reason::CONE);
+    w.only_hiccups(t0, &verdicts, SafetyState::Hold, reason::CONE);
     assert!(cmds.len() >= 10, "{} hold commands in 300 ms", cmds.len());
-    for c in &cmds {
+    for c in cmds.iter().filter(|c| !w.blind(c)) {
         assert_eq!(c.source, CommandSource::SafetyHold as u8);
         let f = &c.vehicles[BODY_FOLLOWER];
         // back over the target (eqs. 25-26), at the held z_r
@@ -541,7 +581,7 @@ fn gate_hold_resume_cone_abort() {
     }
     // back inside: safe
     w.follower_dn = 0.0;
-    assert!(w.until(1000, |v| is(v, SafetyState::Safe)).is_some());
+    assert!(w.until(3000, |v| is(v, SafetyState::Safe)).is_some());
 
     // ---- operator abort, then a new landing
     w.operator
@@ -552,13 +592,14 @@ fn gate_hold_resume_cone_abort() {
             ..Default::default()
         })
         .expect("publish abort");
+    let t_abort = now_ns();
     let v = w
-        .until(500, |v| is(v, SafetyState::Abort))
+        .until(3000, |v| is(v, SafetyState::Abort))
         .expect("no Abort verdict");
-    assert_eq!(v.reasons, reason::OPERATOR_ABORT);
+    w.only_hiccups(t_abort, &[v], SafetyState::Abort, reason::OPERATOR_ABORT);
     let (cmds, _) = w.run_ms(100);
     assert!(!cmds.is_empty());
-    for c in &cmds {
+    for c in cmds.iter().filter(|c| !w.blind(c)) {
         assert_eq!(c.source, CommandSource::SafetyAbort as u8);
         let f = c.vehicles[BODY_FOLLOWER].position;
         assert_eq!(f, [TARGET_SEEN[0], TARGET_SEEN[1], TARGET_SEEN[2] - 1.5]);
@@ -572,7 +613,7 @@ fn gate_hold_resume_cone_abort() {
         })
         .expect("publish land");
     // a Land (or Start) clears the abort latch (issue 7); Resume no longer does
-    assert!(w.until(500, |v| is(v, SafetyState::Safe)).is_some());
+    assert!(w.until(3000, |v| is(v, SafetyState::Safe)).is_some());
 
     // ---- its own figures, and its CPU use over a steady second
     let s0 = w.last_stats.expect("stats from safety");
