@@ -150,6 +150,18 @@ wire_enum!(
 );
 
 wire_enum!(
+    /// What guidance made of an operator request ([`Setpoint::operator_outcome`]).
+    RequestOutcome {
+        /// No request handled since guidance started.
+        None = 0 => "none",
+        /// Accepted: the state machine took it.
+        Accepted = 1 => "accepted",
+        /// Refused (not now in this phase, or not a valid request): guidance logs why.
+        Refused = 2 => "refused",
+    }
+);
+
+wire_enum!(
     /// The safety supervisor's verdict.
     SafetyState {
         /// Every check passes: guidance setpoints go out.
@@ -394,8 +406,26 @@ pub struct Setpoint {
     pub phase: u8,
     /// [`Law`] as u8.
     pub law: u8,
+    /// [`RequestOutcome`] as u8 of the operator request named by `operator_ack`.
+    #[serde(default)]
+    pub operator_outcome: u8,
     /// Explicit padding, always 0.
-    pub _pad: [u8; 6],
+    pub _pad: [u8; 1],
+    /// The low 32 bits of the `id` of the last operator request guidance handled (0 when none
+    /// since it started): the operator's acknowledgement. Fills what was padding, so the
+    /// layout and the size are v1's.
+    #[serde(default)]
+    pub operator_ack: u32,
+}
+
+impl Setpoint {
+    /// Whether this setpoint acknowledges the operator request `id`, and how guidance took it.
+    pub fn acknowledges(&self, id: u64) -> Option<RequestOutcome> {
+        (self.operator_ack == id as u32)
+            .then(|| RequestOutcome::try_from(self.operator_outcome).ok())
+            .flatten()
+            .filter(|o| *o != RequestOutcome::None)
+    }
 }
 
 /// `perch/v1/<ns>/safety/verdict`: what safety concluded, and why.
@@ -436,6 +466,14 @@ pub struct Verdict {
     pub guidance_law: u8,
     /// Explicit padding, always 0.
     pub _pad: [u8; 1],
+    /// The low 32 bits of the `id` of the last operator request safety applied (0 when none
+    /// since it started): its acknowledgement, as [`Setpoint::operator_ack`] is guidance's.
+    /// The verdict that carries it already reflects the request (an operator hold, an abort).
+    #[serde(default)]
+    pub operator_ack: u32,
+    /// Explicit padding, always 0.
+    #[serde(default)]
+    pub _pad2: [u8; 4],
 }
 
 /// `perch/v1/<ns>/safety/command`: what the link may send, and nothing else.
@@ -515,6 +553,12 @@ pub struct VehicleStatus {
     pub publish_ns: u64,
     /// `[target, follower]`.
     pub vehicles: [VehicleState; VEHICLES],
+    /// The low 32 bits of the `id` of the last operator request the link read (0 when none
+    /// since it started): its acknowledgement, as [`Setpoint::operator_ack`] is guidance's.
+    /// The status that carries it already shows what a Start or a Stop did to the flights.
+    pub operator_ack: u32,
+    /// Explicit padding, always 0.
+    pub _pad: [u8; 4],
 }
 
 /// Figures of one loop or latency path, from a histogram kept since the process started.

@@ -73,6 +73,7 @@ fn sizes_are_fixed_and_aligned() {
     assert_eq!(size_of::<VehicleSetpoint>(), 88);
     assert_eq!(size_of::<Setpoint>(), 48 + 2 * 88 + 32 + 8);
     assert_eq!(size_of::<Command>(), 48 + 2 * 88 + 32 + 8);
+    assert_eq!(size_of::<Verdict>(), 6 * 8 + 3 * 8 + 8 + 8);
     for (name, size, align) in [
         (
             "MocapFrame",
@@ -184,4 +185,27 @@ fn namespaces_are_checked() {
     assert!(validate_namespace("").is_err());
     assert!(validate_namespace("a/b").is_err());
     assert!(validate_namespace(&"x".repeat(33)).is_err());
+}
+
+#[test]
+fn a_setpoint_acknowledges_only_the_request_it_names() {
+    let id: u64 = 0x1234_5678_9abc_def0;
+    let mut s = Setpoint::default();
+    assert_eq!(s.acknowledges(id), None, "nothing handled yet");
+    s.operator_ack = id as u32;
+    assert_eq!(
+        s.acknowledges(id),
+        None,
+        "outcome none: not an acknowledgement"
+    );
+    s.operator_outcome = RequestOutcome::Accepted as u8;
+    assert_eq!(s.acknowledges(id), Some(RequestOutcome::Accepted));
+    s.operator_outcome = RequestOutcome::Refused as u8;
+    assert_eq!(s.acknowledges(id), Some(RequestOutcome::Refused));
+    assert_eq!(s.acknowledges(id + 1), None, "another request");
+    s.operator_outcome = 9;
+    assert_eq!(s.acknowledges(id), None, "not a valid outcome");
+    // the acknowledgement fills v1's padding: the layout of every other field is unchanged
+    assert_eq!(std::mem::offset_of!(Setpoint, phase), 256);
+    assert_eq!(std::mem::offset_of!(Setpoint, operator_ack), 260);
 }

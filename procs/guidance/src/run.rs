@@ -7,8 +7,8 @@ use perch_common::{
     now_ns, Figures, NodeError, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
 };
 use perch_ipc::{
-    Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest, Setpoint, Topic,
-    VehicleStatus, Verdict,
+    Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest, RequestOutcome, Setpoint,
+    Topic, VehicleStatus, Verdict,
 };
 use std::time::Duration;
 
@@ -84,6 +84,10 @@ pub fn run(
     let mut deciding = !cfg.autostart;
     let decide_by_ns = started_ns + cfg.take_over_wait_ms * 1_000_000;
     let mut last_verdict: Option<Verdict> = None;
+    let mut ack = Ack {
+        id: 0,
+        outcome: RequestOutcome::None,
+    };
 
     let mut timer =
         PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(cfg.rt.poll_lead_us));
@@ -120,10 +124,18 @@ pub fn run(
                     continue;
                 }
                 last_request = req.id;
-                if let Err(e) = handle_request(&mut g, &req, index) {
-                    refused += 1;
-                    tracing::warn!(id = req.id, "operator request refused: {e}");
-                }
+                let outcome = match handle_request(&mut g, &req, index) {
+                    Ok(()) => RequestOutcome::Accepted,
+                    Err(e) => {
+                        refused += 1;
+                        tracing::warn!(id = req.id, "operator request refused: {e}");
+                        RequestOutcome::Refused
+                    }
+                };
+                ack = Ack {
+                    id: req.id as u32,
+                    outcome,
+                };
             }
         });
         let t0 = now_ns();
@@ -153,7 +165,7 @@ pub fn run(
             tracing::info!("phase: {phase} -> {}", g.phase());
         }
         if let Some(sp) = sp {
-            match publish(&mut setpoints, loan.take(), sp) {
+            match publish(&mut setpoints, loan.take(), sp, ack) {
                 Ok(_) => published += 1,
                 Err(e) => {
                     publish_errors += 1;
@@ -199,15 +211,26 @@ pub fn run(
     })
 }
 
+/// The operator request every setpoint acknowledges: the last one handled.
+#[derive(Debug, Clone, Copy)]
+struct Ack {
+    /// The low 32 bits of its id.
+    id: u32,
+    outcome: RequestOutcome,
+}
+
 fn publish(
     out: &mut perch_common::Outlet<Setpoint>,
     loan: Option<perch_common::Loan<Setpoint>>,
     sp: Setpoint,
+    ack: Ack,
 ) -> Result<u64, PublishError> {
     out.publish_loaned(loan, move |seq, publish_ns| {
         let mut sp = sp;
         sp.seq = seq;
         sp.publish_ns = publish_ns;
+        sp.operator_ack = ack.id;
+        sp.operator_outcome = ack.outcome as u8;
         sp
     })
 }

@@ -643,10 +643,13 @@ impl Link {
     }
 
     fn publish_status(&mut self, states: [VehicleState; VEHICLES], now: u64) {
+        let operator_ack = self.last_operator_id.map_or(0, |id| id as u32);
         if let Err(e) = self.status.publish(|seq, publish_ns| VehicleStatus {
             seq,
             publish_ns,
             vehicles: states,
+            operator_ack,
+            _pad: [0; 4],
         }) {
             if let Some(n) = self.publish_log.hit(now) {
                 tracing::warn!("{e} ({n} times since the last report)");

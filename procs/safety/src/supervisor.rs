@@ -123,6 +123,8 @@ pub struct Supervisor {
     good: [Option<GoodPose>; 2],
     cone_out: bool,
     operator_hold: bool,
+    /// The low 32 bits of the last operator request's id (its acknowledgement).
+    operator_ack: u32,
     abort: Option<AbortLatch>,
     state: SafetyState,
     reasons: u32,
@@ -151,6 +153,7 @@ impl Supervisor {
             good: [None, None],
             cone_out: false,
             operator_hold: false,
+            operator_ack: 0,
             abort: None,
             state: SafetyState::Hold,
             reasons: reason::MOCAP_STALE | reason::GUIDANCE_SILENT,
@@ -200,6 +203,7 @@ impl Supervisor {
     pub fn on_operator(&mut self, req: &OperatorRequest) -> Result<OperatorOp, OperatorError> {
         let op =
             OperatorOp::try_from(req.op).map_err(|cause| OperatorError { id: req.id, cause })?;
+        self.operator_ack = req.id as u32;
         match op {
             OperatorOp::Hold => self.operator_hold = true,
             OperatorOp::Resume => self.operator_hold = false,
@@ -370,6 +374,7 @@ impl Supervisor {
             state: state as u8,
             guidance_phase: self.setpoint.map_or(0, |(s, _)| s.phase),
             guidance_law: self.setpoint.map_or(0, |(s, _)| s.law),
+            operator_ack: self.operator_ack,
             ..Default::default()
         };
         let changed = state != self.state || reasons != self.reasons || details != self.details;

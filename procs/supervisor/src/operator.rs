@@ -329,23 +329,137 @@ pub fn print_reports(reports: &[Value]) {
     }
 }
 
-/// `perch start|abort|hold|resume|stop`: one request, then the phase it led to.
+/// How long `perch start|abort|hold|resume|stop` waits for guidance's acknowledgement, and
+/// then for safety's verdict to show the request.
+pub const ACK_WAIT: Duration = Duration::from_secs(2);
+
+/// The newest sample of `inlet` for which `pick` says something, within `timeout`.
+fn wait_for<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static, R>(
+    inlet: &mut Inlet<T>,
+    timeout: Duration,
+    mut pick: impl FnMut(&T) -> Option<R>,
+) -> Option<(T, R)> {
+    let until = now_ns() + timeout.as_nanos() as u64;
+    loop {
+        while let Some(v) = inlet.next() {
+            if let Some(r) = pick(&v) {
+                return Some((v, r));
+            }
+        }
+        let now = now_ns();
+        if now >= until {
+            return None;
+        }
+        inlet.wait_event(Duration::from_nanos((until - now).min(50_000_000)));
+    }
+}
+
+/// What safety's verdict shows once it applied `op` (None: nothing to see).
+fn safety_shows(op: OperatorOp) -> Option<(fn(&Verdict) -> bool, &'static str)> {
+    match op {
+        OperatorOp::Hold => Some((
+            |v| v.reasons & reason::OPERATOR_HOLD != 0,
+            "holding for the operator",
+        )),
+        OperatorOp::Resume => Some((
+            |v| v.reasons & reason::OPERATOR_HOLD == 0,
+            "no operator hold",
+        )),
+        OperatorOp::Abort => Some((|v| v.state == SafetyState::Abort as u8, "abort latched")),
+        _ => None,
+    }
+}
+
+fn phase_of(s: &Setpoint) -> &'static str {
+    Phase::try_from(s.phase).map_or("?", |p| p.as_str())
+}
+
+fn state_of(v: &Verdict) -> &'static str {
+    SafetyState::try_from(v.state).map_or("?", |s| s.as_str())
+}
+
+/// A request that was not taken: said on stderr, exit code 1.
+fn not_taken(msg: String) -> Result<i32, ClientError> {
+    eprintln!("perch: {msg}");
+    Ok(1)
+}
+
+/// `perch start|abort|hold|resume|stop`: one request, acknowledged by every process that acts
+/// on it. Guidance names in every setpoint the last request it handled and whether it took it
+/// (`Setpoint::operator_ack`), safety in every verdict the last one it applied
+/// (`Verdict::operator_ack`), the link (for a start or a stop, which start and end the
+/// flights) in its vehicle status. The command waits for each, up to [`ACK_WAIT`] each, keeping its
+/// publisher the while (a request whose publisher is gone never reaches a subscriber that
+/// had not yet connected), and checks that safety's verdict shows a hold, resume or abort.
+/// Exit 0 when both took it; 1, with a line on stderr that says which did not (refused in
+/// phase X, or no answer, or no guidance at all), when not.
 pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
     let node = PerchNode::new(&format!("op-{}", std::process::id()), ns).map_err(ipc)?;
-    let mut sp: Inlet<Setpoint> = node.inlet(Topic::Setpoint).map_err(ipc)?;
-    if wait_latest(&mut sp, Duration::from_millis(1500)).is_none() {
-        return Err(ClientError::Refused(format!(
+    let mut sp: Inlet<Setpoint> = node.inlet_buffered(Topic::Setpoint, 64).map_err(ipc)?;
+    let mut verdicts: Inlet<Verdict> = node.inlet_buffered(Topic::Verdict, 64).map_err(ipc)?;
+    let mut status: Inlet<VehicleStatus> = node.inlet_buffered(Topic::Vehicles, 16).map_err(ipc)?;
+    let Some(before) = wait_latest(&mut sp, Duration::from_millis(1500)) else {
+        return not_taken(format!(
             "no guidance is publishing setpoints in namespace `{ns}`"
-        )));
-    }
+        ));
+    };
     let mut operator = Operator::new(&node)?;
-    operator.send(op, Law::BangZeroBang)?;
-    std::thread::sleep(Duration::from_millis(300));
-    let phase = sp.latest().and_then(|s| Phase::try_from(s.phase).ok());
-    println!(
-        "{op}: sent; phase now {}",
-        phase.map_or("?", |p| p.as_str())
+    let id = operator.send(op, Law::BangZeroBang)?;
+    let secs = ACK_WAIT.as_secs_f64();
+    let guidance = wait_for(&mut sp, ACK_WAIT, |s| s.acknowledges(id));
+    let safety = wait_for(&mut verdicts, ACK_WAIT, |v| {
+        (v.operator_ack == id as u32).then_some(())
+    });
+    let Some((after, outcome)) = guidance else {
+        return not_taken(format!(
+            "{op}: guidance did not acknowledge the request within {secs} s (phase `{}`): is \
+             it running, and of this build?",
+            sp.latest().map_or(phase_of(&before), |s| phase_of(&s))
+        ));
+    };
+    let Some((verdict, ())) = safety else {
+        return not_taken(format!(
+            "{op}: guidance {outcome} it (phase `{}`), but safety did not acknowledge it \
+             within {secs} s: is safety running, and of this build?",
+            phase_of(&after)
+        ));
+    };
+    if outcome == RequestOutcome::Refused {
+        return not_taken(format!(
+            "{op}: refused by guidance in phase `{}` (its log says why); safety: {}",
+            phase_of(&after),
+            state_of(&verdict)
+        ));
+    }
+    let mut line = format!(
+        "{op}: accepted by guidance (phase {} -> {}); safety: {}",
+        phase_of(&before),
+        phase_of(&after),
+        state_of(&verdict)
     );
+    if let Some((shows, what)) = safety_shows(op) {
+        if !shows(&verdict) {
+            return not_taken(format!(
+                "{line}, but its verdict does not show it ({what}): reasons {}",
+                reason::names(verdict.reasons).join(",")
+            ));
+        }
+        line += &format!(", {what}");
+    }
+    if matches!(op, OperatorOp::Start | OperatorOp::Stop) {
+        // the link starts (arm, OFFBOARD) and stops (land, disarm) the flights
+        let acked = |v: &VehicleStatus| (v.operator_ack == id as u32).then_some(());
+        let Some((v, ())) = wait_for(&mut status, ACK_WAIT, acked) else {
+            return not_taken(format!(
+                "{line}; but the link did not acknowledge it within {secs} s: is it running, \
+                 and of this build?"
+            ));
+        };
+        let flight =
+            |k: usize| FlightState::try_from(v.vehicles[k].flight).map_or("?", |f| f.as_str());
+        line += &format!("; link: target {}, follower {}", flight(0), flight(1));
+    }
+    println!("{line}");
     Ok(0)
 }
 

@@ -86,6 +86,7 @@ pub fn status(t: VehicleState, f: VehicleState) -> VehicleStatus {
         seq: 1,
         publish_ns: T0,
         vehicles: [t, f],
+        ..Default::default()
     }
 }
 
