@@ -888,7 +888,11 @@ pub struct ArenaTruth {
     /// 1 if the follower touched the platform's edge or missed it (fell past it).
     pub off_platform: u8,
     /// Explicit padding, always 0.
-    pub _pad: [u8; 6],
+    pub _pad: [u8; 2],
+    /// The low 32 bits of the `id` of the last [`ArenaFault`] the arena read (0 when none
+    /// since it started): its acknowledgement. Fills what was padding (v1's layout).
+    #[serde(default)]
+    pub fault_ack: u32,
 }
 
 wire_enum!(

@@ -112,10 +112,20 @@ pub fn run(ns: &str, spec: FaultSpec) -> Result<i32, ClientError> {
     }
     let mut inj = Injector::new(&node)?;
     let f = inj.send(spec)?;
-    // the arena reads at its next tick (5 ms); keep the publisher until it surely has
-    std::thread::sleep(std::time::Duration::from_millis(200));
+    // the publisher is kept until the arena's truth acknowledges the fault (it reads at its
+    // next tick, 5 ms): a sample whose publisher is gone never reaches a subscriber that had
+    // not yet connected
+    let acked = |t: &perch_ipc::ArenaTruth| (t.fault_ack == f.id as u32).then_some(());
+    if crate::operator::wait_for(&mut truth, crate::operator::ACK_WAIT, acked).is_none() {
+        eprintln!(
+            "perch: fault {}: the arena did not acknowledge it within {} s",
+            spec.kind,
+            crate::operator::ACK_WAIT.as_secs_f64()
+        );
+        return Ok(1);
+    }
     println!(
-        "fault {} on {} for {} ms{}: sent (id {})",
+        "fault {} on {} for {} ms{}: sent, acknowledged by the arena (id {})",
         spec.kind,
         match spec.body {
             0 => "target",

@@ -334,7 +334,7 @@ pub fn print_reports(reports: &[Value]) {
 pub const ACK_WAIT: Duration = Duration::from_secs(2);
 
 /// The newest sample of `inlet` for which `pick` says something, within `timeout`.
-fn wait_for<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static, R>(
+pub(crate) fn wait_for<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static, R>(
     inlet: &mut Inlet<T>,
     timeout: Duration,
     mut pick: impl FnMut(&T) -> Option<R>,

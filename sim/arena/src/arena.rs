@@ -587,7 +587,8 @@ impl Arena {
             touchdown_offset_m: self.touchdown_offset,
             in_contact: self.in_contact as u8,
             off_platform: self.off_platform as u8,
-            _pad: [0; 6],
+            _pad: [0; 2],
+            fault_ack: 0,
         }
     }
 }

@@ -266,6 +266,7 @@ pub fn run(
                     let mut t = truth;
                     t.seq = s;
                     t.publish_ns = p;
+                    t.fault_ack = last_fault_id as u32;
                     t
                 });
             }
