@@ -329,11 +329,12 @@ pub fn print_reports(reports: &[Value]) {
     }
 }
 
-/// How long `perch start|abort|hold|resume|stop` waits for guidance's acknowledgement, and
-/// then for safety's verdict to show the request.
+/// How long `perch start|abort|hold|resume|stop` (and `perch fault`) wait for each process's
+/// acknowledgement of the request.
 pub const ACK_WAIT: Duration = Duration::from_secs(2);
 
-/// The newest sample of `inlet` for which `pick` says something, within `timeout`.
+/// The first sample of `inlet` (the buffered ones, then those that come) for which `pick`
+/// says something, within `timeout`.
 pub(crate) fn wait_for<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static, R>(
     inlet: &mut Inlet<T>,
     timeout: Duration,
@@ -391,7 +392,7 @@ fn not_taken(msg: String) -> Result<i32, ClientError> {
 /// flights) in its vehicle status. The command waits for each, up to [`ACK_WAIT`] each, keeping its
 /// publisher the while (a request whose publisher is gone never reaches a subscriber that
 /// had not yet connected), and checks that safety's verdict shows a hold, resume or abort.
-/// Exit 0 when both took it; 1, with a line on stderr that says which did not (refused in
+/// Exit 0 when every one took it; 1, with a line on stderr that says which did not (refused in
 /// phase X, or no answer, or no guidance at all), when not.
 pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
     let node = PerchNode::new(&format!("op-{}", std::process::id()), ns).map_err(ipc)?;
