@@ -418,10 +418,17 @@ pub struct Setpoint {
     pub operator_ack: u32,
 }
 
+/// The acknowledgement of a request (an [`OperatorRequest`] or an [`ArenaFault`]) whose `id`
+/// is `id`, as the `operator_ack` and `fault_ack` fields carry it: its low 32 bits (ids are
+/// send times in ns, so two requests share one only 2^32 ns apart to the nanosecond).
+pub const fn ack(id: u64) -> u32 {
+    id as u32
+}
+
 impl Setpoint {
     /// Whether this setpoint acknowledges the operator request `id`, and how guidance took it.
     pub fn acknowledges(&self, id: u64) -> Option<RequestOutcome> {
-        (self.operator_ack == id as u32)
+        (self.operator_ack == ack(id))
             .then(|| RequestOutcome::try_from(self.operator_outcome).ok())
             .flatten()
             .filter(|o| *o != RequestOutcome::None)

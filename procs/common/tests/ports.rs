@@ -1,9 +1,21 @@
 //! The iceoryx2 ports every process uses: an [`Outlet`] reaches a listener-less [`Reader`]
 //! (guidance's inputs) and an [`Inlet`] (which is also woken), over real shared memory.
 
-use perch_common::PerchNode;
+use perch_common::{Inlet, Outlet, PerchNode};
 use perch_ipc::{BenchHop, Topic};
 use std::time::Duration;
+
+/// A node of its own in namespace `<tag><pid>`, with a buffered inlet and an outlet on the
+/// bench's hop topic.
+fn hop_ports(tag: &str) -> (PerchNode, Inlet<BenchHop>, Outlet<BenchHop>) {
+    let ns = format!("{tag}{}", std::process::id());
+    let node = PerchNode::new(&format!("{tag}-test"), &ns).expect("node");
+    let inlet = node
+        .inlet_buffered::<BenchHop>(Topic::BenchHop, 8)
+        .expect("inlet");
+    let outlet = node.outlet::<BenchHop>(Topic::BenchHop).expect("outlet");
+    (node, inlet, outlet)
+}
 
 fn hop(seq: u64, publish_ns: u64) -> BenchHop {
     BenchHop {
@@ -15,15 +27,10 @@ fn hop(seq: u64, publish_ns: u64) -> BenchHop {
 
 #[test]
 fn a_reader_takes_samples_without_a_listener_and_an_inlet_is_woken() {
-    let ns = format!("ports{}", std::process::id());
-    let node = PerchNode::new("ports-test", &ns).expect("node");
+    let (node, inlet, mut outlet) = hop_ports("ports");
     let reader = node
         .reader_buffered::<BenchHop>(Topic::BenchHop, 8)
         .expect("reader");
-    let inlet = node
-        .inlet_buffered::<BenchHop>(Topic::BenchHop, 8)
-        .expect("inlet");
-    let mut outlet = node.outlet::<BenchHop>(Topic::BenchHop).expect("outlet");
 
     assert!(!reader.has_samples());
     assert_eq!(reader.latest(), None);
@@ -51,12 +58,7 @@ fn a_reader_takes_samples_without_a_listener_and_an_inlet_is_woken() {
 
 #[test]
 fn a_sample_loaned_ahead_is_published_in_order_and_an_unpublished_loan_goes_back() {
-    let ns = format!("loans{}", std::process::id());
-    let node = PerchNode::new("loans-test", &ns).expect("node");
-    let inlet = node
-        .inlet_buffered::<BenchHop>(Topic::BenchHop, 8)
-        .expect("inlet");
-    let mut outlet = node.outlet::<BenchHop>(Topic::BenchHop).expect("outlet");
+    let (_node, inlet, mut outlet) = hop_ports("loans");
 
     // loaned ahead, then published: numbered and stamped at the publish, not at the loan
     let loan = outlet.loan().expect("loan");

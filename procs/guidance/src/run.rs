@@ -133,7 +133,7 @@ pub fn run(
                     }
                 };
                 ack = Ack {
-                    id: req.id as u32,
+                    id: perch_ipc::ack(req.id),
                     outcome,
                 };
             }

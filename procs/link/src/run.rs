@@ -643,7 +643,7 @@ impl Link {
     }
 
     fn publish_status(&mut self, states: [VehicleState; VEHICLES], now: u64) {
-        let operator_ack = self.last_operator_id.map_or(0, |id| id as u32);
+        let operator_ack = self.last_operator_id.map_or(0, perch_ipc::ack);
         if let Err(e) = self.status.publish(|seq, publish_ns| VehicleStatus {
             seq,
             publish_ns,

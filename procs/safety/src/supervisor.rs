@@ -203,7 +203,7 @@ impl Supervisor {
     pub fn on_operator(&mut self, req: &OperatorRequest) -> Result<OperatorOp, OperatorError> {
         let op =
             OperatorOp::try_from(req.op).map_err(|cause| OperatorError { id: req.id, cause })?;
-        self.operator_ack = req.id as u32;
+        self.operator_ack = perch_ipc::ack(req.id);
         match op {
             OperatorOp::Hold => self.operator_hold = true,
             OperatorOp::Resume => self.operator_hold = false,

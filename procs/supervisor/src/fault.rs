@@ -115,7 +115,7 @@ pub fn run(ns: &str, spec: FaultSpec) -> Result<i32, ClientError> {
     // the publisher is kept until the arena's truth acknowledges the fault (it reads at its
     // next tick, 5 ms): a sample whose publisher is gone never reaches a subscriber that had
     // not yet connected
-    let acked = |t: &perch_ipc::ArenaTruth| (t.fault_ack == f.id as u32).then_some(());
+    let acked = |t: &perch_ipc::ArenaTruth| (t.fault_ack == perch_ipc::ack(f.id)).then_some(());
     if crate::operator::wait_for(&mut truth, crate::operator::ACK_WAIT, acked).is_none() {
         eprintln!(
             "perch: fault {}: the arena did not acknowledge it within {} s",

@@ -409,7 +409,7 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
     let secs = ACK_WAIT.as_secs_f64();
     let guidance = wait_for(&mut sp, ACK_WAIT, |s| s.acknowledges(id));
     let safety = wait_for(&mut verdicts, ACK_WAIT, |v| {
-        (v.operator_ack == id as u32).then_some(())
+        (v.operator_ack == ack(id)).then_some(())
     });
     let Some((after, outcome)) = guidance else {
         return not_taken(format!(
@@ -449,7 +449,7 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
     }
     if matches!(op, OperatorOp::Start | OperatorOp::Stop) {
         // the link starts (arm, OFFBOARD) and stops (land, disarm) the flights
-        let acked = |v: &VehicleStatus| (v.operator_ack == id as u32).then_some(());
+        let acked = |v: &VehicleStatus| (v.operator_ack == ack(id)).then_some(());
         let Some((v, ())) = wait_for(&mut status, ACK_WAIT, acked) else {
             return not_taken(format!(
                 "{line}; but the link did not acknowledge it within {secs} s: is it running, \

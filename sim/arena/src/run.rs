@@ -266,7 +266,7 @@ pub fn run(
                     let mut t = truth;
                     t.seq = s;
                     t.publish_ns = p;
-                    t.fault_ack = last_fault_id as u32;
+                    t.fault_ack = perch_ipc::ack(last_fault_id);
                     t
                 });
             }
