@@ -41,8 +41,11 @@ fn demo_flies_the_offboard_sequence_with_odometry_signing_and_loss() {
     let mut t: toml::Table = text.parse().expect("toml");
     set(&mut t, &["link", "vision_message"], "odometry".into());
     set(&mut t, &["link", "vision_every"], 2.into());
-    // a 25 % loss of heartbeats must not look like a lost vehicle to safety
-    set(&mut t, &["link", "heartbeat_timeout_ms"], 5000.into());
+    // a 25 % loss of heartbeats must not look like a lost vehicle to safety. PX4 beats at
+    // 1 Hz, so a timeout of N s is hit by N lost in a row: at 5 s (0.25^5 = 1e-3 a beat, ~100
+    // beats a run) CI lost a vehicle in one run of ten; at 10 s (PX4's own COM_DL_LOSS_T)
+    // 0.25^10 = 1e-6 a beat
+    set(&mut t, &["link", "heartbeat_timeout_ms"], 10_000.into());
     // the follower's disarm is refused until PX4's land detector sees the touchdown (about
     // 3 s, 6 of the default 8 retries): at 36 % round-trip loss the rest is not enough for an
     // ACCEPTED ACK to come back, so this lossy link gets the budget it needs (10 s)
