@@ -814,8 +814,34 @@ pub struct OperatorRequest {
     pub op: u8,
     /// [`Law`] as u8 (for `Land`).
     pub law: u8,
+    /// [`FeedForward`] as u8 (for `Land`): the set-points' type_mask; 0 is the launch file's.
+    pub feed_forward: u8,
     /// Explicit padding, always 0.
-    pub _pad: [u8; 6],
+    pub _pad: [u8; 5],
+}
+
+wire_enum!(
+    /// Which set-points a landing sends ([`OperatorRequest::feed_forward`]).
+    FeedForward {
+        /// The launch file's type_mask for the law (`[guidance] type_mask` for the paper's laws,
+        /// `[guidance.jerk_limited] type_mask`).
+        Default = 0 => "default",
+        /// Position only, type_mask 2552, as the paper flew.
+        Off = 1 => "off",
+        /// Position with velocity and acceleration feed-forward, type_mask 2048.
+        On = 2 => "on",
+    }
+);
+
+impl FeedForward {
+    /// The type_mask it asks for (None: the launch file's).
+    pub fn type_mask(self) -> Option<u16> {
+        match self {
+            FeedForward::Default => None,
+            FeedForward::Off => Some(2552),
+            FeedForward::On => Some(2048),
+        }
+    }
 }
 
 /// `perch/v1/<ns>/bench/hop`: the payload of the bare one-hop baseline of `perch bench`.

@@ -22,7 +22,9 @@ pub struct GuidanceConfig {
     pub period_ms: u64,
     /// A setpoint every this many ticks. Default 2 (50 Hz).
     pub setpoint_every: u64,
-    /// Start the landing from the first frame with both bodies valid. Default true.
+    /// Start the landing from the first frame with both bodies valid, with no operator (for
+    /// tests of the pipeline's plumbing and replays). Default false: a landing starts from
+    /// phase ready on the operator's Land.
     pub autostart: bool,
     /// The target's hover set-point `(N_t^o, E_t^o, D_t^o)`, NED metres (eqs. 22-24).
     pub target_hover_ned: [f64; 3],
@@ -59,6 +61,8 @@ pub struct GuidanceConfig {
     pub positioning: PositioningConfig,
     /// `[guidance.touchdown]`.
     pub touchdown: TouchdownConfig,
+    /// `[guidance.terminal]`.
+    pub terminal: TerminalConfig,
     /// `[guidance.jerk_limited]`.
     pub jerk_limited: JerkLimitedConfig,
     /// Heading set-point of both vehicles, radians from north.
@@ -129,6 +133,11 @@ pub struct TouchdownConfig {
     pub contact_speed_mps: f64,
     /// Contact: for this many consecutive frames. Default 5.
     pub contact_frames: u32,
+    /// Contact: over those frames the measured gap varies by no more than this, m (default
+    /// 0.004: the marker noise of the gap, ~0.5 mm, with room). A follower floating a centimetre
+    /// above the deck in the ground-effect cushion while its set-point goes on down is moving,
+    /// one resting on the deck is not.
+    pub contact_still_m: f64,
     /// After contact the follower's set-point goes this far below the platform (pressing down
     /// until it is disarmed), m. Default 0.4: PX4's land detector needs a descent commanded
     /// (velocity set-point > 0.3 m/s with MPC_Z_P = 1) that does not happen, or low thrust.
@@ -144,8 +153,107 @@ impl Default for TouchdownConfig {
             contact_tolerance_m: 0.03,
             contact_speed_mps: 0.15,
             contact_frames: 5,
+            contact_still_m: 0.004,
             press_m: 0.4,
             press_rate_mps: 0.15,
+        }
+    }
+}
+
+/// `[guidance.terminal]`: the last centimetres, for every law and both type masks.
+///
+/// The laws of the paper end with the reference at the contact point, `z_r^o = 0, dz_r^o = 0`
+/// (eq. 3). A real follower is not there yet: PX4's position loop lags the reference, and in
+/// the last centimetres the platform's ground effect adds thrust (about +11 % at contact for
+/// ANT-R), so a set-point parked at the contact point leaves the follower floating above the
+/// deck while the position error, and with it the descent PX4 commands, decays to nothing.
+/// So once the reference reaches the deck (or, with `capture_height_m > 0`, once it is within
+/// that height and no faster than the closing speed) the terminal phase flies a descent at a
+/// definite speed. With feed-forward (type_mask 2048) the set-point restarts at the
+/// follower's measured height (so PX4's position error, the few centimetres it lagged the
+/// reference, no longer adds to the descent it commands) and goes down through the deck at
+/// `closing_speed_mps`, reached from the measured descent rate at `closing_accel_mps2`, with
+/// that velocity and acceleration as feed-forward. With position-only set-points (2552), where
+/// PX4 lags the reference by a second or more, the set-point aims `closing_speed_mps /
+/// px4_z_p` below the deck, so PX4's P position loop (MPC_Z_P) slows the follower towards the
+/// closing speed at contact, and goes on down from there at the closing speed. In the
+/// ground-effect cushion the follower slows; the set-point goes on, the position error grows
+/// and with it the descent PX4 commands, until the follower is through. The set-point never
+/// goes deeper than `max_depth_m` below the deck before contact; after contact the press of
+/// `[guidance.touchdown]` continues from where it is.
+///
+/// If no contact is detected within `contact_timeout_s` of the terminal phase's start, the
+/// landing is aborted (the follower climbs to `abort_separation_m`), logged as a warning and
+/// counted (`contact_timeouts`): a follower that does not reach a deck it is being pressed
+/// towards is not where guidance thinks it is (a wrong platform height, a carrier that
+/// climbed), and a second try must start from a fresh positioning, which the operator asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TerminalConfig {
+    /// The terminal phase starts when the reference is within this height of the deck and no
+    /// faster than the closing speed, m (default 0: when the reference reaches the deck).
+    pub capture_height_m: f64,
+    /// The speed at which the set-point goes on through the deck, m/s (default 0.1).
+    pub closing_speed_mps: f64,
+    /// The acceleration at which the set-point's speed changes to the closing speed, m/s²
+    /// (default 0.5).
+    pub closing_accel_mps2: f64,
+    /// The set-point never goes deeper than this below the deck before contact, m (default 0.3).
+    pub max_depth_m: f64,
+    /// The follower's PX4 vertical position gain MPC_Z_P, 1/s (default 1.0, PX4's default):
+    /// with position-only set-points the terminal set-point leads the follower by
+    /// `closing_speed_mps / px4_z_p`.
+    pub px4_z_p: f64,
+    /// No contact within this long of the terminal phase's start: abort, s (default 3.0).
+    pub contact_timeout_s: f64,
+    /// The follower's rotor radius, m, for the ground-effect feed-forward (default 0: off).
+    ///
+    /// Over the platform a rotor's thrust grows by Cheeseman and Bennett's ratio
+    /// `1 / (1 - (R / 4h)^2)` at a rotor height `h` above the deck (+11 % at contact for
+    /// ANT-R's 5-inch props 5 cm above its gear). PX4's velocity loop needs a speed error of
+    /// that lift over MPC_Z_VEL_P_ACC (~0.27 m/s) to cancel it, so a follower asked to close
+    /// at 0.1 m/s stalls in the cushion and then breaks through faster. With feed-forward
+    /// (type_mask 2048) guidance adds `ground_effect_gain` of the lift the model predicts, `g
+    /// (1 - 1/ratio)`, to the follower's downward acceleration feed-forward while it lands,
+    /// from the measured gap. The model is a flat infinite surface; a real platform of finite
+    /// size gives less, which is why the gain is below 1: what the model over-predicts would
+    /// push the follower into the deck, what it under-predicts the closing ramp absorbs.
+    pub ground_effect_rotor_radius_m: f64,
+    /// The follower's rotor plane above the bottom of its gear, m (default 0.05).
+    pub ground_effect_rotor_above_gear_m: f64,
+    /// The fraction of the modelled lift fed forward (default 0.7, at most 1).
+    pub ground_effect_gain: f64,
+}
+
+impl TerminalConfig {
+    /// The ground-effect feed-forward at a measured gear-to-deck gap `gap`: the downward
+    /// acceleration, m/s², that cancels `ground_effect_gain` of the modelled lift (0 when off,
+    /// far from the deck, or with the gap unknown).
+    pub fn ground_effect_ff(&self, gap: f64) -> f64 {
+        let r = self.ground_effect_rotor_radius_m;
+        if r <= 0.0 || !gap.is_finite() {
+            return 0.0;
+        }
+        let h = gap.max(0.0) + self.ground_effect_rotor_above_gear_m;
+        // the model's divergence below R/4 capped as the arena's (ratio 1.5)
+        let k = (r / (4.0 * h)).min(0.577);
+        let ratio = 1.0 / (1.0 - k * k);
+        self.ground_effect_gain * 9.80665 * (1.0 - 1.0 / ratio)
+    }
+}
+
+impl Default for TerminalConfig {
+    fn default() -> Self {
+        Self {
+            capture_height_m: 0.0,
+            closing_speed_mps: 0.1,
+            closing_accel_mps2: 0.5,
+            max_depth_m: 0.3,
+            px4_z_p: 1.0,
+            contact_timeout_s: 3.0,
+            ground_effect_rotor_radius_m: 0.0,
+            ground_effect_rotor_above_gear_m: 0.05,
+            ground_effect_gain: 0.7,
         }
     }
 }
@@ -229,7 +337,7 @@ impl Default for GuidanceConfig {
             law: WireLaw::BangZeroBang,
             period_ms: 10,
             setpoint_every: 2,
-            autostart: true,
+            autostart: false,
             target_hover_ned: [0.0, 0.0, -1.5],
             type_mask: 2552,
             reference_target: ReferenceTarget::Measured,
@@ -240,6 +348,7 @@ impl Default for GuidanceConfig {
             take_over_wait_ms: 300,
             positioning: PositioningConfig::default(),
             touchdown: TouchdownConfig::default(),
+            terminal: TerminalConfig::default(),
             jerk_limited: JerkLimitedConfig::default(),
             yaw_rad: 0.0,
             rt: RtConfig::default(),
@@ -381,6 +490,21 @@ impl GuidanceConfig {
                 self.touchdown.contact_speed_mps,
             ),
             ("abort_separation_m", self.abort_separation_m),
+            ("touchdown.contact_still_m", self.touchdown.contact_still_m),
+            (
+                "terminal.closing_speed_mps",
+                self.terminal.closing_speed_mps,
+            ),
+            (
+                "terminal.closing_accel_mps2",
+                self.terminal.closing_accel_mps2,
+            ),
+            ("terminal.max_depth_m", self.terminal.max_depth_m),
+            ("terminal.px4_z_p", self.terminal.px4_z_p),
+            (
+                "terminal.contact_timeout_s",
+                self.terminal.contact_timeout_s,
+            ),
         ] {
             if !pos(v) {
                 return bad(key, v.to_string(), pos_why);
@@ -393,6 +517,16 @@ impl GuidanceConfig {
             ("target_filter_s", self.target_filter_s),
             ("platform_height_m", self.platform_height_m),
             ("gear_offset_m", self.gear_offset_m),
+            ("terminal.capture_height_m", self.terminal.capture_height_m),
+            (
+                "terminal.ground_effect_rotor_radius_m",
+                self.terminal.ground_effect_rotor_radius_m,
+            ),
+            (
+                "terminal.ground_effect_rotor_above_gear_m",
+                self.terminal.ground_effect_rotor_above_gear_m,
+            ),
+            ("terminal.ground_effect_gain", self.terminal.ground_effect_gain),
         ] {
             if !nonneg(v) {
                 return bad(key, v.to_string(), "must be >= 0 and finite");
@@ -407,6 +541,49 @@ impl GuidanceConfig {
                 j.touchdown_speed.to_string(),
                 "must be >= 0 and below jerk_limited.vmax",
             );
+        }
+        let t = &self.terminal;
+        for (key, v, max, why) in [
+            (
+                "terminal.closing_speed_mps",
+                t.closing_speed_mps,
+                0.5,
+                "must be at most 0.5 m/s (a landing, not a crash)",
+            ),
+            (
+                "terminal.capture_height_m",
+                t.capture_height_m,
+                0.5,
+                "must be at most 0.5 m",
+            ),
+            (
+                "terminal.max_depth_m",
+                t.max_depth_m,
+                1.0,
+                "must be at most 1 m below the deck",
+            ),
+            (
+                "terminal.contact_timeout_s",
+                t.contact_timeout_s,
+                30.0,
+                "must be at most 30 s",
+            ),
+            (
+                "terminal.ground_effect_gain",
+                t.ground_effect_gain,
+                1.0,
+                "must be at most 1 (more than the modelled lift would push into the deck)",
+            ),
+            (
+                "terminal.ground_effect_rotor_radius_m",
+                t.ground_effect_rotor_radius_m,
+                1.0,
+                "must be at most 1 m",
+            ),
+        ] {
+            if v > max {
+                return bad(key, v.to_string(), why);
+            }
         }
         if self.touchdown.contact_frames == 0 {
             return bad("touchdown.contact_frames", "0".into(), "must be at least 1");

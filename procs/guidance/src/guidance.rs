@@ -34,6 +34,8 @@ pub struct GuidanceCounters {
     pub requests_refused: u64,
     /// Landings that touched down.
     pub landings: u64,
+    /// Landings aborted because no contact came within `terminal.contact_timeout_s`.
+    pub contact_timeouts: u64,
 }
 
 /// Why an operator request was refused.
@@ -79,6 +81,25 @@ pub struct LandingReport {
     pub holds: u32,
     /// True when the touchdown came from the follower's landed state rather than mocap.
     pub from_landed_state: bool,
+    /// The type_mask flown (2552 position only, 2048 with feed-forward).
+    pub type_mask: u16,
+    /// From the start of the terminal phase (the reference at the deck, or within the capture
+    /// height) to the detected contact, s (None: contact came before the terminal phase).
+    pub contact_wait_s: Option<f64>,
+}
+
+/// The terminal phase of a landing (see [`crate::TerminalConfig`]): the follower's set-point
+/// going on through the deck at the closing speed until contact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Terminal {
+    /// How far below the deck the set-point is, m (negative: above it, with a capture height).
+    depth: f64,
+    /// Its downward speed, m/s.
+    speed: f64,
+    /// Its downward acceleration of the last step, m/s².
+    acc: f64,
+    /// The tick it started.
+    start_tick: u64,
 }
 
 /// A smooth set-point ramp: position, velocity and acceleration (the feed-forward).
@@ -212,6 +233,22 @@ pub enum NoTakeOver {
     BelowTarget(f64),
 }
 
+/// One step of the terminal phase: the set-point's downward speed goes to the closing speed
+/// (to 0 when held) at the closing acceleration, and its depth below the deck follows, never
+/// past `max_depth_m`.
+fn step_terminal(t: &mut Terminal, c: &crate::TerminalConfig, held: bool, dt: f64) {
+    let want = if held { 0.0 } else { c.closing_speed_mps };
+    let dv = (want - t.speed).clamp(-c.closing_accel_mps2 * dt, c.closing_accel_mps2 * dt);
+    t.speed += dv;
+    t.acc = dv / dt;
+    t.depth += t.speed * dt;
+    if t.depth >= c.max_depth_m {
+        t.depth = c.max_depth_m;
+        t.speed = 0.0;
+        t.acc = 0.0;
+    }
+}
+
 /// The measured gap a take-over may start from: marker noise around contact, m.
 const TAKE_OVER_Z_R_MIN: f64 = -0.02;
 
@@ -235,7 +272,12 @@ pub struct Guidance {
     operator_hold: bool,
     vehicles: Option<VehicleStatus>,
     start_requested: bool,
-    pending_land: Option<WireLaw>,
+    pending_land: Option<(WireLaw, Option<u16>)>,
+    /// The type_mask of the landing being flown.
+    mask: u16,
+    terminal: Option<Terminal>,
+    /// The measured gap's range over the current contact streak, m.
+    streak_range: (f64, f64),
     ramps: Option<[Ramp; 2]>,
     leg: Leg,
     climb_goal: [f64; 3],
@@ -277,6 +319,9 @@ impl Guidance {
             vehicles: None,
             start_requested: false,
             pending_land: None,
+            mask: cfg.landing_type_mask(cfg.law),
+            terminal: None,
+            streak_range: (0.0, 0.0),
             ramps: None,
             leg: Leg::Climb,
             climb_goal: [0.0; 3],
@@ -379,7 +424,19 @@ impl Guidance {
     /// lands when ready). Hold / Resume: freeze and resume the landing. Abort: climb away. Stop:
     /// back to Idle (the link lands and disarms).
     pub fn request(&mut self, op: OperatorOp, law: WireLaw, tick: u64) -> Result<(), LandRefused> {
-        let r = self.request_inner(op, law, tick);
+        self.request_with(op, law, None, tick)
+    }
+
+    /// [`Self::request`], with the type_mask of a Land's set-points (`Some(2552)` position
+    /// only, `Some(2048)` with feed-forward; `None`: the configuration's for that law).
+    pub fn request_with(
+        &mut self,
+        op: OperatorOp,
+        law: WireLaw,
+        mask: Option<u16>,
+        tick: u64,
+    ) -> Result<(), LandRefused> {
+        let r = self.request_inner(op, law, mask, tick);
         if r.is_err() {
             self.counters.requests_refused += 1;
         }
@@ -390,10 +447,11 @@ impl Guidance {
         &mut self,
         op: OperatorOp,
         law: WireLaw,
+        mask: Option<u16>,
         tick: u64,
     ) -> Result<(), LandRefused> {
         match op {
-            OperatorOp::Land => self.request_land(law, tick),
+            OperatorOp::Land => self.request_land_with(law, mask, tick),
             OperatorOp::Start => match self.phase {
                 Phase::Idle | Phase::Landed | Phase::Abort => {
                     self.start_requested = true;
@@ -478,7 +536,7 @@ impl Guidance {
         if !(self.flying(BODY_TARGET) && self.flying(BODY_FOLLOWER)) {
             return Err(NoTakeOver::NotFlying);
         }
-        let (z_r, dz_r) = self.measured().ok_or(NoTakeOver::NoFrame)?;
+        let (z_r, dz_r) = self.measured_filtered().ok_or(NoTakeOver::NoFrame)?;
         self.safety = state;
         if matches!(was, Phase::Positioning | Phase::Ready) {
             // (positioning climbs beside the target: the follower may be below it)
@@ -495,38 +553,53 @@ impl Guidance {
             Some(x) => x,
             None => (self.law.kind(), self.law),
         };
-        self.begin_landing(l, z_r, dz_r, tick);
+        self.begin_landing(l, self.cfg.landing_type_mask(law), z_r, dz_r, tick);
         Ok(TakeOver::Landing { law, z_r, dz_r })
     }
 
-    /// Starts a landing with `law`: from Ready (the reference starts from the follower's
-    /// set-point, `z_r^o(t_0) = z0`), or with `autostart` from Idle (from the measured
-    /// `z_r(t_0), dz_r(t_0)`, eqs. 20-21). After an Abort or a landing it re-positions first.
+    /// Starts a landing with `law`, from Ready, or with `autostart` from Idle, with the
+    /// configuration's type_mask for that law. After an Abort or a landing it re-positions
+    /// first.
     pub fn request_land(&mut self, law: WireLaw, tick: u64) -> Result<(), LandRefused> {
+        self.request_land_with(law, None, tick)
+    }
+
+    /// Starts a landing with `law` and the set-points' type_mask `mask` (None: the
+    /// configuration's for `law`). Every landing, whatever starts it (Ready and the operator,
+    /// autostart, a take-over), starts from the filtered measured state, eqs. 20-21: `z_r(t_0)`
+    /// from the follower's measured position under the filtered platform, `dz_r(t_0)` from the
+    /// filtered velocities (mocap's finite-difference velocity alone carries ~0.07 m/s of marker
+    /// noise, a third of bang-zero-bang's speed bound). After an Abort or a landing it
+    /// re-positions first.
+    pub fn request_land_with(
+        &mut self,
+        law: WireLaw,
+        mask: Option<u16>,
+        tick: u64,
+    ) -> Result<(), LandRefused> {
         let l = self
             .cfg
             .law_for(law)
             .ok_or(LandRefused::LawUnavailable(law))?;
+        let mask = mask.unwrap_or(self.cfg.landing_type_mask(law));
         match self.phase {
             Phase::Ready => {
-                let ramps = self.ramps.ok_or(LandRefused::NoFrame)?;
-                let f = ramps[BODY_FOLLOWER];
-                let z = self.ref_d() - self.cfg.contact_offset() - f.p[2];
-                self.begin_landing(l, z, 0.0 - f.v[2], tick);
+                let (z_r, dz_r) = self.measured_filtered().ok_or(LandRefused::NoFrame)?;
+                self.begin_landing(l, mask, z_r, dz_r, tick);
                 Ok(())
             }
             Phase::Idle if self.cfg.autostart => {
-                let (z_r, dz_r) = self.measured().ok_or(LandRefused::NoFrame)?;
+                let (z_r, dz_r) = self.measured_filtered().ok_or(LandRefused::NoFrame)?;
                 if z_r.is_nan() || z_r < 0.0 {
                     self.counters.starts_refused += 1;
                     return Err(LandRefused::BelowTarget(z_r));
                 }
-                self.begin_landing(l, z_r, dz_r, tick);
+                self.begin_landing(l, mask, z_r, dz_r, tick);
                 Ok(())
             }
             Phase::Abort | Phase::Landed => {
                 self.start_requested = true;
-                self.pending_land = Some(law);
+                self.pending_land = Some((law, Some(mask)));
                 Ok(())
             }
             Phase::Landing | Phase::Hold | Phase::Touchdown => Err(LandRefused::Busy(self.phase)),
@@ -534,8 +607,10 @@ impl Guidance {
         }
     }
 
-    fn begin_landing(&mut self, l: AnyLaw, z_r: f64, dz_r: f64, tick: u64) {
+    fn begin_landing(&mut self, l: AnyLaw, mask: u16, z_r: f64, dz_r: f64, tick: u64) {
         self.law = l;
+        self.mask = mask;
+        self.terminal = None;
         self.state = RefState::initial(z_r.max(0.0), dz_r);
         self.start_tick = Some(tick);
         self.touchdown_tick = None;
@@ -547,6 +622,7 @@ impl Guidance {
         self.phase = Phase::Landing;
         tracing::info!(
             law = %l.kind(),
+            type_mask = mask,
             "landing starts: z_r^o(t_0) = {z_r:.3} m, dz_r^o(t_0) = {dz_r:.3} m/s"
         );
         if self.state.landed {
@@ -566,6 +642,21 @@ impl Guidance {
             t.position[2] - fo.position[2] - self.cfg.contact_offset(),
             t.velocity[2] - fo.velocity[2],
         ))
+    }
+
+    /// The measured gap `(z_r, dz_r)` a landing starts from (eqs. 20-21): `z_r` between the
+    /// follower's measured position and the reference's platform ([`Self::ref_d`], the filtered
+    /// target with `reference_target = "measured"`), `dz_r` from the filtered velocities (the
+    /// raw ones without them), when both bodies are tracked.
+    pub fn measured_filtered(&self) -> Option<(f64, f64)> {
+        let (_, raw_dz) = self.measured()?;
+        let (fp, _) = self.measured_pos(BODY_FOLLOWER)?;
+        let z_r = self.ref_d() - self.cfg.contact_offset() - fp[2];
+        let dz_r = match self.vel_filtered {
+            [Some(t), Some(f)] => t[2] - f[2],
+            _ => raw_dz,
+        };
+        Some((z_r, dz_r))
     }
 
     fn accept(&mut self, f: &MocapFrame) {
@@ -618,13 +709,34 @@ impl Guidance {
         b.is_valid().then_some((b.position, b.velocity))
     }
 
-    /// The reference N, E of the follower (eqs. 25-26): the target's measured N, E, filtered
-    /// with `reference_target = "measured"`.
+    /// The carrier's estimated position with `reference_target = "measured"`: the low-pass
+    /// filtered measured position plus the filter's lag, `target_filter_s` times the filtered
+    /// velocity (a first-order filter of a body moving at a steady speed lags it by exactly
+    /// that), so the estimate follows a swaying carrier without the filter's delay.
+    fn target_estimate(&self) -> Option<[f64; 3]> {
+        let p = self.target_filtered?;
+        let v = self.vel_filtered[BODY_TARGET].unwrap_or([0.0; 3]);
+        let tau = self.cfg.target_filter_s;
+        Some([p[0] + tau * v[0], p[1] + tau * v[1], p[2] + tau * v[2]])
+    }
+
+    /// The carrier's filtered velocity, the chase's feed-forward (zero with
+    /// `reference_target = "setpoint"`, where the target is taken to hover as eqs. 22-24).
+    fn target_velocity(&self) -> [f64; 3] {
+        match self.cfg.reference_target {
+            ReferenceTarget::Measured => self.vel_filtered[BODY_TARGET].unwrap_or([0.0; 3]),
+            ReferenceTarget::Setpoint => [0.0; 3],
+        }
+    }
+
+    /// The reference N, E of the follower (eqs. 25-26): the carrier's estimated N, E
+    /// ([`Self::target_estimate`]) with `reference_target = "measured"`, its raw measured N, E
+    /// with `"setpoint"`.
     fn ref_ne(&self) -> [f64; 2] {
         let hover = self.cfg.target_hover_ned;
         match (
             self.cfg.reference_target,
-            self.target_filtered,
+            self.target_estimate(),
             self.target_ne,
         ) {
             (ReferenceTarget::Measured, Some(p), _) => [p[0], p[1]],
@@ -633,9 +745,9 @@ impl Guidance {
         }
     }
 
-    /// The reference D of eq. 19: the target's filtered measured D or its set-point `D_t^o`.
+    /// The reference D of eq. 19: the carrier's estimated D or its set-point `D_t^o`.
     fn ref_d(&self) -> f64 {
-        match (self.cfg.reference_target, self.target_filtered) {
+        match (self.cfg.reference_target, self.target_estimate()) {
             (ReferenceTarget::Measured, Some(p)) => p[2],
             _ => self.cfg.target_hover_ned[2],
         }
@@ -680,18 +792,34 @@ impl Guidance {
         }
     }
 
-    /// The follower's landing set-point (eq. 19): position, velocity and acceleration.
+    /// The follower's landing set-point (eq. 19): position, velocity and acceleration. The
+    /// chase: N, E are the carrier's (eqs. 25-26) and the carrier's filtered velocity is added
+    /// to the feed-forward (eq. 6 with a carrier that moves: `dD_f^o = dD_t - dz_r^o`), so with
+    /// type_mask 2048 the follower keeps over a swaying carrier instead of lagging it.
     fn follower_landing(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
         let [n, e] = self.ref_ne();
+        let vt = self.target_velocity();
         let s = &self.state;
         let d = self.ref_d() - self.cfg.contact_offset();
-        match self.phase {
-            Phase::Touchdown => ([n, e, d + self.press_now], [0.0; 3], [0.0; 3]),
+        // the ground-effect feed-forward near the deck (0 unless configured)
+        let ge = match self.measured() {
+            Some((gap, _)) if self.mask == MASK_FEED_FORWARD => {
+                self.cfg.terminal.ground_effect_ff(gap)
+            }
+            _ => 0.0,
+        };
+        match (self.phase, self.terminal) {
+            (Phase::Touchdown, _) => ([n, e, d + self.press_now], [0.0; 3], [0.0; 3]),
+            (_, Some(t)) => (
+                [n, e, d + t.depth],
+                [vt[0], vt[1], vt[2] + t.speed],
+                [0.0, 0.0, t.acc + ge],
+            ),
             // (0.0 - x, not -x: a zero stays +0.0)
             _ => (
                 [n, e, d - s.z_r],
-                [0.0, 0.0, 0.0 - s.dz_r],
-                [0.0, 0.0, 0.0 - s.u],
+                [vt[0], vt[1], vt[2] - s.dz_r],
+                [0.0, 0.0, 0.0 - s.u + ge],
             ),
         }
     }
@@ -880,8 +1008,8 @@ impl Guidance {
                 if self.settle_ticks as f64 * self.dt >= p.settle_s {
                     self.phase = Phase::Ready;
                     tracing::info!("ready: both vehicles settled for {} s", p.settle_s);
-                    if let Some(law) = self.pending_land.take() {
-                        if let Err(e) = self.request_land(law, tick) {
+                    if let Some((law, mask)) = self.pending_land.take() {
+                        if let Err(e) = self.request_land_with(law, mask, tick) {
                             tracing::warn!("pending landing refused: {e}");
                         }
                     }
@@ -908,15 +1036,24 @@ impl Guidance {
         self.was_held = held;
         self.phase = if held { Phase::Hold } else { Phase::Landing };
         for _ in 0..steps {
-            if self.state.landed {
-                break;
-            }
             if held {
                 self.counters.hold_ticks += 1;
-                self.law.hold(&mut self.state, self.dt);
-            } else {
-                self.law.step(&mut self.state, self.dt);
             }
+            if let Some(t) = self.terminal.as_mut() {
+                step_terminal(t, &self.cfg.terminal, held, self.dt);
+                continue;
+            }
+            if held {
+                // a hold brings the reference to rest above the deck: a stop that would reach
+                // it (a hold in the law's last braking) ends where the reference is
+                let before = self.state;
+                self.law.hold(&mut self.state, self.dt);
+                if self.state.landed {
+                    self.state = RefState::initial(before.z_r, 0.0);
+                }
+                continue;
+            }
+            self.law.step(&mut self.state, self.dt);
             if self.state.landed && self.touchdown_tick.is_none() {
                 self.touchdown_tick = Some(tick);
                 tracing::info!(
@@ -925,6 +1062,24 @@ impl Guidance {
                     self.landing_time_s().unwrap_or(0.0),
                     self.state.touchdown_dz_r
                 );
+            }
+            self.maybe_enter_terminal(tick);
+        }
+        if let Some(t) = self.terminal {
+            let waited = tick.saturating_sub(t.start_tick) as f64 * self.dt;
+            if !held && waited > self.cfg.terminal.contact_timeout_s {
+                self.counters.contact_timeouts += 1;
+                tracing::warn!(
+                    law = %self.law.kind(),
+                    "no contact within {:.1} s of the terminal phase (set-point {:.3} m below \
+                     the deck, measured gap {}): aborting",
+                    self.cfg.terminal.contact_timeout_s,
+                    t.depth,
+                    self.measured()
+                        .map_or("unknown".to_string(), |(z, _)| format!("{z:.3} m"))
+                );
+                self.enter_abort("guidance (no contact)");
+                return;
             }
         }
         // tracking error and contact, on new frames
@@ -940,8 +1095,15 @@ impl Guidance {
             Some((z, dz))
                 if z.abs() <= td.contact_tolerance_m && dz.abs() <= td.contact_speed_mps =>
             {
-                if self.contact_streak == 0 {
+                let (lo, hi) = self.streak_range;
+                let (lo, hi) = (lo.min(z), hi.max(z));
+                if self.contact_streak == 0 || hi - lo > td.contact_still_m {
+                    // a first frame in contact, or the gap still moving: the streak starts here
+                    self.contact_streak = 0;
+                    self.streak_range = (z, z);
                     self.contact_dz = dz;
+                } else {
+                    self.streak_range = (lo, hi);
                 }
                 self.contact_streak += 1;
             }
@@ -967,22 +1129,67 @@ impl Guidance {
     /// toward the platform while it was still off-centre). Without a tracked pair it resumes
     /// from the reference.
     fn resume_from_measured(&mut self) {
-        let Some((z_r, raw_dz)) = self.measured() else {
+        let Some((z_r, dz_r)) = self.measured_filtered() else {
             return;
-        };
-        let dz_r = match self.vel_filtered {
-            [Some(t), Some(f)] => t[2] - f[2],
-            _ => raw_dz,
         };
         if !(z_r.is_finite() && dz_r.is_finite()) {
             return;
         }
+        // the reference's touchdown and the terminal phase start again from here
+        self.touchdown_tick = None;
+        self.terminal = None;
         tracing::info!(
             "resuming from the measured z_r = {z_r:.3} m, dz_r = {dz_r:.3} m/s (the reference was \
              at {:.3} m)",
             self.state.z_r
         );
         self.state = RefState::initial(z_r.max(0.0), dz_r);
+    }
+
+    /// Enters the terminal phase when the reference reached the deck, or is within the
+    /// capture height and no faster than the closing speed ([`crate::TerminalConfig`]).
+    fn maybe_enter_terminal(&mut self, tick: u64) {
+        if self.terminal.is_some() {
+            return;
+        }
+        let t = &self.cfg.terminal;
+        let s = &self.state;
+        let captured = t.capture_height_m > 0.0
+            && s.z_r <= t.capture_height_m
+            && -s.dz_r <= t.closing_speed_mps;
+        if !(s.landed || captured) {
+            return;
+        }
+        // from the follower's measured gap and descent rate (the reference's without a
+        // tracked pair)
+        let (gap, rate) = self.measured_filtered().unwrap_or(if s.landed {
+            (0.0, s.touchdown_dz_r)
+        } else {
+            (s.z_r, s.dz_r)
+        });
+        // with feed-forward, from the follower's measured height; position only, from
+        // closing_speed / MPC_Z_P below the deck, whatever PX4's lag (a restart from the
+        // measured height would fly the whole lag at the closing speed)
+        let depth = if self.mask == MASK_FEED_FORWARD {
+            0.0 - gap
+        } else {
+            t.closing_speed_mps / t.px4_z_p
+        }
+        .min(t.max_depth_m);
+        let speed = (0.0 - rate).clamp(0.0, t.closing_speed_mps.max(-s.touchdown_dz_r));
+        self.terminal = Some(Terminal {
+            depth,
+            speed,
+            acc: 0.0,
+            start_tick: tick,
+        });
+        tracing::info!(
+            "terminal phase: the set-point goes on through the deck at {:.2} m/s until contact \
+             (from {:.3} m above it at {:.3} m/s)",
+            t.closing_speed_mps,
+            -depth,
+            speed
+        );
     }
 
     fn touch_down(&mut self, tick: u64, from_landed_state: bool) {
@@ -996,6 +1203,10 @@ impl Guidance {
             max_tracking_error_m: self.max_err,
             holds: self.holds,
             from_landed_state,
+            type_mask: self.mask,
+            contact_wait_s: self
+                .terminal
+                .map(|t| tick.saturating_sub(t.start_tick) as f64 * self.dt),
         };
         tracing::info!(
             law = %r.law,
@@ -1012,7 +1223,8 @@ impl Guidance {
         self.report = Some(r);
         self.counters.landings += 1;
         self.phase = Phase::Touchdown;
-        self.press_now = 0.0;
+        // the press goes on from where the terminal phase's set-point is (no step up)
+        self.press_now = self.terminal.map_or(0.0, |t| t.depth.max(0.0));
         self.state = RefState::initial(0.0, self.state.touchdown_dz_r);
     }
 
@@ -1038,7 +1250,7 @@ impl Guidance {
                 if self.target_ne.is_none() {
                     return sp;
                 }
-                let mask = self.cfg.landing_type_mask(self.law.kind());
+                let mask = self.mask;
                 // eqs. 22-24: the target holds its hover set-point
                 sp.vehicles[BODY_TARGET] = VehicleSetpoint {
                     position: self.cfg.target_hover_ned,
@@ -1055,11 +1267,21 @@ impl Guidance {
                     ..common
                 };
                 let s = &self.state;
-                sp.reference = Reference {
-                    z_r: s.z_r,
-                    dz_r: s.dz_r,
-                    u: s.u,
-                    jerk: s.jerk,
+                sp.reference = match (self.phase, self.terminal) {
+                    // the terminal phase's set-point, as a gap (never below 0: z_r^o < 0 is
+                    // eq. 2 violated; below the deck it is the press, as in touchdown)
+                    (Phase::Landing | Phase::Hold, Some(t)) => Reference {
+                        z_r: (0.0 - t.depth).max(0.0),
+                        dz_r: 0.0 - t.speed,
+                        u: 0.0 - t.acc,
+                        jerk: 0.0,
+                    },
+                    _ => Reference {
+                        z_r: s.z_r,
+                        dz_r: s.dz_r,
+                        u: s.u,
+                        jerk: s.jerk,
+                    },
                 };
             }
             _ => {

@@ -7,7 +7,7 @@ use perch_common::{
     now_ns, Figures, NodeError, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
 };
 use perch_ipc::{
-    Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest, RequestOutcome, Setpoint,
+    FeedForward, Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest, RequestOutcome, Setpoint,
     Topic, VehicleStatus, Verdict,
 };
 use std::time::Duration;
@@ -263,8 +263,10 @@ fn handle_request(g: &mut Guidance, req: &OperatorRequest, tick: u64) -> Result<
     } else {
         g.law().kind()
     };
+    let ff = FeedForward::try_from(req.feed_forward).map_err(|e| e.to_string())?;
     let before = g.phase();
-    g.request(op, law, tick).map_err(|e| e.to_string())?;
-    tracing::info!(id = req.id, %op, %law, "operator request accepted in phase {before}");
+    g.request_with(op, law, ff.type_mask(), tick)
+        .map_err(|e| e.to_string())?;
+    tracing::info!(id = req.id, %op, %law, feed_forward = %ff, "operator request accepted in phase {before}");
     Ok(())
 }

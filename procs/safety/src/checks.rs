@@ -58,6 +58,14 @@ pub struct Limits {
     pub touchdown_speed_mps: f64,
     /// A cone hold keeps at least this gap above contact, metres.
     pub cone_hold_gap_m: f64,
+    /// The cone's floor near contact (H_b never below it), metres: the platform's tolerance
+    /// less the margin (0 without a platform); see [`SafetyConfig::platform_half_m`].
+    pub platform_h_b_m: f64,
+    /// The measured gap below which the follower is in contact and the cone not enforced, m.
+    pub contact_band_m: f64,
+    /// The largest H_tf at which the follower's gear still touches the platform
+    /// (`platform_half_m + gear_half_m`, 0 without a platform), m.
+    pub platform_reach_m: f64,
     /// Hold to Abort after this long, ns (0: never).
     pub hold_escalation_ns: u64,
     /// Phase mask in which a Hold escalates.
@@ -106,6 +114,13 @@ impl Limits {
             touchdown_zone_m: cfg.touchdown_zone_m,
             touchdown_speed_mps: cfg.touchdown_speed_mps,
             cone_hold_gap_m: cfg.cone_hold_gap_m,
+            platform_h_b_m: cfg.platform_h_b(),
+            contact_band_m: cfg.contact_band_m,
+            platform_reach_m: if cfg.platform_half_m > 0.0 {
+                cfg.platform_half_m + cfg.gear_half_m
+            } else {
+                0.0
+            },
             hold_escalation_ns: cfg.hold_escalation_ms * 1_000_000,
             escalation_phase_mask: mask(parse_phases("escalation_phases", &cfg.escalation_phases)?),
             abort_reasons: cfg.abort_reason_bits()?,
@@ -420,7 +435,8 @@ pub fn yaw_of(q: &[f64; 4]) -> f64 {
 
 /// The cone figures (H_tf, H_b, z_r) of a frame, when both bodies are tracked and finite. z_r
 /// is D_t - D_f of the rigid-body origins; H_b is evaluated on the gap z_r - `contact_z_r_m`,
-/// the paper's z_r (eq. 1 has origins that coincide at contact), so that H_b = q at touchdown.
+/// the paper's z_r (eq. 1 has origins that coincide at contact), so that H_b = q at touchdown,
+/// and never below the platform's tolerance ([`Limits::platform_h_b_m`]).
 pub fn cone_figures(frame: &MocapFrame, limits: &Limits) -> Option<(f64, f64, f64)> {
     let t = &frame.bodies[BODY_TARGET];
     let f = &frame.bodies[BODY_FOLLOWER];
@@ -430,7 +446,7 @@ pub fn cone_figures(frame: &MocapFrame, limits: &Limits) -> Option<(f64, f64, f6
     let zr = z_r(&t.position, &f.position);
     Some((
         h_tf(&t.position, &f.position),
-        h_b(limits.cone_m, limits.cone_q, zr - limits.contact_z_r_m),
+        h_b(limits.cone_m, limits.cone_q, zr - limits.contact_z_r_m).max(limits.platform_h_b_m),
         zr,
     ))
 }

@@ -112,6 +112,26 @@ pub struct SafetyConfig {
     /// followed the carrier sinking under the downwash and touched down off the edge).
     #[serde(default = "default_cone_hold_gap")]
     pub cone_hold_gap_m: f64,
+    /// Half the side of the carrier's square landing platform, metres (default 0: no
+    /// platform known, the cone of eqs. 27-29 alone). With `gear_half_m`, it sets the cone's
+    /// floor near contact: H_b(z_r) = max(m z_r + q, platform_half_m - gear_half_m -
+    /// platform_margin_m), the off-centre distance at which the follower's gear still rests
+    /// wholly on the platform, less a margin. Without it, H_b(0) = q (0.1 m) is tighter than
+    /// what the platform tolerates (0.17 m for ANT-R on CARRIER-1), and a follower a little
+    /// off-centre in the last centimetres is held and lifted for no danger.
+    #[serde(default)]
+    pub platform_half_m: f64,
+    /// Half the side of the follower's landing-gear footprint, metres (default 0).
+    #[serde(default)]
+    pub gear_half_m: f64,
+    /// The margin kept inside the platform's tolerance, metres (default 0.03).
+    #[serde(default = "default_platform_margin")]
+    pub platform_margin_m: f64,
+    /// A follower whose measured gap z_c is below this (metres, default 0.02) is in contact:
+    /// the cone is not enforced (a hold would lift a follower resting on the deck off it, the
+    /// one thing worse than staying there); the geometry checks still apply.
+    #[serde(default = "default_contact_band")]
+    pub contact_band_m: f64,
 
     // ---- states
     /// A Hold with a reason other than an operator hold that lasts longer than this, in a
@@ -131,6 +151,12 @@ pub struct SafetyConfig {
 
 fn default_cone_hold_gap() -> f64 {
     0.15
+}
+fn default_platform_margin() -> f64 {
+    0.03
+}
+fn default_contact_band() -> f64 {
+    0.02
 }
 fn default_cone_margin() -> f64 {
     0.02
@@ -231,6 +257,10 @@ impl Default for SafetyConfig {
             touchdown_zone_m: default_touchdown_zone(),
             touchdown_speed_mps: default_touchdown_speed(),
             cone_hold_gap_m: default_cone_hold_gap(),
+            platform_half_m: 0.0,
+            gear_half_m: 0.0,
+            platform_margin_m: default_platform_margin(),
+            contact_band_m: default_contact_band(),
             hold_escalation_ms: default_escalation(),
             escalation_phases: default_escalation_phases(),
             abort_reasons: default_abort_reasons(),
@@ -267,6 +297,17 @@ pub struct InvalidValue {
 }
 
 impl SafetyConfig {
+    /// The cone's floor near contact from the platform and gear geometry, metres:
+    /// `platform_half_m - gear_half_m - platform_margin_m` (0 without a platform, or when the
+    /// margin takes it all).
+    pub fn platform_h_b(&self) -> f64 {
+        if self.platform_half_m > 0.0 {
+            (self.platform_half_m - self.gear_half_m - self.platform_margin_m).max(0.0)
+        } else {
+            0.0
+        }
+    }
+
     /// Reads and checks `[safety]` of `file`.
     pub fn load(file: &PipelineFile) -> Result<Self, ConfigError> {
         let cfg: SafetyConfig = file.section("safety")?;
@@ -362,6 +403,19 @@ impl SafetyConfig {
         finite_min("touchdown_zone_m", self.touchdown_zone_m, 0.0, false)?;
         finite_min("touchdown_speed_mps", self.touchdown_speed_mps, 0.0, true)?;
         finite_min("cone_hold_gap_m", self.cone_hold_gap_m, 0.0, false)?;
+        finite_min("platform_half_m", self.platform_half_m, 0.0, false)?;
+        finite_min("gear_half_m", self.gear_half_m, 0.0, false)?;
+        finite_min("platform_margin_m", self.platform_margin_m, 0.0, false)?;
+        finite_min("contact_band_m", self.contact_band_m, 0.0, false)?;
+        if self.platform_half_m > 0.0 && self.gear_half_m >= self.platform_half_m {
+            return Err(InvalidValue {
+                key: "gear_half_m",
+                why: format!(
+                    "is {}, must be below platform_half_m ({}): the gear must fit on the platform",
+                    self.gear_half_m, self.platform_half_m
+                ),
+            });
+        }
         self.phases()?;
         parse_phases("vehicle_mode_phases", &self.vehicle_mode_phases)?;
         parse_phases("geometry_phases", &self.geometry_phases)?;

@@ -306,6 +306,13 @@ impl Supervisor {
         }
         if mocap == 0 {
             self.cone_out = match figures {
+                // in contact (the gap within contact_band_m, the gear over the platform):
+                // never lift it off the deck
+                Some((h_tf, _, z_r))
+                    if z_r - l.contact_z_r_m < l.contact_band_m && h_tf < l.platform_reach_m =>
+                {
+                    false
+                }
                 Some((h_tf, h_b, _)) if enforced => {
                     cone_outside(self.cone_out, h_tf, h_b, l.cone_margin_m)
                 }

@@ -11,7 +11,7 @@ use crate::client::ClientError;
 use crate::launch::write_isolated;
 use crate::operator::{land_once, print_reports, Operator, Watch};
 use perch_common::{now_ns, PerchNode, Shutdown};
-use perch_ipc::{FlightState, Law, OperatorOp, Phase};
+use perch_ipc::{FeedForward, FlightState, Law, OperatorOp, Phase};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
@@ -22,12 +22,34 @@ use std::time::Duration;
 pub struct DemoOptions {
     /// The launch file to copy.
     pub config: PathBuf,
-    /// The laws, in order.
-    pub laws: Vec<Law>,
+    /// The landings, in order: each law with its set-points' feed-forward.
+    pub laws: Vec<(Law, FeedForward)>,
     /// Where the launch file copy, the logs and the reports go (a temporary directory if none).
     pub out: Option<PathBuf>,
     /// One JSON object per law on stdout instead of the table.
     pub json: bool,
+}
+
+/// The demo's landings for `--law L|all` and `--feed-forward`: with `all` and no
+/// feed-forward given, bang-bang and bang-zero-bang each position-only (2552, as the paper
+/// flew) then with feed-forward (2048), and jerk-limited with the launch file's (2048).
+pub fn demo_landings(law: &str, ff: Option<FeedForward>) -> Result<Vec<(Law, FeedForward)>, String> {
+    let laws = if law == "all" {
+        Law::ALL.to_vec()
+    } else {
+        vec![law.parse::<Law>()?]
+    };
+    Ok(match ff {
+        Some(ff) => laws.into_iter().map(|l| (l, ff)).collect(),
+        None if law == "all" => laws
+            .into_iter()
+            .flat_map(|l| match l {
+                Law::JerkLimited => vec![(l, FeedForward::Default)],
+                _ => vec![(l, FeedForward::Off), (l, FeedForward::On)],
+            })
+            .collect(),
+        None => laws.into_iter().map(|l| (l, FeedForward::Default)).collect(),
+    })
 }
 
 struct UpChild(Child);
@@ -93,6 +115,7 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         write_isolated(&opts.config, dir, &ns).map_err(|e| ClientError::Usage(e.to_string()))?;
     // guidance waits for the operator (this demo) instead of landing from the first frames
     let mut text = std::fs::read_to_string(&path).map_err(|e| ClientError::Usage(e.to_string()))?;
+    // (the shipped launch file has autostart = false already; a user's may not)
     text = text.replace("autostart = true", "autostart = false");
     // the recorder (when the launch file has one) writes into the demo's directory
     if let Ok(mut t) = text.parse::<toml::Table>() {
@@ -147,9 +170,9 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         )));
     }
     let mut reports: Vec<Value> = Vec::new();
-    for (i, law) in opts.laws.iter().enumerate() {
+    for (i, (law, ff)) in opts.laws.iter().enumerate() {
         say(&format!(
-            "flight {}: arm, take off and position (law {law} next)",
+            "flight {}: arm, take off and position (law {law}, feed-forward {ff} next)",
             i + 1
         ));
         // a request reaches only the subscribers present when it is sent: repeat it until the
@@ -174,8 +197,8 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
             ));
         }
         wait_phase(&mut watch, Phase::Ready, Duration::from_secs(90), shutdown)?;
-        say(&format!("landing with {law}"));
-        let r = land_once(&mut operator, &mut watch, *law, true)?.unwrap_or(Value::Null);
+        say(&format!("landing with {law} (feed-forward {ff})"));
+        let r = land_once(&mut operator, &mut watch, *law, *ff, true)?.unwrap_or(Value::Null);
         say(&format!(
             "{law}: landed {} in {} s, touchdown {} m/s",
             r["landed"],

@@ -38,7 +38,7 @@ pub use bench::{
     hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError,
 };
 pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
-pub use demo::{run as demo, DemoOptions};
+pub use demo::{demo_landings, run as demo, DemoOptions};
 pub use fault::{parse_body, parse_force, run as fault, spec_of as fault_spec, Injector};
 pub use launch::{
     free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts, LaunchError,

@@ -98,6 +98,10 @@ enum Cmd {
         /// bang-bang (paper eq. 11), bang-zero-bang (eqs. 13-16) or jerk-limited.
         #[arg(long, default_value = "bang-zero-bang")]
         law: perch_ipc::Law,
+        /// The set-points: on (type_mask 2048, velocity and acceleration feed-forward), off
+        /// (2552, position only, as the paper flew) or default (the launch file's for the law).
+        #[arg(long, default_value = "default")]
+        feed_forward: perch_ipc::FeedForward,
         /// Block until landed or aborted and print the report.
         #[arg(long)]
         wait: bool,
@@ -141,9 +145,14 @@ enum Cmd {
         after_help = "Example:\n  perch demo\n  perch demo --law jerk-limited --json --out out/"
     )]
     Demo {
-        /// A law, or `all` (bang-bang, bang-zero-bang, jerk-limited in turn).
+        /// A law, or `all` (bang-bang and bang-zero-bang each without and with feed-forward,
+        /// then jerk-limited).
         #[arg(long, default_value = "all")]
         law: String,
+        /// on, off or default; without it `all` flies both variants of the paper's laws and
+        /// one law flies the launch file's.
+        #[arg(long)]
+        feed_forward: Option<perch_ipc::FeedForward>,
         /// One JSON object per law.
         #[arg(long)]
         json: bool,
@@ -274,15 +283,20 @@ fn run(cli: Cli) -> Result<i32, String> {
             let spec = perch_supervisor::fault_spec(*kind, body.as_deref(), *ms, force.as_deref())?;
             perch_supervisor::fault(&namespace(&cli)?, spec).map_err(|e| e.to_string())
         }
-        Cmd::Land { law, wait, json } => {
-            perch_supervisor::land(&namespace(&cli)?, *law, *wait, *json).map_err(|e| e.to_string())
-        }
-        Cmd::Demo { law, json, out } => {
-            let laws = if law == "all" {
-                perch_ipc::Law::ALL.to_vec()
-            } else {
-                vec![law.parse::<perch_ipc::Law>()?]
-            };
+        Cmd::Land {
+            law,
+            feed_forward,
+            wait,
+            json,
+        } => perch_supervisor::land(&namespace(&cli)?, *law, *feed_forward, *wait, *json)
+            .map_err(|e| e.to_string()),
+        Cmd::Demo {
+            law,
+            feed_forward,
+            json,
+            out,
+        } => {
+            let laws = perch_supervisor::demo_landings(law, *feed_forward)?;
             let opts = perch_supervisor::DemoOptions {
                 config: cli.config.clone(),
                 laws,

@@ -38,6 +38,15 @@ impl Operator {
     }
     /// Publishes one request; returns its id.
     pub fn send(&mut self, op: OperatorOp, law: Law) -> Result<u64, ClientError> {
+        self.send_with(op, law, FeedForward::Default)
+    }
+    /// Publishes one request with the set-points' feed-forward of a Land; returns its id.
+    pub fn send_with(
+        &mut self,
+        op: OperatorOp,
+        law: Law,
+        ff: FeedForward,
+    ) -> Result<u64, ClientError> {
         let id = now_ns();
         self.out
             .publish(|_, now| OperatorRequest {
@@ -45,7 +54,8 @@ impl Operator {
                 publish_ns: now,
                 op: op as u8,
                 law: law as u8,
-                _pad: [0; 6],
+                feed_forward: ff as u8,
+                _pad: [0; 5],
             })
             .map_err(ipc)?;
         Ok(id)
@@ -246,6 +256,12 @@ pub fn report(law: Law, rec: &Recording) -> Value {
         }
     }
     let sent = rec.commands.iter().filter(|c| within(c.publish_ns)).count();
+    // the type_mask flown (the landing's set-points carry it)
+    let type_mask = rec
+        .setpoints
+        .iter()
+        .find(|s| within(s.tick_ns) && phase_of(s) == Some(Phase::Landing))
+        .map(|s| s.vehicles[BODY_FOLLOWER].type_mask);
     // the largest interval between approved commands during the landing (the link writes each
     // at once; its own `setpoint-interval` figure measures the datagrams themselves)
     let times: Vec<u64> = rec
@@ -264,6 +280,8 @@ pub fn report(law: Law, rec: &Recording) -> Value {
     let paper = paper_row(law);
     json!({
         "law": law.as_str(),
+        "type_mask": type_mask,
+        "feed_forward": type_mask.map(|m| m == 2048),
         "z0_m": z0,
         "t_land_s": t_land,
         "touchdown_speed_mps": truth_td.map(|t| t.touchdown_dz_r),
@@ -290,8 +308,9 @@ fn fmt(v: &Value, prec: usize) -> String {
 /// Prints reports beside the paper's Table 2.
 pub fn print_reports(reports: &[Value]) {
     println!(
-        "{:<15} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} {:>7} | {:>8} {:>9}",
+        "{:<15} {:>5} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} {:>7} | {:>8} {:>9}",
         "law",
+        "mask",
         "z0_m",
         "t_land_s",
         "dz_r_true",
@@ -309,8 +328,9 @@ pub fn print_reports(reports: &[Value]) {
     );
     for r in reports {
         println!(
-            "{:<15} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} {:>7} | {:>8} {:>9}",
+            "{:<15} {:>5} {:>6} {:>8} {:>9} {:>10} {:>10} {:>8} {:>7} {:>6} {:>6} {:>8} {:>7} {:>7} | {:>8} {:>9}",
             r["law"].as_str().unwrap_or("?"),
+            r["type_mask"],
             fmt(&r["z0_m"], 2),
             fmt(&r["t_land_s"], 2),
             fmt(&r["touchdown_speed_mps"], 3),
@@ -466,7 +486,13 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
 
 /// `perch land`: starts a landing from `ready`; with `wait`, blocks until it ends and prints
 /// the report.
-pub fn land(ns: &str, law: Law, wait: bool, as_json: bool) -> Result<i32, ClientError> {
+pub fn land(
+    ns: &str,
+    law: Law,
+    ff: FeedForward,
+    wait: bool,
+    as_json: bool,
+) -> Result<i32, ClientError> {
     let node = PerchNode::new(&format!("land-{}", std::process::id()), ns).map_err(ipc)?;
     let mut watch = Watch::new(&node)?;
     watch.wait(Duration::from_millis(1500), false, |w| {
@@ -483,7 +509,7 @@ pub fn land(ns: &str, law: Law, wait: bool, as_json: bool) -> Result<i32, Client
         )));
     }
     let mut operator = Operator::new(&node)?;
-    let report = land_once(&mut operator, &mut watch, law, wait)?;
+    let report = land_once(&mut operator, &mut watch, law, ff, wait)?;
     match report {
         None => {
             println!("land ({law}): started");
@@ -505,11 +531,12 @@ pub fn land_once(
     operator: &mut Operator,
     watch: &mut Watch,
     law: Law,
+    ff: FeedForward,
     wait: bool,
 ) -> Result<Option<Value>, ClientError> {
     watch.poll(false);
     let _ = watch.take();
-    operator.send(OperatorOp::Land, law)?;
+    operator.send_with(OperatorOp::Land, law, ff)?;
     if !watch.wait(Duration::from_secs(2), true, |w| {
         w.phase() == Some(Phase::Landing)
     }) {

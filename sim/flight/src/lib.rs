@@ -68,14 +68,21 @@ pub fn guidance_config(contact_z_r: f64) -> GuidanceConfig {
     };
     c.touchdown.press_m = 0.4;
     c.touchdown.press_rate_mps = 0.15;
-    c.touchdown.contact_tolerance_m = 0.015;
+    c.touchdown.contact_tolerance_m = 0.01;
+    c.touchdown.contact_frames = 10;
+    c.touchdown.contact_still_m = 0.003;
+    c.terminal.ground_effect_rotor_radius_m = perch_arena::ANT_R.rotor_radius_m;
+    c.terminal.ground_effect_rotor_above_gear_m = perch_arena::ANT_R.gear_below_m;
     c
 }
 
-/// Safety's defaults with the arena's contact geometry.
+/// Safety's defaults with the arena's contact geometry: the gap at contact, and the cone's
+/// floor near contact from CARRIER-1's platform and ANT-R's gear (as pipeline.toml).
 pub fn safety_config(contact_z_r: f64) -> SafetyConfig {
     SafetyConfig {
         contact_z_r_m: contact_z_r,
+        platform_half_m: perch_arena::CARRIER_1.platform_half_m,
+        gear_half_m: perch_arena::ANT_R.gear_half_m,
         ..Default::default()
     }
 }

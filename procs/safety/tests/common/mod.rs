@@ -106,7 +106,8 @@ pub fn op(op: OperatorOp) -> OperatorRequest {
         publish_ns: T0,
         op: op as u8,
         law: 0,
-        _pad: [0; 6],
+        feed_forward: 0,
+        _pad: [0; 5],
     }
 }
 
