@@ -21,6 +21,8 @@
 //! - **the operator**: [`Flight::op`] (to guidance, and to safety when gated, as both
 //!   processes subscribe to the operator topic).
 //!
+//! [`trials`]: many seeded landings per law, measured as distributions (`perch trials`).
+//!
 //! Every command that reached the vehicles is recorded with the arena's truth at that instant
 //! ([`Flight::take_sent`]), for checks independent of safety's own measurements.
 //!
@@ -47,6 +49,8 @@ use perch_ipc::{
 };
 use perch_safety::{Decision, InvalidValue, SafetyConfig, Supervisor};
 use std::collections::VecDeque;
+
+pub mod trials;
 
 /// Guidance period, ns (10 ms).
 pub const PERIOD_NS: u64 = 10_000_000;
@@ -206,9 +210,28 @@ impl Flight {
     ) -> Result<Self, FlightError> {
         let arena = Arena::new(cfg, seed)?;
         let gc = guidance_config(arena.contact_z_r());
+        Self::from_parts(arena, &gc, safety)
+    }
+
+    /// A flight in an arena of configuration `arena` flown by a guidance of configuration
+    /// `guidance` (e.g. [`guidance_config`] with other limits, type masks or geometry).
+    pub fn with_configs(
+        arena: ArenaConfig,
+        guidance: GuidanceConfig,
+        seed: u64,
+        safety: Option<&SafetyConfig>,
+    ) -> Result<Self, FlightError> {
+        Self::from_parts(Arena::new(arena, seed)?, &guidance, safety)
+    }
+
+    fn from_parts(
+        arena: Arena,
+        gc: &GuidanceConfig,
+        safety: Option<&SafetyConfig>,
+    ) -> Result<Self, FlightError> {
         gc.validate()
             .map_err(|e| FlightError::Guidance(e.to_string()))?;
-        let g = Guidance::new(&gc);
+        let g = Guidance::new(gc);
         let safety = safety.map(Supervisor::new).transpose()?;
         Ok(Self {
             arena,
