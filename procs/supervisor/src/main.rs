@@ -151,6 +151,18 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// N seeded landings per law through the simulated arena, faster than real time, reported
+    /// as distributions (runs the `perch-trials` binary beside this one; `perch trials --help`).
+    #[command(
+        disable_help_flag = true,
+        after_help = "Example:\n  perch trials --law all --runs 200\n  perch trials --law jerk-limited --json --out out/trials"
+    )]
+    Trials {
+        /// perch-trials' arguments: --law L|all, --feed-forward on|off, --runs N, --seed S,
+        /// --preset P, --json, --out DIR.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, num_args = 0..)]
+        args: Vec<String>,
+    },
     /// The live view: processes, loops, phase and law, z_r against its reference, the cone, the
     /// verdict, the vehicles. q or Ctrl-C quits.
     #[command(after_help = "Example:\n  perch top")]
@@ -216,7 +228,31 @@ fn namespace(cli: &Cli) -> Result<String, String> {
     }
 }
 
+/// `perch trials`: replaces this process with the `perch-trials` binary in this executable's
+/// directory (the `./perch` script builds every workspace binary), its arguments passed through.
+/// The supervisor does not link the simulation crates (the design's layering).
+fn trials(args: &[String]) -> Result<i32, String> {
+    use std::os::unix::process::CommandExt;
+    let exe = std::env::current_exe().map_err(|e| format!("trials: where is perch? {e}"))?;
+    let dir = exe
+        .parent()
+        .ok_or_else(|| format!("trials: {} has no directory", exe.display()))?;
+    let bin = dir.join("perch-trials");
+    if !bin.is_file() {
+        return Err(format!(
+            "trials: {} is missing: build it with `cargo build --release -p perch-flight` (the \
+             ./perch script builds every binary)",
+            bin.display()
+        ));
+    }
+    let e = std::process::Command::new(&bin).args(args).exec();
+    Err(format!("trials: cannot run {}: {e}", bin.display()))
+}
+
 fn run(cli: Cli) -> Result<i32, String> {
+    if let Cmd::Trials { args } = &cli.cmd {
+        return trials(args);
+    }
     let shutdown = Shutdown::install();
     match &cli.cmd {
         Cmd::Up => {
@@ -309,6 +345,7 @@ fn run(cli: Cli) -> Result<i32, String> {
             perch_supervisor::preflight(&cli.config, &namespace(&cli)?, *json, &shutdown)
                 .map_err(|e| e.to_string())
         }
+        Cmd::Trials { args } => trials(args),
         Cmd::HopSender { seconds } => {
             perch_supervisor::hop_sender(&namespace(&cli)?, *seconds).map_err(|e| e.to_string())
         }

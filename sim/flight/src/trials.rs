@@ -30,9 +30,11 @@
 //! - **Gusts on the follower**: 0-2, each 0.3-1.0 N horizontal in a random direction and
 //!   -0.2..0.2 N vertical, for 0.1-0.3 s, starting 0-8 s after t_0 (a gust after the contact
 //!   never comes). 1 N is 14 % of the follower's weight: a draught, not a storm.
-//! - **Carrier sway**: the arena's carrier hovers still, so a horizontal sinusoidal force on it,
-//!   amplitude 0-1.0 N (3 % of its weight), period 2-5 s, random direction and phase: a few cm
-//!   of sway under its position loop.
+//! - **Carrier sway**: the arena's carrier hovers still (0.1 mm), so a horizontal sinusoidal
+//!   force on it, amplitude 0-0.4 N (1.4 % of its weight), period 2-5 s, random direction and
+//!   phase: under its position loop it wanders about 2 cm (median of the largest excursion) to
+//!   6 cm (the largest), a PX4 octocopter's hover in a mocap room (each run's
+//!   `max_carrier_offset_m` in `--out`'s runs files).
 //! - **Mocap noise**: position sigma 0.2-1.0 mm, attitude 0.5-2 mrad per axis (Motive with a
 //!   good to an ordinary calibration).
 //! - **Mocap dropouts**: 0-2, each 1-3 frames (10-30 ms) with no frame at all, 0-8 s after t_0.
@@ -275,7 +277,7 @@ impl Disturbances {
             platform_height_error_m: rng.random_range(-0.005..0.005),
             push,
             gusts,
-            sway_amplitude_n: rng.random_range(0.0..1.0),
+            sway_amplitude_n: rng.random_range(0.0..0.4),
             sway_period_s: rng.random_range(2.0..5.0),
             sway_phase_rad: rng.random_range(0.0..std::f64::consts::TAU),
             sway_direction_rad: rng.random_range(0.0..std::f64::consts::TAU),
@@ -435,6 +437,9 @@ pub struct Run {
     pub max_h_tf_m: f64,
     /// The reference's touchdown to the detected contact, s (0 when the contact came first).
     pub contact_wait_s: Option<f64>,
+    /// The carrier's largest true horizontal distance from its hover set-point from t_0 to
+    /// the contact, m (how much it swayed).
+    pub max_carrier_offset_m: f64,
     /// Simulated time of the whole run (positioning included), s.
     pub sim_s: f64,
     /// Why the run failed before Land (outcome `error`).
@@ -464,6 +469,7 @@ pub fn fly(trial: &Trial, run: u64, seed: u64, d: &Disturbances) -> Run {
         touchdown_speed_mps: None,
         max_h_tf_m: 0.0,
         contact_wait_s: None,
+        max_carrier_offset_m: 0.0,
         sim_s: 0.0,
         error: None,
     };
@@ -479,6 +485,7 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     let cz = perch_arena::contact_z_r(&perch_arena::CARRIER_1, &perch_arena::ANT_R);
     let gc = trial.guidance_config(cz, d);
     let sc = safety_config(cz);
+    let hover = gc.target_hover_ned;
     // the arena's own RNG on a stream of its own (the draw came from `seed`)
     let mut f = Flight::with_configs(arena, gc, seed ^ 0x5EED_A7EA, Some(&sc))?;
     f.to_ready(trial.law)?;
@@ -509,6 +516,9 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
         }
         if detected_ns.is_none() {
             r.max_h_tf_m = r.max_h_tf_m.max(f.true_h_tf());
+            let c = truth.bodies[BODY_TARGET].position;
+            let off = (c[0] - hover[0]).hypot(c[1] - hover[1]);
+            r.max_carrier_offset_m = r.max_carrier_offset_m.max(off);
         }
         if let Some(td) = detected_ns {
             let waited = now.saturating_sub(td) as f64 * 1e-9;
