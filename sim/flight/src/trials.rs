@@ -849,10 +849,23 @@ pub fn plot(path: &Path, s: &Summary, runs: &[Run]) -> Result<(), String> {
             .x_label_area_size(40)
             .y_label_area_size(45)
             .caption(
-                if k == 0 {
-                    "landing time"
-                } else {
-                    "touchdown speed"
+                {
+                    let st = if k == 0 {
+                        &s.t_land_s
+                    } else {
+                        &s.touchdown_speed_mps
+                    };
+                    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
+                    format!(
+                        "{}: p50 {}, p95 {}",
+                        if k == 0 {
+                            "landing time"
+                        } else {
+                            "touchdown speed"
+                        },
+                        f(st.p50),
+                        f(st.p95)
+                    )
                 },
                 ("sans-serif", 18),
             )
