@@ -41,7 +41,8 @@
 //! - **Platform-height error**: guidance's `platform_height_m` off the arena's truth by -5..5 mm
 //!   (a tape-measured platform).
 //! - **Initial offset and velocity**: a push of 0.1-0.3 N horizontal for 0.3 s on the follower
-//!   in Ready, just before Land: a few cm and cm/s, within what Ready tolerates.
+//!   in Ready, just before Land: a few cm and cm/s, within what Ready tolerates (a run that
+//!   leaves Ready waits until it is Ready again, then lands).
 //! - **Not drawn: latency.** [`Flight`]'s link has a fixed vision latency
 //!   ([`crate::VISION_LATENCY_NS`]) and no network model (the arena's `[arena.network]` is the
 //!   process's), so latency is not a disturbance here.
