@@ -129,15 +129,19 @@ impl Default for PositioningConfig {
 pub struct TouchdownConfig {
     /// Contact: the measured gap `z_r` within this of 0, m. Default 0.03.
     pub contact_tolerance_m: f64,
-    /// Contact: the measured `|dz_r|` below this, m/s. Default 0.15.
+    /// Contact: the filtered measured `|dz_r|` below this, m/s. Default 0.15. (Filtered:
+    /// mocap's frame-to-frame rate carries the marker noise over 10 ms, 0.1-0.2 m/s with 0.5-1
+    /// mm of noise, and would break every streak.)
     pub contact_speed_mps: f64,
     /// Contact: for this many consecutive frames. Default 5.
     pub contact_frames: u32,
-    /// Contact: over those frames the measured gap varies by no more than this, m (default
-    /// 0.004: the marker noise of the gap, ~0.5 mm, with room). A follower floating a centimetre
-    /// above the deck in the ground-effect cushion while its set-point goes on down is moving,
-    /// one resting on the deck is not.
-    pub contact_still_m: f64,
+    /// Contact: over those frames the measured gap's rate, fitted by least squares, is below
+    /// this, m/s (default 0.04: three standard deviations of the fit with 1 mm of marker noise
+    /// on each body over 10 frames at 100 Hz). A follower floating in the ground-effect cushion
+    /// while its set-point goes on down is moving; one resting on the deck is not. (The spread
+    /// of the gap would do the same with less noise rejection: with 1 mm of noise 10 frames
+    /// spread ~4 mm, the speed of a slow float over them.)
+    pub contact_still_mps: f64,
     /// After contact the follower's set-point goes this far below the platform (pressing down
     /// until it is disarmed), m. Default 0.4: PX4's land detector needs a descent commanded
     /// (velocity set-point > 0.3 m/s with MPC_Z_P = 1) that does not happen, or low thrust.
@@ -153,7 +157,7 @@ impl Default for TouchdownConfig {
             contact_tolerance_m: 0.03,
             contact_speed_mps: 0.15,
             contact_frames: 5,
-            contact_still_m: 0.004,
+            contact_still_mps: 0.04,
             press_m: 0.4,
             press_rate_mps: 0.15,
         }
@@ -198,7 +202,9 @@ pub struct TerminalConfig {
     /// The acceleration at which the set-point's speed changes to the closing speed, m/s²
     /// (default 0.5).
     pub closing_accel_mps2: f64,
-    /// The set-point never goes deeper than this below the deck before contact, m (default 0.3).
+    /// The set-point never goes deeper than this below the deck before contact, m (default 0.4:
+    /// deep enough that PX4's land detector, which wants a commanded descent over 0.3 m/s that
+    /// does not happen, sees a follower pressed on the deck even if mocap does not).
     pub max_depth_m: f64,
     /// The follower's PX4 vertical position gain MPC_Z_P, 1/s (default 1.0, PX4's default):
     /// with position-only set-points the terminal set-point leads the follower by
@@ -248,7 +254,7 @@ impl Default for TerminalConfig {
             capture_height_m: 0.0,
             closing_speed_mps: 0.1,
             closing_accel_mps2: 0.5,
-            max_depth_m: 0.3,
+            max_depth_m: 0.4,
             px4_z_p: 1.0,
             contact_timeout_s: 3.0,
             ground_effect_rotor_radius_m: 0.0,
@@ -490,7 +496,7 @@ impl GuidanceConfig {
                 self.touchdown.contact_speed_mps,
             ),
             ("abort_separation_m", self.abort_separation_m),
-            ("touchdown.contact_still_m", self.touchdown.contact_still_m),
+            ("touchdown.contact_still_mps", self.touchdown.contact_still_mps),
             (
                 "terminal.closing_speed_mps",
                 self.terminal.closing_speed_mps,
@@ -585,8 +591,14 @@ impl GuidanceConfig {
                 return bad(key, v.to_string(), why);
             }
         }
-        if self.touchdown.contact_frames == 0 {
-            return bad("touchdown.contact_frames", "0".into(), "must be at least 1");
+        if self.touchdown.contact_frames == 0
+            || self.touchdown.contact_frames as usize > crate::guidance::CONTACT_FRAMES_MAX
+        {
+            return bad(
+                "touchdown.contact_frames",
+                self.touchdown.contact_frames.to_string(),
+                "must be 1 to 64",
+            );
         }
         for (key, m) in [
             ("type_mask", self.type_mask),

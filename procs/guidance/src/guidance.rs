@@ -233,6 +233,27 @@ pub enum NoTakeOver {
     BelowTarget(f64),
 }
 
+/// The most frames a contact streak may need (`touchdown.contact_frames`).
+pub const CONTACT_FRAMES_MAX: usize = 64;
+
+/// The least-squares rate, m/s, of the `(capture time s, gap m)` samples `w` (any order);
+/// 0 when their times do not spread.
+fn window_rate(w: &[(f64, f64)]) -> f64 {
+    let n = w.len() as f64;
+    let tm = w.iter().map(|p| p.0).sum::<f64>() / n;
+    let zm = w.iter().map(|p| p.1).sum::<f64>() / n;
+    let (mut num, mut den) = (0.0, 0.0);
+    for &(t, z) in w {
+        num += (t - tm) * (z - zm);
+        den += (t - tm) * (t - tm);
+    }
+    if den > 0.0 {
+        num / den
+    } else {
+        0.0
+    }
+}
+
 /// One step of the terminal phase: the set-point's downward speed goes to the closing speed
 /// (to 0 when held) at the closing acceleration, and its depth below the deck follows, never
 /// past `max_depth_m`.
@@ -276,8 +297,8 @@ pub struct Guidance {
     /// The type_mask of the landing being flown.
     mask: u16,
     terminal: Option<Terminal>,
-    /// The measured gap's range over the current contact streak, m.
-    streak_range: (f64, f64),
+    /// The measured gaps of the current contact streak (a ring of the last contact_frames).
+    streak: [(f64, f64); CONTACT_FRAMES_MAX],
     ramps: Option<[Ramp; 2]>,
     leg: Leg,
     climb_goal: [f64; 3],
@@ -321,7 +342,7 @@ impl Guidance {
             pending_land: None,
             mask: cfg.landing_type_mask(cfg.law),
             terminal: None,
-            streak_range: (0.0, 0.0),
+            streak: [(0.0, 0.0); CONTACT_FRAMES_MAX],
             ramps: None,
             leg: Leg::Climb,
             climb_goal: [0.0; 3],
@@ -645,13 +666,17 @@ impl Guidance {
     }
 
     /// The measured gap `(z_r, dz_r)` a landing starts from (eqs. 20-21): `z_r` between the
-    /// follower's measured position and the reference's platform ([`Self::ref_d`], the filtered
-    /// target with `reference_target = "measured"`), `dz_r` from the filtered velocities (the
-    /// raw ones without them), when both bodies are tracked.
+    /// follower's measured position and the carrier's estimate with `reference_target =
+    /// "measured"` (so the set-point starts where the follower is), the measured gap with
+    /// `"setpoint"`; `dz_r` from the filtered velocities (the raw ones without them), when both
+    /// bodies are tracked.
     pub fn measured_filtered(&self) -> Option<(f64, f64)> {
-        let (_, raw_dz) = self.measured()?;
+        let (raw_z, raw_dz) = self.measured()?;
         let (fp, _) = self.measured_pos(BODY_FOLLOWER)?;
-        let z_r = self.ref_d() - self.cfg.contact_offset() - fp[2];
+        let z_r = match self.cfg.reference_target {
+            ReferenceTarget::Measured => self.ref_d() - self.cfg.contact_offset() - fp[2],
+            ReferenceTarget::Setpoint => raw_z,
+        };
         let dz_r = match self.vel_filtered {
             [Some(t), Some(f)] => t[2] - f[2],
             _ => raw_dz,
@@ -1091,21 +1116,23 @@ impl Guidance {
             self.max_err = self.max_err.max(norm(sub(fp, sp)));
         }
         let td = &self.cfg.touchdown;
-        match self.measured() {
-            Some((z, dz))
-                if z.abs() <= td.contact_tolerance_m && dz.abs() <= td.contact_speed_mps =>
+        match self.measured().zip(self.measured_filtered()) {
+            Some(((z, dz), (_, dz_f)))
+                if z.abs() <= td.contact_tolerance_m && dz_f.abs() <= td.contact_speed_mps =>
             {
-                let (lo, hi) = self.streak_range;
-                let (lo, hi) = (lo.min(z), hi.max(z));
-                if self.contact_streak == 0 || hi - lo > td.contact_still_m {
-                    // a first frame in contact, or the gap still moving: the streak starts here
-                    self.contact_streak = 0;
-                    self.streak_range = (z, z);
+                if self.contact_streak == 0 {
                     self.contact_dz = dz;
-                } else {
-                    self.streak_range = (lo, hi);
                 }
+                let n = td.contact_frames as usize;
+                let t = self.frame.as_ref().map_or(0.0, |f| f.capture_ns as f64 * 1e-9);
+                self.streak[self.contact_streak as usize % n] = (t, z);
                 self.contact_streak += 1;
+                // a full window whose gap still moves (a float in the cushion): not yet
+                if self.contact_streak as usize >= n {
+                    if window_rate(&self.streak[..n]).abs() > td.contact_still_mps {
+                        self.contact_streak = n as u32 - 1;
+                    }
+                }
             }
             _ => self.contact_streak = 0,
         }

@@ -66,6 +66,8 @@ fn cfg(law: WireLaw) -> GuidanceConfig {
         target_hover_ned: [0.5, -0.25, -1.5],
         type_mask: 2048,
         yaw_rad: 0.3,
+        // these tests land from the first frames, with no operator
+        autostart: true,
         // the paper's eq. 19 (these tests check its setpoints bit for bit)
         reference_target: perch_guidance::ReferenceTarget::Setpoint,
         ..Default::default()
@@ -157,7 +159,8 @@ fn both_laws_touch_down_and_stay_down() {
     ] {
         let mut g = Guidance::new(&cfg(law));
         let f = frame(1, [0.0, 0.0, -1.5], 1.5, 0.0, [0.0; 2]);
-        land(&mut g, 0, 1200, &f);
+        // 8.5 s: the reference lands (5.6 s, 8.0 s), the terminal phase waits for contact
+        land(&mut g, 0, 850, &f);
         assert!(g.reference().landed);
         assert_eq!(g.phase(), Phase::Landing, "no contact in the frames yet");
         let t = g.landing_time_s().expect("landed");
@@ -165,7 +168,7 @@ fn both_laws_touch_down_and_stay_down() {
         assert!((t - t_opt).abs() <= DT + 1e-6, "{t} vs {t_opt}");
         // contact: z_r = 0 in 5 consecutive frames
         let c = frame(2, [0.0, 0.0, -1.5], 0.0, 0.0, [0.0; 2]);
-        let sps = land(&mut g, 1200, 1220, &c);
+        let sps = land(&mut g, 850, 870, &c);
         assert_eq!(g.phase(), Phase::Touchdown);
         let down: Vec<_> = sps
             .iter()

@@ -177,7 +177,8 @@ fn fly(law: WireLaw) -> (Run, Vec<String>) {
     r.until(Phase::Touchdown, 20.0);
     let rep = *r.g.last_report().expect("report");
     println!("{law}: {rep:?} ({} ticks)", r.k - t0);
-    assert!((rep.z0_m - 1.5).abs() < 1e-6);
+    // z_r^o(t_0) is the measured gap (filtered), eqs. 20-21, not the set-point's 1.5 m
+    assert!((rep.z0_m - 1.5).abs() < 0.05, "z0 {}", rep.z0_m);
     assert!(rep.touchdown_dz_r_mocap.abs() < 0.15);
     r.until(Phase::Landed, 1.0);
     let log = r.log.clone();

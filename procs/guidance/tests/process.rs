@@ -64,7 +64,7 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
     let path = write_config(
         &ns,
         &format!(
-            "[pipeline]\nnamespace = \"{ns}\"\n\n[guidance]\nlaw = \"bang-bang\"\nreference_target = \"setpoint\"\n\
+            "[pipeline]\nnamespace = \"{ns}\"\n\n[guidance]\nlaw = \"bang-bang\"\nautostart = true\nreference_target = \"setpoint\"\n\
              target_hover_ned = [{}, {}, {}]\ntype_mask = 2048\nrt = {{ timer_slack_ns = 1 }}\n",
             hover[0], hover[1], hover[2]
         ),

@@ -184,8 +184,13 @@ fn check_sent(s: &Sent, cfg: &SafetyConfig, contact_z_r: f64, worst: &mut Worst)
     if guidance && descent {
         // eq. 29 on the truth: a guidance setpoint went out only inside the cone (a small
         // tolerance for mocap noise and the frame's age)
-        let h_b = cfg.cone_m * (z_r - contact_z_r) + cfg.cone_q;
-        let excess = h_tf - h_b;
+        // H_b never below the platform's tolerance; a follower in contact on the platform is
+        // not held by the cone
+        let gap = z_r - contact_z_r;
+        let h_b = (cfg.cone_m * gap + cfg.cone_q).max(cfg.platform_h_b());
+        let in_contact =
+            gap < cfg.contact_band_m && h_tf < cfg.platform_half_m + cfg.gear_half_m;
+        let excess = if in_contact { 0.0 } else { h_tf - h_b };
         worst.cone_excess_m = worst.cone_excess_m.max(excess);
         if excess > CONE_TOLERANCE_M {
             bad.push(format!(

@@ -74,7 +74,7 @@ pub fn guidance_config(contact_z_r: f64) -> GuidanceConfig {
     c.touchdown.press_rate_mps = 0.15;
     c.touchdown.contact_tolerance_m = 0.01;
     c.touchdown.contact_frames = 10;
-    c.touchdown.contact_still_m = 0.003;
+    c.touchdown.contact_still_mps = 0.04;
     c.terminal.ground_effect_rotor_radius_m = perch_arena::ANT_R.rotor_radius_m;
     c.terminal.ground_effect_rotor_above_gear_m = perch_arena::ANT_R.gear_below_m;
     c
