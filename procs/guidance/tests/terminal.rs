@@ -1,0 +1,227 @@
+//! The end of a landing without I/O: the terminal phase that closes the last centimetres for
+//! both type masks, the contact timeout, contact only when the gap is still, a hold in the
+//! law's last braking.
+#![allow(clippy::float_cmp)]
+
+use perch_common::Tick;
+use perch_guidance::{Guidance, GuidanceConfig, ReferenceTarget};
+use perch_ipc::{
+    BodyPose, Law as WireLaw, MocapFrame, Phase, SafetyState, Setpoint, Verdict,
+    BODY_FOLLOWER,
+};
+
+const T0: u64 = 1_000_000_000;
+const PERIOD: u64 = 10_000_000;
+/// The target's D (it hovers there).
+const D_T: f64 = -1.5;
+/// How far the follower lags the reference in these flights, m.
+const LAG_M: f64 = 0.05;
+
+fn tick(index: u64) -> Tick {
+    Tick {
+        index,
+        deadline_ns: T0 + index * PERIOD,
+        lateness_ns: 0,
+        skipped: 0,
+    }
+}
+
+fn body(p: [f64; 3], v: [f64; 3]) -> BodyPose {
+    BodyPose {
+        position: p,
+        velocity: v,
+        quat_wxyz: [1.0, 0.0, 0.0, 0.0],
+        valid: 1,
+        ..Default::default()
+    }
+}
+
+/// A frame at tick `k`: the target hovering at D_T, the follower `gap` above contact (no
+/// contact offset in these configs), descending at `rate` m/s.
+fn frame(k: u64, gap: f64, rate: f64) -> MocapFrame {
+    MocapFrame {
+        seq: k + 1,
+        frame_number: k + 1000,
+        capture_ns: T0 + k * PERIOD,
+        receive_ns: T0 + k * PERIOD,
+        publish_ns: T0 + k * PERIOD,
+        bodies: [
+            body([0.0, 0.0, D_T], [0.0; 3]),
+            body([0.0, 0.0, D_T - gap], [0.0, 0.0, rate]),
+        ],
+    }
+}
+
+fn cfg(law: WireLaw) -> GuidanceConfig {
+    let mut c = GuidanceConfig {
+        law,
+        autostart: true,
+        reference_target: ReferenceTarget::Setpoint,
+        target_hover_ned: [0.0, 0.0, D_T],
+        ..Default::default()
+    };
+    c.touchdown.contact_frames = 10;
+    c.touchdown.contact_tolerance_m = 0.01;
+    c
+}
+
+struct Run {
+    g: Guidance,
+    k: u64,
+    last: Option<Setpoint>,
+}
+
+impl Run {
+    fn new(c: &GuidanceConfig) -> Self {
+        Self {
+            g: Guidance::new(c),
+            k: 0,
+            last: None,
+        }
+    }
+    /// One tick with the follower `gap` above contact descending at `rate`.
+    fn step(&mut self, gap: f64, rate: f64) {
+        let f = frame(self.k, gap, rate);
+        if let Some(sp) = self.g.tick(Some(&f), &tick(self.k)) {
+            self.last = Some(sp);
+        }
+        self.k += 1;
+    }
+    fn follower(&self) -> perch_ipc::VehicleSetpoint {
+        self.last.expect("a setpoint").vehicles[BODY_FOLLOWER]
+    }
+}
+
+/// The follower follows the reference down 5 cm behind it (an autopilot's lag), until the
+/// reference lands.
+fn fly_to_reference_touchdown(r: &mut Run, z0: f64) {
+    let mut gap = z0;
+    r.step(gap, 0.0);
+    assert_eq!(r.g.phase(), Phase::Landing, "autostart");
+    while !r.g.reference().landed {
+        r.step(gap, 0.0);
+        gap = r.g.reference().z_r + LAG_M;
+        assert!(r.k < 2000, "the reference never landed");
+    }
+}
+
+#[test]
+fn with_feed_forward_the_set_point_goes_on_through_the_deck_at_the_closing_speed() {
+    let c = cfg(WireLaw::JerkLimited);
+    let mut r = Run::new(&c);
+    fly_to_reference_touchdown(&mut r, 0.5);
+    // the terminal set-point starts at the follower, 5 cm above the deck, then descends
+    for _ in 0..100 {
+        r.step(LAG_M, 0.0);
+    }
+    assert_eq!(r.g.phase(), Phase::Landing);
+    let f = r.follower();
+    assert_eq!(f.type_mask, 2048);
+    let v = c.terminal.closing_speed_mps;
+    assert!((f.velocity[2] - v).abs() < 1e-9, "{:?}", f.velocity);
+    // 1 s of terminal phase at 0.1 m/s (reached at 0.5 m/s²) from 5 cm above the deck
+    let depth = f.position[2] - D_T;
+    assert!(depth > 0.03 && depth < 0.05, "{depth} m below the deck");
+    // the published reference is the gap, never below 0
+    assert_eq!(r.last.expect("sp").reference.z_r, 0.0);
+    assert!((r.last.expect("sp").reference.dz_r + v).abs() < 1e-9);
+}
+
+#[test]
+fn position_only_aims_below_the_deck_so_the_p_loop_yields_the_closing_speed() {
+    let mut c = cfg(WireLaw::BangZeroBang);
+    c.type_mask = 2552;
+    let mut r = Run::new(&c);
+    fly_to_reference_touchdown(&mut r, 0.3);
+    r.step(0.2, 0.0); // PX4 lags 20 cm
+    r.step(0.2, 0.0);
+    let f = r.follower();
+    assert_eq!(f.type_mask, 2552);
+    let lead = c.terminal.closing_speed_mps / c.terminal.px4_z_p;
+    let depth = f.position[2] - D_T;
+    assert!(
+        depth >= lead && depth < lead + 0.01,
+        "aimed {depth} m below the deck, want {lead}"
+    );
+}
+
+#[test]
+fn no_contact_within_the_timeout_aborts_and_is_counted() {
+    let c = cfg(WireLaw::JerkLimited);
+    let mut r = Run::new(&c);
+    fly_to_reference_touchdown(&mut r, 0.4);
+    let ticks = (c.terminal.contact_timeout_s * 100.0) as u64;
+    for _ in 0..ticks - 5 {
+        r.step(0.05, 0.0); // stuck 5 cm above the deck
+    }
+    assert_eq!(r.g.phase(), Phase::Landing, "before the timeout");
+    for _ in 0..10 {
+        r.step(0.05, 0.0);
+    }
+    assert_eq!(r.g.phase(), Phase::Abort);
+    assert_eq!(r.g.counters().contact_timeouts, 1);
+    assert!(r.g.last_report().is_none(), "no landing reported");
+}
+
+#[test]
+fn a_follower_floating_within_the_tolerance_is_not_in_contact_a_still_one_is() {
+    let c = cfg(WireLaw::JerkLimited);
+    let mut r = Run::new(&c);
+    fly_to_reference_touchdown(&mut r, 0.3);
+    // creeping down through the tolerance band at 4.5 cm/s: 9 mm in 20 frames
+    let mut gap = 0.0099;
+    for _ in 0..20 {
+        r.step(gap, 0.0);
+        gap -= 0.00045;
+    }
+    assert_eq!(r.g.phase(), Phase::Landing, "a moving gap is no contact");
+    // resting: the gap still (with 0.5 mm of alternating noise)
+    for i in 0..12 {
+        r.step(if i % 2 == 0 { 0.0005 } else { -0.0005 }, 0.0);
+    }
+    assert_eq!(r.g.phase(), Phase::Touchdown);
+    let rep = r.g.last_report().expect("a report");
+    let wait = rep.contact_wait_s.expect("contact came in the terminal phase");
+    assert!(wait > 0.2 && wait < 0.4, "waited {wait} s");
+    // the press starts where the terminal set-point was (no step up)
+    let d_before = r.follower().position[2];
+    r.step(0.0, 0.0);
+    r.step(0.0, 0.0);
+    assert!(r.follower().position[2] >= d_before - 1e-9);
+}
+
+#[test]
+fn a_hold_in_the_last_braking_holds_above_the_deck_and_resume_restarts_the_touchdown() {
+    let c = cfg(WireLaw::BangZeroBang);
+    let mut r = Run::new(&c);
+    // fly until the reference is in its last braking, 3 cm above the deck
+    let mut gap = 0.5;
+    r.step(gap, 0.0);
+    while r.g.reference().z_r > 0.03 {
+        r.step(gap, 0.0);
+        gap = r.g.reference().z_r + LAG_M;
+    }
+    r.g.on_verdict(&Verdict {
+        state: SafetyState::Hold as u8,
+        ..Default::default()
+    })
+    .expect("verdict");
+    for _ in 0..300 {
+        r.step(gap, 0.0);
+    }
+    assert_eq!(r.g.phase(), Phase::Hold);
+    assert!(!r.g.reference().landed, "a hold does not land the reference");
+    assert!(r.g.reference().z_r > 0.0);
+    assert_eq!(r.g.landing_time_s(), None);
+    // resume: the law lands from the measured gap, the touchdown is this one's
+    r.g.on_verdict(&Verdict::default()).expect("verdict");
+    let resumed = r.k;
+    fly_to_reference_touchdown(&mut r, gap);
+    let t = r.g.landing_time_s().expect("landed");
+    assert!(
+        t >= (resumed as f64) * 0.01 - 1e-9,
+        "touchdown at {t} s, resumed at {} s",
+        resumed as f64 * 0.01
+    );
+}
+
