@@ -176,6 +176,8 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
 
     // contents: eqs. 19, 22-26; the reference from the measured z_r(t_0) = 0.3 m to 0
     let mut z_prev = f64::INFINITY;
+    let mut reference_landed = false;
+    let mut z_terminal = f64::INFINITY;
     let mut latency: Vec<u64> = Vec::new();
     for sp in &got {
         latency.push(sp.publish_ns.saturating_sub(sp.tick_ns));
@@ -199,15 +201,27 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
             (tv.type_mask, fv.type_mask, tv.valid, fv.valid),
             (2048, 2048, 1, 1)
         );
-        assert!(sp.reference.z_r >= 0.0 && sp.reference.z_r <= z_prev);
-        assert!(sp.reference.z_r <= 0.3 + 0.01);
+        assert!(sp.reference.z_r >= 0.0 && sp.reference.z_r <= 0.3 + 0.01);
+        if reference_landed {
+            // the terminal phase: the set-point restarts at the (static) follower and goes on
+            // down at the closing speed
+            assert!(sp.reference.dz_r <= 0.0 && sp.reference.z_r <= z_terminal + 1e-12);
+            z_terminal = sp.reference.z_r;
+        } else if sp.reference.z_r > z_prev {
+            // the reference reached the deck (between two setpoints): the terminal set-point
+            // starts at the follower, measured 0.3 m above the platform
+            assert!((sp.reference.z_r - 0.3).abs() < 0.01, "{}", sp.reference.z_r);
+            assert!(z_prev < 0.01, "the reference was {z_prev} m above the deck");
+            reference_landed = true;
+            z_terminal = sp.reference.z_r;
+        }
         z_prev = sp.reference.z_r;
     }
     let last = got.last().expect("setpoints");
     // the reference reached 0 within 4 s; the touchdown itself needs contact in the frames,
     // which this test's static follower never makes
     assert_eq!(last.phase, Phase::Landing as u8);
-    assert_eq!(last.reference.z_r, 0.0);
+    assert!(reference_landed, "the reference reached 0");
     println!(
         "tick deadline to publish: p50 {} us, p99 {} us, max {} us",
         quantile(&mut latency, 0.5) / 1000,
