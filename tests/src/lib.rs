@@ -175,6 +175,18 @@ impl Pipeline {
         )
     }
 
+    /// Waits up to `timeout` for `perch up` to exit (after `perch down`); its exit code.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<i32> {
+        let t0 = Instant::now();
+        while t0.elapsed() < timeout {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s.code().unwrap_or(-1));
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
     /// `perch status --json`.
     pub fn status(&self) -> Value {
         let (_, out) = self.perch(&["status", "--json"]);

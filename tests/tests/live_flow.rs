@@ -1,0 +1,51 @@
+//! The README's live flow, exactly as a user types it, against the shipped pipeline.toml (only
+//! its namespace and ports isolated): `perch up`, `perch start`, wait for phase `ready`,
+//! `perch land --law jerk-limited --wait`, `perch stop`, `perch down`. The landing must land.
+
+use perch_common::{Inlet, PerchNode};
+use perch_ipc::{Phase, Setpoint, Topic};
+use perch_tests::{wait_until, Pipeline};
+use std::time::Duration;
+
+#[test]
+fn the_readme_live_flow_lands_with_the_shipped_launch_file() {
+    let mut up = Pipeline::up("live");
+    let node = PerchNode::new("live-flow-test", &up.ns).expect("node");
+    let sp: Inlet<Setpoint> = node.inlet(Topic::Setpoint).expect("setpoint inlet");
+    let mut last = None;
+    let mut phase = || {
+        if let Some(s) = sp.latest() {
+            last = Phase::try_from(s.phase).ok();
+        }
+        last
+    };
+    // with the shipped file guidance waits for the operator: idle, nothing armed
+    wait_until(Duration::from_secs(10), "phase idle", || {
+        phase() == Some(Phase::Idle)
+    });
+    let (code, out) = up.perch(&["start"]);
+    println!("perch start -> {code}: {out}");
+    assert_eq!(code, 0, "start: {out}\n{}", up.log());
+    wait_until(Duration::from_secs(90), "phase ready", || {
+        phase() == Some(Phase::Ready)
+    });
+    let (code, out) = up.perch(&["land", "--law", "jerk-limited", "--wait", "--json"]);
+    println!("perch land -> {code}: {out}");
+    assert_eq!(code, 0, "land: {out}\n{}", up.log());
+    let r: serde_json::Value = serde_json::from_str(out.trim()).expect("the report as JSON");
+    assert_eq!(r["landed"], true, "{r}");
+    assert_eq!(r["aborts"], 0, "{r}");
+    assert_eq!(r["off_platform"], false, "{r}");
+    assert_eq!(r["type_mask"], 2048, "{r}");
+    let t = r["t_land_s"].as_f64().expect("t_land_s");
+    let v = r["touchdown_speed_mps"].as_f64().expect("touchdown speed").abs();
+    println!("live flow: t_l - t_0 = {t:.2} s, |dz_r(t_l)| = {v:.3} m/s");
+    // the trials' bands for the jerk-limited law, with room for a real-time run on a busy machine
+    assert!(t > 2.5 && t < 6.0, "t_l {t}");
+    assert!(v < 0.5, "touchdown at {v} m/s");
+    let (code, out) = up.perch(&["stop"]);
+    assert_eq!(code, 0, "stop: {out}");
+    let (code, out) = up.perch(&["down"]);
+    assert_eq!(code, 0, "down: {out}");
+    assert_eq!(up.wait_exit(Duration::from_secs(20)), Some(0), "perch up exits 0");
+}
