@@ -434,6 +434,9 @@ pub struct Run {
     pub t_land_s: Option<f64>,
     /// |dz_r| at the first true contact, m/s.
     pub touchdown_speed_mps: Option<f64>,
+    /// t_0 to the first true contact (the arena's), s: what a stopwatch on the vehicles reads,
+    /// where t_l is guidance's detection of it.
+    pub t_contact_s: Option<f64>,
     /// Largest true H_tf from t_0 to the contact (or the end), m.
     pub max_h_tf_m: f64,
     /// The reference's touchdown to the detected contact, s (0 when the contact came first).
@@ -468,6 +471,7 @@ pub fn fly(trial: &Trial, run: u64, seed: u64, d: &Disturbances) -> Run {
         off_platform: false,
         t_land_s: None,
         touchdown_speed_mps: None,
+        t_contact_s: None,
         max_h_tf_m: 0.0,
         contact_wait_s: None,
         max_carrier_offset_m: 0.0,
@@ -505,6 +509,7 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     let mut holds = 0u32;
     let mut was_hold = false;
     let mut truth_contact: Option<f64> = None;
+    let mut truth_contact_t: Option<f64> = None;
     let mut detected_ns: Option<u64> = None;
     r.outcome = Outcome::Timeout;
     loop {
@@ -513,6 +518,7 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
         let truth = f.arena.truth();
         if truth_contact.is_none() && truth.touchdown_sim_ns > t0_ns {
             truth_contact = Some(truth.touchdown_dz_r.abs());
+            truth_contact_t = Some(truth.touchdown_sim_ns.saturating_sub(t0_ns) as f64 * 1e-9);
             r.off_platform |= truth.off_platform != 0;
         }
         if detected_ns.is_none() {
@@ -572,6 +578,7 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     r.off_platform |= f.arena.truth().off_platform != 0;
     if r.outcome == Outcome::Landed {
         r.touchdown_speed_mps = truth_contact;
+        r.t_contact_s = truth_contact_t;
     }
     Ok(())
 }
@@ -680,6 +687,8 @@ pub struct Summary {
     pub t_land_s: Stats,
     /// |dz_r(t_l)| at the first true contact, m/s.
     pub touchdown_speed_mps: Stats,
+    /// t_0 to the first true contact, s.
+    pub t_contact_s: Stats,
     /// Largest true H_tf of each run, m.
     pub max_h_tf_m: Stats,
     /// The reference's touchdown to the detected contact, s.
@@ -705,6 +714,7 @@ pub fn summarize(trial: &Trial, runs: &[Run], seed: u64) -> Summary {
         off_platform: count(&|r| r.off_platform),
         t_land_s: Stats::of(runs.iter().filter_map(|r| r.t_land_s)),
         touchdown_speed_mps: Stats::of(runs.iter().filter_map(|r| r.touchdown_speed_mps)),
+        t_contact_s: Stats::of(runs.iter().filter_map(|r| r.t_contact_s)),
         max_h_tf_m: Stats::of(runs.iter().map(|r| r.max_h_tf_m)),
         contact_wait_s: Stats::of(runs.iter().filter_map(|r| r.contact_wait_s)),
         seed,
