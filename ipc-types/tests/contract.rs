@@ -169,7 +169,7 @@ fn reason_names_follow_the_bits() {
         reason::NAMES.len(),
         "reason bits overlap"
     );
-    // the bits of session 1 keep their values (recordings and peers decode them)
+    // the first contract's bits keep their values (recordings and peers decode them)
     assert_eq!(reason::GEOFENCE, 1 << 11);
     assert_eq!(reason::CONE, 1);
     assert_eq!(all, (1 << 19) - 1, "bits 0-18, no gap");

@@ -96,10 +96,10 @@ impl Pipeline {
         Self::up_with(tag, |_| {})
     }
 
-    /// The backbone: the launch file's pipeline fed by the two-body NatNet sender instead of the
+    /// The launch file's pipeline fed by the two-body NatNet sender instead of the
     /// simulated arena, with nothing on the vehicle ports, so a test can be the vehicles there
     /// (pymavlink peers, UDP taps).
-    pub fn up_backbone(tag: &str) -> Pipeline {
+    pub fn up_natnet_sim(tag: &str) -> Pipeline {
         Self::up_with(tag, |text| {
             let Ok(mut t) = text.parse::<toml::Table>() else {
                 return;
@@ -124,7 +124,7 @@ impl Pipeline {
                     procs.insert(0, toml::Value::Table(sim));
                 }
             }
-            // the backbone lands the reference from the first frames (no operator in these tests)
+            // these tests land the reference from the first frames (no operator)
             if let Some(toml::Value::Table(g)) = t.get_mut("guidance") {
                 g.insert("autostart".into(), true.into());
             }

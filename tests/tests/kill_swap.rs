@@ -9,7 +9,7 @@ use std::time::Duration;
 
 #[test]
 fn sigkill_each_process_then_swap_guidance() {
-    let up = Pipeline::up_backbone("kill");
+    let up = Pipeline::up_natnet_sim("kill");
     let taps: Vec<SetpointTap> = up
         .ports
         .vehicles

@@ -20,7 +20,7 @@ fn key(p: [f64; 3]) -> [u32; 3] {
 
 #[test]
 fn vehicles_see_heartbeats_setpoints_and_vision_and_only_approved_setpoints() {
-    let up = Pipeline::up_backbone("mav");
+    let up = Pipeline::up_natnet_sim("mav");
     let seconds = 6.0;
     // the approved commands, collected from the safety/command service while the peers listen
     let stop = Arc::new(AtomicBool::new(false));

@@ -21,7 +21,7 @@ fn top_shows_the_pipeline_and_quits_on_q() {
     if Command::new("tmux").arg("-V").output().is_err() {
         panic!("tmux is needed for this test: apt-get install tmux");
     }
-    let up = Pipeline::up_backbone("top");
+    let up = Pipeline::up_natnet_sim("top");
     let session = format!("perchtop{}", std::process::id());
     let cmd = format!(
         "{} --ns {} top; echo TOP-EXITED $?; sleep 30",

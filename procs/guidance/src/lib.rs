@@ -15,7 +15,7 @@
 //!   give bit-identical setpoints).
 //! - [`run`]: the process loop (iceoryx2 in and out, the drift-free 100 Hz timer, stats).
 //!
-//! ## Phases (issue 4's manoeuvre; [`Guidance`])
+//! ## Phases ([`Guidance`])
 //! `Idle` (valid setpoints holding each vehicle where it was at idle entry, so the link can
 //! stream before OFFBOARD) → on an operator `Start`, once both vehicles report `armed` and
 //! `FlightState::Flying`: `Positioning` (the target ramps to `target_hover_ned`; the follower
@@ -30,10 +30,10 @@
 //! reported disarmed). `Abort` (verdict or operator) ramps the follower to
 //! `abort_separation_m` above the platform and holds, latched until a `Start` or `Land`, which
 //! re-position (a Land then lands once ready). `Start` after `Landed` re-positions for the next
-//! law. With `autostart` (the backbone tests) a landing starts from the first frames with both
+//! law. With `autostart` (off by default; for plumbing tests and replays) a landing starts from the first frames with both
 //! bodies tracked, as before. Every touchdown logs a [`LandingReport`].
 //!
-//! ## A guidance process that restarts mid-flight (issue 7; [`Guidance::take_over`])
+//! ## A guidance process that restarts mid-flight ([`Guidance::take_over`])
 //! A guidance that starts (`perch up` restarting it after a crash, `perch swap`) publishes
 //! nothing for up to `take_over_wait_ms` (300) while it learns safety's verdict, the vehicles'
 //! status and a frame. Safety holds the vehicles meanwhile, and its verdict carries the phase and
@@ -50,11 +50,11 @@
 //! ## Resuming after a hold
 //! When a hold ends, the reference restarts from the measured gap and its filtered rate (eqs.
 //! 20-21), not from where the law's own stop left it: during a hold the vehicles fly safety's
-//! hold, so the follower is not where the frozen reference is (the issue 7 campaign: a
+//! hold, so the follower is not where the frozen reference is (the safety campaign: a
 //! jerk-limited stop from 0.8 m/s runs on 0.27 m; resuming from it stepped the follower's
 //! set-point 0.37 m toward the platform while it was still off-centre after a gust).
 //!
-//! ## Decisions (issue 4)
+//! ## Decisions
 //! - `z_r` is gear to platform: `D_t - D_f - platform_height_m - gear_offset_m`, so
 //!   `z_r^o = 0` is contact and `z_r(t_0) = z0_m` is the paper's start gap.
 //! - `reference_target = "measured"` by default (see [`GuidanceConfig::reference_target`]).

@@ -1,4 +1,4 @@
-//! Whole landings flown through the simulated arena as a library (issue 4): no processes, no
+//! Whole landings flown through the simulated arena as a library: no processes, no
 //! sockets, far faster than real time, with [`perch_flight::Flight`] ungated (no safety): the
 //! arena stands for the vehicles and Motive, perch-flight for the mocap process, the link
 //! (vision 5 ms late, OFFBOARD and arming after 1 s of setpoints, the follower's disarm at

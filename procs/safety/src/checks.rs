@@ -239,7 +239,7 @@ pub fn is_offboard(custom_mode: u32) -> bool {
 /// The vehicle checks on the link's status, in the setpoint phase `phase`.
 ///
 /// A vehicle the link never heard (`heartbeats = 0`: a pipeline without vehicles, e.g. the
-/// backbone tests) is not checked, and neither is one before the flight (phase idle or none
+/// plumbing tests) is not checked, and neither is one before the flight (phase idle or none
 /// and not armed). Otherwise: a vehicle in flight (armed, or the link's FlightState Flying)
 /// whose heartbeat is lost ([`detail::HEARTBEAT_LOST`]); a failsafe, i.e. the vehicle left
 /// OFFBOARD on its own ([`detail::FAILSAFE`]); in the phases of `vehicle_mode_phases` the

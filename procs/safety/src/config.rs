@@ -43,7 +43,7 @@ pub struct SafetyConfig {
     #[serde(default = "default_abort_separation")]
     pub abort_separation_m: f64,
 
-    // ---- mocap beyond age, tracking and NaN (issue 7)
+    // ---- mocap beyond age, tracking and NaN
     /// A tracked body whose pose (position and attitude) stays bit-identical across frames for
     /// longer than this is frozen, ms (default 50, five frames at 100 Hz; 0 turns the check off).
     /// Motive's noise makes identical frames impossible for a live body; reason `mocap-frozen`.
@@ -108,7 +108,7 @@ pub struct SafetyConfig {
     pub touchdown_speed_mps: f64,
     /// A hold for the cone keeps the follower at least this far above contact (z_c, metres,
     /// default 0.15): out of the cone near the platform it backs up to where the cone is wider
-    /// instead of hovering at the platform's edge (issue 7 campaign: a hold anchored at 3 cm
+    /// instead of hovering at the platform's edge (the randomized campaign: a hold anchored at 3 cm
     /// followed the carrier sinking under the downwash and touched down off the edge).
     #[serde(default = "default_cone_hold_gap")]
     pub cone_hold_gap_m: f64,

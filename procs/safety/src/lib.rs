@@ -63,7 +63,7 @@
 //!   norm over `max_velocity_mps` / `max_accel_mps2`, checked whatever the type_mask
 //!   (`setpoint-limits`); z_r^o < 0 (`below-target`, eq. 2); a vehicle not marked valid or a
 //!   bad phase byte (`setpoint-invalid`).
-//! - mocap, frozen (issue 7): a tracked body whose pose is bit-identical for longer than
+//! - mocap, frozen: a tracked body whose pose is bit-identical for longer than
 //!   `frozen_ms` (default 50; Motive's noise never repeats a live body) (`mocap-frozen`); jumps:
 //!   a step from the body's last plausible position beyond `jump_speed_mps * dt +
 //!   jump_margin_m` (15 m/s, 5 cm) (`mocap-jump`). The reference is the last *plausible*
@@ -92,12 +92,12 @@
 //! - escalation: an Abort escalated from a Hold carries the hold's reasons plus `escalated`.
 //!
 //! Every check has its own bit in the contract's [`perch_ipc::reason`] (bits 12-18 added in
-//! issue 7, the older bits unchanged), so `perch status`, `perch echo` and `perch top` name it.
+//! the older bits unchanged), so `perch status`, `perch echo` and `perch top` name it.
 //! [`detail`] keeps the two distinctions the contract merges (not armed vs not in OFFBOARD;
 //! the measured follower below the target vs a commanded z_r^o < 0) for the log and the tests;
 //! [`detail::contract_bits`] is the map.
 //!
-//! Decisions (issue 7): the geometry checks skip idle (both stand on the floor, the carrier's
+//! Decisions: the geometry checks skip idle (both stand on the floor, the carrier's
 //! origin higher than the lander's), touchdown and landed (the follower rests on the platform)
 //! and the follower beside the target (positioning climbs it there), so a normal flight is
 //! never held by them. Safety does not check the age of the vehicle status itself: a dead link
@@ -115,13 +115,13 @@
 //!   tracked position). The follower holds its relative position: straight above the measured
 //!   target (N_t, E_t, eqs. 25-26) at D_t - z_r_hold. z_r_hold is the measured D_t - D_f of the
 //!   last plausible poses (else D_t^o - D_f^o of the last approved setpoint), never less than
-//!   `contact_z_r_m`: a hold never presses into the platform. (Session 1 took D_t^o - D_f^o:
+//!   `contact_z_r_m`: a hold never presses into the platform. (D_t^o - D_f^o alone would not do:
 //!   the campaign showed it 7-10 cm into the platform, since the carrier sags under the
 //!   downwash below its hover setpoint while the follower's setpoint follows the measured
 //!   carrier, and the laws fly on feed-forward.) While the target is not
 //!   tracked (stale, invalid, NaN, frozen) the follower holds where it was last plausibly
-//!   measured (else its last approved position). (Session 2 took the approved position first;
-//!   session 3's campaign showed why not: a position-only bang-bang landing lags its reference
+//!   measured (else its last approved position). (Not the approved position first; the
+//!   campaign shows why: a position-only bang-bang landing lags its reference
 //!   by up to 0.45 m, and with every pose frozen PX4's estimate froze too, so the follower flew
 //!   blind to the set-point below it and hit the carrier at 1.3 m/s.) What the hold is anchored to is captured once, when the hold begins, and kept
 //!   until Safe again, so a hold never chases its own measurement.
@@ -171,7 +171,7 @@
 //! commands made by safety), `state-changes`, `no-command`, `operator-rejected`,
 //! `publish-errors`, `receive-errors`.
 //!
-//! ## The randomized campaign (issue 7, `tests/campaign.rs`)
+//! ## The randomized campaign (`tests/campaign.rs`)
 //! Whole landings in the arena as a library ([`perch_flight`](../perch_flight/index.html):
 //! arena, guidance, this supervisor gating every setpoint as the process does, stand-ins for
 //! mocap and the link, whose vision is the published frames, so mocap faults reach PX4's

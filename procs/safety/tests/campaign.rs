@@ -1,4 +1,4 @@
-//! The randomized campaign (issue 7): whole landings in the arena as a library
+//! The randomized campaign: whole landings in the arena as a library
 //! ([`perch_flight::Flight`], gated by the [`perch_safety::Supervisor`] exactly as the process
 //! gates: only the commands it approves or makes reach the vehicles), each with one random fault
 //! (seeded), checked against the arena's truth by code independent of safety's own checks.

@@ -568,7 +568,7 @@ fn operator_hold_resume_abort() {
     assert_eq!(state(&s.evaluate(now)), SafetyState::Safe);
 
     // Abort latches over good inputs, over a later Hold and Resume; a Land (or Start) clears it
-    // (issue 7: not recoverable in this landing, a new landing needs an operator command)
+    // (not recoverable in this landing, a new landing needs an operator command)
     s.on_operator(&op(OperatorOp::Abort)).expect("abort");
     for i in 0..5u64 {
         let t = now + i * 20 * MS;

@@ -1,4 +1,4 @@
-//! The geofence, the vehicle checks and the measured geometry (issue 7), with boundary values.
+//! The geofence, the vehicle checks and the measured geometry, with boundary values.
 #![allow(clippy::float_cmp)]
 
 mod common;

@@ -1,4 +1,4 @@
-//! Frozen frames and impossible jumps (issue 7), with boundary values.
+//! Frozen frames and impossible jumps, with boundary values.
 #![allow(clippy::float_cmp)]
 
 mod common;

@@ -612,7 +612,7 @@ fn gate_hold_resume_cone_abort() {
             ..Default::default()
         })
         .expect("publish land");
-    // a Land (or Start) clears the abort latch (issue 7); Resume no longer does
+    // a Land (or Start) clears the abort latch; Resume does not
     assert!(w.until(3000, |v| is(v, SafetyState::Safe)).is_some());
 
     // ---- its own figures, and its CPU use over a steady second

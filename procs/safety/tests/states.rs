@@ -1,4 +1,4 @@
-//! The states (issue 7): Hold escalating to Abort after `hold_escalation_ms`, and the clearing
+//! The states: Hold escalating to Abort after `hold_escalation_ms`, and the clearing
 //! of the abort latch by a new landing's command (Start or Land), with boundary values.
 #![allow(clippy::float_cmp)]
 

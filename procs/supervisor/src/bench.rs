@@ -77,8 +77,8 @@ fn wire_json(f: &LoopFigures) -> Value {
 
 /// The bare baseline: timer lateness, then hop latency, one after the other, each alone (run
 /// side by side, the timer thread's wake-ups kept the receiving CPU awake whenever the hop's
-/// phase fell near them, and the hop's p50 flipped between ~11 and ~40 us from run to run;
-/// session 3, 2-core VM).
+/// phase fell near them, and the hop's p50 flipped between ~11 and ~40 us from run to run on
+/// a 2-core VM).
 fn baseline(
     seconds: f64,
     rt: perch_common::RtConfig,

@@ -1,4 +1,4 @@
-//! Helpers shared by the per-concern tests of issue 7 (exact binary values, as in checks.rs).
+//! Helpers shared by the per-concern tests (exact binary values, as in checks.rs).
 #![allow(dead_code)]
 
 use perch_ipc::{
