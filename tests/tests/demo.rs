@@ -65,7 +65,7 @@ fn demo_lands_on_the_platform_with_every_law() {
             "touchdown speed {v} m/s: {r}"
         );
         assert!(r["setpoints_sent"].as_u64().unwrap_or(0) > 10, "{r}");
-        // generous: the figure is 30 ms (printed above), a shared VM can stall
+        // generous: the target is 30 ms (printed above), a shared VM can stall
         let gap = r["max_setpoint_gap_ms"].as_f64().unwrap_or(f64::NAN);
         assert!(
             gap < 100.0,

@@ -558,7 +558,7 @@ fn fly(cases: &[Case], tag: &str) {
         }
         if matches!(c.inject, Inject::Kill("guidance")) {
             let r = f.hold_reaction_ms.unwrap_or(f64::INFINITY);
-            // the figure is 30 ms from the first missed setpoint; a busy VM can stall
+            // the target is 30 ms from the first missed setpoint; a busy VM can stall
             assert!(r < 200.0, "guidance killed: safety held after {r:.1} ms");
             // the restarted guidance took the landing over (no operator request was sent):
             // its first setpoint is already the landing's, and the outcome above is a landing

@@ -31,7 +31,7 @@ fn the_same_seed_gives_the_same_json() {
 }
 
 #[test]
-fn the_json_has_the_figures_of_the_issue() {
+fn the_json_has_every_figure_of_a_landing_distribution() {
     let t = Trial::new(Law::JerkLimited, None, default_preset());
     let runs = run_trials(&[t], 2, 3, 2, false);
     let s = summarize(&t, &runs[0], 3);
