@@ -603,7 +603,7 @@ pub struct Counter {
 /// The number of [`LoopFigures`] a stats message can carry.
 pub const STATS_LOOPS: usize = 6;
 /// The number of [`Counter`]s a stats message can carry.
-pub const STATS_COUNTERS: usize = 16;
+pub const STATS_COUNTERS: usize = 24;
 
 /// `perch/v1/<ns>/<process>/stats`: a process's figures at 1 Hz.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]

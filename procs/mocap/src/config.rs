@@ -70,6 +70,10 @@ struct RawMocap {
     server: String,
     #[serde(default = "default_command_port")]
     command_port: u16,
+    #[serde(default = "default_true")]
+    command: bool,
+    #[serde(default = "default_data_port")]
+    server_data_port: u16,
     #[serde(default = "default_keepalive")]
     keepalive_ms: u64,
     #[serde(default = "default_echo")]
@@ -108,6 +112,12 @@ fn default_pace() -> String {
 }
 fn default_command_port() -> u16 {
     crate::source::NATNET_COMMAND_PORT
+}
+fn default_true() -> bool {
+    true
+}
+fn default_data_port() -> u16 {
+    crate::source::NATNET_DATA_PORT
 }
 fn default_keepalive() -> u64 {
     1000
@@ -149,12 +159,34 @@ pub struct CommandConfig {
     pub echo_period_ms: u64,
 }
 
+/// The only sender a live source believes: the Motive server (`server`). Frames are taken
+/// only from `server`:`data_port` (Motive sends them from its data port, 1511, unicast and
+/// multicast alike) and, on the command socket, from `server`:`command_port` too; every other
+/// datagram is foreign (counted, logged rate-limited, dropped).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServerPin {
+    /// Motive's address (`server`).
+    pub ip: std::net::IpAddr,
+    /// The port Motive's frames come from (`server_data_port`, default 1511).
+    pub data_port: u16,
+}
+
+impl ServerPin {
+    /// Where Motive's frames come from.
+    pub fn data_addr(&self) -> SocketAddr {
+        SocketAddr::new(self.ip, self.data_port)
+    }
+}
+
 /// Where the frames come from.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SourceConfig {
     /// UDP on `listen`, joined to `multicast` = (group, interface) when set, and/or the
-    /// command channel to `command.server` (unicast frames arrive on its socket).
+    /// command channel to `command.server` (unicast frames arrive on its socket); frames only
+    /// from `server`.
     Live {
+        /// The Motive server, the only sender believed.
+        server: ServerPin,
         /// The address to bind (`None`: `listen = ""`, frames only on the command socket).
         listen: Option<SocketAddr>,
         /// Multicast group and interface address.
@@ -273,20 +305,43 @@ impl MocapConfig {
         let by_name = matches!(target, BodyRef::Name(_)) || matches!(follower, BodyRef::Name(_));
         let source = match raw.source.as_str() {
             "live" => {
-                let command = if raw.server.trim().is_empty() {
+                if raw.server.trim().is_empty() {
+                    return Err(key_err(file, S, "server")(
+                        "empty: a live source takes frames only from the Motive server; give its IP address (and `server_data_port`, the port its frames come from, 1511 by default; `command = false` to only listen)".into(),
+                    ));
+                }
+                let ip: std::net::IpAddr = raw.server.trim().parse().map_err(|e| {
+                    key_err(file, S, "server")(format!(
+                        "`{}` is not an IP address ({e}); the ports are `command_port` and `server_data_port`",
+                        raw.server
+                    ))
+                })?;
+                if raw.server_data_port == 0 {
+                    return Err(key_err(file, S, "server_data_port")(
+                        "must be > 0: the port Motive's frames come from (1511)".into(),
+                    ));
+                }
+                let pin = ServerPin {
+                    ip,
+                    data_port: raw.server_data_port,
+                };
+                let command = if !raw.command {
                     None
                 } else {
-                    let ip: std::net::IpAddr = raw.server.trim().parse().map_err(|e| {
-                        key_err(file, S, "server")(format!(
-                            "`{}` is not an IP address ({e}); the port is `command_port`",
-                            raw.server
-                        ))
-                    })?;
                     if raw.command_port == 0 {
                         return Err(key_err(file, S, "command_port")("must be > 0".into()));
                     }
-                    if raw.keepalive_ms == 0 {
-                        return Err(key_err(file, S, "keepalive_ms")("must be > 0".into()));
+                    if !(1..=60_000).contains(&raw.keepalive_ms) {
+                        return Err(key_err(file, S, "keepalive_ms")(format!(
+                            "{} is not in [1, 60000]",
+                            raw.keepalive_ms
+                        )));
+                    }
+                    if raw.echo_period_ms > 60_000 {
+                        return Err(key_err(file, S, "echo_period_ms")(format!(
+                            "{} is not in [0, 60000]",
+                            raw.echo_period_ms
+                        )));
                     }
                     Some(CommandConfig {
                         server: SocketAddr::new(ip, raw.command_port),
@@ -301,19 +356,19 @@ impl MocapConfig {
                 if command.is_none() {
                     if natnet_version.is_none() {
                         return Err(key_err(file, S, "natnet_version")(
-                            "\"auto\" takes the version from SERVERINFO: it needs `server` (the command channel)".into(),
+                            "\"auto\" takes the version from SERVERINFO: it needs the command channel (`command = true`)".into(),
                         ));
                     }
                     if by_name {
-                        return Err(key_err(file, S, "server")(
-                            "rigid bodies given by name need MODELDEF: set `server` (the command channel) or give the ids".into(),
+                        return Err(key_err(file, S, "command")(
+                            "rigid bodies given by name need MODELDEF: turn the command channel on (`command = true`) or give the ids".into(),
                         ));
                     }
                 }
                 let listen: Option<SocketAddr> = if raw.listen.trim().is_empty() {
                     if command.is_none() {
                         return Err(key_err(file, S, "listen")(
-                            "empty: with no `server` frames can only arrive on `listen`".into(),
+                            "empty: with no command channel (`command = false`) frames can only arrive on `listen`".into(),
                         ));
                     }
                     None
@@ -353,6 +408,7 @@ impl MocapConfig {
                     Some((group, iface))
                 };
                 SourceConfig::Live {
+                    server: pin,
                     listen,
                     multicast,
                     command,
@@ -417,7 +473,14 @@ impl MocapConfig {
             target,
             follower,
             time_source,
-            end_linger_ms: raw.replay_end_linger_ms,
+            end_linger_ms: if raw.replay_end_linger_ms <= 60_000 {
+                raw.replay_end_linger_ms
+            } else {
+                return Err(key_err(file, S, "replay_end_linger_ms")(format!(
+                    "{} is not in [0, 60000]",
+                    raw.replay_end_linger_ms
+                )));
+            },
             rt: raw.rt,
         })
     }
@@ -459,6 +522,8 @@ struct RawSim {
     follower_drift_m: f64,
     #[serde(default)]
     command_listen: String,
+    #[serde(default)]
+    data_port: u16,
     #[serde(default = "default_target_name")]
     target_body_name: String,
     #[serde(default = "default_follower_name")]
@@ -520,6 +585,9 @@ pub struct SimConfig {
     /// Where to answer NatNet commands (CONNECT, REQUEST_MODELDEF, ECHOREQUEST, KEEPALIVE);
     /// `None` (`command_listen = ""`): no command port, frames only to `dest`.
     pub command_listen: Option<SocketAddr>,
+    /// The port the frames leave from (`data_port`; 0, the default: an ephemeral one). Set it
+    /// to `[mocap] server_data_port`: mocap takes frames only from there.
+    pub data_port: u16,
     /// The rigid-body names MODELDEF gives, `[target, follower]`.
     pub body_names: [String; 2],
 }
@@ -599,6 +667,7 @@ impl SimConfig {
         }
         Ok(Self {
             command_listen,
+            data_port: raw.data_port,
             body_names: [raw.target_body_name, raw.follower_body_name],
             dest,
             rate_hz: raw.rate_hz,
@@ -664,9 +733,12 @@ mod tests {
                 "`natnet_version`",
             ),
             ("source = \"live\"\nup_axis = \"x\"", "`up_axis`"),
-            ("source = \"live\"\nlisten = \"nowhere\"", "`listen`"),
             (
-                "source = \"live\"\nmulticast_group = \"10.0.0.1\"",
+                "source = \"live\"\nserver = \"10.0.0.5\"\nlisten = \"nowhere\"",
+                "`listen`",
+            ),
+            (
+                "source = \"live\"\nserver = \"10.0.0.5\"\nmulticast_group = \"10.0.0.1\"",
                 "`multicast_group`",
             ),
             ("source = \"replay\"", "`replay_file`"),
@@ -706,6 +778,10 @@ mod tests {
         assert_eq!(
             m.source,
             SourceConfig::Live {
+                server: ServerPin {
+                    ip: "10.0.0.5".parse().expect("ip"),
+                    data_port: 1511
+                },
                 listen: None,
                 multicast: None,
                 command: Some(CommandConfig {
@@ -732,18 +808,32 @@ mod tests {
         assert!(listen.is_some());
         for (body, key) in [
             (
-                "natnet_version = \"auto\"\ntarget_body_id = 1\nfollower_body_id = 2",
+                "server = \"10.0.0.5\"\ncommand = false\nnatnet_version = \"auto\"\ntarget_body_id = 1\nfollower_body_id = 2",
                 "`natnet_version`",
             ),
             ("target_body_name = \"a\"\nfollower_body_id = 2", "`server`"),
+            (
+                "server = \"10.0.0.5\"\ncommand = false\ntarget_body_name = \"a\"\nfollower_body_id = 2",
+                "`command`",
+            ),
+            (
+                "server = \"10.0.0.5\"\nserver_data_port = 0\ntarget_body_id = 1\nfollower_body_id = 2",
+                "`server_data_port`",
+            ),
+            (
+                "server = \"10.0.0.5\"\nkeepalive_ms = 3600000\ntarget_body_id = 1\nfollower_body_id = 2",
+                "`keepalive_ms`",
+            ),
             (
                 "server = \"x\"\ntarget_body_id = 1\nfollower_body_id = 2",
                 "`server`",
             ),
             (
-                "listen = \"\"\ntarget_body_id = 1\nfollower_body_id = 2",
+                "server = \"10.0.0.5\"\ncommand = false\nlisten = \"\"\ntarget_body_id = 1\nfollower_body_id = 2",
                 "`listen`",
             ),
+            // a live source believes only its server: none given is a start-up error
+            ("target_body_id = 1\nfollower_body_id = 2", "`server`"),
             (
                 "target_body_id = 1\ntarget_body_name = \"a\"\nfollower_body_id = 2",
                 "`target_body_name`",

@@ -39,6 +39,8 @@ pub struct RunSummary {
     pub decode_max_ns: u64,
     /// Publications that failed (logged).
     pub publish_errors: u64,
+    /// Datagrams dropped because they were not from the Motive server.
+    pub foreign: u64,
     /// The command channel's counters (all 0 without one).
     pub session: SessionCounters,
 }
@@ -134,6 +136,7 @@ pub fn open_source(cfg: &MocapConfig) -> Result<(Source, u64), SourceError> {
         .map_or_else(|| "(auto)".to_string(), |v| v.to_string());
     match &cfg.source {
         SourceConfig::Live {
+            server,
             listen,
             multicast,
             command,
@@ -145,15 +148,19 @@ pub fn open_source(cfg: &MocapConfig) -> Result<(Source, u64), SourceError> {
                 s
             });
             let s = match (listen, session) {
-                (Some(l), None) => LiveSource::bind(*l, *multicast)?,
-                (Some(l), Some(c)) => LiveSource::bind(*l, *multicast)?.with_command(c)?,
-                (None, Some(c)) => LiveSource::command_only(c)?,
-                (None, None) => unreachable!("the config refuses no listen and no server"),
+                (Some(l), None) => LiveSource::bind_pinned(*l, *multicast, *server)?,
+                (Some(l), Some(c)) => {
+                    LiveSource::bind_pinned(*l, *multicast, *server)?.with_command(c)?
+                }
+                (None, Some(c)) => LiveSource::command_only(c)?.pinned(*server),
+                // the config refuses a live source with neither: nothing could arrive
+                (None, None) => return Err(SourceError::NothingToListen),
             };
             tracing::info!(
                 listen = ?s.local_addr(),
                 multicast = ?multicast,
-                server = ?command.as_ref().map(|c| c.server),
+                server = %server.data_addr(),
+                command = ?command.as_ref().map(|c| c.server),
                 command_socket = ?s.command_addr(),
                 "listening for NatNet {shown} frames",
             );
@@ -278,7 +285,7 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
                 linger(cfg.end_linger_ms, shutdown, || {
                     stats.maybe_publish(
                         &mut [&mut decode],
-                        &stat_counters(&processor, source.session()),
+                        &stat_counters(&processor, source.session(), source.foreign()),
                     );
                 });
                 break;
@@ -349,10 +356,13 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
         }
         stats.maybe_publish(
             &mut [&mut decode],
-            &stat_counters(&processor, source.session()),
+            &stat_counters(&processor, source.session(), source.foreign()),
         );
     }
-    stats.publish(&[&decode], &stat_counters(&processor, source.session()));
+    stats.publish(
+        &[&decode],
+        &stat_counters(&processor, source.session(), source.foreign()),
+    );
     let session = source.session().map(|s| s.counters()).unwrap_or_default();
     let c = processor.counters();
     tracing::info!(
@@ -366,6 +376,7 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
         unversioned = c.unversioned,
         timed_echo = c.timed_echo,
         timed_latency = c.timed_latency,
+        foreign = source.foreign(),
         session = ?session,
         decode_p50_us = decode.quantile(0.5) as f64 / 1e3,
         decode_p99_us = decode.quantile(0.99) as f64 / 1e3,
@@ -377,16 +388,23 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
         decode_p99_ns: decode.quantile(0.99),
         decode_max_ns: decode.quantile(1.0),
         publish_errors,
+        foreign: source.foreign(),
         session,
     })
 }
 
-/// The stats counters (at most 16 fit a stats message): the processor's, then the command
+/// The stats counters (at most 24 fit a stats message): the processor's, `foreign` (datagrams
+/// not from the Motive server, dropped), then the command
 /// channel's (`connects`, `version-mismatch`, `model-defs`, `echoes`, `echo-bound-us`: half
 /// the round trip of the echo sample in use, the bound of the clock offset's error). The
 /// refused echoes are in [`RunSummary::session`] and the exit log.
-pub fn stat_counters(processor: &Processor, session: Option<&Session>) -> Vec<(&'static str, u64)> {
+pub fn stat_counters(
+    processor: &Processor,
+    session: Option<&Session>,
+    foreign: u64,
+) -> Vec<(&'static str, u64)> {
     let mut v = processor.counters().as_stats().to_vec();
+    v.push(("foreign", foreign));
     if let Some(s) = session {
         let c = s.counters();
         v.extend([

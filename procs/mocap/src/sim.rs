@@ -258,9 +258,9 @@ pub fn run_sim(
     max_frames: Option<u64>,
 ) -> Result<SimSummary, SimError> {
     let bind = if cfg.dest.is_ipv4() {
-        "0.0.0.0:0"
+        SocketAddr::from((Ipv4Addr::UNSPECIFIED, cfg.data_port))
     } else {
-        "[::]:0"
+        SocketAddr::from((std::net::Ipv6Addr::UNSPECIFIED, cfg.data_port))
     };
     let socket = UdpSocket::bind(bind).map_err(|cause| SimError::Socket {
         dest: cfg.dest.to_string(),
@@ -378,6 +378,7 @@ mod tests {
             follower_above_m: 1.5,
             follower_drift_m: 0.05,
             command_listen: None,
+            data_port: 0,
             body_names: ["target".into(), "follower".into()],
         }
     }

@@ -4,6 +4,7 @@
 //! a shutdown between calls.
 
 use crate::capture::{Capture, CaptureError, CaptureStats};
+pub use crate::config::ServerPin;
 use crate::natnet::{self, message_id, Message, NatNetVersion, ServerInfo, ServerStream};
 use crate::recording::{RecordingError, RecordingSource};
 use crate::session::{Session, SessionConfig, Update};
@@ -62,6 +63,9 @@ pub enum SourceError {
     /// The perch recording could not be replayed.
     #[error(transparent)]
     Recording(#[from] RecordingError),
+    /// A live source with neither a data socket nor a command channel.
+    #[error("a live source needs `listen` or the command channel: nothing could arrive")]
+    NothingToListen,
     /// The capture has no frame to replay.
     #[error("{path} holds no NatNet FRAMEOFDATA datagram from or to port {port} ({udp} UDP datagrams in {packets} packets)")]
     NoFrames {
@@ -81,6 +85,9 @@ pub enum SourceError {
 #[derive(Debug)]
 pub struct LiveSource {
     socket: Option<UdpSocket>,
+    /// The only sender believed (`None`: anyone, the library's tests only).
+    pin: Option<ServerPin>,
+    foreign: Foreign,
     /// The multicast group joined on the data socket.
     group: Option<Ipv4Addr>,
     command: Option<Box<CommandClient>>,
@@ -93,8 +100,28 @@ pub struct LiveSource {
 struct CommandClient {
     socket: UdpSocket,
     session: Session,
-    strangers: u64,
     send_errors: u64,
+}
+
+/// Datagrams from a sender other than the pinned server: counted, logged at the 1st, 2nd,
+/// 4th, 8th, ... (so a flood costs a log line per doubling, never one per datagram).
+#[derive(Debug, Default)]
+struct Foreign {
+    count: u64,
+}
+
+impl Foreign {
+    fn note(&mut self, from: SocketAddr, expected: &str, socket: &str) {
+        self.count += 1;
+        if self.count.is_power_of_two() {
+            tracing::warn!(
+                %from,
+                expected,
+                "foreign datagram on the {socket} socket (not the Motive server): dropped ({} so far)",
+                self.count
+            );
+        }
+    }
 }
 
 impl Drop for CommandClient {
@@ -126,7 +153,9 @@ impl LiveSource {
         multicast: Option<(Ipv4Addr, Ipv4Addr)>,
     ) -> Result<Self, SourceError> {
         Ok(Self {
-            socket: Some(bind_data(listen, multicast)?),
+            socket: Some(bind_data(listen, multicast, None)?),
+            pin: None,
+            foreign: Foreign::default(),
             group: multicast.map(|(g, _)| g),
             command: None,
             buf: vec![0u8; 65536],
@@ -134,10 +163,41 @@ impl LiveSource {
         })
     }
 
+    /// Binds `listen` as [`LiveSource::bind`] does, believing only `pin`: frames from any
+    /// other address are foreign. A multicast group is joined source-specific (IGMPv3, the
+    /// kernel drops other hosts' datagrams) when the server is IPv4.
+    pub fn bind_pinned(
+        listen: SocketAddr,
+        multicast: Option<(Ipv4Addr, Ipv4Addr)>,
+        pin: ServerPin,
+    ) -> Result<Self, SourceError> {
+        let source = match pin.ip {
+            std::net::IpAddr::V4(ip) => Some(ip),
+            std::net::IpAddr::V6(_) => None,
+        };
+        Ok(Self {
+            socket: Some(bind_data(listen, multicast, source)?),
+            pin: Some(pin),
+            foreign: Foreign::default(),
+            group: multicast.map(|(g, _)| g),
+            command: None,
+            buf: vec![0u8; 65536],
+            errors: 0,
+        })
+    }
+
+    /// Believes only `pin` from now on (the command channel believes its server anyway).
+    pub fn pinned(mut self, pin: ServerPin) -> Self {
+        self.pin = Some(pin);
+        self
+    }
+
     /// The command channel only (`listen = ""`): unicast frames come to the command socket.
     pub fn command_only(session: SessionConfig) -> Result<Self, SourceError> {
         Self {
             socket: None,
+            pin: None,
+            foreign: Foreign::default(),
             group: None,
             command: None,
             buf: vec![0u8; 65536],
@@ -176,7 +236,6 @@ impl LiveSource {
         self.command = Some(Box::new(CommandClient {
             socket,
             session: Session::new(session),
-            strangers: 0,
             send_errors: 0,
         }));
         Ok(self)
@@ -202,9 +261,33 @@ impl LiveSource {
         self.command.as_mut().map(|c| &mut c.session)
     }
 
-    /// Datagrams on the command socket from another address than the server (ignored).
-    pub fn strangers(&self) -> u64 {
-        self.command.as_ref().map_or(0, |c| c.strangers)
+    /// Datagrams from another sender than the server, on either socket (dropped).
+    pub fn foreign(&self) -> u64 {
+        self.foreign.count
+    }
+
+    /// True when `from` may send frames to the data socket.
+    fn believed(&self, from: SocketAddr) -> bool {
+        match (&self.pin, &self.command) {
+            (Some(p), _) => from == p.data_addr() || self.is_command_server(from),
+            (None, Some(c)) => from.ip() == c.session.config().server.ip(),
+            (None, None) => true,
+        }
+    }
+
+    fn is_command_server(&self, from: SocketAddr) -> bool {
+        self.command
+            .as_ref()
+            .is_some_and(|c| c.session.config().server == from)
+    }
+
+    fn expected(&self) -> String {
+        match (&self.pin, &self.command) {
+            (Some(p), Some(c)) => format!("{} or {}", p.data_addr(), c.session.config().server),
+            (Some(p), None) => p.data_addr().to_string(),
+            (None, Some(c)) => c.session.config().server.to_string(),
+            (None, None) => "anyone".into(),
+        }
     }
 
     /// Receive errors other than timeouts so far (logged, never fatal).
@@ -230,6 +313,12 @@ impl LiveSource {
                 return Event::End;
             };
             return match socket.recv_from(&mut self.buf) {
+                Ok((n, from)) if !self.believed(from) => {
+                    let _ = n;
+                    let expected = self.expected();
+                    self.foreign.note(from, &expected, "data");
+                    Event::Idle
+                }
                 Ok((n, _from)) => {
                     let receive_ns = now_ns();
                     Event::Datagram {
@@ -298,6 +387,11 @@ impl LiveSource {
             // the data socket first (frames), then the command socket
             if let Some(d) = &self.socket {
                 match d.recv_from(&mut self.buf) {
+                    Ok((_, from)) if !self.believed(from) => {
+                        let expected = self.expected();
+                        self.foreign.note(from, &expected, "data");
+                        continue;
+                    }
                     Ok((n, _)) => return Some((n, now_ns())),
                     Err(e) if would_block(&e) => {}
                     Err(e) => self.count_error(&e),
@@ -308,20 +402,23 @@ impl LiveSource {
                 Ok((n, from)) => {
                     let receive_ns = now_ns();
                     let server = c.session.config().server;
-                    // frames may come from the server's data port (the arena's, Motive's 1511)
-                    let frame_from_server = from.ip() == server.ip()
-                        && natnet::peek_message_id(&self.buf[..n]) == Some(message_id::FRAMEOFDATA);
+                    // frames may come from the server's data port (the arena's, Motive's
+                    // 1511): pinned, exactly that address; unpinned, the server's host
+                    let is_frame =
+                        natnet::peek_message_id(&self.buf[..n]) == Some(message_id::FRAMEOFDATA);
+                    let frame_from_server = is_frame
+                        && match &self.pin {
+                            Some(p) => from == p.data_addr(),
+                            None => from.ip() == server.ip(),
+                        };
                     if from != server && !frame_from_server {
-                        c.strangers += 1;
-                        if c.strangers.is_power_of_two() {
-                            tracing::warn!(
-                                %from,
-                                "datagram on the command socket from another address than the server: ignored ({} so far)",
-                                c.strangers
-                            );
-                        }
+                        let expected = self.expected();
+                        self.foreign.note(from, &expected, "command");
                         continue;
                     }
+                    let Some(c) = self.command.as_mut() else {
+                        return None;
+                    };
                     let bytes = &self.buf[..n];
                     if natnet::peek_message_id(bytes) == Some(message_id::FRAMEOFDATA) {
                         c.session.heard(receive_ns);
@@ -392,6 +489,7 @@ pub fn stream_mismatch(
 fn bind_data(
     listen: SocketAddr,
     multicast: Option<(Ipv4Addr, Ipv4Addr)>,
+    source: Option<Ipv4Addr>,
 ) -> Result<UdpSocket, SourceError> {
     let err = |what, addr: String| move |cause| SourceError::Socket { what, addr, cause };
     let socket = Socket::new(
@@ -408,11 +506,18 @@ fn bind_data(
     socket
         .bind(&listen.into())
         .map_err(err("bind", listen.to_string()))?;
-    if let Some((group, iface)) = multicast {
-        socket.join_multicast_v4(&group, &iface).map_err(err(
+    match (multicast, source) {
+        (Some((group, iface)), Some(src)) => {
+            socket.join_ssm_v4(&src, &group, &iface).map_err(err(
+                "join the multicast group (source-specific, from the server)",
+                format!("{group} from {src} on {iface}"),
+            ))?
+        }
+        (Some((group, iface)), None) => socket.join_multicast_v4(&group, &iface).map_err(err(
             "join the multicast group",
             format!("{group} on {iface}"),
-        ))?;
+        ))?,
+        (None, _) => {}
     }
     socket
         .set_read_timeout(Some(POLL))
@@ -662,6 +767,13 @@ impl Source {
         match self {
             Source::Live(s) => s.session_mut(),
             Source::Replay(_) | Source::Recording(_) => None,
+        }
+    }
+    /// Datagrams dropped because they were not from the Motive server (0 for a replay).
+    pub fn foreign(&self) -> u64 {
+        match self {
+            Source::Live(s) => s.foreign(),
+            Source::Replay(_) | Source::Recording(_) => 0,
         }
     }
     /// The next datagram, [`Event::Idle`] after [`POLL`] without one, or [`Event::End`].

@@ -45,6 +45,7 @@ fn record(dir: &Path) -> (PathBuf, Vec<MocapFrame>) {
         follower_above_m: 1.0,
         follower_drift_m: 0.1,
         command_listen: None,
+        data_port: 0,
         body_names: ["target".into(), "follower".into()],
     };
     let mut p = Processor::new(

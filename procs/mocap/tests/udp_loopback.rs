@@ -38,6 +38,7 @@ fn sim_config(dest: SocketAddr) -> SimConfig {
         follower_above_m: 1.5,
         follower_drift_m: 0.05,
         command_listen: None,
+        data_port: 0,
         body_names: ["target".into(), "follower".into()],
     }
 }
@@ -238,6 +239,8 @@ fn free_udp_port() -> u16 {
 }
 
 fn write_config(dir: &Path, port: u16, extra_mocap: &str) -> PathBuf {
+    // the sender's frames leave from this port, the only one mocap believes
+    let src = free_udp_port();
     let text = format!(
         r#"[pipeline]
 namespace = "unused"
@@ -246,6 +249,9 @@ namespace = "unused"
 source = "live"
 natnet_version = "3.0"
 up_axis = "y"
+server = "127.0.0.1"
+server_data_port = {src}
+command = false
 listen = "127.0.0.1:{port}"
 multicast_group = ""
 multicast_interface = "127.0.0.1"
@@ -260,6 +266,7 @@ rt = {{ timer_slack_ns = 1 }}
 
 [natnet_sim]
 dest = "127.0.0.1:{port}"
+data_port = {src}
 rate_hz = 100
 clock_hz = 10000000
 target_body_id = 1
@@ -374,7 +381,7 @@ fn the_binaries_stream_frames_to_iceoryx_end_to_end() {
         );
     }
 
-    // garbage on the port is counted as malformed, not fatal
+    // garbage on the port from another sender than the server is foreign: counted, dropped
     let tx = UdpSocket::bind("127.0.0.1:0").expect("socket");
     for _ in 0..3 {
         tx.send_to(b"not natnet at all", ("127.0.0.1", port))
@@ -385,7 +392,7 @@ fn the_binaries_stream_frames_to_iceoryx_end_to_end() {
     while Instant::now() < deadline {
         stats_in.wait_event(Duration::from_millis(200));
         if let Some(s) = stats_in.latest() {
-            let done = s.counter("malformed").unwrap_or(0) >= 3;
+            let done = s.counter("foreign").unwrap_or(0) >= 3;
             stats = Some(s);
             if done {
                 break;
@@ -393,14 +400,14 @@ fn the_binaries_stream_frames_to_iceoryx_end_to_end() {
         }
     }
     let s = stats.unwrap_or_else(|| panic!("no mocap stats\n{}", logs()));
-    assert!(
-        s.counter("malformed").unwrap_or(0) >= 3,
+    assert_eq!(
+        (s.counter("foreign"), s.counter("malformed")),
+        (Some(3), Some(0)),
         "{:?}\n{}",
         s.counters(),
         logs()
     );
     assert!(s.counter("frames").unwrap_or(0) >= 100);
-    assert!(s.counter("datagrams").unwrap_or(0) >= 103);
     let decode = s.find_loop("decode").expect("decode figures");
     assert!(decode.count >= 100);
     let up_s = (s.publish_ns - s.started_ns) as f64 * 1e-9;

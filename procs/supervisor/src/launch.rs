@@ -195,6 +195,9 @@ pub struct IsolatedPorts {
     /// The NatNet command port (the arena's `natnet_command`, `[mocap] server`'s and
     /// `[preflight] natnet_server`'s port when they are set).
     pub natnet_command: u16,
+    /// The port the NatNet senders' frames leave from (`[arena] natnet_data_port`,
+    /// `[natnet_sim] data_port`, `[mocap] server_data_port`).
+    pub natnet_data_source: u16,
 }
 
 /// Rewrites a launch file so that it runs beside any other instance: its own namespace and its
@@ -209,9 +212,10 @@ pub fn isolate(
         .and_then(|l| l.get("vehicle"))
         .and_then(|v| v.as_array())
         .map_or(0, |a| a.len());
-    let ports = free_udp_ports(2 + n_vehicles)?;
+    let ports = free_udp_ports(3 + n_vehicles)?;
     let natnet = ports[0];
     let command = ports[n_vehicles + 1];
+    let data_source = ports[n_vehicles + 2];
     let set = |t: &mut toml::Table, sec: &str, key: &str, v: toml::Value| {
         if let Some(toml::Value::Table(s)) = t.get_mut(sec) {
             s.insert(key.into(), v);
@@ -238,6 +242,27 @@ pub fn isolate(
         "arena",
         "natnet_dest",
         format!("127.0.0.1:{natnet}").into(),
+    );
+    // the port the NatNet senders' frames leave from, the only one mocap believes
+    if t.contains_key("arena") {
+        set(
+            &mut t,
+            "arena",
+            "natnet_data_port",
+            i64::from(data_source).into(),
+        );
+    }
+    set(
+        &mut t,
+        "natnet_sim",
+        "data_port",
+        i64::from(data_source).into(),
+    );
+    set(
+        &mut t,
+        "mocap",
+        "server_data_port",
+        i64::from(data_source).into(),
     );
     // the NatNet command port (the arena's server, mocap's and preflight's clients), when used
     let command_addr = format!("127.0.0.1:{command}");
@@ -294,6 +319,7 @@ pub fn isolate(
             natnet,
             vehicles: ports[1..=n_vehicles].to_vec(),
             natnet_command: command,
+            natnet_data_source: data_source,
         },
     ))
 }

@@ -30,6 +30,9 @@ pub struct ArenaConfig {
     pub natnet_multicast_interface: String,
     /// The multicast data port (Motive's 1511); SERVERINFO's data port in multicast.
     pub natnet_multicast_port: u16,
+    /// The port NatNet frames leave from, as Motive's data port 1511 (= `[mocap]
+    /// server_data_port`: mocap takes frames only from there); 0 = an ephemeral one.
+    pub natnet_data_port: u16,
     /// A copy of every MAVLink datagram the vehicles receive goes to this UDP address, as it
     /// arrived (before the network model and any fault): the independent checker's tap
     /// (tests/py/checker.py). "" for none.
@@ -65,6 +68,7 @@ impl Default for ArenaConfig {
             natnet_multicast_group: "".into(),
             natnet_multicast_interface: "127.0.0.1".into(),
             natnet_multicast_port: 1511,
+            natnet_data_port: 0,
             mavlink_tap: "".into(),
             physics_dt_s: 0.001,
             tick_s: 0.005,

@@ -65,15 +65,23 @@ fn bind(addr: &str, what: &str) -> Result<UdpSocket, RunError> {
     Ok(s)
 }
 
-/// The socket NatNet frames leave from: an ephemeral port of `dest`'s family; with
+/// The socket NatNet frames leave from: `port` (0: an ephemeral one) of `dest`'s family; with
 /// `multicast`, IPv4, multicast sent on its interface (IP_MULTICAST_IF), TTL 1 (the lab's
 /// subnet), looped back to this machine's listeners.
 fn natnet_data_socket(
     dest: Option<SocketAddr>,
     multicast: Option<(std::net::SocketAddrV4, std::net::Ipv4Addr)>,
+    port: u16,
 ) -> Result<UdpSocket, RunError> {
     let v6 = multicast.is_none() && dest.is_some_and(|d| d.is_ipv6());
-    let data = bind(if v6 { "[::]:0" } else { "0.0.0.0:0" }, "NatNet data")?;
+    let data = bind(
+        &if v6 {
+            format!("[::]:{port}")
+        } else {
+            format!("0.0.0.0:{port}")
+        },
+        "NatNet data",
+    )?;
     if let Some((group, iface)) = multicast {
         let err = |cause| RunError::Bind {
             addr: format!("{group} via {iface}"),
@@ -114,7 +122,7 @@ pub fn run(
         })?)
     };
     let multicast = cfg.natnet_multicast()?;
-    let data = natnet_data_socket(dest, multicast)?;
+    let data = natnet_data_socket(dest, multicast, cfg.natnet_data_port)?;
     // SERVERINFO's data port: the multicast port, else where the unicast frames go
     let data_port = match (multicast, dest) {
         (Some((g, _)), _) => g.port(),

@@ -29,7 +29,7 @@ enum Mode {
 
 fn write_config(base: u16, mode: &Mode) -> (PathBuf, String) {
     let ns = format!("mlive{}x{base}", std::process::id());
-    let (cmd, data, t, f) = (base, base + 1, base + 2, base + 3);
+    let (cmd, data, t, f, src) = (base, base + 1, base + 2, base + 3, base + 4);
     let (arena_mc, mocap_listen) = match mode {
         Mode::Unicast => (String::new(), "listen = \"\"".to_string()),
         Mode::Multicast(g) => (
@@ -50,6 +50,7 @@ source = "live"
 natnet_version = "auto"
 {mocap_listen}
 server = "127.0.0.1"
+server_data_port = {src}
 command_port = {cmd}
 keepalive_ms = 500
 echo_period_ms = 200
@@ -62,6 +63,7 @@ follower_body_name = "follower"
 natnet_dest = ""
 natnet_version = "4.1"
 natnet_command = "127.0.0.1:{cmd}"
+natnet_data_port = {src}
 {arena_mc}seed = 5
 
 [[arena.vehicle]]
