@@ -108,12 +108,27 @@ const DATAGRAM_MAX: usize = 65_536;
 enum Transport {
     Udp {
         socket: UdpSocket,
-        /// Where to send: fixed for udpout/udpbcast, the last sender for udpin.
+        /// Where to send: fixed for udpout/udpbcast, the pinned peer for udpin.
         dest: Mutex<Option<SocketAddr>>,
-        /// udpin: replies go to whoever spoke last.
-        server: bool,
+        /// The only address whose datagrams are believed: the configured one for udpout,
+        /// learnt for udpin and udpbcast (see [`Pinning`]).
+        peer: Mutex<Option<SocketAddr>>,
+        /// How the peer is found.
+        pinning: Pinning,
     },
     Stream(Box<Conn>),
+}
+
+/// How a UDP connection finds the one address it believes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pinning {
+    /// udpout: the configured address, fixed.
+    Fixed,
+    /// udpin: the first address that sends a valid frame of the vehicle (its system and
+    /// component id), moved only by another such frame (logged); replies go there.
+    Learn,
+    /// udpbcast: learnt as udpin, but sends stay broadcast.
+    LearnReceiveOnly,
 }
 
 /// One connection: its transport and its framing (sequence, signing).
@@ -122,10 +137,17 @@ pub(crate) struct Port {
     wire: Wire,
     system: u8,
     component: u8,
+    /// The vehicle's system and component id (the frames that may pin a learnt peer).
+    vehicle: (u8, u8),
 }
 
 impl Port {
-    fn open(url: &str, wire: Wire, system: u8, component: u8) -> std::io::Result<Self> {
+    fn open(
+        url: &str,
+        wire: Wire,
+        (system, component): (u8, u8),
+        vehicle: (u8, u8),
+    ) -> std::io::Result<Self> {
         let udp = [
             ("udpin:", true, false),
             ("udpout:", false, false),
@@ -149,10 +171,16 @@ impl Port {
             if bcast {
                 socket.set_broadcast(true)?;
             }
+            let pinning = match (server, bcast) {
+                (true, _) => Pinning::Learn,
+                (false, true) => Pinning::LearnReceiveOnly,
+                (false, false) => Pinning::Fixed,
+            };
             Transport::Udp {
                 socket,
                 dest: Mutex::new((!server).then_some(target)),
-                server,
+                peer: Mutex::new((pinning == Pinning::Fixed).then_some(target)),
+                pinning,
             }
         } else {
             let address = ConnectionAddress::parse_address(url)?;
@@ -172,6 +200,7 @@ impl Port {
             wire,
             system,
             component,
+            vehicle,
         })
     }
 
@@ -200,6 +229,25 @@ enum Received {
     Frames(Vec<Result<(MavHeader, MavMessage), Reject>>, Vec<Damage>),
     /// Nothing within the poll interval.
     Timeout,
+    /// A datagram from another address than the pinned peer, dropped unread (a learnt peer
+    /// is moved instead when it carries a valid frame of the vehicle).
+    Foreign {
+        /// Its sender.
+        from: SocketAddr,
+        /// The peer believed (`None`: none yet).
+        peer: Option<SocketAddr>,
+    },
+    /// The learnt peer was pinned or moved by a valid frame of the vehicle; its frames follow.
+    Pinned {
+        /// The peer before (`None`: the first).
+        old: Option<SocketAddr>,
+        /// The peer now.
+        new: SocketAddr,
+        /// The datagram's frames.
+        frames: Vec<Result<(MavHeader, MavMessage), Reject>>,
+        /// Its damaged stretches.
+        damage: Vec<Damage>,
+    },
     /// The transport failed.
     Failed(String),
 }
@@ -210,15 +258,45 @@ impl Port {
             Transport::Udp {
                 socket,
                 dest,
-                server,
+                peer,
+                pinning,
             } => match socket.recv_from(buf) {
                 Ok((n, from)) => {
-                    if *server {
+                    let believed = *peer.lock().unwrap_or_else(|p| p.into_inner());
+                    if believed == Some(from) {
+                        let s = scan(&buf[..n]);
+                        let frames = s.frames.iter().map(|f| self.wire.decode(f)).collect();
+                        return Received::Frames(frames, s.damage);
+                    }
+                    if *pinning == Pinning::Fixed {
+                        return Received::Foreign {
+                            from,
+                            peer: believed,
+                        };
+                    }
+                    // a learnt peer moves only on a valid frame of the vehicle
+                    let s = scan(&buf[..n]);
+                    let frames: Vec<_> = s.frames.iter().map(|f| self.wire.decode(f)).collect();
+                    let (sys, comp) = self.vehicle;
+                    let of_vehicle = frames.iter().any(|f| {
+                        matches!(f, Ok((h, _)) if h.system_id == u32::from(sys) && h.component_id == comp)
+                    });
+                    if !of_vehicle {
+                        return Received::Foreign {
+                            from,
+                            peer: believed,
+                        };
+                    }
+                    *peer.lock().unwrap_or_else(|p| p.into_inner()) = Some(from);
+                    if *pinning == Pinning::Learn {
                         *dest.lock().unwrap_or_else(|p| p.into_inner()) = Some(from);
                     }
-                    let s = scan(&buf[..n]);
-                    let frames = s.frames.iter().map(|f| self.wire.decode(f)).collect();
-                    Received::Frames(frames, s.damage)
+                    Received::Pinned {
+                        old: believed,
+                        new: from,
+                        frames,
+                        damage: s.damage,
+                    }
                 }
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
                     Received::Timeout
@@ -294,7 +372,13 @@ impl VehicleLink {
             None => Wire::unsigned(),
         };
         let port = Arc::new(
-            Port::open(&spec.config.url, wire, gcs_system_id, gcs_component_id).map_err(err)?,
+            Port::open(
+                &spec.config.url,
+                wire,
+                (gcs_system_id, gcs_component_id),
+                (spec.config.system_id, spec.config.component_id),
+            )
+            .map_err(err)?,
         );
         let mut t = Telemetry::new(spec.config.system_id, spec.config.component_id);
         t.gcs_system_id = gcs_system_id;
@@ -409,6 +493,9 @@ struct RxThread {
 /// The receiver thread's rate-limited logs.
 struct RxLogs {
     damage: RateLimit,
+    foreign: RateLimit,
+    pinned: RateLimit,
+    heartbeat: RateLimit,
     reject: RateLimit,
     io: RateLimit,
     stranger: RateLimit,
@@ -424,6 +511,9 @@ impl RxThread {
     fn run(self) {
         let mut logs = RxLogs {
             damage: RateLimit::new(Duration::from_secs(5)),
+            foreign: RateLimit::new(Duration::from_secs(5)),
+            pinned: RateLimit::new(Duration::from_secs(1)),
+            heartbeat: RateLimit::new(Duration::from_secs(1)),
             reject: RateLimit::new(Duration::from_secs(5)),
             io: RateLimit::new(Duration::from_secs(5)),
             stranger: RateLimit::new(Duration::from_secs(5)),
@@ -431,7 +521,50 @@ impl RxThread {
         };
         let mut buf = vec![0u8; DATAGRAM_MAX];
         while !self.stop.load(Ordering::Relaxed) {
-            match self.port.recv(&mut buf) {
+            let received = match self.port.recv(&mut buf) {
+                Received::Foreign { from, peer } => {
+                    let n_all = {
+                        let mut t = lock(&self.telemetry);
+                        t.foreign += 1;
+                        t.foreign
+                    };
+                    if let Some(n) = logs.foreign.hit(now_ns()) {
+                        tracing::warn!(
+                            vehicle = self.name.as_str(),
+                            %from,
+                            peer = %peer.map_or_else(|| "none yet".to_string(), |p| p.to_string()),
+                            "{n} datagram(s) from another address than the vehicle's dropped ({n_all} in all)"
+                        );
+                    }
+                    continue;
+                }
+                Received::Pinned {
+                    old,
+                    new,
+                    frames,
+                    damage,
+                } => {
+                    lock(&self.telemetry).peer_changes += 1;
+                    if let Some(n) = logs.pinned.hit(now_ns()) {
+                        match old {
+                            None => tracing::info!(
+                                vehicle = self.name.as_str(),
+                                peer = %new,
+                                "pinned to the first address that sent a valid frame of the vehicle"
+                            ),
+                            Some(old) => tracing::warn!(
+                                vehicle = self.name.as_str(),
+                                %old,
+                                %new,
+                                "the vehicle's address changed (a valid frame of its system from a new address; {n} change(s) since the last report)"
+                            ),
+                        }
+                    }
+                    Received::Frames(frames, damage)
+                }
+                other => other,
+            };
+            match received {
                 Received::Frames(frames, damage) => {
                     for d in damage {
                         lock(&self.telemetry).on_damage(d);
@@ -457,7 +590,7 @@ impl RxThread {
                         }
                     }
                 }
-                Received::Timeout => {}
+                Received::Timeout | Received::Foreign { .. } | Received::Pinned { .. } => {}
                 Received::Failed(e) => {
                     if let Some(n) = logs.io.hit(now_ns()) {
                         tracing::warn!(
@@ -487,15 +620,18 @@ impl RxThread {
                 }
             }
             Incoming::Heartbeat { changed: true } => {
-                let t = *lock(telemetry);
-                tracing::info!(
-                    vehicle = name,
-                    armed = t.armed,
-                    custom_mode = t.custom_mode,
-                    base_mode = t.base_mode,
-                    system_status = t.system_status,
-                    "heartbeat changed"
-                );
+                if let Some(n) = logs.heartbeat.hit(now) {
+                    let t = *lock(telemetry);
+                    tracing::info!(
+                        vehicle = name,
+                        armed = t.armed,
+                        custom_mode = t.custom_mode,
+                        base_mode = t.base_mode,
+                        system_status = t.system_status,
+                        changes = n,
+                        "heartbeat changed"
+                    );
+                }
             }
             Incoming::StatusText => {
                 if let MavMessage::STATUSTEXT(s) = msg {
@@ -518,10 +654,13 @@ impl RxThread {
                 }
             }
             Incoming::TimeSyncAnswer { tc1, ts1 } => {
-                let now = now as i64;
-                let rtt = now - ts1;
-                if ts1 > 0 && (0..TIMESYNC_MAX_RTT_NS).contains(&rtt) {
-                    let offset_ns = (tc1.saturating_mul(2) - ts1 - now) / 2;
+                // hostile values (any i64) cannot overflow: i128 arithmetic, the offset
+                // clamped into i64
+                let now = i128::from(now);
+                let rtt = now - i128::from(ts1);
+                if ts1 > 0 && (0..i128::from(TIMESYNC_MAX_RTT_NS)).contains(&rtt) {
+                    let offset = (2 * i128::from(tc1) - i128::from(ts1) - now) / 2;
+                    let offset_ns = offset.clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64;
                     let _ = self.events.send(RxEvent::TimeSync {
                         rtt_ns: rtt as u64,
                         offset_ns,

@@ -183,7 +183,8 @@
 //!   `ts1` is ours from the last 5 s gives the round trip (`timesync-rtt`) and the offset
 //!   `(2 tc1 - ts1 - now) / 2` (vehicle minus ours; PX4's formula), logged at info on the first
 //!   and every 30th sample, at debug otherwise.
-//! - **Counters.** The link publishes 12 counters (of [`perch_ipc::STATS_COUNTERS`]);
+//! - **Counters.** The link publishes 14 counters (`foreign`: datagrams from another address
+//!   than a vehicle's, dropped; `peer-changes`: a udpin/udpbcast peer pinned or moved) (of [`perch_ipc::STATS_COUNTERS`]);
 //!   COMMAND_LONGs sent, ACKs received and TIMESYNC requests answered are in the logs (and the
 //!   final "stopping" line) rather than in the stats.
 //! - **Figures.** `setpoint-latency` = datagram written minus `Command::origin_ns` (the guidance

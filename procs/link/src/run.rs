@@ -68,6 +68,10 @@ pub struct Counters {
     pub unsigned: u64,
     /// Signed frames whose signature did not verify, refused.
     pub bad_signature: u64,
+    /// Datagrams from another address than a vehicle's (configured or pinned), dropped.
+    pub foreign: u64,
+    /// Times a learnt (udpin, udpbcast) vehicle address was pinned or moved.
+    pub peer_changes: u64,
     /// Writes that failed (counted by each connection).
     pub send_errors: u64,
     /// Link-hold episodes (commands stopped).
@@ -152,6 +156,8 @@ struct Link {
     /// COMMAND_LONGs sent (retries included), ACKs received, TIMESYNC requests answered.
     commands_sent: u64,
     acks: u64,
+    /// COMMAND_ACK logs, at most 10 a second (a flood of ACKs is not a flood of lines).
+    ack_log: RateLimit,
     timesync_answered: u64,
     /// `link/preflight`: per vehicle the parameter reads and the TIMESYNC round trips.
     preflight: Outlet<perch_ipc::LinkPreflight>,
@@ -225,6 +231,7 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         last_operator_id: None,
         commands_sent: 0,
         acks: 0,
+        ack_log: RateLimit::new(std::time::Duration::from_millis(100)),
         timesync_answered: 0,
         stream: SetpointStream::new(settings.config.command_timeout_ms * 1_000_000),
         settings,
@@ -568,6 +575,7 @@ impl Link {
         let mut out = [VehicleState::default(); VEHICLES];
         let (mut hb, mut rej, mut undec, mut send_err) = (0, 0, 0, 0);
         let (mut damaged, mut v1, mut unsigned, mut badsig) = (0, 0, 0, 0);
+        let (mut foreign, mut peer_changes) = (0, 0);
         for v in &self.vehicles {
             let t = v.telemetry();
             let i = v.spec.index;
@@ -578,6 +586,8 @@ impl Link {
             v1 += t.mavlink1;
             unsigned += t.unsigned;
             badsig += t.bad_signature;
+            foreign += t.foreign;
+            peer_changes += t.peer_changes;
             send_err += v.send_errors();
             out[i] = VehicleState {
                 last_heartbeat_ns: t.last_heartbeat_ns,
@@ -606,6 +616,8 @@ impl Link {
         self.counters.mavlink1 = v1;
         self.counters.unsigned = unsigned;
         self.counters.bad_signature = badsig;
+        self.counters.foreign = foreign;
+        self.counters.peer_changes = peer_changes;
         self.counters.send_errors = send_err;
         out
     }
@@ -659,7 +671,7 @@ impl Link {
         self.last_status_ns = now;
     }
 
-    fn counter_list(&self) -> [(&'static str, u64); 12] {
+    fn counter_list(&self) -> [(&'static str, u64); 14] {
         let c = &self.counters;
         [
             ("setpoints", c.setpoints),
@@ -674,6 +686,8 @@ impl Link {
             ("mavlink1", c.mavlink1),
             ("unsigned", c.unsigned),
             ("bad-signature", c.bad_signature),
+            ("foreign", c.foreign),
+            ("peer-changes", c.peer_changes),
         ]
     }
 
@@ -914,7 +928,13 @@ impl Link {
                 RxEvent::Ack { command, result } => {
                     self.acks += 1;
                     let name = &self.vehicles[k].spec.config.name;
-                    tracing::info!(vehicle = %name, "COMMAND_ACK {command:?}: {result:?}");
+                    if let Some(n) = self.ack_log.hit(now_ns()) {
+                        tracing::info!(
+                            vehicle = %name,
+                            acks = n,
+                            "COMMAND_ACK {command:?}: {result:?}"
+                        );
+                    }
                     let used = if command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL {
                         self.setups[k].on_ack(command, result)
                     } else {

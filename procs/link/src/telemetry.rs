@@ -89,6 +89,11 @@ pub struct Telemetry {
     pub landed_state: u8,
     /// Messages from other system ids, dropped.
     pub rejected: u64,
+    /// Datagrams from another address than the vehicle's (the configured one for udpout, the
+    /// pinned one for udpin), dropped unread.
+    pub foreign: u64,
+    /// Times a learnt (udpin, udpbcast) peer address was pinned or moved.
+    pub peer_changes: u64,
     /// Frames that failed to decode (CRC-valid but with a bad enum value or an unknown shape).
     pub undecodable: u64,
     /// Damaged stretches of received bytes: garbage, truncated frames, bad CRCs (or unknown
@@ -243,9 +248,11 @@ impl Telemetry {
         }
     }
 
-    /// Everything received and not used: strangers, damaged bytes and refused frames.
+    /// Everything received and not used: strangers (other systems, other addresses), damaged
+    /// bytes and refused frames.
     pub fn refused(&self) -> u64 {
         self.rejected
+            + self.foreign
             + self.undecodable
             + self.damaged
             + self.mavlink1
