@@ -818,6 +818,61 @@ pub struct OperatorRequest {
     pub _pad: [u8; 6],
 }
 
+/// The oldest an operator request may be on arrival (the CLI waits 2 s for its
+/// acknowledgements; a request older than that is nobody's any more), ns.
+pub const OPERATOR_MAX_AGE_NS: u64 = 2_000_000_000;
+
+/// An operator request that must not be acted on because of its time stamp.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RequestAgeError {
+    /// Stamped after its arrival on the receiver's clock (one CLOCK_MONOTONIC per host):
+    /// forged or broken, never "fresh".
+    Future {
+        /// How far ahead, ns.
+        ahead_ns: u64,
+    },
+    /// Older than [`OPERATOR_MAX_AGE_NS`] on arrival (e.g. the history sample a late
+    /// subscriber gets).
+    Stale {
+        /// Its age, ns.
+        age_ns: u64,
+    },
+}
+
+impl std::fmt::Display for RequestAgeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RequestAgeError::Future { ahead_ns } => write!(
+                f,
+                "stamped {:.3} s after its arrival (a publisher's clock cannot be ahead on one host): not acted on",
+                *ahead_ns as f64 / 1e9
+            ),
+            RequestAgeError::Stale { age_ns } => write!(
+                f,
+                "{:.1} s old on arrival (at most {:.1} s): not acted on",
+                *age_ns as f64 / 1e9,
+                OPERATOR_MAX_AGE_NS as f64 / 1e9
+            ),
+        }
+    }
+}
+
+impl std::error::Error for RequestAgeError {}
+
+impl OperatorRequest {
+    /// Its age at `arrival_ns`, the receiver's CLOCK_MONOTONIC when it read the request:
+    /// refused when stamped in the future or older than [`OPERATOR_MAX_AGE_NS`].
+    pub fn age_on_arrival(&self, arrival_ns: u64) -> Result<u64, RequestAgeError> {
+        match arrival_ns.checked_sub(self.publish_ns) {
+            None => Err(RequestAgeError::Future {
+                ahead_ns: self.publish_ns - arrival_ns,
+            }),
+            Some(age_ns) if age_ns > OPERATOR_MAX_AGE_NS => Err(RequestAgeError::Stale { age_ns }),
+            Some(age_ns) => Ok(age_ns),
+        }
+    }
+}
+
 /// `perch/v1/<ns>/bench/hop`: the payload of the bare one-hop baseline of `perch bench`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
 #[type_name("perch.v1.BenchHop")]

@@ -66,6 +66,10 @@ pub struct Qos {
     pub max_nodes: usize,
 }
 
+/// Publishers at once of the request topics (operator, supervisor control, faults): more
+/// CLI commands waiting for their acknowledgements than an operator can type.
+pub const OPERATOR_PUBLISHERS: usize = 16;
+
 /// The QoS every pipeline topic uses: latest value, history 1, safe overflow (a publisher
 /// overwrites the oldest sample and never blocks, so no reader can stall a real-time loop).
 pub const QOS: Qos = Qos {
@@ -98,9 +102,31 @@ impl Topic {
         format!("perch/{CONTRACT}/{ns}/{tail}")
     }
 
-    /// The QoS of this topic.
+    /// True for the pipeline's streams (frame, setpoint, verdict, command, vehicles): one
+    /// publisher each, so a second producer (a second guidance, a same-user process that
+    /// would inject commands past safety) fails at start instead of mixing its samples in.
+    pub fn single_publisher(self) -> bool {
+        matches!(
+            self,
+            Topic::Frame | Topic::Setpoint | Topic::Verdict | Topic::Command | Topic::Vehicles
+        )
+    }
+
+    /// The QoS of this topic: one publisher for the pipeline's streams; operator requests,
+    /// supervisor control and arena faults may come from several tools at once (each CLI
+    /// command keeps its publisher until it is acknowledged).
     pub fn qos(self) -> Qos {
-        QOS
+        match self {
+            t if t.single_publisher() => Qos {
+                max_publishers: 1,
+                ..QOS
+            },
+            Topic::Operator | Topic::SupervisorControl | Topic::Fault => Qos {
+                max_publishers: OPERATOR_PUBLISHERS,
+                ..QOS
+            },
+            _ => QOS,
+        }
     }
 
     /// Opens (or creates) the publish-subscribe service of this topic with its QoS.
@@ -180,6 +206,12 @@ impl std::fmt::Display for OpenError {
             "cannot open the {} service `{}`: {}",
             self.what, self.service, self.cause
         )?;
+        if self.cause.contains("ExceedsMaxSupportedPublishers") {
+            write!(
+                f,
+                " (one publisher per pipeline stream: another process already publishes it; a second producer of this stream is running in this namespace)"
+            )?;
+        }
         if self.cause.contains("IncompatibleTypes") {
             write!(
                 f,

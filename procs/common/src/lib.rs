@@ -23,6 +23,7 @@
 mod clock;
 mod config;
 mod ipc;
+mod lock;
 mod logging;
 mod process;
 mod rt;
@@ -33,6 +34,7 @@ mod stats;
 pub use clock::*;
 pub use config::*;
 pub use ipc::*;
+pub use lock::*;
 pub use logging::*;
 pub use process::*;
 pub use rt::*;

@@ -6,7 +6,8 @@ use std::path::Path;
 use std::process::ExitCode;
 
 /// Starts logging, reads the launch file, the process's section (`load`) and the namespace,
-/// installs the shutdown handler and runs the process (`run(config, namespace, shutdown)`).
+/// takes the process's lock in the namespace ([`crate::RoleLock`]: a second one is refused
+/// with the holder's pid), installs the shutdown handler and runs the process (`run(config, namespace, shutdown)`).
 /// Errors are printed as `NAME: ...`; the exit status is 2 for a config error, 1 when the run
 /// fails, 0 otherwise.
 pub fn process_main<C, T, E1: Display, E2: Display>(
@@ -32,6 +33,13 @@ pub fn process_main<C, T, E1: Display, E2: Display>(
     let ns = match file.namespace() {
         Ok(ns) => ns,
         Err(e) => return fail(2, format!("{}: {e}", file.path.display())),
+    };
+    // one of each per namespace: a second guidance (or mocap, ...) is refused here, naming
+    // the holder's pid; the role is the binary's name without `perch-`
+    let role = name.strip_prefix("perch-").unwrap_or(name);
+    let _lock = match crate::RoleLock::acquire(&ns, role) {
+        Ok(l) => l,
+        Err(e) => return fail(1, e.to_string()),
     };
     let shutdown = Shutdown::install();
     match run(&cfg, &ns, &shutdown) {

@@ -123,6 +123,13 @@ pub fn run(
                 if req.publish_ns < started_ns || req.id == last_request {
                     continue;
                 }
+                // aged on arrival by this process's clock: a future stamp never passes
+                if let Err(e) = req.age_on_arrival(perch_common::now_ns()) {
+                    refused += 1;
+                    last_request = req.id;
+                    tracing::warn!(id = req.id, "operator request {e}");
+                    continue;
+                }
                 last_request = req.id;
                 let outcome = match handle_request(&mut g, &req, index) {
                     Ok(()) => RequestOutcome::Accepted,

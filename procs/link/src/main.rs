@@ -44,6 +44,14 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // one link per namespace: a second is refused, naming the holder's pid
+    let _lock = match perch_common::RoleLock::acquire(&settings.namespace, "link") {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("perch-link: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     let shutdown = Shutdown::install();
     match run(settings, &shutdown) {
         Ok(_) => ExitCode::SUCCESS,

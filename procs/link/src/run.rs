@@ -22,9 +22,6 @@ pub const TICK: Duration = Duration::from_millis(20);
 const TICK_NS: u64 = 20_000_000;
 const HEARTBEAT_NS: u64 = 1_000_000_000;
 const STATUS_NS: u64 = 100_000_000;
-/// An operator request older than this on arrival is not acted on (the history sample a
-/// restarted link would otherwise replay: a stale Start must never start a flight).
-const OPERATOR_MAX_AGE_NS: u64 = 2_000_000_000;
 /// EXTENDED_SYS_STATE's message id.
 const MSG_EXTENDED_SYS_STATE: u32 = 245;
 /// LOCAL_POSITION_NED's message id.
@@ -773,13 +770,9 @@ impl Link {
         if !matches!(op, OperatorOp::Start | OperatorOp::Stop) {
             return; // land, abort, hold, resume are guidance's and safety's
         }
-        let age = now.saturating_sub(req.publish_ns);
-        if age > OPERATOR_MAX_AGE_NS {
-            self.dropped(format_args!(
-                "operator {op} request {} is {:.1} s old: not acted on",
-                req.id,
-                age as f64 / 1e9
-            ));
+        // aged on arrival by this process's clock: a future stamp never passes
+        if let Err(e) = req.age_on_arrival(now) {
+            self.dropped(format_args!("operator {op} request {} {e}", req.id));
             return;
         }
         tracing::info!("operator request {}: {op}", req.id);

@@ -335,6 +335,19 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
         // way through safety carries no event-socket reads.
         let mut applied = false;
         while let Some(req) = operator.next() {
+            // aged on arrival by this process's clock: a future stamp or a stale request (the
+            // history sample of a restart) is refused
+            if let Err(e) = req.age_on_arrival(now_ns()) {
+                out.counters.operator_rejected += 1;
+                if out.counters.operator_rejected.is_power_of_two() {
+                    tracing::warn!(
+                        id = req.id,
+                        "operator request {e} ({} refused so far)",
+                        out.counters.operator_rejected
+                    );
+                }
+                continue;
+            }
             match sup.on_operator(&req) {
                 Ok(op) => {
                     applied = true;

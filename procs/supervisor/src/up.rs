@@ -37,6 +37,9 @@ pub enum UpError {
     /// iceoryx2 could not be set up.
     #[error("{0}")]
     Ipc(String),
+    /// Another `perch up` runs this namespace.
+    #[error(transparent)]
+    Lock(#[from] perch_common::LockError),
 }
 
 fn exit_code(s: ExitStatus) -> i32 {
@@ -162,6 +165,8 @@ impl Proc {
 /// Runs the pipeline in the foreground until Ctrl-C, SIGTERM or `perch down`; returns the exit
 /// status for the shell (0 on an orderly stop).
 pub fn run(launch: LaunchFile, shutdown: &Shutdown) -> Result<i32, UpError> {
+    // one pipeline per namespace: a second `perch up` is refused before it starts anything
+    let _lock = perch_common::RoleLock::acquire(&launch.namespace, "up")?;
     let node =
         PerchNode::new("supervisor", &launch.namespace).map_err(|e| UpError::Ipc(e.to_string()))?;
     let mut status_out = node

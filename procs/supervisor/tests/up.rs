@@ -234,3 +234,33 @@ fn status_without_a_pipeline_says_so() {
     assert_ne!(out.status.code(), Some(0));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no `perch up`"));
 }
+
+#[test]
+fn a_second_perch_up_on_one_namespace_is_refused_naming_the_holder() {
+    let up = Up::start(
+        "dup",
+        "[[process]]\nname = \"sleeper\"\ncmd = [\"/bin/sh\", \"-c\", \"exec sleep 1000\"]\nrestart = \"never\"\n",
+    );
+    let p = up.wait_for("sleeper", Duration::from_secs(10), "running", |p| {
+        p["running"] == true
+    });
+    let first_sleeper = p["pid"].as_u64().unwrap();
+    let out = Command::new(PERCH)
+        .args(["up", "--config"])
+        .arg(up.dir.join("launch.toml"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    println!("second perch up: exit {:?}: {err}", out.status.code());
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("another `up` already runs")
+            && err.contains(&up.ns)
+            && err.contains(&format!("pid {}", up.child.id())),
+        "{err}"
+    );
+    // it started nothing: the first pipeline's process is the only one
+    let p = up.proc_("sleeper");
+    assert_eq!(p["pid"].as_u64(), Some(first_sleeper), "{p}");
+    assert_eq!(p["restarts"].as_u64(), Some(0), "{p}");
+}
