@@ -8,20 +8,57 @@ use serde::Deserialize;
 #[serde(deny_unknown_fields, default)]
 pub struct RtConfig {
     /// SCHED_FIFO priority 1-99 (0: keep the normal scheduler).
+    #[serde(deserialize_with = "bounded_priority")]
     pub fifo_priority: i32,
-    /// Pin to this CPU (none: any).
+    /// Pin to this CPU (none: any); below [`CPU_SETSIZE`].
+    #[serde(deserialize_with = "bounded_cpu")]
     pub cpu: Option<usize>,
     /// Lock all memory (mlockall) so no page fault stalls the loop.
     pub mlockall: bool,
     /// Timer slack in ns (0: keep the kernel's 50 us default). 1 makes wake-ups as exact as the
     /// kernel can.
+    #[serde(deserialize_with = "bounded_slack")]
     pub timer_slack_ns: u64,
     /// Phase-locked polling, µs (0: off). A periodic loop wakes this long before each deadline,
     /// does there what needs no fresh input (guidance: its slow inputs, the setpoint's loan)
     /// and spins to it; an event-driven process spin-polls its periodic input from this long
     /// before the input is due. It trades a little CPU (lead / period: 0.5 % at 100 µs every
     /// 20 ms) for the event wake-up's latency (tens of µs on a VM).
+    #[serde(deserialize_with = "bounded_lead")]
     pub poll_lead_us: u64,
+}
+
+/// The CPUs a `cpu_set_t` can name (glibc's CPU_SETSIZE): `rt.cpu` must be below it.
+pub const CPU_SETSIZE: usize = 1024;
+
+fn bounded<'de, D, T>(d: D, lo: T, hi: T, what: &str) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de> + PartialOrd + std::fmt::Display + Copy,
+{
+    let v = T::deserialize(d)?;
+    if v < lo || v > hi {
+        return Err(serde::de::Error::custom(format!(
+            "{v} is not in [{lo}, {hi}] ({what})"
+        )));
+    }
+    Ok(v)
+}
+
+fn bounded_priority<'de, D: serde::Deserializer<'de>>(d: D) -> Result<i32, D::Error> {
+    bounded(d, 0, 99, "SCHED_FIFO priority; 0 = the normal scheduler")
+}
+
+fn bounded_cpu<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<usize>, D::Error> {
+    bounded(d, 0, CPU_SETSIZE - 1, "a CPU index below CPU_SETSIZE").map(Some)
+}
+
+fn bounded_slack<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    bounded(d, 0, 1_000_000_000, "ns")
+}
+
+fn bounded_lead<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
+    bounded(d, 0, 10_000, "µs, at most 10 ms")
 }
 
 /// What applying [`RtConfig`] achieved.
@@ -56,8 +93,15 @@ impl RtConfig {
                 errno,
             );
         }
-        if let Some(cpu) = self.cpu {
-            // SAFETY: cpu_set_t is plain data, initialised by CPU_ZERO before use.
+        if let Some(cpu) = self.cpu.filter(|c| *c >= CPU_SETSIZE) {
+            // the config refuses it; a hand-built RtConfig must not abort in CPU_SET
+            out.refused.push(format!(
+                "pinned to cpu {cpu}: not below CPU_SETSIZE ({CPU_SETSIZE})"
+            ));
+        }
+        if let Some(cpu) = self.cpu.filter(|c| *c < CPU_SETSIZE) {
+            // SAFETY: cpu_set_t is plain data, initialised by CPU_ZERO before use; cpu is
+            // below CPU_SETSIZE, so CPU_SET stays inside it.
             let r = unsafe {
                 let mut set: libc::cpu_set_t = std::mem::zeroed();
                 libc::CPU_ZERO(&mut set);

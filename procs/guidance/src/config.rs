@@ -381,10 +381,19 @@ impl GuidanceConfig {
                 self.touchdown.contact_speed_mps,
             ),
             ("abort_separation_m", self.abort_separation_m),
+            // NaN would give the whole press at once, a negative rate reverse it
+            ("touchdown.press_rate_mps", self.touchdown.press_rate_mps),
         ] {
             if !pos(v) {
                 return bad(key, v.to_string(), pos_why);
             }
+        }
+        if self.setpoint_every > 100 {
+            return bad(
+                "setpoint_every",
+                self.setpoint_every.to_string(),
+                "must be 1 to 100",
+            );
         }
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         for (key, v) in [

@@ -75,3 +75,31 @@ fn a_second_guidance_and_a_second_setpoint_publisher_are_refused() {
     );
     let _ = std::fs::remove_file(&path);
 }
+
+#[test]
+fn a_nan_or_negative_press_rate_and_a_cpu_beyond_the_set_are_config_errors() {
+    use perch_common::PipelineFile;
+    use perch_guidance::GuidanceConfig;
+    for (extra, key) in [
+        (
+            "[guidance.touchdown]\npress_rate_mps = nan\n",
+            "press_rate_mps",
+        ),
+        (
+            "[guidance.touchdown]\npress_rate_mps = -0.1\n",
+            "press_rate_mps",
+        ),
+        ("rt = { cpu = 5000 }\n", "rt.cpu"),
+    ] {
+        let (head, tail) = if extra.starts_with('[') {
+            ("", extra)
+        } else {
+            (extra, "")
+        };
+        let text = format!("[guidance]\nlaw = \"bang-bang\"\n{head}{tail}");
+        let f = PipelineFile::parse("/x/p.toml".into(), &text).expect("toml");
+        let e = GuidanceConfig::from_file(&f).expect_err(extra).to_string();
+        println!("{extra:?}: {e}");
+        assert!(e.contains(key), "{extra}: {e}");
+    }
+}

@@ -212,6 +212,9 @@ pub struct VehicleSpec {
     pub key: Option<SigningKey>,
 }
 
+/// The longest duration a `[link]` key may give, ms (an hour).
+pub const MAX_DURATION_MS: u64 = 3_600_000;
+
 /// A `[link]` section that does not make sense, naming the key.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum LinkConfigError {
@@ -265,6 +268,14 @@ pub enum LinkConfigError {
     ZeroTimeout {
         /// The key.
         key: &'static str,
+    },
+    /// A duration beyond [`MAX_DURATION_MS`].
+    #[error("[link] {key}: {value} ms is more than {MAX_DURATION_MS} ms (an hour)")]
+    TimeoutRange {
+        /// The key.
+        key: &'static str,
+        /// The value given.
+        value: u64,
     },
     /// The signing key file cannot be used.
     #[error("[link] vehicle[{entry}].signing_key_file: {cause}")]
@@ -357,28 +368,21 @@ impl LinkConfig {
         if self.vehicle.is_empty() {
             return Err(LinkConfigError::NoVehicle);
         }
-        if self.command_timeout_ms == 0 {
-            return Err(LinkConfigError::ZeroTimeout {
-                key: "command_timeout_ms",
-            });
-        }
-        if self.heartbeat_timeout_ms == 0 {
-            return Err(LinkConfigError::ZeroTimeout {
-                key: "heartbeat_timeout_ms",
-            });
-        }
-        if self.vision_max_age_ms == 0 {
-            return Err(LinkConfigError::ZeroTimeout {
-                key: "vision_max_age_ms",
-            });
-        }
+        // every duration: at least 1 ms, at most an hour (ms -> ns never overflows, no
+        // timeout wraps to nothing)
         for (key, v) in [
+            ("command_timeout_ms", self.command_timeout_ms),
+            ("heartbeat_timeout_ms", self.heartbeat_timeout_ms),
+            ("vision_max_age_ms", self.vision_max_age_ms),
             ("command_retry_ms", self.command_retry_ms),
             ("stream_before_offboard_ms", self.stream_before_offboard_ms),
             ("timesync_period_ms", self.timesync_period_ms),
         ] {
             if v == 0 {
                 return Err(LinkConfigError::ZeroTimeout { key });
+            }
+            if v > MAX_DURATION_MS {
+                return Err(LinkConfigError::TimeoutRange { key, value: v });
             }
         }
         for (key, value) in [
