@@ -400,6 +400,10 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
     let mut verdicts: Inlet<Verdict> = node.inlet_buffered(Topic::Verdict, 64).map_err(ipc)?;
     let mut status: Inlet<VehicleStatus> = node.inlet_buffered(Topic::Vehicles, 16).map_err(ipc)?;
     let Some(before) = wait_latest(&mut sp, Duration::from_millis(1500)) else {
+        if matches!(op, OperatorOp::Abort | OperatorOp::Hold) {
+            // safety latches an abort or a hold alone: guidance being down is when it matters
+            return safety_alone(&node, &mut verdicts, ns, op);
+        }
         return not_taken(format!(
             "no guidance is publishing setpoints in namespace `{ns}`"
         ));
@@ -459,6 +463,41 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
         let flight =
             |k: usize| FlightState::try_from(v.vehicles[k].flight).map_or("?", |f| f.as_str());
         line += &format!("; link: target {}, follower {}", flight(0), flight(1));
+    }
+    println!("{line}");
+    Ok(0)
+}
+
+/// `perch abort|hold` with no guidance publishing: the request goes to safety alone, which
+/// latches it (its verdict acknowledges it and shows the abort or the operator hold).
+fn safety_alone(
+    node: &PerchNode,
+    verdicts: &mut Inlet<Verdict>,
+    ns: &str,
+    op: OperatorOp,
+) -> Result<i32, ClientError> {
+    let mut operator = Operator::new(node)?;
+    let id = operator.send(op, Law::BangZeroBang)?;
+    let secs = ACK_WAIT.as_secs_f64();
+    let Some((verdict, ())) = wait_for(verdicts, ACK_WAIT, |v| {
+        (v.operator_ack == ack(id)).then_some(())
+    }) else {
+        return not_taken(format!(
+            "{op}: no guidance is publishing setpoints in namespace `{ns}`, and safety did not              acknowledge the request within {secs} s: is safety running?"
+        ));
+    };
+    let mut line = format!(
+        "{op}: guidance is down (no setpoints in namespace `{ns}`); latched by safety: {}",
+        state_of(&verdict)
+    );
+    if let Some((shows, what)) = safety_shows(op) {
+        if !shows(&verdict) {
+            return not_taken(format!(
+                "{line}, but its verdict does not show it ({what}): reasons {}",
+                reason::names(verdict.reasons).join(",")
+            ));
+        }
+        line += &format!(", {what}");
     }
     println!("{line}");
     Ok(0)
