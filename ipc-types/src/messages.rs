@@ -675,8 +675,10 @@ pub struct ProcessEntry {
     pub last_exit: i32,
     /// 1 while running.
     pub running: u8,
+    /// 1 once the supervisor gave up on it (`give_up_after` failures in a row).
+    pub failed: u8,
     /// Explicit padding, always 0.
-    pub _pad: [u8; 3],
+    pub _pad: [u8; 2],
 }
 
 /// `perch/v1/<ns>/supervisor/status`: what `perch up` runs, at 1 Hz and on every change.

@@ -34,6 +34,10 @@ pub fn process_main<C, T, E1: Display, E2: Display>(
         Ok(ns) => ns,
         Err(e) => return fail(2, format!("{}: {e}", file.path.display())),
     };
+    // `perch up` checks every process's section before it starts any
+    if check_only() {
+        return ExitCode::SUCCESS;
+    }
     // one of each per namespace: a second guidance (or mocap, ...) is refused here, naming
     // the holder's pid; the role is the binary's name without `perch-`
     let role = name.strip_prefix("perch-").unwrap_or(name);
@@ -46,4 +50,14 @@ pub fn process_main<C, T, E1: Display, E2: Display>(
         Ok(_) => ExitCode::SUCCESS,
         Err(e) => fail(1, e.to_string()),
     }
+}
+
+/// The environment variable under which a perch binary only loads and checks its config
+/// (exit 0, or the config error and exit 2) and runs nothing: `perch up` validates every
+/// process section this way before it starts anything.
+pub const CHECK_CONFIG_ENV: &str = "PERCH_CHECK_CONFIG";
+
+/// True when [`CHECK_CONFIG_ENV`] is `1`.
+pub fn check_only() -> bool {
+    std::env::var_os(CHECK_CONFIG_ENV).is_some_and(|v| v == "1")
 }

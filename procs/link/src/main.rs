@@ -44,6 +44,9 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if perch_common::check_only() {
+        return ExitCode::SUCCESS;
+    }
     // one link per namespace: a second is refused, naming the holder's pid
     let _lock = match perch_common::RoleLock::acquire(&settings.namespace, "link") {
         Ok(l) => l,

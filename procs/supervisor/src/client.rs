@@ -151,7 +151,7 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
                 .iter()
                 .map(|p| {
                     json!({
-                        "name": p.name.as_str(), "pid": p.pid, "running": p.running != 0, "restarts": p.restarts,
+                        "name": p.name.as_str(), "pid": p.pid, "running": p.running != 0, "failed": p.failed != 0, "restarts": p.restarts,
                         "last_exit": p.last_exit, "node_alive": node_alive(p.name.as_str()),
                         "uptime_s": if p.running != 0 { json!(now_ns().saturating_sub(p.started_ns) as f64 / 1e9) } else { Value::Null },
                     })

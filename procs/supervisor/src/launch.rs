@@ -51,10 +51,19 @@ pub struct ProcessSpec {
     /// Extra environment variables.
     #[serde(default)]
     pub env: BTreeMap<String, String>,
+    /// Give up after this many failures in a row (a spawn that fails, or an exit within 10 s
+    /// of the start); the process is then marked failed in `perch status` and left down until
+    /// `perch restart` (0: never give up). Default 10.
+    #[serde(default = "default_give_up")]
+    pub give_up_after: u32,
 }
 
 fn default_backoff() -> u64 {
     200
+}
+
+fn default_give_up() -> u32 {
+    10
 }
 
 /// A launch file, read and checked.
@@ -129,6 +138,12 @@ impl LaunchFile {
                 return Err(invalid(format!(
                     "process name `{}` must be 1-24 characters",
                     p.name
+                )));
+            }
+            if !(1..=60_000).contains(&p.backoff_ms) {
+                return Err(invalid(format!(
+                    "process `{}`: backoff_ms {} is not in [1, 60000]",
+                    p.name, p.backoff_ms
                 )));
             }
             if !seen.insert(p.name.clone()) {

@@ -15,6 +15,8 @@ use std::time::Duration;
 pub const STOP_GRACE: Duration = Duration::from_secs(3);
 /// How long a process must run for its back-off to reset.
 const BACKOFF_RESET: Duration = Duration::from_secs(10);
+/// How long a perch binary may take to check its config section before `perch up` starts.
+const CHECK_WAIT: Duration = Duration::from_secs(5);
 /// The largest restart back-off.
 const BACKOFF_MAX_MS: u64 = 5_000;
 
@@ -29,6 +31,10 @@ struct Proc {
     last_exit: i32,
     backoff_ms: u64,
     restart_at_ns: Option<u64>,
+    /// Failures in a row (spawn failed, or exited within BACKOFF_RESET of its start).
+    failures: u32,
+    /// Given up on (`give_up_after` failures in a row).
+    failed: bool,
 }
 
 /// Starting `perch up` failed.
@@ -40,6 +46,71 @@ pub enum UpError {
     /// Another `perch up` runs this namespace.
     #[error(transparent)]
     Lock(#[from] perch_common::LockError),
+    /// A process's section of the launch file is wrong (checked before anything starts).
+    #[error("process `{process}`: its config does not load, nothing was started:\n{why}")]
+    Config {
+        /// The process.
+        process: String,
+        /// Its own error (its stderr), or why it could not be checked.
+        why: String,
+    },
+}
+
+/// Runs every perch binary of the launch file (`perch-*`) with [`perch_common::CHECK_CONFIG_ENV`]
+/// so that it loads and checks its section and exits: the first that fails stops `perch up`
+/// before anything starts. Other commands are not run.
+fn check_sections(launch: &LaunchFile) -> Result<(), UpError> {
+    for p in &launch.processes {
+        let argv = resolve_command(&p.cmd, &launch.file.path);
+        let is_perch = std::path::Path::new(&argv[0])
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with("perch-"));
+        if !is_perch || !std::path::Path::new(&argv[0]).exists() {
+            continue; // a missing binary is the back-off's and give-up's to report
+        }
+        let why = |e: String| UpError::Config {
+            process: p.name.clone(),
+            why: e,
+        };
+        let mut child = Command::new(&argv[0])
+            .args(&argv[1..])
+            .envs(&p.env)
+            .env(perch_ipc::NAMESPACE_ENV, &launch.namespace)
+            .env(perch_common::CHECK_CONFIG_ENV, "1")
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .map_err(|e| why(format!("cannot run `{}` to check it: {e}", argv[0])))?;
+        // a binary that does not know the check runs for real: it gets CHECK_WAIT, then it is
+        // killed and named
+        let until = now_ns() + CHECK_WAIT.as_nanos() as u64;
+        let status = loop {
+            match child.try_wait() {
+                Ok(Some(s)) => break s,
+                Ok(None) if now_ns() < until => std::thread::sleep(Duration::from_millis(5)),
+                Ok(None) | Err(_) => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(why(format!(
+                        "`{}` did not exit within {CHECK_WAIT:?} of a config check ({}=1): is it a perch binary of this build?",
+                        argv[0],
+                        perch_common::CHECK_CONFIG_ENV
+                    )));
+                }
+            }
+        };
+        if !status.success() {
+            let mut err = String::new();
+            if let Some(mut e) = child.stderr.take() {
+                use std::io::Read;
+                let _ = e.read_to_string(&mut err);
+            }
+            return Err(why(err.trim().to_string()));
+        }
+    }
+    Ok(())
 }
 
 fn exit_code(s: ExitStatus) -> i32 {
@@ -75,6 +146,8 @@ impl Proc {
             Err(e) => {
                 tracing::error!(process = %self.spec.name, "cannot start `{}`: {e}", argv[0]);
                 self.last_exit = 127;
+                // a spawn that fails never ran: its back-off grows as a quick exit's does
+                self.started_ns = now_ns();
                 self.schedule_restart(false);
             }
         }
@@ -93,8 +166,24 @@ impl Proc {
         let ran = now_ns().saturating_sub(self.started_ns);
         if ran > BACKOFF_RESET.as_nanos() as u64 {
             self.backoff_ms = self.spec.backoff_ms;
+            self.failures = 0;
         }
-        self.restart_at_ns = Some(now_ns() + self.backoff_ms * 1_000_000);
+        if !success || ran <= BACKOFF_RESET.as_nanos() as u64 {
+            self.failures = self.failures.saturating_add(1);
+        }
+        let limit = self.spec.give_up_after;
+        if limit > 0 && self.failures >= limit {
+            self.restart_at_ns = None;
+            self.failed = true;
+            tracing::error!(
+                process = %self.spec.name,
+                "{} failures in a row (give_up_after = {limit}): given up, marked failed; `perch restart {}` tries again",
+                self.failures,
+                self.spec.name
+            );
+            return;
+        }
+        self.restart_at_ns = Some(now_ns() + self.backoff_ms.saturating_mul(1_000_000));
         tracing::warn!(process = %self.spec.name, "restarting in {} ms", self.backoff_ms);
         self.backoff_ms = (self.backoff_ms * 2).min(BACKOFF_MAX_MS);
     }
@@ -157,7 +246,8 @@ impl Proc {
             restarts: self.restarts,
             last_exit: self.last_exit,
             running: self.child.is_some() as u8,
-            _pad: [0; 3],
+            failed: u8::from(self.failed),
+            _pad: [0; 2],
         }
     }
 }
@@ -167,6 +257,7 @@ impl Proc {
 pub fn run(launch: LaunchFile, shutdown: &Shutdown) -> Result<i32, UpError> {
     // one pipeline per namespace: a second `perch up` is refused before it starts anything
     let _lock = perch_common::RoleLock::acquire(&launch.namespace, "up")?;
+    check_sections(&launch)?;
     let node =
         PerchNode::new("supervisor", &launch.namespace).map_err(|e| UpError::Ipc(e.to_string()))?;
     let mut status_out = node
@@ -187,6 +278,8 @@ pub fn run(launch: LaunchFile, shutdown: &Shutdown) -> Result<i32, UpError> {
             last_exit: -1,
             backoff_ms: s.backoff_ms,
             restart_at_ns: None,
+            failures: 0,
+            failed: false,
         })
         .collect();
     println!(
@@ -288,6 +381,8 @@ fn handle_control(
     p.stop();
     p.restarts += 1;
     p.backoff_ms = p.spec.backoff_ms;
+    p.failures = 0;
+    p.failed = false;
     p.spawn(launch);
     0
 }

@@ -264,3 +264,76 @@ fn a_second_perch_up_on_one_namespace_is_refused_naming_the_holder() {
     assert_eq!(p["pid"].as_u64(), Some(first_sleeper), "{p}");
     assert_eq!(p["restarts"].as_u64(), Some(0), "{p}");
 }
+
+#[test]
+fn a_missing_binary_backs_off_growing_then_is_given_up_and_marked_failed() {
+    let up = Up::start(
+        "gone",
+        "[[process]]\nname = \"ghost\"\ncmd = [\"/nonexistent/perch-ghost\"]\nrestart = \"always\"\nbackoff_ms = 20\ngive_up_after = 5\n",
+    );
+    let t0 = Instant::now();
+    let p = up.wait_for("ghost", Duration::from_secs(20), "failed", |p| {
+        p["failed"] == true
+    });
+    let took = t0.elapsed();
+    println!(
+        "missing binary: given up after {} restarts in {took:?}: {p}",
+        p["restarts"]
+    );
+    // 5 failures: the first spawn and 4 restarts, 20 + 40 + 80 + 160 ms of back-off
+    assert_eq!(p["restarts"].as_u64(), Some(4), "{p}");
+    assert_eq!(
+        (p["running"].as_bool(), p["last_exit"].as_i64()),
+        (Some(false), Some(127))
+    );
+    assert!(
+        took >= Duration::from_millis(300),
+        "the back-off did not grow: {took:?}"
+    );
+    // and it stays down
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(up.proc_("ghost")["restarts"].as_u64(), Some(4));
+}
+
+#[test]
+fn a_bad_process_section_stops_perch_up_before_anything_starts() {
+    let guidance = Path::new(PERCH).with_file_name("perch-guidance");
+    assert!(
+        guidance.exists(),
+        "build perch-guidance first ({})",
+        guidance.display()
+    );
+    let dir = std::env::temp_dir().join(format!("perch-up-badsec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let marker = dir.join("started");
+    let cfg = dir.join("launch.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[pipeline]\nnamespace = \"t{}badsec\"\n\n[guidance]\nlaw = \"bang-bang\"\n\n\
+             [guidance.touchdown]\npress_rate_mps = nan\n\n[[process]]\nname = \"first\"\n\
+             cmd = [\"/bin/sh\", \"-c\", \"touch {}; exec sleep 1000\"]\n\n[[process]]\n\
+             name = \"guidance\"\ncmd = [\"perch-guidance\", \"--config\", \"{{config}}\"]\n",
+            std::process::id(),
+            marker.display()
+        ),
+    )
+    .unwrap();
+    let out = Command::new(PERCH)
+        .args(["up", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    println!(
+        "perch up with a bad [guidance]: exit {:?}: {err}",
+        out.status.code()
+    );
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("process `guidance`") && err.contains("press_rate_mps"),
+        "{err}"
+    );
+    assert!(!marker.exists(), "a process was started before the check");
+    let _ = std::fs::remove_dir_all(&dir);
+}

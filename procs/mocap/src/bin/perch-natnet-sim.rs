@@ -32,6 +32,9 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => return fail(&e.to_string()),
     };
+    if perch_common::check_only() {
+        return ExitCode::SUCCESS;
+    }
     let shutdown = Shutdown::install();
     match run_sim(&cfg, &shutdown, None) {
         Ok(_) => ExitCode::SUCCESS,
