@@ -225,5 +225,6 @@ pub use run::{missed_periods, run, Counters, LinkFigures, RunError, TICK};
 pub use stream::{CommandOutcome, SetpointStream, Slot, TickOutcome};
 pub use telemetry::{Incoming, LocalPosition, Telemetry};
 pub use wire::{
-    key_from_bytes, load_key, scan, Damage, KeyError, KeyFormat, Reject, Scanned, Wire,
+    key_from_bytes, load_key, readable_by_others, scan, Damage, KeyError, KeyFormat, Reject,
+    Scanned, Wire,
 };

@@ -209,6 +209,12 @@ pub enum KeyError {
 
 /// The 32-byte secret key of the file at `path`, written as `format`.
 pub fn load_key(path: &Path, format: KeyFormat) -> Result<[u8; 32], KeyError> {
+    if let Some(mode) = readable_by_others(path) {
+        tracing::warn!(
+            path = %path.display(),
+            "the signing key file is readable by group or others (mode {mode:o}): anyone who              reads it can sign as this ground station; chmod 600 it"
+        );
+    }
     let bytes = std::fs::read(path).map_err(|e| KeyError::Read {
         path: path.to_path_buf(),
         cause: e.to_string(),
@@ -218,6 +224,14 @@ pub fn load_key(path: &Path, format: KeyFormat) -> Result<[u8; 32], KeyError> {
         format,
         why,
     })
+}
+
+/// The file's permission bits when group or others may read it (`None`: owner only, or
+/// unknown).
+pub fn readable_by_others(path: &Path) -> Option<u32> {
+    use std::os::unix::fs::PermissionsExt;
+    let mode = std::fs::metadata(path).ok()?.permissions().mode() & 0o777;
+    (mode & 0o044 != 0).then_some(mode)
 }
 
 /// The key of a key file's content (see [`KeyFormat`]).

@@ -340,3 +340,71 @@ fn a_udpin_hijack_by_a_stranger_gets_no_datagram() {
     assert!(!drain(&moved, Instant::now() + Duration::from_millis(1500)).is_empty());
     assert!(link.logs().contains("address changed"), "{}", link.logs());
 }
+
+/// Runs perch-link on a launch file whose `[link]` section has `extra`; returns the exit
+/// code and stderr.
+fn link_with(extra: &str) -> (Option<i32>, String) {
+    let dir = std::env::temp_dir().join(unique("perch-link-badcfg-"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("pipeline.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[link]\ngcs_system_id = 255\ngcs_component_id = 190\ncommand_timeout_ms = 60\n\
+             heartbeat_timeout_ms = 3000\n{extra}\n\n[[link.vehicle]]\nname = \"target\"\n\
+             url = \"udpout:127.0.0.1:9\"\nsystem_id = 1\ncomponent_id = 1\n"
+        )
+        .replace(
+            "heartbeat_timeout_ms = 3000\nheartbeat_timeout_ms",
+            "heartbeat_timeout_ms",
+        ),
+    )
+    .unwrap();
+    let out = Proc::new(env!("CARGO_BIN_EXE_perch-link"))
+        .arg("--config")
+        .arg(&config)
+        .env("PERCH_NS", unique("lc"))
+        .env("NO_COLOR", "1")
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn config_that_would_break_the_link_is_a_config_error_naming_the_key() {
+    // a CPU index beyond CPU_SETSIZE aborted the link in CPU_SET (exit 134)
+    let (code, err) = link_with("rt = { cpu = 5000 }");
+    println!("rt.cpu = 5000: exit {code:?}: {err}");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("rt.cpu") && err.contains("5000"), "{err}");
+    let (code, err) = link_with("rt = { fifo_priority = 120 }");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("rt.fifo_priority"), "{err}");
+    // milliseconds that would wrap when made nanoseconds
+    let (code, err) = link_with("heartbeat_timeout_ms = 18446744073710");
+    println!("heartbeat_timeout_ms = 18446744073710: exit {code:?}: {err}");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("heartbeat_timeout_ms"), "{err}");
+    // NaN rates
+    let (code, err) = link_with("message_interval_hz = { local_position_ned = nan }");
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("local_position_ned"), "{err}");
+}
+
+#[test]
+fn a_key_file_readable_by_others_is_named() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(unique("perch-link-keymode-"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key = dir.join("k.key");
+    std::fs::write(&key, "5a".repeat(32)).unwrap();
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+    assert_eq!(perch_link::readable_by_others(&key), Some(0o644));
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+    assert_eq!(perch_link::readable_by_others(&key), None);
+    let _ = std::fs::remove_dir_all(&dir);
+}

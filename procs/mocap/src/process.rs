@@ -12,6 +12,11 @@ use perch_ipc::MocapFrame;
 /// bounds what a restart right after a start can hold back.
 pub const RESTART_JUMP: i64 = 10;
 
+/// Forward jumps of more than this many frames (over 4 minutes at 360 Hz) are a renumbering
+/// (a Motive restart, a hostile or broken number), counted as a restart and not as gaps: a
+/// few such frames must not inflate `gaps` by billions.
+pub const FORWARD_JUMP_MAX: i64 = 100_000;
+
 /// What the processor counted since it started (the `mocap` stats counters).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counters {
@@ -154,7 +159,7 @@ impl Processor {
                     last,
                 });
             }
-            if step < 0 {
+            if !(0..=FORWARD_JUMP_MAX).contains(&step) {
                 self.counters.restarts += 1;
                 self.mapper.reset();
             } else if step > 1 {
@@ -257,6 +262,20 @@ mod tests {
 
     fn dgram(n: i32) -> Vec<u8> {
         encode_frame(&FrameOfData::empty(n), NatNetVersion::V3_0).expect("encodes")
+    }
+
+    #[test]
+    fn a_forward_jump_beyond_the_limit_is_a_restart_not_billions_of_gaps() {
+        let mut p = Processor::new(NatNetVersion::V3_0, FrameMapper::new(1, 2, UpAxis::Y, 0));
+        assert!(matches!(p.process(&dgram(1), 1), Outcome::Frame(_)));
+        assert!(matches!(
+            p.process(&dgram(i32::MAX - 5), 2),
+            Outcome::Frame(_)
+        ));
+        assert!(matches!(p.process(&dgram(3), 3), Outcome::Frame(_)));
+        assert!(matches!(p.process(&dgram(103), 4), Outcome::Frame(_)));
+        let c = p.counters();
+        assert_eq!((c.gaps, c.restarts), (99, 2), "{c:?}");
     }
 
     #[test]
