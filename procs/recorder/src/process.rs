@@ -198,9 +198,9 @@ pub fn run(cfg: &RecorderConfig, ns: &str, shutdown: &Shutdown) -> Result<SinkTo
         print_events(&mut sink);
         if now >= next_second {
             next_second = now + 1_000_000_000;
-            if let Err(e) = sink.flush() {
-                tracing::error!("{e}");
-            }
+            // a failure is reported by the sink, once per episode (a full disk is not
+            // logged every second)
+            let _ = sink.flush();
             print_events(&mut sink);
             let t = sink.totals();
             stats.maybe_publish(
@@ -211,6 +211,7 @@ pub fn run(cfg: &RecorderConfig, ns: &str, shutdown: &Shutdown) -> Result<SinkTo
                     ("restarts", t.restarts),
                     ("dropped", t.dropped),
                     ("files", t.files.len() as u64),
+                    ("write-failing", u64::from(sink.failing())),
                 ],
             );
         }

@@ -195,7 +195,15 @@ pub struct Sink {
     dropped: u64,
     files: Vec<PathBuf>,
     events: Vec<FileEvent>,
+    /// Since when writing fails (disk full, I/O error): no file is opened before
+    /// `retry_at_ns`, messages meanwhile are dropped and counted, the failure is reported once.
+    failing_since_ns: Option<u64>,
+    retry_at_ns: u64,
 }
+
+/// After a failed write or open, the next file is tried this much later (a full disk is not
+/// hammered with a file per message), ns.
+pub const RETRY_NS: u64 = 5_000_000_000;
 
 impl std::fmt::Debug for Sink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -235,6 +243,8 @@ impl Sink {
             dropped: 0,
             files: Vec::new(),
             events: Vec::new(),
+            failing_since_ns: None,
+            retry_at_ns: 0,
         };
         s.open_next()?;
         Ok(s)
@@ -306,11 +316,13 @@ impl Sink {
             }
         }
         if self.file.is_none() {
+            if !self.may_open() {
+                self.dropped += 1;
+                return Ok(());
+            }
             if let Err(e) = self.open_next() {
                 self.dropped += 1;
-                if self.dropped.is_power_of_two() {
-                    tracing::error!("{e}; {} messages dropped so far", self.dropped);
-                }
+                self.failed(&e);
                 return Err(e);
             }
         }
@@ -334,10 +346,17 @@ impl Sink {
                 path: f.path.clone(),
                 cause: e.to_string(),
             };
-            tracing::error!("{err}");
             self.dropped += 1;
+            self.failed(&err);
             self.close(CloseReason::Error);
             return Err(err);
+        }
+        if let Some(since) = self.failing_since_ns.take() {
+            tracing::warn!(
+                dropped = self.dropped,
+                "recording again after {:.1} s of write failures",
+                perch_common::now_ns().saturating_sub(since) as f64 / 1e9
+            );
         }
         f.messages += 1;
         f.per_channel[ch].0 += 1;
@@ -358,13 +377,41 @@ impl Sink {
                     path: f.path.clone(),
                     cause: e.to_string(),
                 };
+                self.failed(&err);
                 self.close(CloseReason::Error);
                 return Err(err);
             }
-        } else {
-            self.open_next()?;
+        } else if self.may_open() {
+            if let Err(e) = self.open_next() {
+                self.failed(&e);
+                return Err(e);
+            }
         }
         Ok(())
+    }
+
+    /// True when no write failure holds the next file back.
+    fn may_open(&self) -> bool {
+        self.failing_since_ns.is_none() || perch_common::now_ns() >= self.retry_at_ns
+    }
+
+    /// Notes a failed write or open: reported once per episode (not per message or retry),
+    /// the next file not before [`RETRY_NS`].
+    fn failed(&mut self, e: &SinkError) {
+        let now = perch_common::now_ns();
+        if self.failing_since_ns.is_none() {
+            tracing::error!(
+                "{e}; recording stops, what was written stays readable; retrying every {} s",
+                RETRY_NS / 1_000_000_000
+            );
+            self.failing_since_ns = Some(now);
+        }
+        self.retry_at_ns = now.saturating_add(RETRY_NS);
+    }
+
+    /// True while writes fail (a full disk): for the status.
+    pub fn failing(&self) -> bool {
+        self.failing_since_ns.is_some()
     }
 
     /// Closes the current file (with its metadata and summary) and returns the totals.
@@ -519,7 +566,17 @@ impl Sink {
             inner.flush().map_err(|e| e.to_string())
         });
         if let Err(e) = result {
-            tracing::error!(path = %f.path.display(), "cannot finish the recording: {e}");
+            if self.failing_since_ns.is_none() {
+                tracing::error!(path = %f.path.display(), "cannot finish the recording: {e}");
+            }
+        }
+        if reason == CloseReason::Error && f.messages == 0 {
+            // a file that never held a message is not a recording: removed, not announced
+            let _ = std::fs::remove_file(&f.path);
+            self.files.retain(|p| p != &f.path);
+            self.events
+                .retain(|e| !matches!(e, FileEvent::Opened(p) if p == &f.path));
+            return;
         }
         tracing::info!(path = %f.path.display(), messages = f.messages, gaps = missing,
                        reason = reason.as_str(), "recording closed");
