@@ -219,7 +219,8 @@ impl MavVehicle {
             if interval < 0 || now < self.next_stream_ns[k] {
                 continue;
             }
-            self.next_stream_ns[k] = now + interval.max(1000) as u64 * 1000;
+            self.next_stream_ns[k] =
+                now.saturating_add((interval.max(1000) as u64).saturating_mul(1000));
             match id {
                 30 => {
                     let (r, p, y) = body.attitude().euler_angles();

@@ -393,7 +393,12 @@ impl Px4 {
                 if !crate::mav::STREAMS.contains(&id) {
                     return MavResult::MAV_RESULT_UNSUPPORTED;
                 }
-                let us = params[1].round() as i64;
+                // a hostile interval (NaN, 1e30) must not overflow the stream clock: refused
+                // unless finite, then bounded to 100 s
+                if !params[1].is_finite() {
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+                let us = (params[1].round() as i64).min(100_000_000);
                 self.intervals_us.retain(|(i, _)| *i != id);
                 if us != 0 {
                     self.intervals_us.push((id, us.max(-1)));

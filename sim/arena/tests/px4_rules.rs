@@ -205,3 +205,21 @@ fn same_seed_same_run() {
     assert_eq!(run(9), run(9));
     assert_ne!(run(9), run(10));
 }
+
+#[test]
+fn a_hostile_message_interval_is_bounded_or_refused() {
+    use mavlink::dialects::common::MavCmd;
+    let mut a = ideal_arena(1);
+    let p = |id: f32, us: f32| [id, us, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let set = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL;
+    // 1e30 us overflowed the stream clock (u64 ns): bounded to 100 s
+    let r = a.px4(BODY_FOLLOWER).command_long(set, p(32.0, 1e30));
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        a.px4(BODY_FOLLOWER).message_interval_us(32),
+        Some(100_000_000)
+    );
+    let r = a.px4(BODY_FOLLOWER).command_long(set, p(32.0, f32::NAN));
+    assert_eq!(r, MavResult::MAV_RESULT_DENIED);
+    a.run_for(0.2);
+}
