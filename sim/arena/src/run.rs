@@ -54,6 +54,9 @@ pub struct RunSummary {
     pub undecodable: u64,
 }
 
+/// The most unicast NatNet clients the arena streams to at once.
+const MAX_NATNET_CLIENTS: usize = 8;
+
 fn bind(addr: &str, what: &str) -> Result<UdpSocket, RunError> {
     let err = |cause| RunError::Bind {
         addr: addr.into(),
@@ -151,8 +154,12 @@ pub fn run(
     }
     let mut wire = MavWire::new(cfg);
     let mut peers: [Option<SocketAddr>; VEHICLES] = [None; VEHICLES];
+    // the system id of each vehicle's pinned ground station, and the datagrams dropped
+    let mut gcs_sys: [Option<u32>; VEHICLES] = [None; VEHICLES];
+    let mut foreign: u64 = 0;
     let mut mocap_q: VecDeque<(u64, Vec<u8>)> = VecDeque::new();
     let mut clients: Vec<(SocketAddr, u64)> = Vec::new();
+    let mut refused_clients: u64 = 0;
     let latency_ns = (cfg.mocap.latency_s * 1e9) as u64;
     let names: Vec<(&str, i32)> = cfg
         .vehicle
@@ -204,7 +211,38 @@ pub fn run(
                         if let Some(t) = tap {
                             let _ = socks[i].send_to(&buf[..n], t);
                         }
-                        peers[i] = Some(src);
+                        // pinned as a vehicle pins its GCS: the first address with a valid
+                        // frame, moved only by a valid frame of that system; anything else
+                        // from another address is foreign (dropped, counted)
+                        if peers[i] != Some(src) {
+                            let mut sys = None;
+                            crate::wire::parse_datagram(&buf[..n], |h, _| {
+                                sys = sys.or(Some(h.system_id));
+                            });
+                            let ok = match (sys, gcs_sys[i]) {
+                                (Some(s), None) => {
+                                    gcs_sys[i] = Some(s);
+                                    true
+                                }
+                                (Some(s), Some(g)) => s == g,
+                                (None, _) => false,
+                            };
+                            if !ok {
+                                foreign += 1;
+                                if foreign.is_power_of_two() {
+                                    tracing::warn!(
+                                        %src,
+                                        vehicle = %cfg.vehicle[i].name,
+                                        "foreign MAVLink datagram (not the pinned ground station): dropped ({foreign} so far)"
+                                    );
+                                }
+                                continue;
+                            }
+                            if let Some(old) = peers[i] {
+                                tracing::warn!(%old, new = %src, vehicle = %cfg.vehicle[i].name, "the ground station's address changed");
+                            }
+                            peers[i] = Some(src);
+                        }
                         wire.send(i, arena.sim_ns(), &buf[..n]);
                     }
                     Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -222,6 +260,15 @@ pub fn run(
                 let reply = match id {
                     Some(0) => {
                         if !clients.iter().any(|c| c.0 == src) {
+                            if clients.len() >= MAX_NATNET_CLIENTS {
+                                // any CONNECT sender became a client: bounded, so a flood
+                                // of CONNECTs cannot make the arena stream to everyone
+                                refused_clients += 1;
+                                if refused_clients.is_power_of_two() {
+                                    tracing::warn!(%src, "NatNet CONNECT refused: {MAX_NATNET_CLIENTS} clients already ({refused_clients} refused so far)");
+                                }
+                                continue;
+                            }
                             clients.push((src, t0));
                         }
                         natnet::server_info(
