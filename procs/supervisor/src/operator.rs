@@ -479,8 +479,19 @@ fn safety_alone(
     let mut operator = Operator::new(node)?;
     let id = operator.send(op, Law::BangZeroBang)?;
     let secs = ACK_WAIT.as_secs_f64();
+    // a verdict names only the last request safety handled: when several commands come at
+    // once, ours may be followed by another before the next verdict. A later one (its id, a
+    // CLOCK_MONOTONIC stamp, within ~2 s after ours: requests older than that are refused)
+    // whose verdict shows the same effect has applied ours too (a hold or an abort latches)
+    let mine = ack(id);
+    let superseded = |v: &Verdict| {
+        let later = v.operator_ack.wrapping_sub(mine);
+        later != 0
+            && u64::from(later) < perch_ipc::OPERATOR_MAX_AGE_NS
+            && safety_shows(op).is_some_and(|(shows, _)| shows(v))
+    };
     let Some((verdict, ())) = wait_for(verdicts, ACK_WAIT, |v| {
-        (v.operator_ack == ack(id)).then_some(())
+        (v.operator_ack == mine || superseded(v)).then_some(())
     }) else {
         return not_taken(format!(
             "{op}: no guidance is publishing setpoints in namespace `{ns}`, and safety did not              acknowledge the request within {secs} s: is safety running?"
