@@ -145,8 +145,8 @@ fn would_block(e: &std::io::Error) -> bool {
 }
 
 impl LiveSource {
-    /// Binds `listen` (address reuse on, so other NatNet clients on this machine can share a
-    /// multicast port) and joins `multicast` on the interface `interface` when given. The
+    /// Binds `listen` (address reuse on for a multicast port only, so other NatNet clients on
+    /// this machine can share it; a unicast port is this source's alone) and joins `multicast` on the interface `interface` when given. The
     /// receive timeout is [`POLL`].
     pub fn bind(
         listen: SocketAddr,
@@ -498,9 +498,13 @@ fn bind_data(
         Some(Protocol::UDP),
     )
     .map_err(err("create a UDP socket for", listen.to_string()))?;
-    socket
-        .set_reuse_address(true)
-        .map_err(err("set SO_REUSEADDR on", listen.to_string()))?;
+    // address reuse only to share a multicast port with other NatNet clients: on a unicast
+    // port a second listener (SO_REUSEADDR) would take the frames of the first
+    if multicast.is_some() {
+        socket
+            .set_reuse_address(true)
+            .map_err(err("set SO_REUSEADDR on", listen.to_string()))?;
+    }
     // a burst of big frames must not overflow the default buffer; best effort
     let _ = socket.set_recv_buffer_size(1 << 20);
     socket

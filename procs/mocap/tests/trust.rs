@@ -304,3 +304,13 @@ fn a_live_source_without_a_server_is_refused_at_start_naming_the_key() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_second_listener_cannot_share_the_unicast_port() {
+    use perch_mocap::LiveSource;
+    let first = LiveSource::bind("127.0.0.1:0".parse().expect("addr"), None).expect("binds");
+    let addr = first.local_addr().expect("bound");
+    let e = LiveSource::bind(addr, None).expect_err("a second bind of the unicast port");
+    println!("second listener on {addr}: {e}");
+    assert!(e.to_string().contains(&addr.to_string()), "{e}");
+}
