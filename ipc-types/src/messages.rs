@@ -603,7 +603,7 @@ pub struct Counter {
 /// The number of [`LoopFigures`] a stats message can carry.
 pub const STATS_LOOPS: usize = 6;
 /// The number of [`Counter`]s a stats message can carry.
-pub const STATS_COUNTERS: usize = 16;
+pub const STATS_COUNTERS: usize = 24;
 
 /// `perch/v1/<ns>/<process>/stats`: a process's figures at 1 Hz.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
@@ -675,8 +675,10 @@ pub struct ProcessEntry {
     pub last_exit: i32,
     /// 1 while running.
     pub running: u8,
+    /// 1 once the supervisor gave up on it (`give_up_after` failures in a row).
+    pub failed: u8,
     /// Explicit padding, always 0.
-    pub _pad: [u8; 3],
+    pub _pad: [u8; 2],
 }
 
 /// `perch/v1/<ns>/supervisor/status`: what `perch up` runs, at 1 Hz and on every change.
@@ -840,6 +842,61 @@ impl FeedForward {
             FeedForward::Default => None,
             FeedForward::Off => Some(2552),
             FeedForward::On => Some(2048),
+        }
+    }
+}
+
+/// The oldest an operator request may be on arrival (the CLI waits 2 s for its
+/// acknowledgements; a request older than that is nobody's any more), ns.
+pub const OPERATOR_MAX_AGE_NS: u64 = 2_000_000_000;
+
+/// An operator request that must not be acted on because of its time stamp.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RequestAgeError {
+    /// Stamped after its arrival on the receiver's clock (one CLOCK_MONOTONIC per host):
+    /// forged or broken, never "fresh".
+    Future {
+        /// How far ahead, ns.
+        ahead_ns: u64,
+    },
+    /// Older than [`OPERATOR_MAX_AGE_NS`] on arrival (e.g. the history sample a late
+    /// subscriber gets).
+    Stale {
+        /// Its age, ns.
+        age_ns: u64,
+    },
+}
+
+impl std::fmt::Display for RequestAgeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RequestAgeError::Future { ahead_ns } => write!(
+                f,
+                "stamped {:.3} s after its arrival (a publisher's clock cannot be ahead on one host): not acted on",
+                *ahead_ns as f64 / 1e9
+            ),
+            RequestAgeError::Stale { age_ns } => write!(
+                f,
+                "{:.1} s old on arrival (at most {:.1} s): not acted on",
+                *age_ns as f64 / 1e9,
+                OPERATOR_MAX_AGE_NS as f64 / 1e9
+            ),
+        }
+    }
+}
+
+impl std::error::Error for RequestAgeError {}
+
+impl OperatorRequest {
+    /// Its age at `arrival_ns`, the receiver's CLOCK_MONOTONIC when it read the request:
+    /// refused when stamped in the future or older than [`OPERATOR_MAX_AGE_NS`].
+    pub fn age_on_arrival(&self, arrival_ns: u64) -> Result<u64, RequestAgeError> {
+        match arrival_ns.checked_sub(self.publish_ns) {
+            None => Err(RequestAgeError::Future {
+                ahead_ns: self.publish_ns - arrival_ns,
+            }),
+            Some(age_ns) if age_ns > OPERATOR_MAX_AGE_NS => Err(RequestAgeError::Stale { age_ns }),
+            Some(age_ns) => Ok(age_ns),
         }
     }
 }

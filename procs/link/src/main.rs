@@ -44,6 +44,17 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    if perch_common::check_only() {
+        return ExitCode::SUCCESS;
+    }
+    // one link per namespace: a second is refused, naming the holder's pid
+    let _lock = match perch_common::RoleLock::acquire(&settings.namespace, "link") {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("perch-link: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     let shutdown = Shutdown::install();
     match run(settings, &shutdown) {
         Ok(_) => ExitCode::SUCCESS,
