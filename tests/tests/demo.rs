@@ -47,7 +47,8 @@ fn demo_lands_on_the_platform_with_every_law() {
         out.status,
         tail(&log, 40)
     );
-    let expect = if law == "all" { 3 } else { 1 };
+    // all: bang-bang and bang-zero-bang without and with feed-forward, then jerk-limited
+    let expect = if law == "all" { 5 } else { 1 };
     assert_eq!(reports.len(), expect, "one report per law");
     for r in &reports {
         assert_eq!(r["landed"], true, "{r}");

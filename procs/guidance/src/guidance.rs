@@ -36,6 +36,8 @@ pub struct GuidanceCounters {
     pub landings: u64,
     /// Landings aborted because no contact came within `terminal.contact_timeout_s`.
     pub contact_timeouts: u64,
+    /// Body velocities left out of the filter (a pose that jumped).
+    pub velocities_rejected: u64,
 }
 
 /// Why an operator request was refused.
@@ -269,6 +271,14 @@ fn step_terminal(t: &mut Terminal, c: &crate::TerminalConfig, held: bool, dt: f6
         t.acc = 0.0;
     }
 }
+
+/// A body's frame-to-frame speed above this is a jump, not a velocity, m/s (the vehicles fly
+/// below 3 m/s in the arena; a hovering carrier far below).
+const PLAUSIBLE_SPEED_MPS: f64 = 5.0;
+/// The chase's feed-forward of a hovering carrier's velocity is bounded to this, m/s: a
+/// carrier that sways or is pushed by the downwash moves at centimetres a second, and a larger
+/// estimate is a measurement error, not a motion to follow.
+const CHASE_MAX_MPS: f64 = 0.5;
 
 /// The measured gap a take-over may start from: marker noise around contact, m.
 const TAKE_OVER_Z_R_MIN: f64 = -0.02;
@@ -701,6 +711,12 @@ impl Guidance {
         self.new_frame = true;
         let kv = self.dt / (self.cfg.target_filter_s + self.dt);
         for (i, b) in f.bodies.iter().enumerate() {
+            if b.is_valid() && norm(b.velocity) > PLAUSIBLE_SPEED_MPS {
+                // a pose that jumped (a tracker that froze then caught up, a mislabelled body):
+                // its finite difference is no velocity; the filter keeps what it had
+                self.counters.velocities_rejected += 1;
+                continue;
+            }
             self.vel_filtered[i] = if b.is_valid() {
                 Some(match self.vel_filtered[i] {
                     None => b.velocity,
@@ -740,7 +756,7 @@ impl Guidance {
     /// that), so the estimate follows a swaying carrier without the filter's delay.
     fn target_estimate(&self) -> Option<[f64; 3]> {
         let p = self.target_filtered?;
-        let v = self.vel_filtered[BODY_TARGET].unwrap_or([0.0; 3]);
+        let v = self.target_velocity();
         let tau = self.cfg.target_filter_s;
         Some([p[0] + tau * v[0], p[1] + tau * v[1], p[2] + tau * v[2]])
     }
@@ -749,7 +765,16 @@ impl Guidance {
     /// `reference_target = "setpoint"`, where the target is taken to hover as eqs. 22-24).
     fn target_velocity(&self) -> [f64; 3] {
         match self.cfg.reference_target {
-            ReferenceTarget::Measured => self.vel_filtered[BODY_TARGET].unwrap_or([0.0; 3]),
+            ReferenceTarget::Measured => {
+                let v = self.vel_filtered[BODY_TARGET].unwrap_or([0.0; 3]);
+                let n = norm(v);
+                if n > CHASE_MAX_MPS {
+                    let k = CHASE_MAX_MPS / n;
+                    [v[0] * k, v[1] * k, v[2] * k]
+                } else {
+                    v
+                }
+            }
             ReferenceTarget::Setpoint => [0.0; 3],
         }
     }

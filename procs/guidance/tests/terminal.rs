@@ -225,3 +225,21 @@ fn a_hold_in_the_last_braking_holds_above_the_deck_and_resume_restarts_the_touch
     );
 }
 
+
+#[test]
+fn a_jump_in_the_poses_is_no_velocity() {
+    let mut c = cfg(WireLaw::JerkLimited);
+    c.reference_target = ReferenceTarget::Measured;
+    let mut r = Run::new(&c);
+    for _ in 0..20 {
+        r.step(0.8, 0.0);
+    }
+    // a tracker that froze then caught up: one frame's finite difference of 60 m/s
+    r.step(0.2, 60.0);
+    assert_eq!(r.g.counters().velocities_rejected, 1);
+    let (_, dz) = r.g.measured_filtered().expect("tracked");
+    assert!(dz.abs() < 0.5, "the filtered rate took the jump: {dz}");
+    // the chase's feed-forward stays that of a hovering carrier
+    let f = r.follower();
+    assert!(f.velocity[0].abs() < 1e-9 && f.velocity[1].abs() < 1e-9);
+}

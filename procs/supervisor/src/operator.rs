@@ -400,6 +400,18 @@ fn state_of(v: &Verdict) -> &'static str {
 }
 
 /// A request that was not taken: said on stderr, exit code 1.
+/// `line` with what safety's verdict shows of `op` added, or why the verdict does not show it.
+fn with_safety_shows(op: OperatorOp, verdict: &Verdict, line: String) -> Result<String, String> {
+    match safety_shows(op) {
+        Some((shows, what)) if !shows(verdict) => Err(format!(
+            "{line}, but its verdict does not show it ({what}): reasons {}",
+            reason::names(verdict.reasons).join(",")
+        )),
+        Some((_, what)) => Ok(format!("{line}, {what}")),
+        None => Ok(line),
+    }
+}
+
 fn not_taken(msg: String) -> Result<i32, ClientError> {
     eprintln!("perch: {msg}");
     Ok(1)
@@ -462,14 +474,9 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
         phase_of(&after),
         state_of(&verdict)
     );
-    if let Some((shows, what)) = safety_shows(op) {
-        if !shows(&verdict) {
-            return not_taken(format!(
-                "{line}, but its verdict does not show it ({what}): reasons {}",
-                reason::names(verdict.reasons).join(",")
-            ));
-        }
-        line += &format!(", {what}");
+    match with_safety_shows(op, &verdict, line) {
+        Ok(l) => line = l,
+        Err(msg) => return not_taken(msg),
     }
     if matches!(op, OperatorOp::Start | OperatorOp::Stop) {
         // the link starts (arm, OFFBOARD) and stops (land, disarm) the flights
@@ -521,14 +528,9 @@ fn safety_alone(
         "{op}: guidance is down (no setpoints in namespace `{ns}`); latched by safety: {}",
         state_of(&verdict)
     );
-    if let Some((shows, what)) = safety_shows(op) {
-        if !shows(&verdict) {
-            return not_taken(format!(
-                "{line}, but its verdict does not show it ({what}): reasons {}",
-                reason::names(verdict.reasons).join(",")
-            ));
-        }
-        line += &format!(", {what}");
+    match with_safety_shows(op, &verdict, line) {
+        Ok(l) => line = l,
+        Err(msg) => return not_taken(msg),
     }
     println!("{line}");
     Ok(0)
