@@ -186,7 +186,7 @@ impl Default for TouchdownConfig {
 /// goes deeper than `max_depth_m` below the deck before contact; after contact the press of
 /// `[guidance.touchdown]` continues from where it is.
 ///
-/// If no contact is detected within `contact_timeout_s` of the terminal phase's start, the
+/// If no contact is detected within `contact_timeout_s` of the set-point reaching the deck, the
 /// landing is aborted (the follower climbs to `abort_separation_m`), logged as a warning and
 /// counted (`contact_timeouts`): a follower that does not reach a deck it is being pressed
 /// towards is not where guidance thinks it is (a wrong platform height, a carrier that
@@ -210,7 +210,8 @@ pub struct TerminalConfig {
     /// with position-only set-points the terminal set-point leads the follower by
     /// `closing_speed_mps / px4_z_p`.
     pub px4_z_p: f64,
-    /// No contact within this long of the terminal phase's start: abort, s (default 3.0).
+    /// No contact within this long of the terminal set-point reaching the deck: abort, s
+    /// (default 3.0).
     pub contact_timeout_s: f64,
     /// The follower's rotor radius, m, for the ground-effect feed-forward (default 0: off).
     ///

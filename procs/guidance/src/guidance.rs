@@ -102,6 +102,8 @@ struct Terminal {
     acc: f64,
     /// The tick it started.
     start_tick: u64,
+    /// The tick its set-point reached the deck (the contact timeout counts from there).
+    deck_tick: Option<u64>,
 }
 
 /// A smooth set-point ramp: position, velocity and acceleration (the feed-forward).
@@ -272,6 +274,9 @@ fn step_terminal(t: &mut Terminal, c: &crate::TerminalConfig, held: bool, dt: f6
     }
 }
 
+/// A follower this far above the deck when a resumed reference lands is flown there again by
+/// the law, m (tracking lags by centimetres with feed-forward, by tens of them without).
+const REFLY_GAP_M: f64 = 0.4;
 /// A body's frame-to-frame speed above this is a jump, not a velocity, m/s (the vehicles fly
 /// below 3 m/s in the arena; a hovering carrier far below).
 const PLAUSIBLE_SPEED_MPS: f64 = 5.0;
@@ -307,6 +312,8 @@ pub struct Guidance {
     /// The type_mask of the landing being flown.
     mask: u16,
     terminal: Option<Terminal>,
+    /// Times this landing's law flew again from the measured state ([`REFLY_GAP_M`]).
+    reflights: u32,
     /// The measured gaps of the current contact streak (a ring of the last contact_frames).
     streak: [(f64, f64); CONTACT_FRAMES_MAX],
     ramps: Option<[Ramp; 2]>,
@@ -352,6 +359,7 @@ impl Guidance {
             pending_land: None,
             mask: cfg.landing_type_mask(cfg.law),
             terminal: None,
+            reflights: 0,
             streak: [(0.0, 0.0); CONTACT_FRAMES_MAX],
             ramps: None,
             leg: Leg::Climb,
@@ -642,6 +650,7 @@ impl Guidance {
         self.law = l;
         self.mask = mask;
         self.terminal = None;
+        self.reflights = 0;
         self.state = RefState::initial(z_r.max(0.0), dz_r);
         self.start_tick = Some(tick);
         self.touchdown_tick = None;
@@ -1115,14 +1124,21 @@ impl Guidance {
             }
             self.maybe_enter_terminal(tick);
         }
+        if let Some(t) = self.terminal.as_mut() {
+            if t.deck_tick.is_none() && t.depth >= 0.0 {
+                t.deck_tick = Some(tick);
+            }
+        }
         if let Some(t) = self.terminal {
-            let waited = tick.saturating_sub(t.start_tick) as f64 * self.dt;
+            let waited = t
+                .deck_tick
+                .map_or(0.0, |d| tick.saturating_sub(d) as f64 * self.dt);
             if !held && waited > self.cfg.terminal.contact_timeout_s {
                 self.counters.contact_timeouts += 1;
                 tracing::warn!(
                     law = %self.law.kind(),
-                    "no contact within {:.1} s of the terminal phase (set-point {:.3} m below \
-                     the deck, measured gap {}): aborting",
+                    "no contact within {:.1} s of the set-point reaching the deck (now {:.3} m \
+                     below it, measured gap {}): aborting",
                     self.cfg.terminal.contact_timeout_s,
                     t.depth,
                     self.measured()
@@ -1219,6 +1235,21 @@ impl Guidance {
         } else {
             (s.z_r, s.dz_r)
         });
+        // after a hold the law restarted from a measured state that the fault may have made
+        // up (a pose that jumped): if its reference now reaches the deck with the follower
+        // still far above it, the law flies again from the measured state (twice at most; then
+        // the terminal phase and its timeout decide)
+        if s.landed && self.holds > 0 && gap > REFLY_GAP_M && self.reflights < 2 {
+            self.reflights += 1;
+            tracing::warn!(
+                "the reference reached the deck with the follower {gap:.3} m above it: the law \
+                 starts again from the measured state"
+            );
+            let rate = rate.clamp(-PLAUSIBLE_SPEED_MPS, PLAUSIBLE_SPEED_MPS);
+            self.state = RefState::initial(gap, rate);
+            self.touchdown_tick = None;
+            return;
+        }
         // with feed-forward, from the follower's measured height; position only, from
         // closing_speed / MPC_Z_P below the deck, whatever PX4's lag (a restart from the
         // measured height would fly the whole lag at the closing speed)
@@ -1234,6 +1265,7 @@ impl Guidance {
             speed,
             acc: 0.0,
             start_tick: tick,
+            deck_tick: (depth >= 0.0).then_some(tick),
         });
         tracing::info!(
             "terminal phase: the set-point goes on through the deck at {:.2} m/s until contact \

@@ -429,7 +429,9 @@ fn deterministic() {
                 out.push(format!("{sp:?}"));
             }
         }
-        assert!(g.reference().landed);
+        // (the follower never moves: after the hold the reference that lands with it 1.2 m
+        // up is flown again from the measured state, so it is descending again at the end)
+        assert!(g.counters().hold_ticks > 0);
         (out, g.phase())
     };
     let (a, pa) = run();

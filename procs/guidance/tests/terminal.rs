@@ -150,15 +150,19 @@ fn no_contact_within_the_timeout_aborts_and_is_counted() {
     let c = cfg(WireLaw::JerkLimited);
     let mut r = Run::new(&c);
     fly_to_reference_touchdown(&mut r, 0.4);
-    let ticks = (c.terminal.contact_timeout_s * 100.0) as u64;
-    for _ in 0..ticks - 5 {
-        r.step(0.05, 0.0); // stuck 5 cm above the deck
-    }
-    assert_eq!(r.g.phase(), Phase::Landing, "before the timeout");
-    for _ in 0..10 {
-        r.step(0.05, 0.0);
+    // stuck 5 cm above the deck: the set-point reaches the deck ~0.6 s later, then the timeout
+    let mut n = 0u64;
+    while r.g.phase() != Phase::Abort && n < 1000 {
+        r.step(LAG_M, 0.0);
+        n += 1;
     }
     assert_eq!(r.g.phase(), Phase::Abort);
+    let t = n as f64 * 0.01;
+    let timeout = c.terminal.contact_timeout_s;
+    assert!(
+        t > timeout + 0.3 && t < timeout + 1.0,
+        "aborted {t} s after the reference's touchdown (timeout {timeout} s from the deck)"
+    );
     assert_eq!(r.g.counters().contact_timeouts, 1);
     assert!(r.g.last_report().is_none(), "no landing reported");
 }
