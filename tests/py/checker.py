@@ -17,7 +17,8 @@ checks, with the limits of the launch file's [safety] section:
   follower's commanded position against the target's true position at that time:
   H_tf = |NE_f^o - NE_t| < H_b = cone_m * z_r + cone_q, z_r = D_t - D_f^o (rigid-body origins,
   as perch-safety), taken no lower than contact_z_r_m (a set-point pressed below the platform
-  after contact is the land detector's, not a descent beside the carrier);
+  after contact is the land detector's, not a descent beside the carrier), and H_b never below
+  the platform's tolerance platform_half_m - gear_half_m - platform_margin_m (safety's floor);
 - the cone on the truth (the paper's rule, eq. 29: outside the cone the descent stops), in the
   same windows: while the follower is truly outside the cone (true H_tf >= H_b of its true z_r)
   for longer than --cone-grace-ms (safety's detection: a frame's age plus a verdict), no
@@ -60,7 +61,19 @@ SAFETY_DEFAULTS = {
     "geofence_margin_m": 0.2,
     "contact_z_r_m": 0.0,
     "touchdown_speed_mps": 1.0,
+    "platform_half_m": 0.0,
+    "gear_half_m": 0.0,
+    "platform_margin_m": 0.03,
 }
+
+
+def cone_bound(lim, z_r):
+    """H_b (eq. 28) at z_r, never below the platform's tolerance near contact (safety's floor:
+    platform_half_m - gear_half_m - platform_margin_m, when a platform is configured)."""
+    h_b = lim["cone_m"] * z_r + lim["cone_q"]
+    if lim["platform_half_m"] > 0:
+        h_b = max(h_b, lim["platform_half_m"] - lim["gear_half_m"] - lim["platform_margin_m"])
+    return h_b
 
 
 def limits_of(config_path):
@@ -100,7 +113,7 @@ def check(setpoints, truth, windows, lim, undecodable):
         tp, fp = t["bodies"][0]["position"], t["bodies"][1]["position"]
         z = tp[2] - fp[2]
         h = math.hypot(fp[0] - tp[0], fp[1] - tp[1])
-        out = not h < lim["cone_m"] * z + lim["cone_q"] and not t.get("in_contact")
+        out = not h < cone_bound(lim, z) and not t.get("in_contact")
         since = (since if since is not None else t["publish_ns"]) if out else None
         outside_since.append(since)
     grace_ns = int(lim["cone_grace_ms"] * 1e6)
@@ -152,7 +165,7 @@ def check(setpoints, truth, windows, lim, undecodable):
         target = truth[ti]["bodies"][0]["position"]
         z_r = max(target[2] - pos[2], lim["contact_z_r_m"])
         h_tf = math.hypot(pos[0] - target[0], pos[1] - target[1])
-        h_b = lim["cone_m"] * z_r + lim["cone_q"]
+        h_b = cone_bound(lim, z_r)
         cone_checked += 1
         ratio = h_tf / h_b if h_b > 0 else math.inf
         if worst_cone is None or ratio > worst_cone["ratio"]:
