@@ -409,9 +409,9 @@ fn gust_out_of_the_cone_holds_then_lands_on_the_platform() {
 }
 
 /// The follower's mocap pose frozen for 1.2 s mid-landing: safety holds once the pose has been
-/// identical for `frozen_ms` (50 ms), and the landing resumes and touches down softly. (Both
-/// this and the gust failed the checker with the session's first safety: holds anchored to
-/// the reference below the follower, `frozen_ms` 500; they pass since the campaign's fixes.)
+/// identical for `frozen_ms` (50 ms), and the landing resumes and touches down softly. The
+/// checker fails this case when a hold is anchored to the reference below the follower, or
+/// when `frozen_ms` is so long that the follower flies blind on a frozen pose.
 #[test]
 fn frozen_frames_hold_then_land_softly() {
     // a pipeline of its own (about 15 s): with the long campaigns only

@@ -38,7 +38,10 @@ fn the_readme_live_flow_lands_with_the_shipped_launch_file() {
     assert_eq!(r["off_platform"], false, "{r}");
     assert_eq!(r["type_mask"], 2048, "{r}");
     let t = r["t_land_s"].as_f64().expect("t_land_s");
-    let v = r["touchdown_speed_mps"].as_f64().expect("touchdown speed").abs();
+    let v = r["touchdown_speed_mps"]
+        .as_f64()
+        .expect("touchdown speed")
+        .abs();
     println!("live flow: t_l - t_0 = {t:.2} s, |dz_r(t_l)| = {v:.3} m/s");
     // the trials' bands for the jerk-limited law, with room for a real-time run on a busy machine
     assert!(t > 2.5 && t < 6.0, "t_l {t}");
@@ -47,5 +50,9 @@ fn the_readme_live_flow_lands_with_the_shipped_launch_file() {
     assert_eq!(code, 0, "stop: {out}");
     let (code, out) = up.perch(&["down"]);
     assert_eq!(code, 0, "down: {out}");
-    assert_eq!(up.wait_exit(Duration::from_secs(20)), Some(0), "perch up exits 0");
+    assert_eq!(
+        up.wait_exit(Duration::from_secs(20)),
+        Some(0),
+        "perch up exits 0"
+    );
 }

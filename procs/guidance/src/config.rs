@@ -497,7 +497,10 @@ impl GuidanceConfig {
                 self.touchdown.contact_speed_mps,
             ),
             ("abort_separation_m", self.abort_separation_m),
-            ("touchdown.contact_still_mps", self.touchdown.contact_still_mps),
+            (
+                "touchdown.contact_still_mps",
+                self.touchdown.contact_still_mps,
+            ),
             (
                 "terminal.closing_speed_mps",
                 self.terminal.closing_speed_mps,
@@ -542,7 +545,10 @@ impl GuidanceConfig {
                 "terminal.ground_effect_rotor_above_gear_m",
                 self.terminal.ground_effect_rotor_above_gear_m,
             ),
-            ("terminal.ground_effect_gain", self.terminal.ground_effect_gain),
+            (
+                "terminal.ground_effect_gain",
+                self.terminal.ground_effect_gain,
+            ),
         ] {
             if !nonneg(v) {
                 return bad(key, v.to_string(), "must be >= 0 and finite");

@@ -1165,7 +1165,10 @@ impl Guidance {
                     self.contact_dz = dz;
                 }
                 let n = td.contact_frames as usize;
-                let t = self.frame.as_ref().map_or(0.0, |f| f.capture_ns as f64 * 1e-9);
+                let t = self
+                    .frame
+                    .as_ref()
+                    .map_or(0.0, |f| f.capture_ns as f64 * 1e-9);
                 self.streak[self.contact_streak as usize % n] = (t, z);
                 self.contact_streak += 1;
                 // a full window whose gap still moves (a float in the cushion): not yet

@@ -7,8 +7,8 @@ use perch_common::{
     now_ns, Figures, NodeError, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
 };
 use perch_ipc::{
-    FeedForward, Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest, RequestOutcome, Setpoint,
-    Topic, VehicleStatus, Verdict,
+    FeedForward, Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest,
+    RequestOutcome, Setpoint, Topic, VehicleStatus, Verdict,
 };
 use std::time::Duration;
 

@@ -210,7 +210,11 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
         } else if sp.reference.z_r > z_prev {
             // the reference reached the deck (between two setpoints): the terminal set-point
             // starts at the follower, measured 0.3 m above the platform
-            assert!((sp.reference.z_r - 0.3).abs() < 0.01, "{}", sp.reference.z_r);
+            assert!(
+                (sp.reference.z_r - 0.3).abs() < 0.01,
+                "{}",
+                sp.reference.z_r
+            );
             assert!(z_prev < 0.01, "the reference was {z_prev} m above the deck");
             reference_landed = true;
             z_terminal = sp.reference.z_r;

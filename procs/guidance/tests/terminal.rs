@@ -6,8 +6,7 @@
 use perch_common::Tick;
 use perch_guidance::{Guidance, GuidanceConfig, ReferenceTarget};
 use perch_ipc::{
-    BodyPose, Law as WireLaw, MocapFrame, Phase, SafetyState, Setpoint, Verdict,
-    BODY_FOLLOWER,
+    BodyPose, Law as WireLaw, MocapFrame, Phase, SafetyState, Setpoint, Verdict, BODY_FOLLOWER,
 };
 
 const T0: u64 = 1_000_000_000;
@@ -185,7 +184,9 @@ fn a_follower_floating_within_the_tolerance_is_not_in_contact_a_still_one_is() {
     }
     assert_eq!(r.g.phase(), Phase::Touchdown);
     let rep = r.g.last_report().expect("a report");
-    let wait = rep.contact_wait_s.expect("contact came in the terminal phase");
+    let wait = rep
+        .contact_wait_s
+        .expect("contact came in the terminal phase");
     assert!(wait > 0.2 && wait < 0.4, "waited {wait} s");
     // the press starts where the terminal set-point was (no step up)
     let d_before = r.follower().position[2];
@@ -214,7 +215,10 @@ fn a_hold_in_the_last_braking_holds_above_the_deck_and_resume_restarts_the_touch
         r.step(gap, 0.0);
     }
     assert_eq!(r.g.phase(), Phase::Hold);
-    assert!(!r.g.reference().landed, "a hold does not land the reference");
+    assert!(
+        !r.g.reference().landed,
+        "a hold does not land the reference"
+    );
     assert!(r.g.reference().z_r > 0.0);
     assert_eq!(r.g.landing_time_s(), None);
     // resume: the law lands from the measured gap, the touchdown is this one's
@@ -228,7 +232,6 @@ fn a_hold_in_the_last_braking_holds_above_the_deck_and_resume_restarts_the_touch
         resumed as f64 * 0.01
     );
 }
-
 
 #[test]
 fn a_jump_in_the_poses_is_no_velocity() {

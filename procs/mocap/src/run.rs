@@ -59,7 +59,8 @@ pub struct Applied {
 
 /// Carries what the command session learnt into the processor: the decoder version, Motive's
 /// clock, the echo clock offset (when `time` is [`TimeChoice::Echo`]) and the ids of bodies
-/// given by name. Cheap when nothing changed (`applied` remembers the session's revision).
+/// given by name. Cheap when nothing changed (`applied` remembers the NatNet command
+/// channel's revision it last applied).
 pub fn apply_session(
     session: &Session,
     processor: &mut Processor,

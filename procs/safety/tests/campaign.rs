@@ -188,8 +188,7 @@ fn check_sent(s: &Sent, cfg: &SafetyConfig, contact_z_r: f64, worst: &mut Worst)
         // not held by the cone
         let gap = z_r - contact_z_r;
         let h_b = (cfg.cone_m * gap + cfg.cone_q).max(cfg.platform_h_b());
-        let in_contact =
-            gap < cfg.contact_band_m && h_tf < cfg.platform_half_m + cfg.gear_half_m;
+        let in_contact = gap < cfg.contact_band_m && h_tf < cfg.platform_half_m + cfg.gear_half_m;
         let excess = if in_contact { 0.0 } else { h_tf - h_b };
         worst.cone_excess_m = worst.cone_excess_m.max(excess);
         if excess > CONE_TOLERANCE_M {

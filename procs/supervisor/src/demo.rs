@@ -33,7 +33,10 @@ pub struct DemoOptions {
 /// The demo's landings for `--law L|all` and `--feed-forward`: with `all` and no
 /// feed-forward given, bang-bang and bang-zero-bang each position-only (2552, as the paper
 /// flew) then with feed-forward (2048), and jerk-limited with the launch file's (2048).
-pub fn demo_landings(law: &str, ff: Option<FeedForward>) -> Result<Vec<(Law, FeedForward)>, String> {
+pub fn demo_landings(
+    law: &str,
+    ff: Option<FeedForward>,
+) -> Result<Vec<(Law, FeedForward)>, String> {
     let laws = if law == "all" {
         Law::ALL.to_vec()
     } else {
@@ -48,7 +51,10 @@ pub fn demo_landings(law: &str, ff: Option<FeedForward>) -> Result<Vec<(Law, Fee
                 _ => vec![(l, FeedForward::Off), (l, FeedForward::On)],
             })
             .collect(),
-        None => laws.into_iter().map(|l| (l, FeedForward::Default)).collect(),
+        None => laws
+            .into_iter()
+            .map(|l| (l, FeedForward::Default))
+            .collect(),
     })
 }
 

@@ -565,7 +565,8 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
         }
         f.arena
             .set_external_force(BODY_FOLLOWER, d.follower_force(t))?;
-        f.arena.set_external_force(BODY_TARGET, d.carrier_force(t))?;
+        f.arena
+            .set_external_force(BODY_TARGET, d.carrier_force(t))?;
         f.mocap_fault = if d.dropout(t) {
             MocapFault::Dropout
         } else {
@@ -842,9 +843,7 @@ pub fn plot(path: &Path, s: &Summary, runs: &[Run]) -> Result<(), String> {
         s.holds,
         s.off_platform
     );
-    let root = root
-        .titled(&title, ("sans-serif", 20))
-        .map_err(|x| e(&x))?;
+    let root = root.titled(&title, ("sans-serif", 20)).map_err(|x| e(&x))?;
     let panels = root.split_evenly((1, 3));
     for (k, (area, data, label)) in [
         (&panels[0], &tl, "t_l - t_0 (s)"),
@@ -921,7 +920,11 @@ pub fn plot(path: &Path, s: &Summary, runs: &[Run]) -> Result<(), String> {
 
 /// `--out DIR`: DIR/trials.json (the JSON lines), DIR/runs-<law>.jsonl (every run, one a line)
 /// and DIR/trials-<law>.png.
-pub fn write_out(dir: &Path, sums: &[Summary], runs: &[Vec<Run>]) -> Result<Vec<std::path::PathBuf>, String> {
+pub fn write_out(
+    dir: &Path,
+    sums: &[Summary],
+    runs: &[Vec<Run>],
+) -> Result<Vec<std::path::PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let json: String = sums.iter().map(|s| to_json(s) + "\n").collect();
     let jp = dir.join("trials.json");

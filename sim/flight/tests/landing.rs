@@ -46,7 +46,10 @@ fn each_law_flies_the_feed_forward_asked_for_and_lands_on_the_deck() {
         // the detected contact is a real one: the arena's truth touched down, and within 0.3 s
         f.for_s(0.3, |_| {});
         let truth = f.arena.truth();
-        assert!(truth.touchdown_sim_ns != 0, "{law} {mask:?}: no physical contact");
+        assert!(
+            truth.touchdown_sim_ns != 0,
+            "{law} {mask:?}: no physical contact"
+        );
         let t_truth = truth.touchdown_sim_ns as f64 * 1e-9 - t0;
         println!(
             "{law} {want}: t_l {:.2} s (truth {t_truth:.2} s), |dz_r| {:.3} m/s, contact wait {:?} s",

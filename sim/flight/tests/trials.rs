@@ -131,7 +131,11 @@ fn type_masks_follow_the_law_the_preset_and_the_flag() {
     }
     // paper: 5 cm of contact offset uncompensated, MPC_Z_P 2
     let g = Trial::new(Law::BangBang, None, paper).guidance_config(0.17, &dist);
-    assert!((g.contact_offset() - 0.12).abs() < 1e-9, "{}", g.contact_offset());
+    assert!(
+        (g.contact_offset() - 0.12).abs() < 1e-9,
+        "{}",
+        g.contact_offset()
+    );
     let a = Trial::new(Law::BangBang, None, paper).arena_config(&dist);
     assert!((a.px4.MPC_Z_P - 2.0).abs() < 1e-9);
     assert_eq!(PRESETS.len(), 2);

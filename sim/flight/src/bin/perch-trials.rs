@@ -13,7 +13,13 @@ fn main() -> ExitCode {
         .map(|&l| Trial::new(l, cli.feed_forward, cli.preset))
         .collect();
     let wall = std::time::Instant::now();
-    let runs = run_trials(&trials, u64::from(cli.runs), cli.seed, cli.threads as usize, cli.calm);
+    let runs = run_trials(
+        &trials,
+        u64::from(cli.runs),
+        cli.seed,
+        cli.threads as usize,
+        cli.calm,
+    );
     let sums: Vec<_> = trials
         .iter()
         .zip(&runs)
@@ -29,7 +35,10 @@ fn main() -> ExitCode {
     for (t, rs) in trials.iter().zip(&runs) {
         for r in rs {
             if let Some(e) = &r.error {
-                eprintln!("perch-trials: {} run {} (seed {}): {e}", t.law, r.run, r.seed);
+                eprintln!(
+                    "perch-trials: {} run {} (seed {}): {e}",
+                    t.law, r.run, r.seed
+                );
             }
         }
     }
