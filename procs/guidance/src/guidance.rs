@@ -696,11 +696,15 @@ impl Guidance {
             ReferenceTarget::Measured => self.ref_d() - self.cfg.contact_offset() - fp[2],
             ReferenceTarget::Setpoint => raw_z,
         };
-        let dz_r = match self.vel_filtered {
-            [Some(t), Some(f)] => t[2] - f[2],
-            _ => raw_dz,
-        };
-        Some((z_r, dz_r))
+        Some((z_r, self.filtered_dz_r().unwrap_or(raw_dz)))
+    }
+
+    /// `dz_r` from the filtered velocities of both bodies, when both are tracked.
+    fn filtered_dz_r(&self) -> Option<f64> {
+        match self.vel_filtered {
+            [Some(t), Some(f)] => Some(t[2] - f[2]),
+            _ => None,
+        }
     }
 
     fn accept(&mut self, f: &MocapFrame) {
@@ -1157,9 +1161,10 @@ impl Guidance {
             self.max_err = self.max_err.max(norm(sub(fp, sp)));
         }
         let td = &self.cfg.touchdown;
-        match self.measured().zip(self.measured_filtered()) {
-            Some(((z, dz), (_, dz_f)))
-                if z.abs() <= td.contact_tolerance_m && dz_f.abs() <= td.contact_speed_mps =>
+        match self.measured() {
+            Some((z, dz))
+                if z.abs() <= td.contact_tolerance_m
+                    && self.filtered_dz_r().unwrap_or(dz).abs() <= td.contact_speed_mps =>
             {
                 if self.contact_streak == 0 {
                     self.contact_dz = dz;
@@ -1195,8 +1200,8 @@ impl Guidance {
 
     /// After a hold the reference restarts from the measured gap and its (filtered) rate, eqs.
     /// 20-21: during a hold the vehicles fly safety's hold, not this reference, which came to
-    /// rest wherever the law's own stop took it (the safety campaign, procs/safety/tests/campaign.rs: a jerk-limited stop from
-    /// 0.8 m/s runs 0.27 m on, so resuming from it stepped the follower's set-point 0.37 m down
+    /// rest wherever the law's own stop took it (the safety campaign,
+    /// procs/safety/tests/campaign.rs: a jerk-limited stop from 0.8 m/s runs 0.27 m on, so resuming from it stepped the follower's set-point 0.37 m down
     /// toward the platform while it was still off-centre). Without a tracked pair it resumes
     /// from the reference.
     fn resume_from_measured(&mut self) {
@@ -1268,7 +1273,8 @@ impl Guidance {
             speed,
             acc: 0.0,
             start_tick: tick,
-            deck_tick: (depth >= 0.0).then_some(tick),
+            // set by the step that finds the set-point at or below the deck
+            deck_tick: None,
         });
         tracing::info!(
             "terminal phase: the set-point goes on through the deck at {:.2} m/s until contact \
