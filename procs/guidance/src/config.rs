@@ -43,6 +43,14 @@ pub struct GuidanceConfig {
     pub reference_target: ReferenceTarget,
     /// Time constant of the low-pass filter on the target's measured position, s. Default 0.2.
     pub target_filter_s: f64,
+    /// While landing, the follower's N, E set-point leads the carrier's estimate by this many
+    /// times the measured horizontal offset of the follower from it (default 0: the carrier's
+    /// estimate, eqs. 25-26). PX4's horizontal position loop then acts as if its gain were
+    /// `(1 + chase_gain) MPC_XY_P`: near the platform the follower's own turbulence (3 % of its
+    /// weight at 0.2 s) drifts it 10-15 cm sideways in the last second under PX4's default 0.95,
+    /// which the cone then holds. Keep `(1 + chase_gain) MPC_XY_P` within PX4's own range of
+    /// MPC_XY_P (at most 2); at most 2.
+    pub chase_gain: f64,
     /// Height of the landing platform's surface above the carrier's rigid-body origin, m
     /// (>= 0). Default 0 (the paper's point bodies): set it to the vehicles' geometry.
     pub platform_height_m: f64,
@@ -63,6 +71,8 @@ pub struct GuidanceConfig {
     pub touchdown: TouchdownConfig,
     /// `[guidance.terminal]`.
     pub terminal: TerminalConfig,
+    /// `[guidance.wake]`.
+    pub wake: WakeConfig,
     /// `[guidance.jerk_limited]`.
     pub jerk_limited: JerkLimitedConfig,
     /// Heading set-point of both vehicles, radians from north.
@@ -265,6 +275,92 @@ impl Default for TerminalConfig {
     }
 }
 
+/// `[guidance.wake]`: the carrier's feed-forward against the follower's wake.
+///
+/// The follower's rotors blow down on the carrier's platform. A round jet leaving rotors of
+/// total disc area `pi r^2` (one disc of radius `rotor_disc_radius_m = r_rotor sqrt(n)`) spreads
+/// at `spread_deg`; the square platform of half-size `platform_half_m` at a distance `h` below
+/// the rotor plane intercepts the fraction `1 - exp(-a^2 / b^2)` of its momentum flux, with `a`
+/// the radius of a disc of the platform's area and `b = r / sqrt(2) + h tan(spread)` the jet's
+/// radius (a Gaussian jet). The follower's lift, `follower_mass_kg (g + a_up)`, is that
+/// momentum flux; the intercepted part pushes the carrier down. From the 1.5 m of the start
+/// (about 40 % of ANT-R's weight on the platform) to contact (all of it) the push on CARRIER-1
+/// grows by some 4.5 N, 16 % of its weight, in three seconds: faster than PX4's velocity
+/// integrator follows, so without feed-forward the carrier sinks by a quarter of a metre under
+/// the landing follower and rises back as it arrives, which is the relative speed at contact
+/// that a follower tracking its set-points perfectly still has.
+///
+/// Guidance adds `gain` times the modelled push, over `carrier_mass_kg`, to the carrier's upward
+/// acceleration feed-forward, from the measured geometry, in every phase: it grows smoothly as
+/// the follower climbs over the carrier, and falls back as it leaves, so the carrier's own
+/// integrator never has to carry it. The carrier's set-points then have type_mask 2048 with a
+/// zero velocity feed-forward (for a hovering carrier, the position set-point of eqs. 22-24 and
+/// the acceleration), whatever the follower's. Off with `gain = 0` (the default, and `perch
+/// trials --preset paper`: the paper's set-up).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WakeConfig {
+    /// The fraction of the modelled change fed forward (default 0: off; at most 1.5).
+    pub gain: f64,
+    /// The follower's mass, kg (default 0.73, ANT-R).
+    pub follower_mass_kg: f64,
+    /// The carrier's mass, kg (default 2.9, CARRIER-1).
+    pub carrier_mass_kg: f64,
+    /// The follower's rotors as one disc of their total area: radius, m (default 0.127: four
+    /// 5-inch props).
+    pub rotor_disc_radius_m: f64,
+    /// The follower's rotor plane above the bottom of its gear, m (default 0.05).
+    pub rotor_above_gear_m: f64,
+    /// The half-angle at which the wake spreads, degrees (default 12).
+    pub spread_deg: f64,
+    /// Half the side of the carrier's square platform, m (default 0.25).
+    pub platform_half_m: f64,
+}
+
+impl Default for WakeConfig {
+    fn default() -> Self {
+        Self {
+            gain: 0.0,
+            follower_mass_kg: 0.73,
+            carrier_mass_kg: 2.9,
+            rotor_disc_radius_m: 0.127,
+            rotor_above_gear_m: 0.05,
+            spread_deg: 12.0,
+            platform_half_m: 0.25,
+        }
+    }
+}
+
+impl WakeConfig {
+    /// The modelled downward push of the wake on the platform, N, with the follower's gear
+    /// `gap` metres above the deck and `offset` metres off its centre horizontally, lifting at
+    /// `lift_accel` m/s² above hovering (upward positive). 0 below the deck, once the rotors
+    /// are off the platform by a jet radius, or with a gap that is not finite.
+    pub fn push_n(&self, gap: f64, offset: f64, lift_accel: f64) -> f64 {
+        let h = gap + self.rotor_above_gear_m;
+        if !(h > 0.0 && offset.is_finite()) {
+            return 0.0;
+        }
+        let b = self.rotor_disc_radius_m * std::f64::consts::FRAC_1_SQRT_2
+            + h * self.spread_deg.to_radians().tan();
+        let a2 = 4.0 * self.platform_half_m * self.platform_half_m / std::f64::consts::PI;
+        let intercepted = 1.0 - (-a2 / (b * b)).exp();
+        // off-centre: full over the platform, none a jet radius beyond its edge
+        let over = 1.0 - ((offset - self.platform_half_m) / b).clamp(0.0, 1.0);
+        let lift = self.follower_mass_kg * (9.80665 + lift_accel).max(0.0);
+        lift * intercepted * over
+    }
+
+    /// The carrier's upward acceleration feed-forward, m/s², against a push of `push_n` (0
+    /// when off).
+    pub fn carrier_accel(&self, push_n: f64) -> f64 {
+        if self.gain <= 0.0 {
+            return 0.0;
+        }
+        self.gain * push_n / self.carrier_mass_kg
+    }
+}
+
 /// `[guidance.jerk_limited]`: the jerk-limited law's limits (see [`JerkLimited`]).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -349,6 +445,7 @@ impl Default for GuidanceConfig {
             type_mask: 2552,
             reference_target: ReferenceTarget::Measured,
             target_filter_s: 0.2,
+            chase_gain: 0.0,
             platform_height_m: 0.0,
             gear_offset_m: 0.0,
             abort_separation_m: 1.5,
@@ -356,6 +453,7 @@ impl Default for GuidanceConfig {
             positioning: PositioningConfig::default(),
             touchdown: TouchdownConfig::default(),
             terminal: TerminalConfig::default(),
+            wake: WakeConfig::default(),
             jerk_limited: JerkLimitedConfig::default(),
             yaw_rad: 0.0,
             rt: RtConfig::default(),
@@ -497,6 +595,9 @@ impl GuidanceConfig {
                 self.touchdown.contact_speed_mps,
             ),
             ("abort_separation_m", self.abort_separation_m),
+            ("wake.follower_mass_kg", self.wake.follower_mass_kg),
+            ("wake.carrier_mass_kg", self.wake.carrier_mass_kg),
+            ("wake.rotor_disc_radius_m", self.wake.rotor_disc_radius_m),
             (
                 "touchdown.contact_still_mps",
                 self.touchdown.contact_still_mps,
@@ -534,6 +635,7 @@ impl GuidanceConfig {
             ("positioning.settle_s", self.positioning.settle_s),
             ("touchdown.press_m", self.touchdown.press_m),
             ("target_filter_s", self.target_filter_s),
+            ("chase_gain", self.chase_gain),
             ("platform_height_m", self.platform_height_m),
             ("gear_offset_m", self.gear_offset_m),
             ("terminal.capture_height_m", self.terminal.capture_height_m),
@@ -549,6 +651,10 @@ impl GuidanceConfig {
                 "terminal.ground_effect_gain",
                 self.terminal.ground_effect_gain,
             ),
+            ("wake.gain", self.wake.gain),
+            ("wake.rotor_above_gear_m", self.wake.rotor_above_gear_m),
+            ("wake.spread_deg", self.wake.spread_deg),
+            ("wake.platform_half_m", self.wake.platform_half_m),
         ] {
             if !nonneg(v) {
                 return bad(key, v.to_string(), "must be >= 0 and finite");
@@ -601,6 +707,36 @@ impl GuidanceConfig {
                 t.ground_effect_rotor_radius_m,
                 1.0,
                 "must be at most 1 m",
+            ),
+            (
+                "chase_gain",
+                self.chase_gain,
+                2.0,
+                "must be at most 2 (PX4's horizontal loop at three times its gain)",
+            ),
+            (
+                "wake.gain",
+                self.wake.gain,
+                1.5,
+                "must be at most 1.5 (more would lift the carrier into the follower)",
+            ),
+            (
+                "wake.spread_deg",
+                self.wake.spread_deg,
+                45.0,
+                "must be at most 45 degrees",
+            ),
+            (
+                "wake.carrier_mass_kg",
+                self.wake.carrier_mass_kg,
+                100.0,
+                "must be at most 100 kg",
+            ),
+            (
+                "wake.follower_mass_kg",
+                self.wake.follower_mass_kg,
+                100.0,
+                "must be at most 100 kg",
             ),
         ] {
             if v > max {

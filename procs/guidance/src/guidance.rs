@@ -887,6 +887,44 @@ impl Guidance {
         }
     }
 
+    /// The wake's modelled push on the carrier's platform now, N, from the measured geometry
+    /// and the follower's lift: its reference acceleration while the law flies it (the braking
+    /// lifts harder), its weight otherwise. None without a tracked pair.
+    fn wake_push_n(&self) -> Option<f64> {
+        let f = self.frame.as_ref()?;
+        let (t, fo) = (&f.bodies[BODY_TARGET], &f.bodies[BODY_FOLLOWER]);
+        if !(t.is_valid() && fo.is_valid()) {
+            return None;
+        }
+        let gap = t.position[2] - fo.position[2] - self.cfg.contact_offset();
+        let offset = (t.position[0] - fo.position[0]).hypot(t.position[1] - fo.position[1]);
+        let lift = match self.phase {
+            Phase::Landing if self.terminal.is_none() => self.state.u,
+            _ => 0.0,
+        };
+        Some(self.cfg.wake.push_n(gap, offset, lift))
+    }
+
+    /// The carrier's acceleration feed-forward, NED (upward is negative), against the wake's
+    /// push ([`crate::WakeConfig`]; 0 when off or without a tracked pair).
+    fn carrier_accel(&self) -> [f64; 3] {
+        let a = self
+            .wake_push_n()
+            .map_or(0.0, |push| self.cfg.wake.carrier_accel(push));
+        [0.0, 0.0, 0.0 - a]
+    }
+
+    /// The carrier's type_mask in a landing flown with `mask`: with the wake feed-forward on,
+    /// 2048 (its velocity feed-forward is 0, so for a hovering carrier that is the position
+    /// set-point of eqs. 22-24 plus the acceleration), `mask` otherwise.
+    fn carrier_mask(&self, mask: u16) -> u16 {
+        if self.cfg.wake.gain > 0.0 {
+            MASK_FEED_FORWARD
+        } else {
+            mask
+        }
+    }
+
     fn held(&self) -> bool {
         self.operator_hold || self.safety == SafetyState::Hold
     }
@@ -1347,11 +1385,21 @@ impl Guidance {
                 // eqs. 22-24: the target holds its hover set-point
                 sp.vehicles[BODY_TARGET] = VehicleSetpoint {
                     position: self.cfg.target_hover_ned,
-                    type_mask: mask,
+                    accel: self.carrier_accel(),
+                    type_mask: self.carrier_mask(mask),
                     ..common
                 };
                 // eqs. 25-26 and 19, feed-forward dD_f^o = -dz_r^o, ddD_f^o = -u (eq. 6)
-                let (position, velocity, accel) = self.follower_landing();
+                let (mut position, velocity, accel) = self.follower_landing();
+                // the chase's lead on the measured offset while landing
+                // (GuidanceConfig::chase_gain)
+                if let (Phase::Landing, Some((fp, _))) =
+                    (self.phase, self.measured_pos(BODY_FOLLOWER))
+                {
+                    let k = self.cfg.chase_gain;
+                    position[0] += k * (position[0] - fp[0]);
+                    position[1] += k * (position[1] - fp[1]);
+                }
                 sp.vehicles[BODY_FOLLOWER] = VehicleSetpoint {
                     position,
                     velocity,
@@ -1390,6 +1438,9 @@ impl Guidance {
                         ..common
                     };
                 }
+                let wake = self.carrier_accel();
+                let a = &mut sp.vehicles[BODY_TARGET].accel;
+                a[2] += wake[2];
                 // the follower set-point's gap above the platform (clamped at 0: safety reads
                 // z_r^o < 0 as eq. 2 violated)
                 let f = &r[BODY_FOLLOWER];

@@ -124,7 +124,8 @@ mod run;
 
 pub use config::{
     BangBangConfig, BangZeroBangConfig, GuidanceConfig, InvalidConfig, JerkLimitedConfig,
-    LoadConfigError, PositioningConfig, ReferenceTarget, TerminalConfig, TouchdownConfig, SECTION,
+    LoadConfigError, PositioningConfig, ReferenceTarget, TerminalConfig, TouchdownConfig,
+    WakeConfig, SECTION,
 };
 pub use guidance::{Guidance, GuidanceCounters, LandRefused, LandingReport, NoTakeOver, TakeOver};
 pub use jerk::{integrate, velocity_change, JerkLimited, JerkLimits, Phase as JerkPhase, Profile};

@@ -1,6 +1,7 @@
 //! The end of a landing without I/O: the terminal phase that closes the last centimetres for
 //! both type masks, the contact timeout, contact only when the gap is still, a hold in the
-//! law's last braking.
+//! law's last braking; the carrier's feed-forward against the follower's wake and the
+//! chase's lead.
 #![allow(clippy::float_cmp)]
 
 use perch_common::Tick;
@@ -249,4 +250,114 @@ fn a_jump_in_the_poses_is_no_velocity() {
     // the chase's feed-forward stays that of a hovering carrier
     let f = r.follower();
     assert!(f.velocity[0].abs() < 1e-9 && f.velocity[1].abs() < 1e-9);
+}
+
+/// A frame with the follower `gap` above contact and `off` metres north of the target.
+fn frame_off(k: u64, gap: f64, off: f64) -> MocapFrame {
+    let mut f = frame(k, gap, 0.0);
+    f.bodies[BODY_FOLLOWER].position[0] = off;
+    f
+}
+
+#[test]
+fn the_wake_feed_forward_lifts_the_carrier_by_the_modelled_push_and_grows_near_the_deck() {
+    let mut c = cfg(WireLaw::JerkLimited);
+    c.autostart = false;
+    c.wake.gain = 1.0;
+    let w = c.wake;
+    // the push: all of the follower's weight near the deck, less far above it, none off the
+    // platform by a jet's width or below the deck
+    let weight = w.follower_mass_kg * 9.80665;
+    let near = w.push_n(0.01, 0.0, 0.0);
+    let far = w.push_n(1.5, 0.0, 0.0);
+    assert!(
+        near > 0.95 * weight && near <= weight,
+        "{near} N of {weight} N"
+    );
+    assert!(far > 0.2 * weight && far < 0.6 * weight, "{far} N at 1.5 m");
+    assert_eq!(w.push_n(0.5, 2.0, 0.0), 0.0, "off the platform");
+    assert_eq!(w.push_n(-0.2, 0.0, 0.0), 0.0, "below the deck");
+    assert_eq!(w.push_n(f64::NAN, 0.0, 0.0), 0.0);
+    // braking lifts harder and pushes harder
+    assert!(w.push_n(0.3, 0.0, 1.0) > w.push_n(0.3, 0.0, 0.0));
+    // in guidance: the carrier's set-point carries it, upward (NED negative), type_mask 2048
+    let mut g = Guidance::new(&c);
+    let carrier = |g: &mut Guidance, k: u64, gap: f64| {
+        let mut out = None;
+        for j in 0..2 {
+            if let Some(sp) = g.tick(Some(&frame_off(2 * k + j, gap, 0.0)), &tick(2 * k + j)) {
+                out = Some(sp.vehicles[perch_ipc::BODY_TARGET]);
+            }
+        }
+        out.expect("a setpoint every other tick")
+    };
+    let high = carrier(&mut g, 0, 1.5);
+    let low = carrier(&mut g, 1, 0.02);
+    assert_eq!(low.type_mask, 2048);
+    assert!(
+        high.accel[2] < 0.0 && low.accel[2] < high.accel[2],
+        "{high:?} {low:?}"
+    );
+    let want = -w.push_n(0.02, 0.0, 0.0) / w.carrier_mass_kg;
+    assert!(
+        (low.accel[2] - want).abs() < 1e-9,
+        "{} vs {want}",
+        low.accel[2]
+    );
+    assert_eq!(low.velocity, [0.0; 3]);
+    // off: nothing, and the landing's own type_mask
+    c.wake.gain = 0.0;
+    let mut g = Guidance::new(&c);
+    let off = carrier(&mut g, 0, 0.02);
+    assert_eq!(off.accel, [0.0; 3]);
+}
+
+#[test]
+fn the_config_refuses_a_wake_or_chase_out_of_range() {
+    for (what, set) in [
+        (
+            "wake.gain",
+            (|c: &mut GuidanceConfig| c.wake.gain = 2.0) as fn(&mut GuidanceConfig),
+        ),
+        ("wake.gain", |c| c.wake.gain = f64::NAN),
+        ("wake.carrier_mass_kg", |c| c.wake.carrier_mass_kg = 0.0),
+        ("wake.spread_deg", |c| c.wake.spread_deg = 60.0),
+        ("chase_gain", |c| c.chase_gain = -1.0),
+        ("chase_gain", |c| c.chase_gain = 3.0),
+    ] {
+        let mut c = cfg(WireLaw::JerkLimited);
+        set(&mut c);
+        let e = c.validate().expect_err(what);
+        assert!(e.to_string().contains(what), "{e}");
+    }
+}
+
+#[test]
+fn while_landing_the_chase_leads_the_carrier_by_the_measured_offset() {
+    let mut c = cfg(WireLaw::JerkLimited);
+    c.chase_gain = 1.0;
+    let mut r = Run::new(&c);
+    // the follower 0.1 m north of the carrier, 1 m above: the set-point 0.1 m south of it
+    let mut last = None;
+    for k in 0..4 {
+        if let Some(sp) = r.g.tick(Some(&frame_off(k, 1.0, 0.1)), &tick(k)) {
+            last = Some(sp);
+        }
+    }
+    assert_eq!(r.g.phase(), Phase::Landing);
+    let f = last.expect("a setpoint").vehicles[BODY_FOLLOWER];
+    assert!((f.position[0] + 0.1).abs() < 1e-9, "{:?}", f.position);
+    // without it, the carrier's own N, E (eqs. 25-26)
+    c.chase_gain = 0.0;
+    let mut r = Run::new(&c);
+    let mut last = None;
+    for k in 0..4 {
+        if let Some(sp) = r.g.tick(Some(&frame_off(k, 1.0, 0.1)), &tick(k)) {
+            last = Some(sp);
+        }
+    }
+    assert_eq!(
+        last.expect("a setpoint").vehicles[BODY_FOLLOWER].position[0],
+        0.0
+    );
 }

@@ -56,6 +56,8 @@ pub struct Limits {
     pub touchdown_zone_m: f64,
     /// Closing-speed limit near contact, m/s.
     pub touchdown_speed_mps: f64,
+    /// Time constant of the closing speed's low-pass filter, seconds (0: none).
+    pub closing_filter_s: f64,
     /// A cone hold keeps at least this gap above contact, metres.
     pub cone_hold_gap_m: f64,
     /// The cone's floor near contact (H_b never below it), metres: the platform's tolerance
@@ -113,6 +115,7 @@ impl Limits {
             geometry_phase_mask: mask(parse_phases("geometry_phases", &cfg.geometry_phases)?),
             touchdown_zone_m: cfg.touchdown_zone_m,
             touchdown_speed_mps: cfg.touchdown_speed_mps,
+            closing_filter_s: cfg.closing_filter_s,
             cone_hold_gap_m: cfg.cone_hold_gap_m,
             platform_h_b_m: cfg.platform_h_b(),
             contact_band_m: cfg.contact_band_m,

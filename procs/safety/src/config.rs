@@ -106,6 +106,14 @@ pub struct SafetyConfig {
     /// (default 1.0).
     #[serde(default = "default_touchdown_speed")]
     pub touchdown_speed_mps: f64,
+    /// The closing speed of that check is mocap's dz_r low-pass filtered with this time
+    /// constant, seconds (default 0.03; 0: each frame's own). Mocap's finite-difference
+    /// velocities carry the markers' noise (1 mm of position noise is about 0.2 m/s on the
+    /// relative speed at 100 Hz): a follower closing at 0.75 m/s unfiltered read above 1 m/s
+    /// now and then and was held 0.2 m above the deck for one frame. 30 ms brings that noise
+    /// to about a third and delays a real fall by 30 ms.
+    #[serde(default = "default_closing_filter")]
+    pub closing_filter_s: f64,
     /// A hold for the cone keeps the follower at least this far above contact (z_c, metres,
     /// default 0.15): out of the cone near the platform it backs up to where the cone is wider
     /// instead of hovering at the platform's edge (the randomized campaign: a hold anchored at 3 cm
@@ -208,6 +216,9 @@ fn default_touchdown_zone() -> f64 {
 fn default_touchdown_speed() -> f64 {
     1.0
 }
+fn default_closing_filter() -> f64 {
+    0.03
+}
 fn default_escalation() -> u64 {
     10_000
 }
@@ -256,6 +267,7 @@ impl Default for SafetyConfig {
             geometry_phases: default_geometry_phases(),
             touchdown_zone_m: default_touchdown_zone(),
             touchdown_speed_mps: default_touchdown_speed(),
+            closing_filter_s: default_closing_filter(),
             cone_hold_gap_m: default_cone_hold_gap(),
             platform_half_m: 0.0,
             gear_half_m: 0.0,
@@ -402,6 +414,16 @@ impl SafetyConfig {
         finite_min("geometry_radius_m", self.geometry_radius_m, 0.0, false)?;
         finite_min("touchdown_zone_m", self.touchdown_zone_m, 0.0, false)?;
         finite_min("touchdown_speed_mps", self.touchdown_speed_mps, 0.0, true)?;
+        finite_min("closing_filter_s", self.closing_filter_s, 0.0, false)?;
+        if self.closing_filter_s > 1.0 {
+            return bad(
+                "closing_filter_s",
+                format!(
+                    "is {}, must be at most 1 s (a slower filter would hide a fall)",
+                    self.closing_filter_s
+                ),
+            );
+        }
         finite_min("cone_hold_gap_m", self.cone_hold_gap_m, 0.0, false)?;
         finite_min("platform_half_m", self.platform_half_m, 0.0, false)?;
         finite_min("gear_half_m", self.gear_half_m, 0.0, false)?;

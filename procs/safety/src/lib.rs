@@ -87,7 +87,8 @@
 //!   below the target, z_c < -`below_target_tolerance_m` (0.1 m; `below-target`, detail
 //!   `follower-below-target`); near contact, z_c < `touchdown_zone_m` (0.25 m), the separation
 //!   closing faster than `touchdown_speed_mps` (1 m/s), measured dz_r = dD_t - dD_f from
-//!   mocap's velocities (`closing-speed`, detail `closing-fast`).
+//!   mocap's velocities low-pass filtered over `closing_filter_s` (30 ms: one frame's marker
+//!   noise is not a fall) (`closing-speed`, detail `closing-fast`).
 //! - operator: Hold (`operator-hold`) until Resume; Abort (`operator-abort`).
 //! - escalation: an Abort escalated from a Hold carries the hold's reasons plus `escalated`.
 //!

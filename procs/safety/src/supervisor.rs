@@ -59,7 +59,8 @@ pub struct Decision {
 /// The figures behind the checks beyond the verdict's own (for the log).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Measures {
-    /// dz_r measured (dD_t - dD_f from mocap's velocities), m/s (NaN when unknown).
+    /// dz_r measured (dD_t - dD_f from mocap's velocities, low-pass filtered with
+    /// `closing_filter_s`), m/s (NaN when unknown).
     pub dz_r: f64,
     /// The longest time a tracked body's pose has been bit-identical, ns.
     pub frozen_ns: u64,
@@ -135,6 +136,9 @@ pub struct Supervisor {
     details: u32,
     /// Since when the current Hold counts towards escalation.
     hold_since: Option<u64>,
+    /// The closing speed near contact: mocap's dz_r low-pass filtered, with its frame time
+    /// (`closing_filter_s`; reset by a frame without it or after a gap in the stream).
+    closing: Option<(f64, u64)>,
 }
 
 impl Supervisor {
@@ -163,6 +167,7 @@ impl Supervisor {
             vehicles: None,
             details: 0,
             hold_since: None,
+            closing: None,
         }
     }
 
@@ -184,7 +189,23 @@ impl Supervisor {
                 });
             }
         }
+        self.closing = self.filtered_dz_r(&frame, t);
         self.frame = Some((frame, t));
+    }
+
+    /// The new filtered closing speed with `frame` at time `t`: the first frame's own dz_r
+    /// after a frame without one, or after more than `mocap_stale_ns` without a frame.
+    fn filtered_dz_r(&self, frame: &MocapFrame, t: u64) -> Option<(f64, u64)> {
+        let raw = measured_dz_r(frame)?;
+        let tau = self.limits.closing_filter_s;
+        Some(match self.closing {
+            Some((f, at)) if t > at && t - at <= self.limits.frame_stale_ns && tau > 0.0 => {
+                let dt = (t - at) as f64 * 1e-9;
+                (f + dt / (tau + dt) * (raw - f), t)
+            }
+            Some((f, at)) if t <= at => (f, at),
+            _ => (raw, t),
+        })
     }
 
     /// The newest status of the vehicles from the link.
@@ -283,11 +304,7 @@ impl Supervisor {
         let mut details = track;
         let mocap = mocap_reasons(frame, now_ns, &l) | detail::contract_bits(track);
         let figures = self.frame.as_ref().and_then(|(f, _)| cone_figures(f, &l));
-        let dz_r = self
-            .frame
-            .as_ref()
-            .and_then(|(f, _)| measured_dz_r(f))
-            .unwrap_or(f64::NAN);
+        let dz_r = self.closing.map_or(f64::NAN, |(v, _)| v);
         let setpoint = self.setpoint.as_ref().map(|(s, t)| (s, *t));
         let guidance = setpoint_reasons(setpoint, now_ns, &l);
 

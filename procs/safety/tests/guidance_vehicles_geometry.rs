@@ -390,6 +390,60 @@ fn geometry_in_the_supervisor_from_measured_velocities() {
     assert_eq!(state(&d), SafetyState::Hold);
 }
 
+#[test]
+fn one_noisy_frame_is_not_a_fall_a_sustained_one_is_held_within_frames() {
+    // 100 Hz frames in the zone (z_c = 0.125 m), closing at 0.75 m/s, limit 1 m/s
+    let mut s = Supervisor::new(&cfg()).expect("valid");
+    let f = [TGT[0], TGT[1], TGT[2] - 0.125];
+    let mut k = 0u64;
+    let mut feed = |s: &mut Supervisor, dz_r: f64| {
+        k += 1;
+        let now = T0 + k * 10 * MS;
+        // a tenth of a millimetre of marker jitter: a live pose, not a frozen one
+        let j = if k % 2 == 0 { 1e-4 } else { -1e-4 };
+        let mut fr = frame(k, now, [TGT[0] + j, TGT[1], TGT[2]], [f[0] - j, f[1], f[2]]);
+        fr.bodies[BODY_FOLLOWER].velocity = [0.0, 0.0, -dz_r];
+        s.on_frame(fr, now);
+        let mut sp = setpoint(k, now, Phase::Landing, TGT, f);
+        sp.reference.z_r = 0.125;
+        s.on_setpoint(sp, now);
+        s.evaluate(now).verdict.reasons & reason::CLOSING_SPEED != 0
+    };
+    for _ in 0..20 {
+        assert!(!feed(&mut s, -0.75));
+    }
+    // one frame reads 1.2 m/s (marker noise): filtered, 0.86 m/s, not held
+    assert!(!feed(&mut s, -1.2));
+    for _ in 0..5 {
+        feed(&mut s, -0.75);
+    }
+    // a real fall at 1.5 m/s is held within 4 frames (30 ms filter at 100 Hz)
+    let held = (1..=10).find(|_| feed(&mut s, -1.5));
+    assert!(held.is_some_and(|n| n <= 4), "held after {held:?} frames");
+    // closing_filter_s = 0: each frame's own, as before
+    let mut s = Supervisor::new(&SafetyConfig {
+        closing_filter_s: 0.0,
+        ..cfg()
+    })
+    .expect("valid");
+    for _ in 0..5 {
+        feed(&mut s, -0.75);
+    }
+    assert!(feed(&mut s, -1.2));
+}
+
+#[test]
+fn the_closing_filter_out_of_range_is_refused() {
+    for v in [-0.1, f64::NAN, 2.0] {
+        let e = Supervisor::new(&SafetyConfig {
+            closing_filter_s: v,
+            ..cfg()
+        })
+        .expect_err("out of range");
+        assert!(e.to_string().contains("closing_filter_s"), "{e}");
+    }
+}
+
 // ---- a normal flight is not held -----------------------------------------------------------
 
 #[test]

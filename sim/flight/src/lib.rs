@@ -77,6 +77,17 @@ pub fn guidance_config(contact_z_r: f64) -> GuidanceConfig {
     c.touchdown.contact_still_mps = 0.04;
     c.terminal.ground_effect_rotor_radius_m = perch_arena::ANT_R.rotor_radius_m;
     c.terminal.ground_effect_rotor_above_gear_m = perch_arena::ANT_R.gear_below_m;
+    c.wake = perch_guidance::WakeConfig {
+        gain: 1.0,
+        follower_mass_kg: perch_arena::ANT_R.mass_kg,
+        carrier_mass_kg: perch_arena::CARRIER_1.mass_kg,
+        rotor_disc_radius_m: perch_arena::ANT_R.rotor_radius_m
+            * f64::from(perch_arena::ANT_R.rotors).sqrt(),
+        rotor_above_gear_m: perch_arena::ANT_R.gear_below_m,
+        spread_deg: 12.0,
+        platform_half_m: perch_arena::CARRIER_1.platform_half_m,
+    };
+    c.chase_gain = 1.0;
     c
 }
 

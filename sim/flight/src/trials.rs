@@ -93,6 +93,9 @@ pub struct Preset {
     pub contact_offset_error_m: f64,
     /// Every law flies position-only set-points (2552) unless `--feed-forward on`.
     pub position_only: bool,
+    /// Guidance's compensations beyond the paper: the carrier's feed-forward against the
+    /// follower's wake (`[guidance.wake]`) and the chase's lead (`chase_gain`).
+    pub compensations: bool,
 }
 
 /// The presets: change them here.
@@ -103,13 +106,15 @@ pub const PRESETS: &[Preset] = &[
         mpc_z_p: None,
         contact_offset_error_m: 0.0,
         position_only: false,
+        compensations: true,
     },
     Preset {
         name: "paper",
-        about: "Table 1's limits, position-only set-points (2552), MPC_Z_P 2.0, contact offset 0.05 m uncompensated",
+        about: "Table 1's limits, position-only set-points (2552), MPC_Z_P 2.0, contact offset 0.05 m uncompensated, no wake feed-forward and no chase lead",
         mpc_z_p: Some(2.0),
         contact_offset_error_m: 0.05,
         position_only: true,
+        compensations: false,
     },
 ];
 
@@ -312,7 +317,8 @@ impl Disturbances {
         }
     }
 
-    fn follower_force(&self, t: f64) -> [f64; 3] {
+    /// The gusts' force on the follower at `t` s after t_0, N.
+    pub fn follower_force(&self, t: f64) -> [f64; 3] {
         let mut f = [0.0; 3];
         for g in self.gusts.iter().filter(|g| g.active(t)) {
             for (fk, gk) in f.iter_mut().zip(g.force_n) {
@@ -322,14 +328,16 @@ impl Disturbances {
         f
     }
 
-    fn carrier_force(&self, t: f64) -> [f64; 3] {
+    /// The sway's force on the carrier at `t` s after t_0, N.
+    pub fn carrier_force(&self, t: f64) -> [f64; 3] {
         let s = self.sway_amplitude_n
             * (std::f64::consts::TAU * t / self.sway_period_s + self.sway_phase_rad).sin();
         let d = self.sway_direction_rad;
         [s * d.cos(), s * d.sin(), 0.0]
     }
 
-    fn dropout(&self, t: f64) -> bool {
+    /// True while a mocap dropout is on at `t` s after t_0.
+    pub fn dropout(&self, t: f64) -> bool {
         self.dropouts
             .iter()
             .any(|&(at, n)| t >= at && t < at + f64::from(n) * 0.01)
@@ -399,6 +407,10 @@ impl Trial {
         g.jerk_limited.type_mask = mask;
         g.platform_height_m += d.platform_height_error_m;
         g.gear_offset_m = (g.gear_offset_m - self.preset.contact_offset_error_m).max(0.0);
+        if !self.preset.compensations {
+            g.wake.gain = 0.0;
+            g.chase_gain = 0.0;
+        }
         g
     }
 }

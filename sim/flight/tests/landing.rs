@@ -83,4 +83,46 @@ fn the_launch_file_values_do_not_autostart() {
     assert_eq!(g.terminal, mine.terminal);
     assert_eq!(g.jerk_limited, mine.jerk_limited);
     assert_eq!(g.touchdown, mine.touchdown);
+    assert_eq!(g.wake, mine.wake);
+    assert_eq!(g.chase_gain, mine.chase_gain);
+}
+
+/// The carrier's largest sink below its hover point, m, and the touchdown speed, m/s, of a
+/// jerk-limited landing in the arena with the wake feed-forward's gain `gain`.
+fn carrier_sink(gain: f64) -> (f64, f64) {
+    let arena = perch_arena::ArenaConfig::default();
+    let cz = perch_arena::contact_z_r(&perch_arena::CARRIER_1, &perch_arena::ANT_R);
+    let mut gc = perch_flight::guidance_config(cz);
+    gc.wake.gain = gain;
+    let hover = gc.target_hover_ned[2];
+    let mut f = Flight::with_configs(arena, gc, 3, Some(&safety_config(cz))).unwrap();
+    f.to_ready(Law::JerkLimited).unwrap();
+    f.take_sent();
+    f.land(Law::JerkLimited).unwrap();
+    let mut sink: f64 = 0.0;
+    f.until("touchdown or abort", |f| {
+        matches!(f.g.phase(), Phase::Touchdown | Phase::Abort)
+    })
+    .unwrap();
+    for s in f.take_sent() {
+        sink = sink.max(s.truth.bodies[perch_ipc::BODY_TARGET].position[2] - hover);
+    }
+    assert_eq!(f.g.phase(), Phase::Touchdown);
+    (sink, f.arena.truth().touchdown_dz_r.abs())
+}
+
+#[test]
+fn the_wake_feed_forward_keeps_the_carrier_from_sinking_under_the_landing_follower() {
+    let (with, v_with) = carrier_sink(1.0);
+    let (without, v_without) = carrier_sink(0.0);
+    println!(
+        "carrier sink {with:.3} m with the wake feed-forward ({v_with:.3} m/s at contact), \
+         {without:.3} m without ({v_without:.3} m/s)"
+    );
+    assert!(
+        without > 0.15,
+        "the arena's wake sinks the carrier: {without} m"
+    );
+    assert!(with < 0.06, "with the feed-forward: {with} m");
+    // (touchdown speeds are judged as distributions, by perch trials, not by one landing)
 }
