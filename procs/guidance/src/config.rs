@@ -22,6 +22,13 @@ pub struct GuidanceConfig {
     pub period_ms: u64,
     /// A setpoint every this many ticks. Default 2 (50 Hz).
     pub setpoint_every: u64,
+    /// With feed-forward (type_mask 2048) the follower's landing set-point is the reference
+    /// this far ahead, ms (default 0; rounded to whole periods; at most 200): the delay from a
+    /// set-point's computation to the follower's thrust (the 50 Hz set-point's age, the link,
+    /// PX4's velocity loop and the motors, 30-70 ms in the arena) would otherwise bring a law's
+    /// braking that much late. Bang-bang brakes at 2.5 m/s² in its last 0.2 s: 70 ms late, the
+    /// follower met the deck at 0.2-0.45 m/s in one landing in eight.
+    pub setpoint_lead_ms: u64,
     /// Start the landing from the first frame with both bodies valid, with no operator (for
     /// tests of the pipeline's plumbing and replays). Default false: a landing starts from
     /// phase ready on the operator's Land.
@@ -446,6 +453,7 @@ impl Default for GuidanceConfig {
             reference_target: ReferenceTarget::Measured,
             target_filter_s: 0.2,
             chase_gain: 0.0,
+            setpoint_lead_ms: 0,
             platform_height_m: 0.0,
             gear_offset_m: 0.0,
             abort_separation_m: 1.5,
@@ -622,6 +630,13 @@ impl GuidanceConfig {
             if !pos(v) {
                 return bad(key, v.to_string(), pos_why);
             }
+        }
+        if self.setpoint_lead_ms > 200 {
+            return bad(
+                "setpoint_lead_ms",
+                self.setpoint_lead_ms.to_string(),
+                "must be at most 200 ms",
+            );
         }
         if self.setpoint_every > 100 {
             return bad(

@@ -312,6 +312,8 @@ pub struct Guidance {
     /// The type_mask of the landing being flown.
     mask: u16,
     terminal: Option<Terminal>,
+    /// Ticks of [`Self::led_reference`] (`setpoint_lead_ms` / `period_ms`, rounded).
+    lead_steps: u64,
     /// Times this landing's law flew again from the measured state ([`REFLY_GAP_M`]).
     reflights: u32,
     /// The measured gaps of the current contact streak (a ring of the last contact_frames).
@@ -359,6 +361,8 @@ impl Guidance {
             pending_land: None,
             mask: cfg.landing_type_mask(cfg.law),
             terminal: None,
+            lead_steps: (cfg.setpoint_lead_ms.min(200) as f64 / cfg.period_ms.max(1) as f64).round()
+                as u64,
             reflights: 0,
             streak: [(0.0, 0.0); CONTACT_FRAMES_MAX],
             ramps: None,
@@ -848,7 +852,7 @@ impl Guidance {
     fn current_ramps(&self) -> Option<[Ramp; 2]> {
         match self.phase {
             Phase::Landing | Phase::Hold | Phase::Touchdown => {
-                let (p, v, a) = self.follower_landing();
+                let (p, v, a) = self.follower_landing(true);
                 Some([Ramp::at(self.cfg.target_hover_ned), Ramp { p, v, a }])
             }
             _ => self.ramps,
@@ -859,7 +863,11 @@ impl Guidance {
     /// chase: N, E are the carrier's (eqs. 25-26) and the carrier's filtered velocity is added
     /// to the feed-forward (eq. 6 with a carrier that moves: `dD_f^o = dD_t - dz_r^o`), so with
     /// type_mask 2048 the follower keeps over a swaying carrier instead of lagging it.
-    fn follower_landing(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    ///
+    /// With `lead`, the set-point sent: with feed-forward its reference is
+    /// [`Self::led_reference`]; without, the reference itself (the tracking error is measured
+    /// against the reference).
+    fn follower_landing(&self, lead: bool) -> ([f64; 3], [f64; 3], [f64; 3]) {
         let [n, e] = self.ref_ne();
         let vt = self.target_velocity();
         let s = &self.state;
@@ -872,24 +880,31 @@ impl Guidance {
             _ => 0.0,
         };
         match (self.phase, self.terminal) {
-            (Phase::Touchdown, _) => ([n, e, d + self.press_now], [0.0; 3], [0.0; 3]),
+            // the press, with the ground effect still fed forward: a contact detected a few
+            // millimetres up (a platform-height error) must not float back up in the cushion
+            (Phase::Touchdown, _) => ([n, e, d + self.press_now], [0.0; 3], [0.0, 0.0, ge]),
             (_, Some(t)) => (
                 [n, e, d + t.depth],
                 [vt[0], vt[1], vt[2] + t.speed],
                 [0.0, 0.0, t.acc + ge],
             ),
             // (0.0 - x, not -x: a zero stays +0.0)
-            _ => (
-                [n, e, d - s.z_r],
-                [vt[0], vt[1], vt[2] - s.dz_r],
-                [0.0, 0.0, 0.0 - s.u + ge],
-            ),
+            _ => {
+                let s = if lead { self.led_reference() } else { *s };
+                (
+                    [n, e, d - s.z_r],
+                    [vt[0], vt[1], vt[2] - s.dz_r],
+                    [0.0, 0.0, 0.0 - s.u + ge],
+                )
+            }
         }
     }
 
     /// The wake's modelled push on the carrier's platform now, N, from the measured geometry
-    /// and the follower's lift: its reference acceleration while the law flies it (the braking
-    /// lifts harder), its weight otherwise. None without a tracked pair.
+    /// and the follower's lift: its weight plus the law's relative acceleration while the law
+    /// flies (the braking lifts harder), its weight otherwise (the terminal phase, the press;
+    /// adding the ground-effect feed-forward's share as well did worse in `perch trials`). None
+    /// without a tracked pair.
     fn wake_push_n(&self) -> Option<f64> {
         let f = self.frame.as_ref()?;
         let (t, fo) = (&f.bodies[BODY_TARGET], &f.bodies[BODY_FOLLOWER]);
@@ -923,6 +938,29 @@ impl Guidance {
         } else {
             mask
         }
+    }
+
+    /// The reference `setpoint_lead_ms` ahead (GuidanceConfig::setpoint_lead_ms): integrated on
+    /// from the current state by the law (by its hold while held), never past its touchdown,
+    /// with feed-forward only (position only, PX4 lags by a second: a lead of tens of ms is
+    /// nothing there, and the paper's laws fly as derived).
+    fn led_reference(&self) -> RefState {
+        let mut s = self.state;
+        if self.mask != MASK_FEED_FORWARD {
+            return s;
+        }
+        let held = self.held();
+        for _ in 0..self.lead_steps {
+            if s.landed {
+                break;
+            }
+            if held {
+                self.law.hold(&mut s, self.dt);
+            } else {
+                self.law.step(&mut s, self.dt);
+            }
+        }
+        s
     }
 
     fn held(&self) -> bool {
@@ -975,11 +1013,20 @@ impl Guidance {
             Phase::Landing | Phase::Hold => self.step_landing(steps, tick.index),
             Phase::Touchdown => {
                 let td = self.cfg.touchdown;
-                self.press_now =
-                    (self.press_now + td.press_rate_mps * self.dt * steps as f64).min(td.press_m);
+                let held = self.held();
+                if held {
+                    // a hold lifts the follower off (safety holds no follower in contact): the
+                    // press stops, and starts again from the deck after it, not from 0.4 m
+                    // under it (which slammed the follower down at 0.4 m/s)
+                    self.press_now = 0.0;
+                } else {
+                    self.press_now = (self.press_now + td.press_rate_mps * self.dt * steps as f64)
+                        .min(td.press_m);
+                }
+                self.was_held = held;
                 if self.follower_disarmed() {
                     tracing::info!("the follower is disarmed on the platform: landed");
-                    let (mut p, _, _) = self.follower_landing();
+                    let (mut p, _, _) = self.follower_landing(true);
                     p[2] -= self.cfg.touchdown.press_m;
                     self.ramps = Some([Ramp::at(self.cfg.target_hover_ned), Ramp::at(p)]);
                     self.phase = Phase::Landed;
@@ -1194,7 +1241,7 @@ impl Guidance {
         if !self.new_frame {
             return;
         }
-        let (sp, _, _) = self.follower_landing();
+        let (sp, _, _) = self.follower_landing(false);
         if let Some((fp, _)) = self.measured_pos(BODY_FOLLOWER) {
             self.max_err = self.max_err.max(norm(sub(fp, sp)));
         }
@@ -1390,7 +1437,7 @@ impl Guidance {
                     ..common
                 };
                 // eqs. 25-26 and 19, feed-forward dD_f^o = -dz_r^o, ddD_f^o = -u (eq. 6)
-                let (mut position, velocity, accel) = self.follower_landing();
+                let (mut position, velocity, accel) = self.follower_landing(true);
                 // the chase's lead on the measured offset while landing
                 // (GuidanceConfig::chase_gain)
                 if let (Phase::Landing, Some((fp, _))) =

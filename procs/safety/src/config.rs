@@ -135,7 +135,7 @@ pub struct SafetyConfig {
     /// The margin kept inside the platform's tolerance, metres (default 0.03).
     #[serde(default = "default_platform_margin")]
     pub platform_margin_m: f64,
-    /// A follower whose measured gap z_c is below this (metres, default 0.02) is in contact:
+    /// A follower whose measured gap z_c is below this (metres, default 0.01) is in contact:
     /// the cone is not enforced (a hold would lift a follower resting on the deck off it, the
     /// one thing worse than staying there); the geometry checks still apply.
     #[serde(default = "default_contact_band")]
@@ -164,7 +164,7 @@ fn default_platform_margin() -> f64 {
     0.03
 }
 fn default_contact_band() -> f64 {
-    0.02
+    0.01
 }
 fn default_cone_margin() -> f64 {
     0.02

@@ -15,6 +15,8 @@ use perch_ipc::{
 
 /// MAVLink POSITION_TARGET_TYPEMASK of every command safety makes itself: position and yaw only.
 pub const TYPE_MASK_POSITION: u16 = 2552;
+/// POSITION_TARGET_TYPEMASK with position, velocity and acceleration.
+const TYPE_MASK_FEED_FORWARD: u16 = 2048;
 
 /// A change of state or of reasons, for the log.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -100,6 +102,12 @@ struct Anchor {
     follower_yaw: Option<f64>,
     /// The follower's held position when the target is not tracked.
     follower_fallback: Option<[f64; 3]>,
+    /// The target's last approved acceleration feed-forward (type_mask 2048), kept by the hold
+    /// and the abort: guidance feeds the carrier forward against the follower's wake
+    /// (`[guidance.wake]`, up to a quarter of g near contact), and the push does not stop
+    /// when the landing does; dropped, the carrier sank at 2.4 m/s² under a follower held over
+    /// it. Bounded by `setpoint_accel_max` as every approved set-point.
+    target_accel: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -455,6 +463,16 @@ impl Supervisor {
                 })
                 .or(good[BODY_TARGET].map(|g| (g.position, g.yaw)));
         }
+        if self.anchor.target_accel.is_none() {
+            self.anchor.target_accel = a
+                .map(|s| s.vehicles[BODY_TARGET])
+                .filter(|v| {
+                    v.type_mask == TYPE_MASK_FEED_FORWARD
+                        && v.is_finite()
+                        && v.accel.iter().any(|&a| a != 0.0)
+                })
+                .map(|v| v.accel);
+        }
         if self.anchor.follower_yaw.is_none() {
             self.anchor.follower_yaw = a
                 .map(|s| s.vehicles[BODY_FOLLOWER].yaw)
@@ -511,14 +529,25 @@ impl Supervisor {
                 (f, self.anchor.z_r.unwrap_or(tpos[2] - f[2]))
             }
         };
-        Some(made_command(
+        let mut c = made_command(
             now_ns,
             [(tpos, tyaw), (fpos, fyaw)],
             z_r,
             SafetyState::Hold,
             CommandSource::SafetyHold,
             Phase::Hold,
-        ))
+        );
+        self.keep_target_accel(&mut c);
+        Some(c)
+    }
+
+    /// The anchored acceleration feed-forward of the target, on a made command.
+    fn keep_target_accel(&self, c: &mut Command) {
+        if let Some(a) = self.anchor.target_accel {
+            let t = &mut c.vehicles[BODY_TARGET];
+            t.accel = a;
+            t.type_mask = TYPE_MASK_FEED_FORWARD;
+        }
     }
 
     /// The abort: the target holds its anchored position; the follower climbs straight above the
@@ -533,14 +562,16 @@ impl Supervisor {
         if let Some(d0) = self.abort.and_then(|a| a.follower_d) {
             d = d.min(d0);
         }
-        Some(made_command(
+        let mut c = made_command(
             now_ns,
             [(tpos, tyaw), ([t[0], t[1], d], fyaw)],
             t[2] - d,
             SafetyState::Abort,
             CommandSource::SafetyAbort,
             Phase::Abort,
-        ))
+        );
+        self.keep_target_accel(&mut c);
+        Some(c)
     }
 }
 

@@ -664,6 +664,36 @@ fn assert_held(v: &perch_ipc::VehicleSetpoint, pos: [f64; 3], yaw: f64) {
 }
 
 #[test]
+fn a_hold_keeps_the_carriers_acceleration_feed_forward() {
+    // guidance feeds the carrier forward against the follower's wake (2.4 m/s² up near
+    // contact); a hold (and an abort) keeps it: the push does not stop when the landing does
+    let now = T0;
+    let mut s = healthy(now);
+    let mut approved = setpoint(2, now, TGT, [1.0, 2.0, -2.25]);
+    approved.vehicles[BODY_TARGET].accel = [0.0, 0.0, -2.4];
+    s.on_setpoint(approved, now);
+    assert_eq!(state(&s.evaluate(now)), SafetyState::Safe);
+    s.on_operator(&OperatorRequest {
+        id: 1,
+        publish_ns: now,
+        op: OperatorOp::Hold as u8,
+        ..Default::default()
+    })
+    .expect("a valid request");
+    let d = s.evaluate(now + MS);
+    assert_eq!(state(&d), SafetyState::Hold);
+    let c = d.command.expect("hold");
+    let t = c.vehicles[BODY_TARGET];
+    assert_eq!(t.accel, [0.0, 0.0, -2.4]);
+    assert_eq!(t.type_mask, 2048);
+    assert_eq!(t.velocity, [0.0; 3]);
+    assert_eq!(t.position, TGT);
+    // the follower's hold is position only, as every hold
+    assert_eq!(c.vehicles[BODY_FOLLOWER].type_mask, 2552);
+    assert_eq!(c.vehicles[BODY_FOLLOWER].accel, [0.0; 3]);
+}
+
+#[test]
 fn hold_without_guidance_is_computed_from_mocap() {
     // guidance never spoke: the hold comes from the frames alone
     let now = T0;

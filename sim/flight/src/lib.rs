@@ -88,6 +88,7 @@ pub fn guidance_config(contact_z_r: f64) -> GuidanceConfig {
         platform_half_m: perch_arena::CARRIER_1.platform_half_m,
     };
     c.chase_gain = 1.0;
+    c.setpoint_lead_ms = 50;
     c
 }
 

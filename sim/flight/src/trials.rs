@@ -94,7 +94,8 @@ pub struct Preset {
     /// Every law flies position-only set-points (2552) unless `--feed-forward on`.
     pub position_only: bool,
     /// Guidance's compensations beyond the paper: the carrier's feed-forward against the
-    /// follower's wake (`[guidance.wake]`) and the chase's lead (`chase_gain`).
+    /// follower's wake (`[guidance.wake]`), the chase's lead (`chase_gain`) and the set-point's
+    /// lead (`setpoint_lead_ms`).
     pub compensations: bool,
 }
 
@@ -110,7 +111,7 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "paper",
-        about: "Table 1's limits, position-only set-points (2552), MPC_Z_P 2.0, contact offset 0.05 m uncompensated, no wake feed-forward and no chase lead",
+        about: "Table 1's limits, position-only set-points (2552), MPC_Z_P 2.0, contact offset 0.05 m uncompensated, no wake feed-forward, no chase or set-point lead",
         mpc_z_p: Some(2.0),
         contact_offset_error_m: 0.05,
         position_only: true,
@@ -410,6 +411,7 @@ impl Trial {
         if !self.preset.compensations {
             g.wake.gain = 0.0;
             g.chase_gain = 0.0;
+            g.setpoint_lead_ms = 0;
         }
         g
     }
