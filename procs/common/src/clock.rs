@@ -90,6 +90,17 @@ impl PeriodicTimer {
     pub fn next_deadline_ns(&self) -> u64 {
         self.start_ns + self.next * self.period_ns
     }
+    /// Moves the grid by `delta_ns` (negative: earlier) from the next tick on, as a
+    /// disciplined loop slews its phase. The tick indices go on as they were (an integration on
+    /// them keeps its exact dt); the next deadline never moves into the past, nor closer to
+    /// the previous one than half a period.
+    pub fn shift(&mut self, delta_ns: i64) {
+        let next = self.next_deadline_ns();
+        let floor = (next.saturating_sub(self.period_ns / 2)).max(now_ns());
+        let want = next.saturating_add_signed(delta_ns).max(floor);
+        let applied = want as i128 - next as i128;
+        self.start_ns = (self.start_ns as i128 + applied).max(0) as u64;
+    }
     /// Sleeps until the next deadline and returns the tick.
     pub fn wait(&mut self) -> Tick {
         self.wait_then(|_| ())
@@ -100,6 +111,17 @@ impl PeriodicTimer {
     /// to the tick's output. With no spin lead, `early` runs after the wake-up. Should `early`
     /// outlast the lead, the tick is late by the difference and says so in `lateness_ns`.
     pub fn wait_then(&mut self, early: impl FnOnce(u64)) -> Tick {
+        self.wait_then_until(early, || false)
+    }
+    /// Like [`wait_then`](Self::wait_then), but the spin to the deadline ends as soon as
+    /// `ready()` is true: a tick that waits for an input starts when it arrives, and at its
+    /// deadline at the latest (a disciplined loop's frame, [`Tick::lateness_ns`] 0 when early).
+    /// `ready` is polled only in the spin lead.
+    pub fn wait_then_until(
+        &mut self,
+        early: impl FnOnce(u64),
+        mut ready: impl FnMut() -> bool,
+    ) -> Tick {
         let mut skipped = 0;
         let now = now_ns();
         let deadline = self.next_deadline_ns();
@@ -112,7 +134,7 @@ impl PeriodicTimer {
         if self.spin_lead_ns > 0 {
             sleep_until_ns(deadline - self.spin_lead_ns);
             early(self.next);
-            spin_until(|| (now_ns() >= deadline).then_some(()), deadline);
+            spin_until(|| (ready() || now_ns() >= deadline).then_some(()), deadline);
         } else {
             sleep_until_ns(deadline);
             early(self.next);
@@ -120,7 +142,8 @@ impl PeriodicTimer {
         let woke = now_ns();
         let tick = Tick {
             index: self.next,
-            deadline_ns: deadline,
+            // a tick that started early (its input ready) starts there
+            deadline_ns: deadline.min(woke),
             lateness_ns: woke.saturating_sub(deadline),
             skipped,
         };

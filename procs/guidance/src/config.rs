@@ -80,6 +80,8 @@ pub struct GuidanceConfig {
     pub terminal: TerminalConfig,
     /// `[guidance.wake]`.
     pub wake: WakeConfig,
+    /// `[guidance.frame_lock]`: the loop locked in phase to the mocap frames.
+    pub frame_lock: crate::FrameLockConfig,
     /// `[guidance.jerk_limited]`.
     pub jerk_limited: JerkLimitedConfig,
     /// Heading set-point of both vehicles, radians from north.
@@ -462,6 +464,7 @@ impl Default for GuidanceConfig {
             touchdown: TouchdownConfig::default(),
             terminal: TerminalConfig::default(),
             wake: WakeConfig::default(),
+            frame_lock: crate::FrameLockConfig::default(),
             jerk_limited: JerkLimitedConfig::default(),
             yaw_rad: 0.0,
             rt: RtConfig::default(),
@@ -630,6 +633,28 @@ impl GuidanceConfig {
             if !pos(v) {
                 return bad(key, v.to_string(), pos_why);
             }
+        }
+        let fl = &self.frame_lock;
+        let p_us = self.period_ms.saturating_mul(1000);
+        for (key, v, max) in [
+            ("frame_lock.margin_us", fl.margin_us, p_us / 2),
+            ("frame_lock.max_slew_us", fl.max_slew_us, p_us / 10),
+            ("frame_lock.locked_within_us", fl.locked_within_us, p_us / 4),
+            ("frame_lock.lost_after_ms", fl.lost_after_ms, 10_000),
+        ] {
+            if v > max {
+                return bad(key, v.to_string(), "must be at most a fraction of the period (margin half, slew a tenth, lock band a quarter; lost_after_ms 10 s)");
+            }
+        }
+        if !(fl.gain.is_finite() && fl.gain > 0.0 && fl.gain <= 1.0) {
+            return bad("frame_lock.gain", fl.gain.to_string(), "must be in (0, 1]");
+        }
+        if fl.lock_after_frames == 0 || fl.lock_after_frames > 10_000 {
+            return bad(
+                "frame_lock.lock_after_frames",
+                fl.lock_after_frames.to_string(),
+                "must be 1 to 10000",
+            );
         }
         if self.setpoint_lead_ms > 200 {
             return bad(

@@ -117,6 +117,7 @@
 //! ```
 
 mod config;
+mod frame_lock;
 mod guidance;
 mod jerk;
 mod laws;
@@ -127,6 +128,7 @@ pub use config::{
     LoadConfigError, PositioningConfig, ReferenceTarget, TerminalConfig, TouchdownConfig,
     WakeConfig, SECTION,
 };
+pub use frame_lock::{FrameLock, FrameLockConfig, LockState};
 pub use guidance::{Guidance, GuidanceCounters, LandRefused, LandingReport, NoTakeOver, TakeOver};
 pub use jerk::{integrate, velocity_change, JerkLimited, JerkLimits, Phase as JerkPhase, Profile};
 pub use laws::{

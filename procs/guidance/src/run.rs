@@ -1,6 +1,7 @@
 //! The 100 Hz loop of the process: the only part of the crate that does I/O.
 
 use crate::config::GuidanceConfig;
+use crate::frame_lock::{FrameLock, LockState};
 use crate::guidance::{Guidance, TakeOver};
 use crate::laws::Law;
 use perch_common::{
@@ -39,6 +40,8 @@ pub struct RunSummary {
     pub wake: Figures,
     /// The work of one tick (read inputs, integrate, publish).
     pub compute: Figures,
+    /// The age of the frame each tick used: the tick's start minus mocap's publish of it.
+    pub frame_age: Figures,
 }
 
 /// Runs the guidance loop in namespace `ns` until `shutdown` is requested (or `max_ticks` ticks
@@ -65,6 +68,10 @@ pub fn run(
     let period_ns = period.as_nanos() as u64;
     let mut wake = Figures::new("wake", period_ns);
     let mut compute = Figures::new("compute", period_ns);
+    // a frame older than a period at its tick is a missed frame
+    let mut frame_age = Figures::new("frame-age", period_ns);
+    let mut lock = FrameLock::new(&cfg.frame_lock, period_ns);
+    let mut last_frame_seq = 0u64;
     let mut g = Guidance::new(cfg);
     let started_ns = now_ns();
     let mut last_request = 0u64;
@@ -89,8 +96,14 @@ pub fn run(
         outcome: RequestOutcome::None,
     };
 
-    let mut timer =
-        PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(cfg.rt.poll_lead_us));
+    // with the frame lock, the spin lead covers the frame's arrival window (twice the margin):
+    // once locked, a tick starts when its frame arrives, at its deadline at the latest
+    let lead_us = if cfg.frame_lock.enabled {
+        cfg.rt.poll_lead_us.max(2 * cfg.frame_lock.margin_us)
+    } else {
+        cfg.rt.poll_lead_us
+    };
+    let mut timer = PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(lead_us));
     while !shutdown.requested() && max_ticks.is_none_or(|m| ticks < m) {
         // The slow inputs (vehicles, verdicts, operator requests) are read and the setpoint's
         // sample is loaned when the timer wakes, `poll_lead_us` before the deadline, so that
@@ -98,53 +111,61 @@ pub fn run(
         // setpoint. All from shared memory (no system call). A verdict that lands in the lead
         // is read at the next tick, as one landing just after the deadline always was.
         let mut loan = None;
-        let tick = timer.wait_then(|index| {
-            if index.is_multiple_of(cfg.setpoint_every) {
-                // the setpoint's sample too, so the loan's cost is off the path (a failed
-                // loan is tried again at the publish, where its error is counted)
-                loan = setpoints.loan().ok();
-            }
-            if let Some(v) = vehicles.latest() {
-                g.on_vehicles(&v);
-            }
-            if let Some(v) = verdicts.latest() {
-                if deciding {
-                    last_verdict = Some(v);
+        let locked = lock.state() == LockState::Locked;
+        // a frame that came before the tick's window is taken at the wake, so that only a
+        // fresh one starts the tick early (a stale one would start every tick before its frame)
+        let mut early_frame = None;
+        let tick = timer.wait_then_until(
+            |index| {
+                early_frame = frames.latest();
+                if index.is_multiple_of(cfg.setpoint_every) {
+                    // the setpoint's sample too, so the loan's cost is off the path (a failed
+                    // loan is tried again at the publish, where its error is counted)
+                    loan = setpoints.loan().ok();
                 }
-                let before = g.safety();
-                match g.on_verdict(&v) {
-                    Ok(s) if s != before => tracing::info!("safety: {before} -> {s}"),
-                    Ok(_) => {}
-                    Err(e) => tracing::warn!(seq = v.seq, "verdict rejected: {e}"),
+                if let Some(v) = vehicles.latest() {
+                    g.on_vehicles(&v);
                 }
-            }
-            while let Some(req) = operator.next() {
-                // a late joiner gets the last request (history 1): only requests made after start
-                if req.publish_ns < started_ns || req.id == last_request {
-                    continue;
-                }
-                // aged on arrival by this process's clock: a future stamp never passes
-                if let Err(e) = req.age_on_arrival(perch_common::now_ns()) {
-                    refused += 1;
-                    last_request = req.id;
-                    tracing::warn!(id = req.id, "operator request {e}");
-                    continue;
-                }
-                last_request = req.id;
-                let outcome = match handle_request(&mut g, &req, index) {
-                    Ok(()) => RequestOutcome::Accepted,
-                    Err(e) => {
-                        refused += 1;
-                        tracing::warn!(id = req.id, "operator request refused: {e}");
-                        RequestOutcome::Refused
+                if let Some(v) = verdicts.latest() {
+                    if deciding {
+                        last_verdict = Some(v);
                     }
-                };
-                ack = Ack {
-                    id: perch_ipc::ack(req.id),
-                    outcome,
-                };
-            }
-        });
+                    let before = g.safety();
+                    match g.on_verdict(&v) {
+                        Ok(s) if s != before => tracing::info!("safety: {before} -> {s}"),
+                        Ok(_) => {}
+                        Err(e) => tracing::warn!(seq = v.seq, "verdict rejected: {e}"),
+                    }
+                }
+                while let Some(req) = operator.next() {
+                    // a late joiner gets the last request (history 1): only requests made after start
+                    if req.publish_ns < started_ns || req.id == last_request {
+                        continue;
+                    }
+                    // aged on arrival by this process's clock: a future stamp never passes
+                    if let Err(e) = req.age_on_arrival(perch_common::now_ns()) {
+                        refused += 1;
+                        last_request = req.id;
+                        tracing::warn!(id = req.id, "operator request {e}");
+                        continue;
+                    }
+                    last_request = req.id;
+                    let outcome = match handle_request(&mut g, &req, index) {
+                        Ok(()) => RequestOutcome::Accepted,
+                        Err(e) => {
+                            refused += 1;
+                            tracing::warn!(id = req.id, "operator request refused: {e}");
+                            RequestOutcome::Refused
+                        }
+                    };
+                    ack = Ack {
+                        id: perch_ipc::ack(req.id),
+                        outcome,
+                    };
+                }
+            },
+            || locked && frames.has_samples(),
+        );
         let t0 = now_ns();
         wake.record(tick.lateness_ns);
         if tick.lateness_ns >= period_ns {
@@ -155,7 +176,21 @@ pub fn run(
             tracing::warn!("stalled: {} ticks skipped", tick.skipped);
         }
 
-        let frame = frames.latest();
+        let frame = frames.latest().or(early_frame);
+        let mut new_frame = false;
+        if let Some(f) = &frame {
+            if f.seq != last_frame_seq {
+                last_frame_seq = f.seq;
+                new_frame = true;
+                lock.on_frame(f.publish_ns);
+            }
+            let age = t0.saturating_sub(f.publish_ns);
+            frame_age.record(age);
+            if age >= period_ns {
+                frame_age.miss(1);
+            }
+        }
+        lock.on_tick(new_frame);
         let phase = g.phase();
         let mut sp = g.tick(frame.as_ref(), &tick);
         if deciding {
@@ -183,10 +218,12 @@ pub fn run(
             }
         }
         ticks += 1;
-        compute.record(now_ns().saturating_sub(t0));
+        let done = now_ns();
+        compute.record(done.saturating_sub(t0));
+        timer.shift(lock.correction(timer.next_deadline_ns(), done));
         let c = g.counters();
         stats.maybe_publish(
-            &mut [&mut wake, &mut compute],
+            &mut [&mut wake, &mut compute, &mut frame_age],
             &[
                 ("ticks", ticks),
                 ("setpoints", published),
@@ -196,6 +233,9 @@ pub fn run(
                 ("verdicts-rejected", c.verdicts_rejected),
                 ("hold-ticks", c.hold_ticks),
                 ("requests-refused", refused + c.starts_refused),
+                ("frame-lock", lock.state() as u64),
+                ("frame-lock-error-us", lock.error_ns().unsigned_abs() / 1000),
+                ("frames-late", lock.late_frames()),
             ],
         );
     }
@@ -215,6 +255,7 @@ pub fn run(
         publish_errors,
         wake,
         compute,
+        frame_age,
     })
 }
 

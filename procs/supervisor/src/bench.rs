@@ -436,6 +436,18 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         end[i].as_ref()?.find_loop(name).copied()
     };
     let wake = find("guidance", "wake");
+    let frame_age = find("guidance", "frame-age");
+    let guidance_counter = |name: &str| {
+        let i = perch_ipc::STATS_PROCESSES
+            .iter()
+            .position(|p| *p == "guidance")?;
+        end[i].as_ref()?.counter(name)
+    };
+    let lock_state = guidance_counter("frame-lock").map(|s| match s {
+        2 => "locked",
+        1 => "locking",
+        _ => "free-running",
+    });
     let sp_lat = find("link", "setpoint-latency");
     let sp_hops = find("link", "setpoint-hops");
     let cmd_hop = find("link", "command-hop");
@@ -486,6 +498,14 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         // how long the timer loop and the hop ran each in the bracket after the pipeline
         "bare_hop_after_seconds": after,
         "guidance_wake_lateness": wake.as_ref().map(wire_json),
+        // the age of the frame each guidance tick used (tick start - mocap's publish), and the
+        // frame lock's state and phase error at the end ([guidance.frame_lock])
+        "frame_age_at_tick": frame_age.as_ref().map(wire_json),
+        "frame_lock": {
+            "state": lock_state,
+            "phase_error_us": guidance_counter("frame-lock-error-us"),
+            "late_frames": guidance_counter("frames-late"),
+        },
         "setpoint_latency": sp_lat.as_ref().map(wire_json),
         "setpoint_hops": sp_hops.as_ref().map(wire_json),
         // where the setpoint's time goes: guidance's tick (wake to publish, after its
@@ -531,6 +551,7 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         ("bare timer lateness", "bare_timer_lateness"),
         ("bare timer lateness, after", "bare_timer_lateness_after"),
         ("guidance wake lateness", "guidance_wake_lateness"),
+        ("frame age at guidance tick", "frame_age_at_tick"),
         ("bare iceoryx2 hop", "bare_hop_latency"),
         ("bare iceoryx2 hop, after", "bare_hop_latency_after"),
         ("setpoint latency tick->udp", "setpoint_latency"),

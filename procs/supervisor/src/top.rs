@@ -115,6 +115,24 @@ pub fn run(ns: &str, shutdown: &Shutdown, frames: u64) -> Result<i32, ClientErro
                 ));
             }
         }
+        if let Some(g) = s_stats
+            .iter()
+            .flatten()
+            .find(|s| s.process.as_str() == "guidance")
+        {
+            if let Some(l) = g.counter("frame-lock") {
+                o.push_str(&format!(
+                    "frame lock {}  phase error {} us  late frames {}\n",
+                    match l {
+                        2 => "locked",
+                        1 => "locking",
+                        _ => "free-running",
+                    },
+                    g.counter("frame-lock-error-us").unwrap_or(0),
+                    g.counter("frames-late").unwrap_or(0)
+                ));
+            }
+        }
         if let Some(s) = s_sp {
             o.push_str(&format!(
                 "\nphase {}  law {}  z_r^o {:.3} m  dz_r^o {:.3} m/s  u {:.3} m/s2\n",
