@@ -39,6 +39,9 @@ impl Default for RecorderConfig {
     }
 }
 
+/// The largest `rotate_mb`, MiB (1 TiB): a file is rotated long before.
+pub const MAX_ROTATE_MB: f64 = 1_048_576.0;
+
 /// A value of `[recorder]` is out of range.
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: in [recorder]: `{key}` {why}")]
@@ -104,14 +107,26 @@ impl RecorderConfig {
             key,
             why: why.to_string(),
         };
-        if !(cfg.rotate_mb.is_finite() && cfg.rotate_mb >= 0.0) {
-            return Err(bad("rotate_mb", "must be a size in MiB >= 0 (0: no limit)").into());
+        if !(cfg.rotate_mb.is_finite() && (0.0..=MAX_ROTATE_MB).contains(&cfg.rotate_mb)) {
+            return Err(bad(
+                "rotate_mb",
+                &format!(
+                    "is {}, must be a size in MiB >= 0 (0: no limit) and at most {MAX_ROTATE_MB} \
+                     (1 TiB)",
+                    cfg.rotate_mb
+                ),
+            )
+            .into());
         }
         if cfg.compression != "zstd" && cfg.compression != "none" {
             return Err(bad("compression", "must be \"zstd\" or \"none\"").into());
         }
         if cfg.interval_ms == 0 || cfg.interval_ms > 1000 {
-            return Err(bad("interval_ms", "must be 1 to 1000 (ms)").into());
+            return Err(bad(
+                "interval_ms",
+                &format!("is {}, must be 1 to 1000 (ms)", cfg.interval_ms),
+            )
+            .into());
         }
         if cfg.output_dir.as_os_str().is_empty() {
             return Err(bad("output_dir", "must name a directory").into());
@@ -119,9 +134,9 @@ impl RecorderConfig {
         cfg.output_dir = resolve(&file.path, &cfg.output_dir);
         Ok(cfg)
     }
-    /// The size limit in bytes (0: none).
+    /// The size limit in bytes (0: none; a hand-built value out of range saturates).
     pub fn rotate_bytes(&self) -> u64 {
-        (self.rotate_mb * 1024.0 * 1024.0) as u64
+        (self.rotate_mb.clamp(0.0, MAX_ROTATE_MB) * 1024.0 * 1024.0) as u64
     }
 }
 
@@ -181,5 +196,38 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("compression"), "{e}");
+    }
+
+    #[test]
+    fn every_numeric_key_refuses_nan_infinite_negative_and_absurd_values_naming_the_key() {
+        let cases = [
+            ("rotate_mb", "nan"),
+            ("rotate_mb", "inf"),
+            ("rotate_mb", "-inf"),
+            ("rotate_mb", "-1.0"),
+            ("rotate_mb", "1e300"),
+            ("rotate_mb", "1048577.0"),
+            ("interval_ms", "0"),
+            ("interval_ms", "-1"),
+            ("interval_ms", "1001"),
+            // made nanoseconds, it would wrap
+            ("interval_ms", "18446744073710"),
+            ("interval_ms", "1.5"),
+            ("rt", "{ cpu = 5000 }"),
+            ("rt", "{ fifo_priority = -1 }"),
+            ("rt", "{ timer_slack_ns = 18446744073710 }"),
+        ];
+        for (key, value) in cases {
+            let e = load(&format!("[recorder]\n{key} = {value}\n"))
+                .expect_err(&format!("{key} = {value}"))
+                .to_string();
+            assert!(
+                e.contains(key) && e.contains("pipeline.toml"),
+                "{key} = {value}: {e}"
+            );
+        }
+        // the bounds themselves load
+        let c = load("[recorder]\nrotate_mb = 1048576.0\ninterval_ms = 1000\n").expect("bounds");
+        assert_eq!(c.rotate_bytes(), 1 << 40);
     }
 }

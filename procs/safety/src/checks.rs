@@ -94,13 +94,13 @@ impl Limits {
             cone_q: cfg.cone_q,
             cone_margin_m: cfg.cone_margin_m,
             cone_phase_mask: mask(cfg.phases()?),
-            frame_stale_ns: cfg.frame_stale_ms * 1_000_000,
-            setpoint_deadline_ns: cfg.setpoint_deadline_ms * 1_000_000,
-            setpoint_period_ns: cfg.setpoint_period_ms * 1_000_000,
+            frame_stale_ns: cfg.frame_stale_ms.saturating_mul(1_000_000),
+            setpoint_deadline_ns: cfg.setpoint_deadline_ms.saturating_mul(1_000_000),
+            setpoint_period_ns: cfg.setpoint_period_ms.saturating_mul(1_000_000),
             max_velocity_mps: cfg.max_velocity_mps,
             max_accel_mps2: cfg.max_accel_mps2,
             abort_separation_m: cfg.abort_separation_m,
-            frozen_ns: cfg.frozen_ms * 1_000_000,
+            frozen_ns: cfg.frozen_ms.saturating_mul(1_000_000),
             jump_speed_mps: cfg.jump_speed_mps,
             jump_margin_m: cfg.jump_margin_m,
             fence_lo: cfg.geofence_min_ned.map(|v| v + g),
@@ -124,7 +124,7 @@ impl Limits {
             } else {
                 0.0
             },
-            hold_escalation_ns: cfg.hold_escalation_ms * 1_000_000,
+            hold_escalation_ns: cfg.hold_escalation_ms.saturating_mul(1_000_000),
             escalation_phase_mask: mask(parse_phases("escalation_phases", &cfg.escalation_phases)?),
             abort_reasons: cfg.abort_reason_bits()?,
         })

@@ -308,6 +308,19 @@ pub struct InvalidValue {
     pub why: String,
 }
 
+/// The largest length a `[safety]` key may give (a distance, tolerance or margin), metres: ten
+/// times the size of any arena perch flies in.
+pub const MAX_LENGTH_M: f64 = 100.0;
+/// The largest speed a `[safety]` key may give, m/s.
+pub const MAX_SPEED_MPS: f64 = 100.0;
+/// The largest acceleration a `[safety]` key may give, m/s² (about 10 g).
+pub const MAX_ACCEL_MPS2: f64 = 100.0;
+/// The largest cone slope `cone_m` (dimensionless; the paper's is 0.5).
+pub const MAX_CONE_SLOPE: f64 = 100.0;
+/// The longest duration a `[safety]` key may give, ms (an hour): made nanoseconds, it stays far
+/// from `u64`'s range.
+pub const MAX_DURATION_MS: u64 = 3_600_000;
+
 impl SafetyConfig {
     /// The cone's floor near contact from the platform and gear geometry, metres:
     /// `platform_half_m - gear_half_m - platform_margin_m` (0 without a platform, or when the
@@ -331,21 +344,39 @@ impl SafetyConfig {
         Ok(cfg)
     }
 
-    /// Checks every value's range.
+    /// Checks every value's range: every number finite and within a physical bound (lengths
+    /// [`MAX_LENGTH_M`], speeds [`MAX_SPEED_MPS`], accelerations [`MAX_ACCEL_MPS2`], durations
+    /// [`MAX_DURATION_MS`], so none overflows when made nanoseconds), the key named in the error.
     pub fn validate(&self) -> Result<(), InvalidValue> {
         let bad = |key: &'static str, why: String| Err(InvalidValue { key, why });
-        let finite_min = |key: &'static str, v: f64, min: f64, strict: bool| {
-            let ok = v.is_finite() && if strict { v > min } else { v >= min };
+        // lo < v (strict) or lo <= v, and v <= hi, v finite
+        let within = |key: &'static str, v: f64, lo: f64, strict: bool, hi: f64| {
+            let ok = v.is_finite() && (if strict { v > lo } else { v >= lo }) && v <= hi;
             if ok {
                 Ok(())
             } else {
-                let rel = if strict { ">" } else { ">=" };
-                bad(key, format!("is {v}, must be finite and {rel} {min}"))
+                let rel = if strict { "<" } else { "<=" };
+                bad(
+                    key,
+                    format!("is {v}, must be finite and {lo} {rel} value <= {hi}"),
+                )
             }
         };
-        finite_min("cone_m", self.cone_m, 0.0, false)?;
-        finite_min("cone_q", self.cone_q, 0.0, true)?;
-        finite_min("cone_margin_m", self.cone_margin_m, 0.0, false)?;
+        let length = |key: &'static str, v: f64| within(key, v, 0.0, false, MAX_LENGTH_M);
+        let positive_length = |key: &'static str, v: f64| within(key, v, 0.0, true, MAX_LENGTH_M);
+        let ms = |key: &'static str, v: u64, min: u64| {
+            if (min..=MAX_DURATION_MS).contains(&v) {
+                Ok(())
+            } else {
+                bad(
+                    key,
+                    format!("is {v}, must be {min} to {MAX_DURATION_MS} ms (an hour)"),
+                )
+            }
+        };
+        within("cone_m", self.cone_m, 0.0, false, MAX_CONE_SLOPE)?;
+        positive_length("cone_q", self.cone_q)?;
+        length("cone_margin_m", self.cone_margin_m)?;
         if self.cone_margin_m >= self.cone_q {
             return bad(
                 "cone_margin_m",
@@ -356,15 +387,24 @@ impl SafetyConfig {
                 ),
             );
         }
-        finite_min("max_velocity_mps", self.max_velocity_mps, 0.0, true)?;
-        finite_min("max_accel_mps2", self.max_accel_mps2, 0.0, true)?;
-        finite_min("abort_separation_m", self.abort_separation_m, 0.0, true)?;
-        if self.frame_stale_ms == 0 {
-            return bad("frame_stale_ms", "is 0, must be at least 1".into());
-        }
-        if self.setpoint_period_ms == 0 {
-            return bad("setpoint_period_ms", "is 0, must be at least 1".into());
-        }
+        within(
+            "max_velocity_mps",
+            self.max_velocity_mps,
+            0.0,
+            true,
+            MAX_SPEED_MPS,
+        )?;
+        within(
+            "max_accel_mps2",
+            self.max_accel_mps2,
+            0.0,
+            true,
+            MAX_ACCEL_MPS2,
+        )?;
+        positive_length("abort_separation_m", self.abort_separation_m)?;
+        ms("frame_stale_ms", self.frame_stale_ms, 1)?;
+        ms("setpoint_period_ms", self.setpoint_period_ms, 1)?;
+        ms("setpoint_deadline_ms", self.setpoint_deadline_ms, 1)?;
         if self.setpoint_deadline_ms <= self.setpoint_period_ms {
             return bad(
                 "setpoint_deadline_ms",
@@ -375,15 +415,26 @@ impl SafetyConfig {
                 ),
             );
         }
-        finite_min("jump_speed_mps", self.jump_speed_mps, 0.0, true)?;
-        finite_min("jump_margin_m", self.jump_margin_m, 0.0, false)?;
-        finite_min("geofence_margin_m", self.geofence_margin_m, 0.0, false)?;
+        ms("frozen_ms", self.frozen_ms, 0)?;
+        ms("hold_escalation_ms", self.hold_escalation_ms, 0)?;
+        within(
+            "jump_speed_mps",
+            self.jump_speed_mps,
+            0.0,
+            true,
+            MAX_SPEED_MPS,
+        )?;
+        length("jump_margin_m", self.jump_margin_m)?;
+        length("geofence_margin_m", self.geofence_margin_m)?;
         for (key, c) in [
             ("geofence_min_ned", &self.geofence_min_ned),
             ("geofence_max_ned", &self.geofence_max_ned),
         ] {
-            if !c.iter().all(|v| v.is_finite()) {
-                return bad(key, format!("is {c:?}, must be finite"));
+            if !c.iter().all(|v| v.is_finite() && v.abs() <= MAX_LENGTH_M) {
+                return bad(
+                    key,
+                    format!("is {c:?}, must be finite and within +-{MAX_LENGTH_M} m"),
+                );
             }
         }
         for axis in 0..3 {
@@ -399,36 +450,38 @@ impl SafetyConfig {
                 );
             }
         }
-        if !self.contact_z_r_m.is_finite() {
-            return bad(
-                "contact_z_r_m",
-                format!("is {}, must be finite", self.contact_z_r_m),
-            );
-        }
-        finite_min(
-            "below_target_tolerance_m",
-            self.below_target_tolerance_m,
-            0.0,
+        within(
+            "contact_z_r_m",
+            self.contact_z_r_m,
+            -MAX_LENGTH_M,
             false,
+            MAX_LENGTH_M,
         )?;
-        finite_min("geometry_radius_m", self.geometry_radius_m, 0.0, false)?;
-        finite_min("touchdown_zone_m", self.touchdown_zone_m, 0.0, false)?;
-        finite_min("touchdown_speed_mps", self.touchdown_speed_mps, 0.0, true)?;
-        finite_min("closing_filter_s", self.closing_filter_s, 0.0, false)?;
-        if self.closing_filter_s > 1.0 {
+        length("below_target_tolerance_m", self.below_target_tolerance_m)?;
+        length("geometry_radius_m", self.geometry_radius_m)?;
+        length("touchdown_zone_m", self.touchdown_zone_m)?;
+        within(
+            "touchdown_speed_mps",
+            self.touchdown_speed_mps,
+            0.0,
+            true,
+            MAX_SPEED_MPS,
+        )?;
+        if !(self.closing_filter_s.is_finite() && (0.0..=1.0).contains(&self.closing_filter_s)) {
             return bad(
                 "closing_filter_s",
                 format!(
-                    "is {}, must be at most 1 s (a slower filter would hide a fall)",
+                    "is {}, must be finite, >= 0 and at most 1 s (a slower filter would hide a \
+                     fall)",
                     self.closing_filter_s
                 ),
             );
         }
-        finite_min("cone_hold_gap_m", self.cone_hold_gap_m, 0.0, false)?;
-        finite_min("platform_half_m", self.platform_half_m, 0.0, false)?;
-        finite_min("gear_half_m", self.gear_half_m, 0.0, false)?;
-        finite_min("platform_margin_m", self.platform_margin_m, 0.0, false)?;
-        finite_min("contact_band_m", self.contact_band_m, 0.0, false)?;
+        length("cone_hold_gap_m", self.cone_hold_gap_m)?;
+        length("platform_half_m", self.platform_half_m)?;
+        length("gear_half_m", self.gear_half_m)?;
+        length("platform_margin_m", self.platform_margin_m)?;
+        length("contact_band_m", self.contact_band_m)?;
         if self.platform_half_m > 0.0 && self.gear_half_m >= self.platform_half_m {
             return Err(InvalidValue {
                 key: "gear_half_m",

@@ -951,6 +951,100 @@ fn config_errors_name_the_file_and_key() {
     assert_eq!(bad.validate().expect_err("nan").key, "cone_m");
 }
 
+#[test]
+fn every_numeric_key_refuses_nan_infinite_negative_and_absurd_values_naming_the_key() {
+    let base = "cone_m = 0.5\ncone_q = 0.1\nframe_stale_ms = 100\nsetpoint_deadline_ms = 25\n\
+                max_velocity_mps = 3.0\nmax_accel_mps2 = 5.0\n";
+    let load = |key: &str, value: &str| {
+        // a key of the base is replaced, any other added
+        let kept: String = base
+            .lines()
+            .filter(|l| !l.starts_with(&format!("{key} =")))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let text = format!("[safety]\n{kept}{key} = {value}\n");
+        let f = PipelineFile::parse("/x/p.toml".into(), &text).expect("toml");
+        SafetyConfig::load(&f)
+    };
+    // lengths, speeds, slopes: NaN, infinite, negative and absurdly large
+    let floats = [
+        "cone_m",
+        "cone_q",
+        "cone_margin_m",
+        "max_velocity_mps",
+        "max_accel_mps2",
+        "abort_separation_m",
+        "jump_speed_mps",
+        "jump_margin_m",
+        "geofence_margin_m",
+        "below_target_tolerance_m",
+        "geometry_radius_m",
+        "touchdown_zone_m",
+        "touchdown_speed_mps",
+        "closing_filter_s",
+        "cone_hold_gap_m",
+        "platform_half_m",
+        "gear_half_m",
+        "platform_margin_m",
+        "contact_band_m",
+    ];
+    let mut refused = 0;
+    for key in floats {
+        for value in ["nan", "inf", "-inf", "-0.5", "1e300"] {
+            let e = load(key, value)
+                .expect_err(&format!("{key} = {value}"))
+                .to_string();
+            assert!(
+                e.contains("/x/p.toml") && e.contains(key),
+                "{key} = {value}: {e}"
+            );
+            refused += 1;
+        }
+    }
+    // a signed one: only NaN, infinite and absurd
+    for value in ["nan", "inf", "-1e300", "1e300"] {
+        let e = load("contact_z_r_m", value).expect_err(value).to_string();
+        assert!(e.contains("contact_z_r_m"), "{value}: {e}");
+        refused += 1;
+    }
+    for key in ["geofence_min_ned", "geofence_max_ned"] {
+        for value in ["[nan, 0.0, 0.0]", "[0.0, inf, 0.0]", "[0.0, 0.0, -1e300]"] {
+            let e = load(key, value).expect_err(value).to_string();
+            assert!(e.contains(key), "{key} = {value}: {e}");
+            refused += 1;
+        }
+    }
+    // durations: negative, and values that overflow (or nearly) when made nanoseconds
+    // (18446744073710 ms wraps to 0.45 ms in u64 ns)
+    for key in [
+        "frame_stale_ms",
+        "setpoint_period_ms",
+        "setpoint_deadline_ms",
+        "frozen_ms",
+        "hold_escalation_ms",
+    ] {
+        for value in ["-1", "18446744073710", "3600001"] {
+            let e = load(key, value)
+                .expect_err(&format!("{key} = {value}"))
+                .to_string();
+            assert!(e.contains(key), "{key} = {value}: {e}");
+            refused += 1;
+        }
+    }
+    println!("{refused} bad values refused, each naming its key");
+    // the bounds themselves are accepted
+    for (key, value) in [
+        ("cone_m", "100.0"),
+        ("frozen_ms", "0"),
+        ("hold_escalation_ms", "3600000"),
+        ("max_velocity_mps", "100.0"),
+        ("closing_filter_s", "1.0"),
+        ("contact_z_r_m", "-0.3"),
+    ] {
+        load(key, value).unwrap_or_else(|e| panic!("{key} = {value}: {e}"));
+    }
+}
+
 // ---- properties ----------------------------------------------------------------------------
 
 fn any_f64() -> impl Strategy<Value = f64> {

@@ -275,6 +275,14 @@ impl Default for LinkImpairment {
     }
 }
 
+/// The largest `clock_hz`, ticks per second (Motive's clock is 10 MHz): frame ticks stay far
+/// from `u64`'s range.
+pub const MAX_CLOCK_HZ: u64 = 10_000_000_000;
+/// The largest one-way latency or jitter of `[arena.network]`, ms (10 s).
+pub const MAX_DELAY_MS: f64 = 10_000.0;
+/// The largest length an `[arena]` key may give (a position, the floor, a scale), metres.
+pub const MAX_LENGTH_M: f64 = 1000.0;
+
 /// The `[arena]` section is not usable.
 #[derive(Debug, thiserror::Error)]
 pub enum ArenaConfigError {
@@ -309,6 +317,15 @@ impl ArenaConfig {
         }
         if !(self.tick_s >= self.physics_dt_s && self.tick_s <= 0.05) {
             return Err(bad("tick_s", "must be in [physics_dt_s, 0.05]"));
+        }
+        if !(1..=MAX_CLOCK_HZ).contains(&self.clock_hz) {
+            return Err(bad(
+                "clock_hz",
+                format!(
+                    "is {}, must be 1 to {MAX_CLOCK_HZ} ticks per second",
+                    self.clock_hz
+                ),
+            ));
         }
         if self.natnet_version_parsed().is_none() {
             return Err(bad("natnet_version", "must be \"3.0\" or \"4.1\""));
@@ -356,8 +373,20 @@ impl ArenaConfig {
                     format!("unknown preset `{}`: CARRIER-1 or ANT-R", v.preset),
                 )
             })?;
-            if v.start_ned.iter().any(|x| !x.is_finite()) {
-                return Err(bad(key("start_ned"), "must be finite"));
+            if v.start_ned
+                .iter()
+                .any(|x| !(x.is_finite() && x.abs() <= MAX_LENGTH_M))
+            {
+                return Err(bad(
+                    key("start_ned"),
+                    format!("must be finite and within +-{MAX_LENGTH_M} m"),
+                ));
+            }
+            if !(v.start_yaw.is_finite() && v.start_yaw.abs() <= 100.0) {
+                return Err(bad(
+                    key("start_yaw"),
+                    format!("is {}, must be a finite angle in rad", v.start_yaw),
+                ));
             }
         }
         for (name, _) in crate::params::PARAMS {
@@ -393,31 +422,132 @@ impl ArenaConfig {
                 return Err(bad(k, "must be a probability in [0, 1]"));
             }
         }
-        for (k, v) in [
-            ("mocap.position_sigma_m", self.mocap.position_sigma_m),
-            ("mocap.attitude_sigma_rad", self.mocap.attitude_sigma_rad),
-            ("mocap.latency_s", self.mocap.latency_s),
-            ("network.up.latency_ms", self.network.up.latency_ms),
-            ("network.up.jitter_ms", self.network.up.jitter_ms),
-            ("network.down.latency_ms", self.network.down.latency_ms),
-            ("network.down.jitter_ms", self.network.down.jitter_ms),
-            ("physics.turbulence_sigma", self.physics.turbulence_sigma),
+        // (key, value, lowest, lowest excluded, highest): every number finite and in range
+        let ph = &self.physics;
+        for (k, v, lo, strict, hi) in [
+            (
+                "mocap.position_sigma_m",
+                self.mocap.position_sigma_m,
+                0.0,
+                false,
+                1.0,
+            ),
+            (
+                "mocap.attitude_sigma_rad",
+                self.mocap.attitude_sigma_rad,
+                0.0,
+                false,
+                1.0,
+            ),
+            // made nanoseconds and added to the clock: at most a second
+            ("mocap.latency_s", self.mocap.latency_s, 0.0, false, 1.0),
+            (
+                "network.up.latency_ms",
+                self.network.up.latency_ms,
+                0.0,
+                false,
+                MAX_DELAY_MS,
+            ),
+            (
+                "network.up.jitter_ms",
+                self.network.up.jitter_ms,
+                0.0,
+                false,
+                MAX_DELAY_MS,
+            ),
+            (
+                "network.down.latency_ms",
+                self.network.down.latency_ms,
+                0.0,
+                false,
+                MAX_DELAY_MS,
+            ),
+            (
+                "network.down.jitter_ms",
+                self.network.down.jitter_ms,
+                0.0,
+                false,
+                MAX_DELAY_MS,
+            ),
+            (
+                "physics.turbulence_sigma",
+                ph.turbulence_sigma,
+                0.0,
+                false,
+                10.0,
+            ),
+            (
+                "physics.turbulence_scale_m",
+                ph.turbulence_scale_m,
+                0.0,
+                true,
+                MAX_LENGTH_M,
+            ),
+            (
+                "physics.turbulence_tau_s",
+                ph.turbulence_tau_s,
+                0.0,
+                true,
+                100.0,
+            ),
+            // a half-angle of 90° or more is no jet
+            (
+                "physics.wake_spread_deg",
+                ph.wake_spread_deg,
+                0.0,
+                true,
+                80.0,
+            ),
+            (
+                "physics.ground_effect_max",
+                ph.ground_effect_max,
+                1.0,
+                false,
+                10.0,
+            ),
+            (
+                "physics.floor_d",
+                ph.floor_d,
+                -MAX_LENGTH_M,
+                false,
+                MAX_LENGTH_M,
+            ),
+            // stiffer than this, the contact spring rings at the physics step
+            (
+                "physics.contact_stiffness",
+                ph.contact_stiffness,
+                0.0,
+                true,
+                100_000.0,
+            ),
+            ("physics.friction", ph.friction, 0.0, false, 10.0),
         ] {
-            if !(v >= 0.0 && v.is_finite()) {
-                return Err(bad(k, "must be finite and >= 0"));
+            let ok = v.is_finite() && (if strict { v > lo } else { v >= lo }) && v <= hi;
+            if !ok {
+                let rel = if strict { "<" } else { "<=" };
+                return Err(bad(
+                    k,
+                    format!("is {v}, must be finite and {lo} {rel} value <= {hi}"),
+                ));
             }
         }
-        if !(self.physics.turbulence_tau_s > 0.0 && self.physics.turbulence_scale_m > 0.0) {
+        if ph
+            .wind_ned
+            .iter()
+            .any(|w| !(w.is_finite() && w.abs() <= 50.0))
+        {
             return Err(bad(
-                "physics.turbulence_tau_s/turbulence_scale_m",
-                "must be > 0",
+                "physics.wind_ned",
+                format!("is {:?}, must be finite and within +-50 m/s", ph.wind_ned),
             ));
         }
-        if !(self.physics.contact_stiffness > 0.0) {
-            return Err(bad("physics.contact_stiffness", "must be > 0"));
-        }
-        if self.physics.ground_effect_max < 1.0 {
-            return Err(bad("physics.ground_effect_max", "must be >= 1"));
+        for (i, t) in self.mocap.tracking_lost.iter().enumerate() {
+            if !(t.iter().all(|x| x.is_finite()) && t[1] <= t[2] && t[0] >= 0.0) {
+                return Err(bad(
+                    format!("mocap.tracking_lost[{i}]"),
+                    format!("is {t:?}, must be [body_id, start_s, end_s], finite, start <= end"),
+                ));
+            }
         }
         Ok(())
     }

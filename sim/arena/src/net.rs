@@ -62,7 +62,8 @@ impl<T> DelayLine<T> {
         } else {
             0.0
         };
-        let due = now_ns + ((self.imp.latency_ms + j) * 1e6) as u64;
+        // (the config bounds latency and jitter to seconds; a hand-built one saturates)
+        let due = now_ns.saturating_add(((self.imp.latency_ms + j) * 1e6) as u64);
         self.seq += 1;
         self.heap.push(Reverse(Entry {
             due,

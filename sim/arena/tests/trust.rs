@@ -91,3 +91,107 @@ fn a_stranger_cannot_take_the_arena_vehicles_output() {
     assert!(to_gcs > 20, "{to_gcs}");
     let _ = std::fs::remove_file(&cfg);
 }
+
+/// `[arena]` with `key = value` set (a dotted key goes into its sub-table; `vehicle.` keys into
+/// the follower's entry), checked as the arena checks it at start.
+fn arena_config_with(key: &str, value: &str) -> Result<(), String> {
+    let mut top = String::new();
+    let mut follower = String::new();
+    let mut table = String::new();
+    match key.rsplit_once('.') {
+        Some(("vehicle", k)) => follower = format!("{k} = {value}\n"),
+        Some((t, k)) => table = format!("[{t}]\n{k} = {value}\n"),
+        None => top = format!("{key} = {value}\n"),
+    }
+    if !follower.starts_with("start_ned") {
+        follower.push_str("start_ned = [0.0, 2.0, 0.0]\n");
+    }
+    let text = format!(
+        "{top}[[vehicle]]\nname = \"target\"\nlisten = \"127.0.0.1:1\"\nsystem_id = 1\nbody_id = 1\n\
+         preset = \"CARRIER-1\"\nstart_ned = [0.0, 0.0, 0.0]\n\
+         [[vehicle]]\nname = \"follower\"\nlisten = \"127.0.0.1:2\"\nsystem_id = 2\nbody_id = 2\n\
+         preset = \"ANT-R\"\n{follower}{table}"
+    );
+    let cfg: perch_arena::ArenaConfig = toml::from_str(&text).map_err(|e| e.to_string())?;
+    cfg.validate().map_err(|e| e.to_string())
+}
+
+#[test]
+fn every_numeric_arena_key_refuses_nan_infinite_negative_and_absurd_values_naming_the_key() {
+    arena_config_with("seed", "1").expect("the base loads");
+    let nonfinite = ["nan", "inf", "-inf"];
+    // (key, bad values beyond NaN and infinities)
+    let floats: &[(&str, &[&str])] = &[
+        ("rate_hz", &["0.0", "-100.0", "1e9"]),
+        ("physics_dt_s", &["0.0", "-0.001", "1.0"]),
+        ("tick_s", &["-0.005", "10.0"]),
+        ("vehicle.start_yaw", &["1e300"]),
+        ("vehicle.start_ned", &[]),
+        ("mocap.position_sigma_m", &["-0.001", "1e300"]),
+        ("mocap.attitude_sigma_rad", &["-0.001", "1e300"]),
+        // made nanoseconds (latency_s * 1e9) and added to the clock
+        ("mocap.latency_s", &["-0.003", "1e12"]),
+        ("mocap.frame_drop_prob", &["-0.1", "1.5"]),
+        // made nanoseconds (ms * 1e6) and added to the clock
+        ("network.up.latency_ms", &["-3.0", "18446744073710.0"]),
+        ("network.up.jitter_ms", &["-1.5", "1e300"]),
+        ("network.down.latency_ms", &["-3.0", "18446744073710.0"]),
+        ("network.down.jitter_ms", &["-1.5", "1e300"]),
+        ("network.up.loss", &["-0.1", "2.0"]),
+        ("network.down.loss", &["-0.1", "2.0"]),
+        ("physics.turbulence_sigma", &["-0.03", "1e300"]),
+        ("physics.turbulence_scale_m", &["0.0", "-0.5", "1e300"]),
+        ("physics.turbulence_tau_s", &["0.0", "-0.2", "1e300"]),
+        ("physics.wake_spread_deg", &["0.0", "-12.0", "90.0"]),
+        ("physics.ground_effect_max", &["0.5", "1e300"]),
+        ("physics.floor_d", &["1e300"]),
+        ("physics.contact_stiffness", &["0.0", "-3000.0", "1e300"]),
+        ("physics.friction", &["-0.6", "1e300"]),
+        ("physics.wind_ned", &[]),
+        ("mocap.tracking_lost", &[]),
+    ];
+    let mut refused = 0;
+    for (key, extra) in floats {
+        let arrays = ["[nan, 0.0, 0.0]", "[0.0, inf, 0.0]", "[0.0, 0.0, 1e300]"];
+        let values: Vec<String> = match *key {
+            "vehicle.start_ned" | "physics.wind_ned" => {
+                arrays.iter().map(|s| s.to_string()).collect()
+            }
+            "mocap.tracking_lost" => vec![
+                "[[2.0, nan, 1.0]]".into(),
+                "[[2.0, 0.0, inf]]".into(),
+                "[[2.0, 5.0, 1.0]]".into(),
+            ],
+            _ => nonfinite
+                .iter()
+                .chain(extra.iter())
+                .map(|s| s.to_string())
+                .collect(),
+        };
+        // the error names the key's last part (`latency_ms` of `network.up`: the whole path)
+        let named = key.strip_prefix("vehicle.").unwrap_or(key);
+        for value in values {
+            let e =
+                arena_config_with(key, &value).expect_err(&format!("{key} = {value} was accepted"));
+            assert!(e.contains(named), "{key} = {value}: {e}");
+            refused += 1;
+        }
+    }
+    // integers: a clock of 0 Hz or one whose ticks would leave u64; a negative one is a type error
+    for value in ["0", "-1", "18446744073710000"] {
+        let e = arena_config_with("clock_hz", value).expect_err(value);
+        assert!(e.contains("clock_hz"), "clock_hz = {value}: {e}");
+        refused += 1;
+    }
+    println!("{refused} bad [arena] values refused, each naming its key");
+    // the bounds themselves are accepted
+    for (key, value) in [
+        ("physics.wake_spread_deg", "80.0"),
+        ("physics.ground_effect_max", "1.0"),
+        ("network.up.latency_ms", "10000.0"),
+        ("clock_hz", "10000000000"),
+        ("mocap.tracking_lost", "[[2.0, 1.0, 2.0]]"),
+    ] {
+        arena_config_with(key, value).unwrap_or_else(|e| panic!("{key} = {value}: {e}"));
+    }
+}
