@@ -68,6 +68,7 @@ pub fn run(
     let mut g = Guidance::new(cfg);
     let started_ns = now_ns();
     let mut last_request = 0u64;
+    let mut aged_out = 0u64;
     let (mut ticks, mut published, mut publish_errors, mut refused) = (0u64, 0u64, 0u64, 0u64);
     tracing::info!(
         ns,
@@ -88,6 +89,9 @@ pub fn run(
         id: 0,
         outcome: RequestOutcome::None,
     };
+    // requests handled in one tick are acknowledged one per setpoint, in order (a setpoint
+    // names one): with several operator commands at once, each sees its own
+    let mut acks: std::collections::VecDeque<Ack> = std::collections::VecDeque::new();
 
     let mut timer =
         PeriodicTimer::new(period).with_spin_lead(Duration::from_micros(cfg.rt.poll_lead_us));
@@ -126,8 +130,12 @@ pub fn run(
                 // aged on arrival by this process's clock: a future stamp never passes
                 if let Err(e) = req.age_on_arrival(perch_common::now_ns()) {
                     refused += 1;
+                    aged_out += 1;
                     last_request = req.id;
-                    tracing::warn!(id = req.id, "operator request {e}");
+                    // a flood of them is logged at the 1st, 2nd, 4th, ...
+                    if aged_out.is_power_of_two() {
+                        tracing::warn!(id = req.id, "operator request {e} ({aged_out} so far)");
+                    }
                     continue;
                 }
                 last_request = req.id;
@@ -139,10 +147,13 @@ pub fn run(
                         RequestOutcome::Refused
                     }
                 };
-                ack = Ack {
+                if acks.len() >= ACKS_PENDING {
+                    acks.pop_front();
+                }
+                acks.push_back(Ack {
                     id: perch_ipc::ack(req.id),
                     outcome,
-                };
+                });
             }
         });
         let t0 = now_ns();
@@ -172,6 +183,9 @@ pub fn run(
             tracing::info!("phase: {phase} -> {}", g.phase());
         }
         if let Some(sp) = sp {
+            if let Some(next) = acks.pop_front() {
+                ack = next;
+            }
             match publish(&mut setpoints, loan.take(), sp, ack) {
                 Ok(_) => published += 1,
                 Err(e) => {
@@ -218,7 +232,11 @@ pub fn run(
     })
 }
 
-/// The operator request every setpoint acknowledges: the last one handled.
+/// The most acknowledgements waiting for a setpoint (the operator subscriber's buffer).
+const ACKS_PENDING: usize = 16;
+
+/// The operator request a setpoint acknowledges: the oldest handled one not yet acknowledged,
+/// else the last one acknowledged.
 #[derive(Debug, Clone, Copy)]
 struct Ack {
     /// The low 32 bits of its id.

@@ -13,6 +13,10 @@ use perch_ipc::{
     BODY_TARGET,
 };
 
+/// The most applied operator requests waiting for a verdict to acknowledge them (safety's
+/// operator subscriber buffers as many).
+const PENDING_ACKS: usize = 16;
+
 /// MAVLink POSITION_TARGET_TYPEMASK of every command safety makes itself: position and yaw only.
 pub const TYPE_MASK_POSITION: u16 = 2552;
 /// POSITION_TARGET_TYPEMASK with position, velocity and acceleration.
@@ -132,8 +136,11 @@ pub struct Supervisor {
     good: [Option<GoodPose>; 2],
     cone_out: bool,
     operator_hold: bool,
-    /// The low 32 bits of the last operator request's id (its acknowledgement).
+    /// The low 32 bits of the id of the last operator request a verdict acknowledged.
     operator_ack: u32,
+    /// Applied requests not yet acknowledged, oldest first: a verdict names one, so requests
+    /// applied between two verdicts are acknowledged one per verdict, in order.
+    pending_acks: std::collections::VecDeque<u32>,
     abort: Option<AbortLatch>,
     state: SafetyState,
     reasons: u32,
@@ -166,6 +173,7 @@ impl Supervisor {
             cone_out: false,
             operator_hold: false,
             operator_ack: 0,
+            pending_acks: std::collections::VecDeque::new(),
             abort: None,
             state: SafetyState::Hold,
             reasons: reason::MOCAP_STALE | reason::GUIDANCE_SILENT,
@@ -232,7 +240,10 @@ impl Supervisor {
     pub fn on_operator(&mut self, req: &OperatorRequest) -> Result<OperatorOp, OperatorError> {
         let op =
             OperatorOp::try_from(req.op).map_err(|cause| OperatorError { id: req.id, cause })?;
-        self.operator_ack = perch_ipc::ack(req.id);
+        if self.pending_acks.len() >= PENDING_ACKS {
+            self.pending_acks.pop_front();
+        }
+        self.pending_acks.push_back(perch_ipc::ack(req.id));
         match op {
             OperatorOp::Hold => self.operator_hold = true,
             OperatorOp::Resume => self.operator_hold = false,
@@ -394,6 +405,9 @@ impl Supervisor {
         .filter(command_is_finite);
 
         let (h_tf, h_b, z_r) = figures.unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+        if let Some(next) = self.pending_acks.pop_front() {
+            self.operator_ack = next;
+        }
         let verdict = Verdict {
             setpoint_seq: self.setpoint.map_or(0, |(s, _)| s.seq),
             frame_seq: self.frame.map_or(0, |(f, _)| f.seq),

@@ -443,6 +443,8 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
     let mut operator = Operator::new(&node)?;
     let id = operator.send(op, Law::BangZeroBang)?;
     let secs = ACK_WAIT.as_secs_f64();
+    // guidance and safety acknowledge the requests they handle one per setpoint and verdict,
+    // in order: with several commands at once, each sees its own
     let guidance = wait_for(&mut sp, ACK_WAIT, |s| s.acknowledges(id));
     let safety = wait_for(&mut verdicts, ACK_WAIT, |v| {
         (v.operator_ack == ack(id)).then_some(())
@@ -476,7 +478,23 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
     );
     match with_safety_shows(op, &verdict, line) {
         Ok(l) => line = l,
-        Err(msg) => return not_taken(msg),
+        Err(msg) => {
+            // a verdict shows every request applied before it: another command's, applied
+            // after ours in the same turn (a resume after our hold), is acknowledged next
+            let mine = ack(id);
+            let Some((later, ())) = wait_for(&mut verdicts, ACK_WAIT, |v| {
+                (v.operator_ack != mine).then_some(())
+            }) else {
+                return not_taken(msg);
+            };
+            line = format!(
+                "{op}: accepted by guidance (phase {} -> {}); safety applied it, then a later \
+                 request; safety: {}",
+                phase_of(&before),
+                phase_of(&after),
+                state_of(&later)
+            );
+        }
     }
     if matches!(op, OperatorOp::Start | OperatorOp::Stop) {
         // the link starts (arm, OFFBOARD) and stops (land, disarm) the flights
@@ -506,22 +524,14 @@ fn safety_alone(
     let mut operator = Operator::new(node)?;
     let id = operator.send(op, Law::BangZeroBang)?;
     let secs = ACK_WAIT.as_secs_f64();
-    // a verdict names only the last request safety handled: when several commands come at
-    // once, ours may be followed by another before the next verdict. A later one (its id, a
-    // CLOCK_MONOTONIC stamp, within ~2 s after ours: requests older than that are refused)
-    // whose verdict shows the same effect has applied ours too (a hold or an abort latches)
+    // safety acknowledges the requests it applies one per verdict, in order
     let mine = ack(id);
-    let superseded = |v: &Verdict| {
-        let later = v.operator_ack.wrapping_sub(mine);
-        later != 0
-            && u64::from(later) < perch_ipc::OPERATOR_MAX_AGE_NS
-            && safety_shows(op).is_some_and(|(shows, _)| shows(v))
-    };
     let Some((verdict, ())) = wait_for(verdicts, ACK_WAIT, |v| {
-        (v.operator_ack == mine || superseded(v)).then_some(())
+        (v.operator_ack == mine).then_some(())
     }) else {
         return not_taken(format!(
-            "{op}: no guidance is publishing setpoints in namespace `{ns}`, and safety did not              acknowledge the request within {secs} s: is safety running?"
+            "{op}: no guidance is publishing setpoints in namespace `{ns}`, and safety did not \
+             acknowledge the request within {secs} s: is safety running?"
         ));
     };
     let mut line = format!(
