@@ -123,7 +123,9 @@
 //!   (`signing_link_id`, timestamp in 10 µs since 2015 and strictly increasing); received
 //!   signed frames are verified with rust-mavlink's `SigningData` (the key, and a timestamp
 //!   that goes forward per link id, system and component, so a replay fails; a new stream
-//!   more than a minute old fails): a failure is `bad-signature`, also when unsigned frames
+//!   more than a minute old fails, and so does any frame stamped before the link started, so a
+//!   restarted link does not take a replay of its previous session): a failure is
+//!   `bad-signature`, also when unsigned frames
 //!   are allowed. `require_signed = true` refuses unsigned frames (`unsigned`). Without a key,
 //!   signed frames are taken unchecked (MAVLink's rule for a system without signing). The
 //!   arena does not check signatures (a PX4 without MAV_SIGN_CFG does the same).
@@ -225,6 +227,6 @@ pub use run::{missed_periods, run, Counters, LinkFigures, RunError, TICK};
 pub use stream::{CommandOutcome, SetpointStream, Slot, TickOutcome};
 pub use telemetry::{Incoming, LocalPosition, Telemetry};
 pub use wire::{
-    key_from_bytes, load_key, readable_by_others, scan, Damage, KeyError, KeyFormat, Reject,
-    Scanned, Wire,
+    key_from_bytes, load_key, readable_by_others, scan, signing_timestamp_now, Damage, KeyError,
+    KeyFormat, Reject, Scanned, Wire,
 };

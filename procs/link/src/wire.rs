@@ -293,6 +293,19 @@ pub struct Wire {
     sequence: AtomicU8,
     signing: Option<SigningData>,
     require_signed: bool,
+    /// Signed frames stamped before this (MAVLink signing time: 10 µs since 2015-01-01) are
+    /// refused: the link's start. rust-mavlink takes a stream it has not seen yet when it is at
+    /// most a minute old, so without it a restarted link would take a replay of the previous
+    /// session's frames.
+    not_before: u64,
+}
+
+/// The MAVLink signing clock now: 10 µs units since 2015-01-01 UTC (rust-mavlink's).
+pub fn signing_timestamp_now() -> u64 {
+    let us = std::time::SystemTime::now()
+        .duration_since(std::time::SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros());
+    (us.saturating_sub(1_420_070_400u128 * 1_000_000) / 10) as u64
 }
 
 impl std::fmt::Debug for Wire {
@@ -312,6 +325,7 @@ impl Wire {
             sequence: AtomicU8::new(0),
             signing: None,
             require_signed: false,
+            not_before: 0,
         }
     }
 
@@ -319,6 +333,12 @@ impl Wire {
     /// frames are verified (and their timestamps must go forward per link, system and
     /// component); unsigned ones are taken only when `require_signed` is false.
     pub fn signed(key: [u8; 32], link_id: u8, require_signed: bool) -> Self {
+        Self::signed_since(key, link_id, require_signed, signing_timestamp_now())
+    }
+
+    /// [`Self::signed`], refusing signed frames stamped before `not_before` (signing time,
+    /// 10 µs since 2015) instead of before now.
+    pub fn signed_since(key: [u8; 32], link_id: u8, require_signed: bool, not_before: u64) -> Self {
         Self {
             sequence: AtomicU8::new(0),
             signing: Some(SigningData::from_config(SigningConfig::new(
@@ -328,6 +348,7 @@ impl Wire {
                 !require_signed,
             ))),
             require_signed,
+            not_before,
         }
     }
 
@@ -367,7 +388,9 @@ impl Wire {
         let signed = raw.incompatibility_flags() & v2::IFLAG_SIGNED != 0;
         if let Some(s) = &self.signing {
             if signed {
-                if !s.verify_signature(&raw) {
+                // a frame of the previous session (a replay after a restart) is refused before
+                // rust-mavlink's window could take it as a new stream
+                if raw.signature_timestamp() < self.not_before || !s.verify_signature(&raw) {
                     return Err(Reject::BadSignature(id));
                 }
             } else if self.require_signed {

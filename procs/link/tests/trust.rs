@@ -12,7 +12,7 @@ use mavlink::dialects::common::{
 };
 use perch_common::{Inlet, PerchNode};
 use perch_ipc::{ProcessStats, Topic, VehicleStatus};
-use perch_link::Wire;
+use perch_link::{Reject, Wire};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::process::{Command as Proc, Stdio};
@@ -407,4 +407,62 @@ fn a_key_file_readable_by_others_is_named() {
     std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
     assert_eq!(perch_link::readable_by_others(&key), None);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_signed_stream_replayed_after_a_link_restart_is_refused() {
+    const KEY: [u8; 32] = [0x5a; 32];
+    let vehicle_wire = Wire::signed(KEY, 1, false);
+    let vehicle = peer();
+    let link_socket = peer();
+    let to_link = link_socket.local_addr().unwrap();
+    let receive = |rx: &Wire, n: usize| -> (usize, usize) {
+        let (mut ok, mut refused) = (0, 0);
+        let mut buf = [0u8; 2048];
+        for _ in 0..n {
+            let (len, _) = link_socket.recv_from(&mut buf).expect("a datagram");
+            match rx.decode(&buf[..len]) {
+                Ok(_) => ok += 1,
+                Err(Reject::BadSignature(_)) => refused += 1,
+                Err(e) => panic!("unexpected rejection {e}"),
+            }
+        }
+        (ok, refused)
+    };
+    // the first session: 20 signed HEARTBEATs from the vehicle, recorded by an eavesdropper
+    let session1 = Wire::signed(KEY, 0, true);
+    let recorded: Vec<Vec<u8>> = (0..20)
+        .map(|_| frame_signed(&vehicle_wire, &heartbeat(true)))
+        .collect();
+    for f in &recorded {
+        vehicle.send_to(f, to_link).unwrap();
+    }
+    assert_eq!(receive(&session1, 20), (20, 0), "the live stream verifies");
+    // a replay in the same session: refused (timestamps do not go forward)
+    for f in &recorded {
+        vehicle.send_to(f, to_link).unwrap();
+    }
+    assert_eq!(receive(&session1, 20), (0, 20));
+    // the link restarts (a new Wire: rust-mavlink's stream table is empty, and its one-minute
+    // window for a new stream would take the recording), then the recording is replayed
+    std::thread::sleep(Duration::from_millis(5));
+    let session2 = Wire::signed(KEY, 0, true);
+    let stranger = peer();
+    for f in &recorded {
+        stranger.send_to(f, to_link).unwrap();
+    }
+    let (ok, refused) = receive(&session2, 20);
+    println!("replay of the previous session after a restart: {ok} taken, {refused} refused");
+    assert_eq!((ok, refused), (0, 20));
+    // the vehicle's live frames, stamped after the restart, verify
+    for _ in 0..5 {
+        vehicle
+            .send_to(&frame_signed(&vehicle_wire, &heartbeat(true)), to_link)
+            .unwrap();
+    }
+    assert_eq!(receive(&session2, 5), (5, 0));
+}
+
+fn frame_signed(w: &Wire, msg: &MavMessage) -> Vec<u8> {
+    w.encode(1, 1, msg).raw_bytes().to_vec()
 }
