@@ -129,8 +129,8 @@ fn abort_and_hold_with_guidance_down_are_latched_by_safety() {
     );
     let abort = seen_requests
         .into_iter()
-        .filter(|r| r.op == OperatorOp::Abort as u8)
-        .last()
+        .rev()
+        .find(|r| r.op == OperatorOp::Abort as u8)
         .unwrap_or_else(|| panic!("the abort request was not seen on operator/request"));
     let latched = seen_verdicts
         .into_iter()
