@@ -1,5 +1,6 @@
 //! The `[recorder]` section of the launch file.
 
+use perch_channels::{Geometry, GeometryError};
 use perch_common::{ConfigError, PipelineFile, RtConfig};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -24,6 +25,14 @@ pub struct RecorderConfig {
     pub interval_ms: u64,
     /// Real-time settings (see [`RtConfig`]).
     pub rt: RtConfig,
+    /// Write the Foxglove well-known channels (`/tf`, `/scene`, `/path/reference`,
+    /// `/path/follower`, `/log`) beside the perch channels, so Foxglove's 3D panel shows the
+    /// recording (default true).
+    pub well_known: bool,
+    /// The scene's geometry (the cone from `[safety]`, the vehicles from `[guidance]` and
+    /// `[view]`): not a key of `[recorder]`, read by [`load`](Self::load).
+    #[serde(skip)]
+    pub geometry: Geometry,
 }
 
 impl Default for RecorderConfig {
@@ -35,6 +44,8 @@ impl Default for RecorderConfig {
             compression: "zstd".into(),
             interval_ms: 100,
             rt: RtConfig::default(),
+            well_known: true,
+            geometry: Geometry::default(),
         }
     }
 }
@@ -60,6 +71,9 @@ pub enum LoadError {
     /// A value is out of range.
     #[error(transparent)]
     Invalid(#[from] InvalidValue),
+    /// A key of the scene's geometry (in `[safety]`, `[guidance]` or `[view]`) is unusable.
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
 }
 
 impl RecorderConfig {
@@ -117,6 +131,7 @@ impl RecorderConfig {
             return Err(bad("output_dir", "must name a directory").into());
         }
         cfg.output_dir = resolve(&file.path, &cfg.output_dir);
+        cfg.geometry = Geometry::load(file)?;
         Ok(cfg)
     }
     /// The size limit in bytes (0: none).

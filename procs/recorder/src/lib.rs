@@ -6,8 +6,11 @@
 //! on every event and on an interval, and writes each sample to an MCAP file: one channel per
 //! service (`/mocap/frame`, `/guidance/setpoint`, ...), JSON messages with a JSON schema per
 //! channel (Foxglove opens the files), log time = the message's `publish_ns` (the receive time
-//! when it has none). Gaps are counted on each channel's `seq` ([`SeqTracker`]), logged, and
-//! written in each file's `perch.recorder` metadata record and the `summary` line at exit.
+//! when it has none). Beside them, the Foxglove well-known channels derived from the samples
+//! (`/tf`, `/scene`, `/path/reference`, `/path/follower`, `/log`: see `perch-channels`), JSON
+//! under the official JSON schemas, so a recording opens in Foxglove's 3D panel. Gaps are
+//! counted on each channel's `seq` ([`SeqTracker`]), logged, and written in each file's
+//! `perch.recorder` metadata record and the `summary` line at exit.
 //!
 //! [`plot`] draws the paper's figures (Giuri et al., Figs. 2, 5-10) from a recording: the
 //! horizontal distance H_tf against the cone H_b(z_r); the relative set-points u, dz_r^o,
@@ -67,17 +70,17 @@
 //! - The file metadata `realtime_minus_monotonic_ns` maps log times (CLOCK_MONOTONIC) to the
 //!   wall clock.
 
-mod channels;
 mod config;
-mod gaps;
 pub mod plot;
 mod process;
 mod read;
 mod sink;
 
-pub use channels::{channel_name, json_schema, recorded_channels, ChannelSpec, Recordable};
 pub use config::{InvalidValue, LoadError, RecorderConfig};
-pub use gaps::{SeqEvent, SeqTracker};
+pub use perch_channels::{
+    channel_name, json_schema, recorded_channels, ChannelSpec, Geometry, Recordable, SeqEvent,
+    SeqTracker, WellKnown, WELL_KNOWN,
+};
 pub use plot::{plot, plot_with, PlotError, PlotOptions, PlotSummary, PlottedFigure, Window};
 pub use process::{run, RunError, RECORDER_BUFFER};
 pub use read::{read_recording, ReadError, RecordedChannel, RecordedMessage, Recording};

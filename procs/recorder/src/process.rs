@@ -1,11 +1,11 @@
 //! The recorder process: every service's buffered subscriber, drained on events and on an
 //! interval, into the [`Sink`].
 
-use crate::channels::Recordable;
 use crate::sink::{FileEvent, Sink, SinkError, SinkTotals};
 use crate::RecorderConfig;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
+use perch_channels::Recordable;
 use perch_common::{
     now_ns, waitset, Figures, Inlet, Ipc, NodeError, PerchNode, Shutdown, StatsOutlet,
 };
@@ -95,7 +95,7 @@ fn open_sources(node: &PerchNode, sink: &Sink) -> Result<Vec<Box<dyn Source>>, O
             Topic::Truth => source::<ArenaTruth>(node, c.topic),
             Topic::SupervisorStatus => source::<SupervisorStatus>(node, c.topic),
             Topic::Fault => source::<ArenaFault>(node, c.topic),
-            // the channel list holds nothing else (see channels::recorded_channels)
+            // the channel list holds nothing else (see perch_channels::recorded_channels)
             _ => source::<ProcessStats>(node, c.topic),
         })
         .collect()
@@ -211,6 +211,7 @@ pub fn run(cfg: &RecorderConfig, ns: &str, shutdown: &Shutdown) -> Result<SinkTo
                     ("restarts", t.restarts),
                     ("dropped", t.dropped),
                     ("files", t.files.len() as u64),
+                    ("well-known", sink.derived_messages()),
                     ("write-failing", u64::from(sink.failing())),
                 ],
             );

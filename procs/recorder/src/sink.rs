@@ -1,11 +1,12 @@
 //! The rotating MCAP files: channels, messages, gap counts and per-file metadata. No IPC here,
 //! so tests (and tools) can write recordings from plain values.
 
-use crate::channels::{recorded_channels, ChannelSpec, Recordable};
-use crate::gaps::{SeqEvent, SeqTracker};
 use crate::RecorderConfig;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::write::{WriteOptions, Writer};
+use perch_channels::{
+    recorded_channels, ChannelSpec, Derived, Recordable, Scene, SeqEvent, SeqTracker, WELL_KNOWN,
+};
 use perch_ipc::{Phase, Topic};
 use std::cell::Cell;
 use std::collections::BTreeMap;
@@ -171,6 +172,9 @@ struct OpenFile {
     writer: Writer<Counted>,
     len: Rc<Cell<u64>>,
     channel_ids: Vec<u16>,
+    /// The well-known channels' ids and message counts (index as `WELL_KNOWN`).
+    well_known_ids: Vec<u16>,
+    well_known_counts: Vec<u64>,
     messages: u64,
     per_channel: Vec<(u64, u64)>, // (messages, missing) in this file
     opened_ns: u64,
@@ -199,6 +203,12 @@ pub struct Sink {
     /// `retry_at_ns`, messages meanwhile are dropped and counted, the failure is reported once.
     failing_since_ns: Option<u64>,
     retry_at_ns: u64,
+    /// Whether the Foxglove well-known channels are written beside the perch channels.
+    well_known: bool,
+    /// Derives them from the samples.
+    scene: Scene,
+    derived: Vec<Derived>,
+    derived_messages: u64,
 }
 
 /// After a failed write or open, the next file is tried this much later (a full disk is not
@@ -245,6 +255,10 @@ impl Sink {
             events: Vec::new(),
             failing_since_ns: None,
             retry_at_ns: 0,
+            well_known: cfg.well_known,
+            scene: Scene::new(cfg.geometry.clone(), Default::default()),
+            derived: Vec::new(),
+            derived_messages: 0,
         };
         s.open_next()?;
         Ok(s)
@@ -362,9 +376,51 @@ impl Sink {
         f.per_channel[ch].0 += 1;
         f.per_channel[ch].1 += missing;
         self.messages += 1;
-        if self.rotate_bytes > 0 && f.writer_len() >= self.rotate_bytes {
+        if self.well_known {
+            msg.observe(&mut self.scene, &mut self.derived);
+            self.write_derived()?;
+        }
+        if self
+            .file
+            .as_ref()
+            .is_some_and(|f| self.rotate_bytes > 0 && f.writer_len() >= self.rotate_bytes)
+        {
             self.rotate(CloseReason::Size)?;
         }
+        Ok(())
+    }
+
+    /// Writes the well-known messages the last sample gave (transforms, scene, paths, log).
+    fn write_derived(&mut self) -> Result<(), SinkError> {
+        let derived = std::mem::take(&mut self.derived);
+        let Some(f) = self.file.as_mut() else {
+            self.dropped += derived.len() as u64;
+            return Ok(());
+        };
+        for d in &derived {
+            let k = d.channel as usize;
+            let header = MessageHeader {
+                channel_id: f.well_known_ids[k],
+                sequence: 0,
+                log_time: d.log_ns,
+                publish_time: d.log_ns,
+            };
+            if let Err(e) = f.writer.write_to_known_channel(&header, &d.json) {
+                let err = SinkError::Write {
+                    path: f.path.clone(),
+                    cause: e.to_string(),
+                };
+                self.dropped += 1;
+                self.failed(&err);
+                self.close(CloseReason::Error);
+                return Err(err);
+            }
+            f.well_known_counts[k] += 1;
+            self.derived_messages += 1;
+        }
+        // the buffer is kept for the next sample (no allocation per message)
+        self.derived = derived;
+        self.derived.clear();
         Ok(())
     }
 
@@ -407,6 +463,11 @@ impl Sink {
             self.failing_since_ns = Some(now);
         }
         self.retry_at_ns = now.saturating_add(RETRY_NS);
+    }
+
+    /// Well-known messages written (transforms, scene, paths, log) since the start.
+    pub fn derived_messages(&self) -> u64 {
+        self.derived_messages
     }
 
     /// True while writes fail (a full disk): for the status.
@@ -507,6 +568,23 @@ impl Sink {
                 .map_err(werr)?;
             channel_ids.push(id);
         }
+        let mut well_known_ids = Vec::new();
+        if self.well_known {
+            for w in WELL_KNOWN {
+                let schema = writer
+                    .add_schema(w.schema_name(), "jsonschema", w.schema().as_bytes())
+                    .map_err(werr)?;
+                let mut meta = BTreeMap::new();
+                meta.insert(
+                    "derived_from".to_string(),
+                    "the perch channels (perch-channels' Scene)".to_string(),
+                );
+                let id = writer
+                    .add_channel(schema, w.topic(), "json", &meta)
+                    .map_err(werr)?;
+                well_known_ids.push(id);
+            }
+        }
         tracing::info!(path = %path.display(), "recording");
         self.events.push(FileEvent::Opened(path.clone()));
         self.files.push(path.clone());
@@ -516,6 +594,8 @@ impl Sink {
             len,
             per_channel: vec![(0, 0); channel_ids.len()],
             channel_ids,
+            well_known_counts: vec![0; well_known_ids.len()],
+            well_known_ids,
             messages: 0,
             opened_ns: perch_common::now_ns(),
             realtime_offset_ns: realtime_offset_ns(),
@@ -548,6 +628,9 @@ impl Sink {
                 .to_string(),
         );
         m.insert("dropped_since_start".into(), self.dropped.to_string());
+        for (w, n) in WELL_KNOWN.iter().zip(&f.well_known_counts) {
+            m.insert(format!("messages:{}", w.topic()), n.to_string());
+        }
         for (s, (n, g)) in self.specs.iter().zip(&f.per_channel) {
             m.insert(format!("messages:{}", s.name), n.to_string());
             if s.has_seq {
@@ -570,8 +653,11 @@ impl Sink {
                 tracing::error!(path = %f.path.display(), "cannot finish the recording: {e}");
             }
         }
-        if reason == CloseReason::Error && f.messages == 0 {
-            // a file that never held a message is not a recording: removed, not announced
+        let empty_on_disk = std::fs::metadata(&f.path).is_ok_and(|m| m.len() == 0);
+        if reason == CloseReason::Error && (f.messages == 0 || empty_on_disk) {
+            // a file that never held a message, or of which nothing reached the disk (a full
+            // disk takes even the header and schemas), is not a recording: removed, not
+            // announced
             let _ = std::fs::remove_file(&f.path);
             self.files.retain(|p| p != &f.path);
             self.events

@@ -9,7 +9,7 @@ use perch_ipc::{
     ArenaTruth, Command, MocapFrame, OperatorRequest, Phase, ProcessStats, Setpoint,
     SupervisorStatus, Topic, VehicleStatus, Verdict,
 };
-use perch_recorder::{read_recording, recorded_channels, Recording};
+use perch_recorder::{read_recording, recorded_channels, Recording, WELL_KNOWN};
 use std::collections::BTreeMap;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -118,11 +118,23 @@ fn collect(files: &[PathBuf]) -> (BTreeMap<String, Vec<u64>>, Vec<Recording>) {
         assert!(r.truncated.is_none(), "{}: {:?}", f.display(), r.truncated);
         assert_eq!(
             r.channels.len(),
-            recorded_channels().len(),
+            recorded_channels().len() + WELL_KNOWN.len(),
             "every channel in {}",
             f.display()
         );
-        for c in &r.channels {
+        for w in WELL_KNOWN {
+            let c = r.channel(w.topic()).expect("every well-known channel");
+            assert_eq!(
+                (c.schema_name.as_str(), c.schema_encoding.as_str()),
+                (w.schema_name(), "jsonschema")
+            );
+            assert_eq!(c.schema, w.schema(), "the official schema of {}", w.topic());
+        }
+        for c in r
+            .channels
+            .iter()
+            .filter(|c| !c.schema_name.starts_with("foxglove."))
+        {
             assert_eq!(c.message_encoding, "json");
             assert_eq!(c.schema_encoding, "jsonschema");
             assert!(c.schema_name.starts_with("perch.v1."), "{}", c.schema_name);

@@ -123,15 +123,47 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
     let mut text = std::fs::read_to_string(&path).map_err(|e| ClientError::Usage(e.to_string()))?;
     // (the shipped launch file has autostart = false already; a user's may not)
     text = text.replace("autostart = true", "autostart = false");
-    // the recorder (when the launch file has one) writes into the demo's directory
+    // the recorder (when the launch file has one) writes into the demo's directory; the live
+    // view keeps the launch file's address when it is free (a Foxglove already pointed at it
+    // connects), else it has the isolated copy's
+    let mut view_url = None;
     if let Ok(mut t) = text.parse::<toml::Table>() {
+        let has_view = t
+            .get("process")
+            .and_then(|p| p.as_array())
+            .is_some_and(|ps| {
+                ps.iter()
+                    .any(|p| p.get("name").and_then(|n| n.as_str()) == Some("view"))
+            });
+        if let (true, Some(toml::Value::Table(v))) = (has_view, t.get_mut("view")) {
+            let configured = perch_common::PipelineFile::load(&opts.config)
+                .ok()
+                .and_then(|f| {
+                    f.table
+                        .get("view")
+                        .and_then(|v| v.get("bind"))
+                        .and_then(|b| b.as_str())
+                        .map(str::to_string)
+                })
+                .unwrap_or_else(|| "127.0.0.1:8765".into());
+            if std::net::TcpListener::bind(configured.as_str()).is_ok() {
+                v.insert("bind".into(), configured.clone().into());
+            }
+            let enabled = v.get("enabled").and_then(|e| e.as_bool()) != Some(false);
+            if enabled {
+                view_url = v
+                    .get("bind")
+                    .and_then(|b| b.as_str())
+                    .map(|b| format!("ws://{b}"));
+            }
+        }
         if let Some(toml::Value::Table(r)) = t.get_mut("recorder") {
             r.insert(
                 "output_dir".into(),
                 dir.join("recordings").to_string_lossy().into_owned().into(),
             );
-            text = toml::to_string(&t).unwrap_or(text);
         }
+        text = toml::to_string(&t).unwrap_or(text);
     }
     std::fs::write(&path, &text).map_err(|e| ClientError::Usage(e.to_string()))?;
     let log =
@@ -153,6 +185,11 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         .spawn()
         .map_err(|e| ClientError::Usage(format!("cannot start perch up: {e}")))?;
     let _up = UpChild(child);
+    if let Some(url) = &view_url {
+        say(&format!(
+            "live view: {url} (Foxglove: Open connection, Foxglove WebSocket; layout docs/foxglove-layout.json)"
+        ));
+    }
     let node = PerchNode::new("demo", &ns).map_err(|e| ClientError::Ipc(e.to_string()))?;
     let mut watch = Watch::new(&node)?;
     let mut operator = Operator::new(&node)?;

@@ -15,6 +15,7 @@ pub const KNOWN_SECTIONS: &[&str] = &[
     "link",
     "arena",
     "recorder",
+    "view",
     "demo",
     "preflight",
     "process",
@@ -213,6 +214,15 @@ pub struct IsolatedPorts {
     /// The port the NatNet senders' frames leave from (`[arena] natnet_data_port`,
     /// `[natnet_sim] data_port`, `[mocap] server_data_port`).
     pub natnet_data_source: u16,
+    /// The live view's TCP port on 127.0.0.1 (`[view] bind`).
+    pub view: u16,
+}
+
+/// A free TCP port on 127.0.0.1 (bound, then released).
+pub fn free_tcp_port() -> std::io::Result<u16> {
+    std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()
+        .map(|a| a.port())
 }
 
 /// Rewrites a launch file so that it runs beside any other instance: its own namespace and its
@@ -229,6 +239,7 @@ pub fn isolate(
         .map_or(0, |a| a.len());
     let ports = free_udp_ports(3 + n_vehicles)?;
     let natnet = ports[0];
+    let view = free_tcp_port()?;
     let command = ports[n_vehicles + 1];
     let data_source = ports[n_vehicles + 2];
     let set = |t: &mut toml::Table, sec: &str, key: &str, v: toml::Value| {
@@ -239,6 +250,9 @@ pub fn isolate(
     t.entry("pipeline")
         .or_insert_with(|| toml::Value::Table(Default::default()));
     set(&mut t, "pipeline", "namespace", namespace.into());
+    t.entry("view")
+        .or_insert_with(|| toml::Value::Table(Default::default()));
+    set(&mut t, "view", "bind", format!("127.0.0.1:{view}").into());
     set(
         &mut t,
         "mocap",
@@ -335,6 +349,7 @@ pub fn isolate(
             vehicles: ports[1..=n_vehicles].to_vec(),
             natnet_command: command,
             natnet_data_source: data_source,
+            view,
         },
     ))
 }

@@ -41,8 +41,8 @@ pub use client::{control, echo, stats_json, status, wait_latest, ClientError, EC
 pub use demo::{demo_landings, run as demo, DemoOptions};
 pub use fault::{parse_body, parse_force, run as fault, spec_of as fault_spec, Injector};
 pub use launch::{
-    free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts, LaunchError,
-    LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
+    free_tcp_port, free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts,
+    LaunchError, LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
 pub use operator::{
     land, land_once, paper_row, plot_options, print_reports, recorded_law, recording_from_mcap,

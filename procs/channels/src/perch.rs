@@ -1,4 +1,5 @@
-//! What is recorded: one MCAP channel per pipeline service, with its JSON schema.
+//! The perch channels: one per pipeline service, JSON with a JSON schema inferred from the
+//! contract's types.
 
 use iceoryx2::prelude::ZeroCopySend;
 use perch_ipc::{
@@ -23,6 +24,9 @@ pub trait Recordable:
     fn phase(&self) -> Option<u8> {
         None
     }
+    /// Feeds the sample to the well-known scene (transforms, scene, paths, log), which may
+    /// derive messages from it into `out`.
+    fn observe(&self, _scene: &mut crate::Scene, _out: &mut Vec<crate::Derived>) {}
 }
 
 macro_rules! recordable {
@@ -37,14 +41,33 @@ macro_rules! recordable {
             }
         }
     };
+    ($t:ty, $schema:expr, seq, $observe:ident) => {
+        impl Recordable for $t {
+            const SCHEMA: &'static str = $schema;
+            fn seq(&self) -> Option<u64> {
+                Some(self.seq)
+            }
+            fn publish_ns(&self) -> u64 {
+                self.publish_ns
+            }
+            fn observe(&self, scene: &mut crate::Scene, out: &mut Vec<crate::Derived>) {
+                scene.$observe(self, out)
+            }
+        }
+    };
 }
 
-recordable!(MocapFrame, "perch.v1.MocapFrame", seq);
-recordable!(Verdict, "perch.v1.Verdict", seq);
+recordable!(MocapFrame, "perch.v1.MocapFrame", seq, frame);
+recordable!(Verdict, "perch.v1.Verdict", seq, verdict);
 recordable!(Command, "perch.v1.Command", seq);
 recordable!(VehicleStatus, "perch.v1.VehicleStatus", seq);
-recordable!(ArenaTruth, "perch.v1.ArenaTruth", seq);
-recordable!(SupervisorStatus, "perch.v1.SupervisorStatus", seq);
+recordable!(ArenaTruth, "perch.v1.ArenaTruth", seq, truth);
+recordable!(
+    SupervisorStatus,
+    "perch.v1.SupervisorStatus",
+    seq,
+    supervisor
+);
 recordable!(ProcessStats, "perch.v1.ProcessStats", seq);
 
 impl Recordable for Setpoint {
@@ -58,6 +81,9 @@ impl Recordable for Setpoint {
     fn phase(&self) -> Option<u8> {
         Some(self.phase)
     }
+    fn observe(&self, scene: &mut crate::Scene, out: &mut Vec<crate::Derived>) {
+        scene.setpoint(self, out)
+    }
 }
 
 /// Operator requests carry a request id, not a publisher sequence (several CLIs may publish):
@@ -69,6 +95,9 @@ impl Recordable for OperatorRequest {
     }
     fn publish_ns(&self) -> u64 {
         self.publish_ns
+    }
+    fn observe(&self, scene: &mut crate::Scene, out: &mut Vec<crate::Derived>) {
+        scene.operator(self, out)
     }
 }
 
@@ -82,6 +111,9 @@ impl Recordable for ArenaFault {
     }
     fn publish_ns(&self) -> u64 {
         self.publish_ns
+    }
+    fn observe(&self, scene: &mut crate::Scene, out: &mut Vec<crate::Derived>) {
+        scene.fault(self, out)
     }
 }
 

@@ -1,0 +1,43 @@
+//! `perch-view`: the pipeline live in Foxglove (see the library docs).
+
+use clap::Parser;
+use perch_common::process_main;
+use perch_view::{init_logging, run, ViewConfig};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// The live view: serves the pipeline's services over the Foxglove WebSocket protocol (the
+/// perch channels and Foxglove's well-known transforms, scene, paths and log). Prints
+/// `view ws://ADDR` once it listens. Open Foxglove, "Open connection", "Foxglove WebSocket",
+/// that address; docs/foxglove-layout.json is the layout.
+#[derive(Debug, Parser)]
+#[command(
+    name = "perch-view",
+    version,
+    after_help = "Example:\n  perch-view --config pipeline.toml\n  \
+                  PERCH_NS=lab perch-view --config pipeline.toml --log-level debug\n\n\
+                  Reads the [view] section of the launch file (enabled, bind, backlog, buffer, \
+                  poll_ms, scene_hz, path_hz, path_s, target_size_m, follower_size_m, nice) and \
+                  the cone from [safety]; PERCH_NS overrides the pipeline's namespace."
+)]
+struct Args {
+    /// The launch file (pipeline.toml).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+    /// Log level (error, warn, info, debug, trace); RUST_LOG wins when set.
+    #[arg(long, value_name = "LEVEL")]
+    log_level: Option<String>,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    // before process_main's: the server's complaints about clients are counted, not logged
+    init_logging(args.log_level.as_deref());
+    process_main(
+        "perch-view",
+        &args.config,
+        args.log_level.as_deref(),
+        ViewConfig::load,
+        run,
+    )
+}
