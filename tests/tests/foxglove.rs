@@ -89,7 +89,11 @@ impl Client {
             let _ = BufReader::new(o).read_to_string(&mut s);
         }
         let _ = self.0.wait();
-        let last = s.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("null");
+        let last = s
+            .lines()
+            .rev()
+            .find(|l| !l.trim().is_empty())
+            .unwrap_or("null");
         serde_json::from_str(last).unwrap_or_else(|e| panic!("client summary ({e}): {last}"))
     }
 }
@@ -149,13 +153,22 @@ fn a_foxglove_client_sees_the_follower_where_the_arena_has_it_and_the_cone_of_eq
         "the malformed messages were counted: {:?}",
         s.counters()
     );
-    assert!(view_pid.is_some(), "the view runs on after the malformed messages");
+    assert!(
+        view_pid.is_some(),
+        "the view runs on after the malformed messages"
+    );
     let errors = summary["status"]
         .as_array()
         .map_or(0, |a| a.iter().filter(|m| m["level"] == 2).count());
-    assert!(errors >= 1, "the server answered the malformed messages: {summary}");
+    assert!(
+        errors >= 1,
+        "the server answered the malformed messages: {summary}"
+    );
     // the advertised well-known channels carry the official schema names, JSON + jsonschema
-    let adv = summary["advertised"].as_array().cloned().unwrap_or_default();
+    let adv = summary["advertised"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
     for (topic, schema) in [
         ("/tf", "foxglove.FrameTransforms"),
         ("/scene", "foxglove.SceneUpdate"),
@@ -170,7 +183,10 @@ fn a_foxglove_client_sees_the_follower_where_the_arena_has_it_and_the_cone_of_eq
         assert_eq!(c["encoding"], "json");
         assert_eq!(c["schemaEncoding"], "jsonschema");
     }
-    assert!(adv.iter().any(|c| c["topic"] == "/mocap/frame"), "the perch channels beside");
+    assert!(
+        adv.iter().any(|c| c["topic"] == "/mocap/frame"),
+        "the perch channels beside"
+    );
 
     let lines: Vec<Value> = std::fs::read_to_string(&out)
         .expect("the client's messages")
@@ -192,8 +208,14 @@ fn a_foxglove_client_sees_the_follower_where_the_arena_has_it_and_the_cone_of_eq
     let mut follower: Vec<(u64, [f64; 3])> = Vec::new();
     let mut truth_frames = 0;
     for l in lines.iter().filter(|l| l["topic"] == "/tf") {
-        let ts = l["msg"]["transforms"].as_array().cloned().unwrap_or_default();
-        let find = |c: &str| ts.iter().find(|t| t["child_frame_id"] == c && t["parent_frame_id"] == "world");
+        let ts = l["msg"]["transforms"]
+            .as_array()
+            .cloned()
+            .unwrap_or_default();
+        let find = |c: &str| {
+            ts.iter()
+                .find(|t| t["child_frame_id"] == c && t["parent_frame_id"] == "world")
+        };
         truth_frames += usize::from(find("truth/follower").is_some());
         if let (Some(t), Some(f)) = (find("target"), find("follower")) {
             let ns = stamp_ns(&f["timestamp"]);
@@ -223,13 +245,20 @@ fn a_foxglove_client_sees_the_follower_where_the_arena_has_it_and_the_cone_of_eq
         let q = [0, 1, 2].map(|k| a[k] + w * (b[k] - a[k]));
         err.push(dist(*p, q));
     }
-    assert!(err.len() > 500, "{} transforms matched to the truth", err.len());
+    assert!(
+        err.len() > 500,
+        "{} transforms matched to the truth",
+        err.len()
+    );
     let (p50, p99, max) = (
         quantile(&mut err, 0.5),
         quantile(&mut err, 0.99),
         quantile(&mut err, 1.0),
     );
-    println!("follower transform vs the arena's truth: p50 {:.4} m, p99 {:.4} m, max {:.4} m", p50, p99, max);
+    println!(
+        "follower transform vs the arena's truth: p50 {:.4} m, p99 {:.4} m, max {:.4} m",
+        p50, p99, max
+    );
     // mocap noise is sub-millimetre; the capture-time estimate and the arena's latency model
     // move the comparison by millimetres at the vehicle's speed: a wrong frame or axis is metres
     assert!(p50 < 0.01 && p99 < 0.05, "p50 {p50} p99 {p99} m");
@@ -269,9 +298,15 @@ fn a_foxglove_client_sees_the_follower_where_the_arena_has_it_and_the_cone_of_eq
         );
     }
     println!("cone: {checked} scene updates checked, H_b {lo:.3} .. {hi:.3} m, worst |H_b - eq. 28| {worst:.2e} m");
-    assert!(checked > 50, "{checked} scene updates matched to their frame");
+    assert!(
+        checked > 50,
+        "{checked} scene updates matched to their frame"
+    );
     assert!(worst < 1e-6, "H_b off eq. 28 by {worst} m");
-    assert!(hi - lo > 0.4, "the cone closed during the landing: {lo} .. {hi} m");
+    assert!(
+        hi - lo > 0.4,
+        "the cone closed during the landing: {lo} .. {hi} m"
+    );
     let logs: Vec<String> = lines
         .iter()
         .filter(|l| l["topic"] == "/log")
@@ -335,8 +370,15 @@ fn every_well_known_message_of_a_recording_is_valid_under_the_official_schemas()
     let r: Value = serde_json::from_str(stdout.lines().last().unwrap_or("null"))
         .unwrap_or_else(|e| panic!("validator summary ({e}): {stdout}"));
     println!("{r}");
-    assert_eq!(r["self_check"], true, "the validator rejects a broken message");
-    assert_eq!(r["schema_mismatch"], serde_json::json!([]), "embedded schemas are the official ones");
+    assert_eq!(
+        r["self_check"], true,
+        "the validator rejects a broken message"
+    );
+    assert_eq!(
+        r["schema_mismatch"],
+        serde_json::json!([]),
+        "embedded schemas are the official ones"
+    );
     for (topic, schema) in [
         ("/tf", "foxglove.FrameTransforms"),
         ("/scene", "foxglove.SceneUpdate"),
@@ -348,9 +390,15 @@ fn every_well_known_message_of_a_recording_is_valid_under_the_official_schemas()
         assert_eq!(t["schema"], schema, "{topic}: {r}");
         assert_eq!(t["schema_encoding"], "jsonschema", "{topic}");
         assert_eq!(t["message_encoding"], "json", "{topic}");
-        assert!(t["messages"].as_u64().unwrap_or(0) > 0, "{topic}: no messages");
+        assert!(
+            t["messages"].as_u64().unwrap_or(0) > 0,
+            "{topic}: no messages"
+        );
         assert_eq!(t["invalid"], 0, "{topic}: {}", t["first_error"]);
     }
     let perch = r["perch_channels"].as_array().cloned().unwrap_or_default();
-    assert!(perch.iter().any(|c| c == "/mocap/frame"), "the perch channels beside: {perch:?}");
+    assert!(
+        perch.iter().any(|c| c == "/mocap/frame"),
+        "the perch channels beside: {perch:?}"
+    );
 }

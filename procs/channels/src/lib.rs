@@ -34,7 +34,7 @@
 //! let mut out: Vec<Derived> = Vec::new();
 //! frame.observe(&mut scene, &mut out);
 //! let topics: Vec<&str> = out.iter().map(|d| d.channel.topic()).collect();
-//! assert_eq!(topics, ["/tf", "/scene", "/path/reference", "/path/follower"]);
+//! assert_eq!(topics, ["/tf", "/relative", "/scene", "/path/reference", "/path/follower"]);
 //! assert_eq!(WellKnown::Scene.schema_name(), "foxglove.SceneUpdate");
 //! ```
 

@@ -32,16 +32,23 @@ pub enum WellKnown {
     /// `/log`: `foxglove.Log`, phase and safety state changes, operator requests, faults,
     /// processes that exit or restart.
     Log,
+    /// `/relative`: `perch.v1.Relative`, the measured relative state beside its reference and
+    /// the cone's figures, one per frame: what the layout's plots show.
+    Relative,
 }
 
 /// Every well-known channel, in a fixed order (index = `as usize`).
-pub const WELL_KNOWN: [WellKnown; 5] = [
+pub const WELL_KNOWN: [WellKnown; 6] = [
     WellKnown::Tf,
     WellKnown::Scene,
     WellKnown::ReferencePath,
     WellKnown::FollowerPath,
     WellKnown::Log,
+    WellKnown::Relative,
 ];
+
+/// The JSON schema of `/relative` (perch's own; the others are Foxglove's).
+const RELATIVE_SCHEMA: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"perch.v1.Relative","description":"The measured relative state of a mocap frame beside guidance's reference: z_r is the gap gear to platform (D_t - D_f - contact_z_r_m), m; dz_r = vD_t - vD_f, m/s; *_ref from the last set-point; h_tf, h_b of eqs. 27-28, m; phase and safety by name","type":"object","properties":{"timestamp_ns":{"type":"integer"},"z_r":{"type":"number"},"dz_r":{"type":"number"},"z_r_ref":{"type":["number","null"]},"dz_r_ref":{"type":["number","null"]},"u_ref":{"type":["number","null"]},"h_tf":{"type":"number"},"h_b":{"type":"number"},"phase":{"type":"string"},"phase_id":{"type":"integer"},"law":{"type":"string"},"safety":{"type":"string"},"safety_id":{"type":"integer"},"reasons":{"type":"array","items":{"type":"string"}}},"required":["timestamp_ns","z_r","dz_r","z_r_ref","dz_r_ref","u_ref","h_tf","h_b","phase","phase_id","law","safety","safety_id","reasons"]}"#;
 
 impl WellKnown {
     /// The channel's topic.
@@ -52,6 +59,7 @@ impl WellKnown {
             WellKnown::ReferencePath => "/path/reference",
             WellKnown::FollowerPath => "/path/follower",
             WellKnown::Log => "/log",
+            WellKnown::Relative => "/relative",
         }
     }
     /// The schema name, e.g. `foxglove.SceneUpdate`.
@@ -61,6 +69,7 @@ impl WellKnown {
             WellKnown::Scene => "foxglove.SceneUpdate",
             WellKnown::ReferencePath | WellKnown::FollowerPath => "foxglove.PosesInFrame",
             WellKnown::Log => "foxglove.Log",
+            WellKnown::Relative => "perch.v1.Relative",
         }
     }
     /// The official JSON schema (encoding `jsonschema`), as `@foxglove/schemas` ships it.
@@ -72,6 +81,7 @@ impl WellKnown {
                 include_str!("../schemas/foxglove.PosesInFrame.json")
             }
             WellKnown::Log => include_str!("../schemas/foxglove.Log.json"),
+            WellKnown::Relative => RELATIVE_SCHEMA,
         }
     }
 }
@@ -318,6 +328,10 @@ impl Scene {
             }
         }
         let both = usable(BODY_TARGET) && usable(BODY_FOLLOWER);
+        if both && self.wants(WellKnown::Relative) {
+            let v = self.relative(ns, f);
+            self.emit(out, WellKnown::Relative, ns, &v);
+        }
         if both && self.wants(WellKnown::Scene) && due(ns, self.last_scene_ns, self.rates.scene_hz)
         {
             self.last_scene_ns = ns;
@@ -337,6 +351,29 @@ impl Scene {
                 }
             }
         }
+    }
+
+    fn relative(&self, ns: u64, f: &MocapFrame) -> Value {
+        let (t, fo) = (&f.bodies[BODY_TARGET], &f.bodies[BODY_FOLLOWER]);
+        let z_r = t.position[2] - fo.position[2];
+        let sp = self.setpoint.as_ref();
+        let v = self.verdict.as_ref();
+        json!({
+            "timestamp_ns": ns,
+            "z_r": z_r - self.geo.contact_z_r_m,
+            "dz_r": t.velocity[2] - fo.velocity[2],
+            "z_r_ref": sp.map(|s| s.reference.z_r),
+            "dz_r_ref": sp.map(|s| s.reference.dz_r),
+            "u_ref": sp.map(|s| s.reference.u),
+            "h_tf": (t.position[0] - fo.position[0]).hypot(t.position[1] - fo.position[1]),
+            "h_b": self.geo.h_b(z_r),
+            "phase": sp.map_or("none".into(), |s| phase_name(s.phase)),
+            "phase_id": sp.map_or(-1, |s| i32::from(s.phase)),
+            "law": sp.map_or("none".into(), |s| law_name(s.law)),
+            "safety": v.map_or("none".into(), |v| state_name(v.state)),
+            "safety_id": v.map_or(-1, |v| i32::from(v.state)),
+            "reasons": v.map_or(Vec::new(), |v| reason::names(v.reasons)),
+        })
     }
 
     fn scene_update(&self, ns: u64, t: [f64; 3], f: [f64; 3]) -> Value {
@@ -685,6 +722,7 @@ mod tests {
             "25 Hz over one second of 100 Hz frames"
         );
         assert_eq!(n(WellKnown::FollowerPath), 5);
+        assert_eq!(n(WellKnown::Relative), 100);
     }
 
     #[test]

@@ -346,8 +346,22 @@ fn stop_children(children: &mut [(String, Child)]) {
 /// The processes of the pipeline that the bench runs (the NatNet sender stands in for Motive).
 const BENCH_PROCESSES: &[&str] = &["natnet-sim", "mocap", "guidance", "safety", "link"];
 
+/// The live view in the bench (`perch bench --view`): perch-view runs beside the pipeline,
+/// and `client` (a shell command, `{url}` replaced by the view's `ws://` address), when given,
+/// is started with it: a Foxglove client connected through the measured window.
+#[derive(Debug, Clone, Default)]
+pub struct BenchView {
+    /// The client's command line.
+    pub client: Option<String>,
+}
+
 /// Runs the bench and returns its report as JSON.
-pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, BenchError> {
+pub fn run(
+    config: &Path,
+    seconds: f64,
+    view: Option<&BenchView>,
+    shutdown: &Shutdown,
+) -> Result<Value, BenchError> {
     let rt = perch_common::PipelineFile::load(config)
         .and_then(|f| f.section::<toml::Table>("guidance"))
         .ok()
@@ -379,7 +393,11 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "--config".into(),
         "{config}".into(),
     ];
-    for name in BENCH_PROCESSES {
+    let mut names: Vec<&str> = BENCH_PROCESSES.to_vec();
+    if view.is_some() {
+        names.push("view");
+    }
+    for name in &names {
         let argv = if *name == "natnet-sim" {
             resolve_command(&sender, &path)
         } else {
@@ -399,6 +417,20 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
             .map_err(|e| setup(format!("cannot start `{}`: {e}", argv[0])))?;
         children.push((name.to_string(), child));
     }
+    let url = format!("ws://127.0.0.1:{}", ports.view);
+    if let Some(cmd) = view.and_then(|v| v.client.as_ref()) {
+        let cmd = cmd.replace("{url}", &url);
+        eprintln!("bench: the live view on {url}, client `{cmd}`");
+        let child = Command::new("sh")
+            .args(["-c", &cmd])
+            .stdout(std::process::Stdio::null())
+            .process_group(0)
+            .spawn()
+            .map_err(|e| setup(format!("cannot start the view client `{cmd}`: {e}")))?;
+        children.push(("view-client".to_string(), child));
+    } else if view.is_some() {
+        eprintln!("bench: the live view on {url}, no client");
+    }
     eprintln!("bench: the pipeline for {warmup} s warm-up + {seconds} s ...");
     let node = PerchNode::new("bench-reader", &ns).map_err(setup)?;
     let tap_thread = std::thread::spawn(move || tap_vehicles(socks, stop_at, measure_from));
@@ -409,12 +441,17 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         .iter()
         .map(|p| node.reader_buffered(Topic::Stats(p), 4).ok())
         .collect();
+    let view_reader: Option<Reader<ProcessStats>> = view
+        .is_some()
+        .then(|| node.reader_buffered(Topic::Stats("view"), 4).ok())
+        .flatten();
     let stats_timeout = Duration::from_millis(2500);
     let cpu0 = stats_at(&readers, measure_from, stats_timeout);
     while now_ns() < stop_at && !shutdown.requested() {
         std::thread::sleep(Duration::from_millis(20));
     }
     let end = stats_at(&readers, stop_at, stats_timeout);
+    let view_stats = view_reader.as_ref().and_then(|r| r.latest());
     let taps = tap_thread
         .join()
         .map_err(|_| setup("the vehicle tap panicked"))?;
@@ -512,6 +549,14 @@ pub fn run(config: &Path, seconds: f64, shutdown: &Shutdown) -> Result<Value, Be
         "vehicles": vehicles,
         "cpu": cpu,
         "processes_died": died,
+        "view": view_stats.map(|v| json!({
+            "clients": v.counter("clients"),
+            "samples": v.counter("samples"),
+            "gaps": v.counter("gaps"),
+            "sent": v.counter("sent"),
+            "client_rejected": v.counter("client-rejected"),
+            "cpu_s": v.cpu_ns as f64 / 1e9,
+        })),
     }))
 }
 
@@ -622,6 +667,13 @@ pub fn print_table(r: &Value, to_stderr: bool) {
     );
     if let Some(d) = r["processes_died"].as_array().filter(|d| !d.is_empty()) {
         println!("processes that died during the bench: {d:?}");
+    }
+    let v = &r["view"];
+    if !v.is_null() {
+        out.push_str(&format!(
+            "live view: {} client(s), {} samples read, {} pushed out unread, {} messages to clients, {:.2} s CPU\n",
+            v["clients"], v["samples"], v["gaps"], v["sent"], v["cpu_s"].as_f64().unwrap_or(f64::NAN)
+        ));
     }
     if to_stderr {
         eprint!("{out}");

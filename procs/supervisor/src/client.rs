@@ -260,7 +260,12 @@ pub const ECHO_TOPICS: &[&str] = &[
     "stats:guidance",
     "stats:safety",
     "stats:link",
+    "stats:recorder",
+    "stats:view",
 ];
+
+/// Processes beside the pipeline's four that publish stats (`perch echo stats:NAME`).
+const OTHER_STATS: &[&str] = &["recorder", "view"];
 
 /// `perch echo TOPIC`: prints every message of a service, one a line.
 pub fn echo(
@@ -322,11 +327,13 @@ pub fn echo(
         t if t.starts_with("stats:") => {
             let p = STATS_PROCESSES
                 .iter()
+                .chain(OTHER_STATS)
                 .find(|p| **p == &t[6..])
                 .ok_or_else(|| {
                     ClientError::Usage(format!(
-                        "unknown process in `{t}`: expected one of {}",
-                        STATS_PROCESSES.join(", ")
+                        "unknown process in `{t}`: expected one of {}, {}",
+                        STATS_PROCESSES.join(", "),
+                        OTHER_STATS.join(", ")
                     ))
                 })?;
             run!(ProcessStats, Topic::Stats(p), stats_json)

@@ -35,7 +35,7 @@ mod top;
 mod up;
 
 pub use bench::{
-    hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError,
+    hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError, BenchView,
 };
 pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
 pub use demo::{demo_landings, run as demo, DemoOptions};

@@ -79,12 +79,20 @@ enum Cmd {
     /// Measure the machine's bare timer and iceoryx2 hop, then the pipeline, then the bare hop
     /// again (half as long, 2-10 s), in one run.
     #[command(
-        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json"
+        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json\n  \
+                      perch bench --view --view-client '.venv/bin/python tests/py/foxglove_client.py --url {url} --duration 60'"
     )]
     Bench {
         /// Seconds for each part (the bare hop after the pipeline: half, 2-10 s).
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+        /// Run the live view (perch-view) beside the pipeline.
+        #[arg(long)]
+        view: bool,
+        /// With --view: a Foxglove client to connect while the pipeline runs, a shell command
+        /// in which `{url}` is the view's ws:// address.
+        #[arg(long, value_name = "CMD", requires = "view")]
+        view_client: Option<String>,
         /// Print the report as one JSON object.
         #[arg(long)]
         json: bool,
@@ -290,8 +298,16 @@ fn run(cli: Cli) -> Result<i32, String> {
         }
         Cmd::Down => perch_supervisor::control(&namespace(&cli)?, ControlOp::Down, "", &[])
             .map_err(|e| e.to_string()),
-        Cmd::Bench { seconds, json } => {
-            let r = perch_supervisor::bench(&cli.config, *seconds, &shutdown)
+        Cmd::Bench {
+            seconds,
+            json,
+            view,
+            view_client,
+        } => {
+            let v = view.then(|| perch_supervisor::BenchView {
+                client: view_client.clone(),
+            });
+            let r = perch_supervisor::bench(&cli.config, *seconds, v.as_ref(), &shutdown)
                 .map_err(|e| e.to_string())?;
             // the table always (on stderr with --json, so stdout stays one JSON object)
             perch_supervisor::print_bench_table(&r, *json);
