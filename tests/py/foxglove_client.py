@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""An independent Foxglove WebSocket client (protocol foxglove.websocket.v1) on `websockets`.
+"""An independent Foxglove WebSocket client (subprotocol foxglove.sdk.v1) on `websockets`.
 
 It connects (retrying until --connect-timeout), waits for the server's advertisements,
 subscribes to the channels named by --topics (all when empty), and writes each message it
@@ -23,7 +23,7 @@ import time
 
 import websockets
 
-SUBPROTOCOL = "foxglove.websocket.v1"
+SUBPROTOCOL = "foxglove.sdk.v1"
 
 
 async def connect(url, timeout_s):

@@ -1,8 +1,10 @@
 //! # perch-view: the landing, live, in Foxglove
 //!
 //! A process of the pipeline that serves its services over the Foxglove WebSocket protocol
-//! (`foxglove.websocket.v1`), so that Foxglove (the desktop or web app, or any client of the
-//! protocol) connects to `ws://127.0.0.1:8765` and shows the flight: the two vehicles, the
+//! (WebSocket subprotocol `foxglove.sdk.v1`, the name the SDK negotiates; a client that offers
+//! only the older `foxglove.websocket.v1` is refused at the handshake), so that Foxglove (the
+//! desktop or web app, or any client of the protocol) connects to `ws://127.0.0.1:8765` and
+//! shows the flight: the two vehicles, the
 //! platform, the cone of eqs. 27-29 at the current z_r, the reference point, the set-points
 //! and the paths in the 3D panel; phases, safety states and operator requests in the log
 //! panel; every perch channel (`/mocap/frame`, `/guidance/setpoint`, `/safety/verdict`, ...)
