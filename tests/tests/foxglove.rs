@@ -8,7 +8,7 @@ use perch_common::{Inlet, PerchNode};
 use perch_ipc::{Phase, ProcessStats, Setpoint, Topic};
 use perch_tests::{python, root, wait_until, Pipeline};
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
+use std::io::BufReader;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;

@@ -648,15 +648,16 @@ impl Sink {
             let mut inner = f.writer.into_inner();
             inner.flush().map_err(|e| e.to_string())
         });
+        let finished = result.is_ok();
         if let Err(e) = result {
             if self.failing_since_ns.is_none() {
                 tracing::error!(path = %f.path.display(), "cannot finish the recording: {e}");
             }
         }
         let empty_on_disk = std::fs::metadata(&f.path).is_ok_and(|m| m.len() == 0);
-        if reason == CloseReason::Error && (f.messages == 0 || empty_on_disk) {
+        if (reason == CloseReason::Error && f.messages == 0) || (!finished && empty_on_disk) {
             // a file that never held a message, or of which nothing reached the disk (a full
-            // disk takes even the header and schemas), is not a recording: removed, not
+            // disk takes even the header and the schemas), is not a recording: removed, not
             // announced
             let _ = std::fs::remove_file(&f.path);
             self.files.retain(|p| p != &f.path);
