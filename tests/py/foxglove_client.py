@@ -63,7 +63,7 @@ async def run(args):
                 for c in m["channels"]:
                     channels[c["id"]] = c
         topics = {c["topic"] for c in channels.values()}
-        if server_info and (not wanted or all(t in topics for t in wanted)):
+        if server_info and topics and all(t in topics for t in wanted):
             break
     rejected_probe = None
     if args.garbage:
@@ -92,6 +92,7 @@ async def run(args):
     )
     out = open(args.out, "w") if args.out else None
     counts = {}
+    closed = False
     end = time.monotonic() + args.duration
     stop = asyncio.ensure_future(stdin_closed()) if args.until_stdin_closes else None
     while time.monotonic() < end and not (stop and stop.done()):
@@ -99,6 +100,9 @@ async def run(args):
             raw = await asyncio.wait_for(ws.recv(), timeout=0.5)
         except asyncio.TimeoutError:
             continue
+        except websockets.exceptions.ConnectionClosed:
+            closed = True
+            break
         if isinstance(raw, str):
             m = json.loads(raw)
             if m.get("op") == "status":
@@ -127,7 +131,8 @@ async def run(args):
             await asyncio.sleep(args.read_delay_ms / 1000)
     if out:
         out.close()
-    await ws.close()
+    if not closed:
+        await ws.close()
     summary = {
         "messages": counts,
         "status": status,
@@ -146,6 +151,7 @@ async def run(args):
             key=lambda c: c["topic"],
         ),
         "garbage_sent": rejected_probe,
+        "closed_by_server": closed,
     }
     print(json.dumps(summary), flush=True)
 

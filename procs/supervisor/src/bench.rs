@@ -408,7 +408,12 @@ pub fn run(
             })?;
             resolve_command(&spec.cmd, &path)
         };
-        let child = Command::new(&argv[0])
+        let mut cmd = Command::new(&argv[0]);
+        if *name == "view" {
+            // its `view ws://...` line is not the bench's report (stdout is the JSON)
+            cmd.stdout(std::process::Stdio::null());
+        }
+        let child = cmd
             .args(&argv[1..])
             .env(perch_ipc::NAMESPACE_ENV, &ns)
             .env(perch_common::FIGURES_FROM_ENV, measure_from.to_string())
