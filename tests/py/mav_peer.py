@@ -132,6 +132,12 @@ def main():
             break
         if now >= next_beat:
             next_beat += 1.0
+            # the signing clock follows real time, as MAVProxy's and PX4's do (pymavlink alone
+            # only counts it up by one a frame; the link refuses frames stamped before it
+            # started, which a replay of its previous session is)
+            if args.passphrase:
+                me.signing.timestamp = max(me.signing.timestamp,
+                                           int((time.time() - 1420070400) * 100 * 1000))
             if peer is not None:
                 out = [me.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, base_mode,
                                            args.custom_mode, mavlink.MAV_STATE_ACTIVE).pack(me)]

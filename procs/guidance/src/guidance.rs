@@ -921,8 +921,17 @@ impl Guidance {
     }
 
     /// The carrier's acceleration feed-forward, NED (upward is negative), against the wake's
-    /// push ([`crate::WakeConfig`]; 0 when off or without a tracked pair).
+    /// push ([`crate::WakeConfig`]; 0 when off, without a tracked pair, or unless both vehicles
+    /// fly).
     fn carrier_accel(&self) -> [f64; 3] {
+        // only while the carrier flies with the follower over it, flying or landed on it (a
+        // carrier on the floor, about to take off, gets none; a disarmed follower's weight is
+        // on the platform as its wake was)
+        let follower =
+            self.flying(BODY_FOLLOWER) || matches!(self.phase, Phase::Touchdown | Phase::Landed);
+        if !(self.flying(BODY_TARGET) && follower) {
+            return [0.0; 3];
+        }
         let a = self
             .wake_push_n()
             .map_or(0.0, |push| self.cfg.wake.carrier_accel(push));

@@ -154,25 +154,43 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
     println!("{window} setpoints in the last 2 s (50 Hz: 100)");
     assert!((50..=150).contains(&window), "{window} setpoints in 2 s");
 
-    // the tick grid: consecutive setpoints are exactly 20 ms apart (a multiple after a stall)
-    let mut exact = 0;
+    // the tick grid: consecutive setpoints are two periods apart (a multiple after a stall), as
+    // their tick indices say; the frame lock moves the grid by at most its slew (20 us a tick),
+    // and a locked tick starts when its frame arrives, up to two margins (0.6 ms) early
+    let mut near = 0;
     let mut pairs = 0;
     for w in got.windows(2) {
         if w[1].seq != w[0].seq + 1 {
             continue; // a sample overwritten in the buffer: not consecutive
         }
         pairs += 1;
-        let d = w[1].tick_ns - w[0].tick_ns;
-        assert_eq!(d % 20_000_000, 0, "tick_ns spacing {d} ns");
-        assert!(d > 0);
-        exact += (d == 20_000_000) as usize;
-        assert_eq!(w[1].tick - w[0].tick, d / 10_000_000);
+        let d = w[1].tick_ns as i64 - w[0].tick_ns as i64;
+        let k = w[1].tick - w[0].tick;
+        assert!(k >= 2 && k % 2 == 0, "ticks {} -> {}", w[0].tick, w[1].tick);
+        let off = d - (k * 10_000_000) as i64;
+        assert!(
+            off.abs() < 1_000_000,
+            "tick_ns spacing {d} ns over {k} ticks"
+        );
+        near += (off.abs() < 100_000) as usize;
     }
-    println!("{exact} of {pairs} consecutive setpoints exactly 20 ms apart");
-    assert!(
-        pairs > 100 && exact * 100 >= pairs * 95,
-        "{exact} of {pairs}"
-    );
+    println!("{near} of {pairs} consecutive setpoints within 0.1 ms of 20 ms apart");
+    assert!(pairs > 100 && near * 100 >= pairs * 90, "{near} of {pairs}");
+    // locked to the frames: each tick used a frame published just before it (free-running,
+    // the frame's age is spread over the period)
+    let mut ages: Vec<i64> = got
+        .iter()
+        .rev()
+        .take(50)
+        .filter(|s| s.frame_seq > 0)
+        .map(|s| s.tick_ns as i64 - (s.frame_capture_ns as i64 + 2_000_000))
+        .collect();
+    ages.sort_unstable();
+    let age_p50 = ages[ages.len() / 2];
+    println!("frame age at the tick, last 50 setpoints: p50 {age_p50} ns");
+    let lock = last_stats.and_then(|s| s.counter("frame-lock"));
+    assert_eq!(lock, Some(2), "the frame lock's state (2: locked)");
+    assert!(age_p50 >= 0 && age_p50 < 1_000_000, "p50 {age_p50} ns");
 
     // contents: eqs. 19, 22-26; the reference from the measured z_r(t_0) = 0.3 m to 0
     let mut z_prev = f64::INFINITY;

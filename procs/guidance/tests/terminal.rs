@@ -280,7 +280,13 @@ fn the_wake_feed_forward_lifts_the_carrier_by_the_modelled_push_and_grows_near_t
     assert_eq!(w.push_n(f64::NAN, 0.0, 0.0), 0.0);
     // braking lifts harder and pushes harder
     assert!(w.push_n(0.3, 0.0, 1.0) > w.push_n(0.3, 0.0, 0.0));
-    // in guidance: the carrier's set-point carries it, upward (NED negative), type_mask 2048
+    // in guidance: the carrier's set-point carries it, upward (NED negative), type_mask 2048,
+    // while both fly (none for a carrier on the floor)
+    let mut flying = perch_ipc::VehicleStatus::default();
+    for v in &mut flying.vehicles {
+        v.armed = 1;
+        v.flight = perch_ipc::FlightState::Flying as u8;
+    }
     let mut g = Guidance::new(&c);
     let carrier = |g: &mut Guidance, k: u64, gap: f64| {
         let mut out = None;
@@ -291,8 +297,11 @@ fn the_wake_feed_forward_lifts_the_carrier_by_the_modelled_push_and_grows_near_t
         }
         out.expect("a setpoint every other tick")
     };
-    let high = carrier(&mut g, 0, 1.5);
-    let low = carrier(&mut g, 1, 0.02);
+    let grounded = carrier(&mut g, 0, 1.5);
+    assert_eq!(grounded.accel, [0.0; 3], "not flying: no feed-forward");
+    g.on_vehicles(&flying);
+    let high = carrier(&mut g, 1, 1.5);
+    let low = carrier(&mut g, 2, 0.02);
     assert_eq!(low.type_mask, 2048);
     assert!(
         high.accel[2] < 0.0 && low.accel[2] < high.accel[2],
@@ -308,6 +317,7 @@ fn the_wake_feed_forward_lifts_the_carrier_by_the_modelled_push_and_grows_near_t
     // off: nothing, and the landing's own type_mask
     c.wake.gain = 0.0;
     let mut g = Guidance::new(&c);
+    g.on_vehicles(&flying);
     let off = carrier(&mut g, 0, 0.02);
     assert_eq!(off.accel, [0.0; 3]);
 }

@@ -526,6 +526,16 @@ impl Sink {
             path: path.clone(),
             cause,
         })?;
+        let opened = self.start_file(path.clone(), file);
+        if opened.is_err() {
+            // nothing of it is a recording (a full disk takes even the header): not left behind
+            let _ = std::fs::remove_file(&path);
+        }
+        opened
+    }
+
+    /// Writes a new file's header, schemas and channels and makes it the current file.
+    fn start_file(&mut self, path: PathBuf, file: File) -> Result<(), SinkError> {
         let werr = |e: mcap::McapError| SinkError::Write {
             path: path.clone(),
             cause: e.to_string(),

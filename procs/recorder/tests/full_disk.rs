@@ -99,7 +99,10 @@ fn a_full_disk_stops_the_files_keeps_what_was_written_and_reports_once() {
         (1..=2).contains(&files.len()),
         "{files:?} {sizes:?}\n{stderr}"
     );
-    assert!(sizes.iter().all(|s| *s > 0), "an empty file: {sizes:?}");
+    assert!(
+        sizes.iter().all(|s| *s > 0),
+        "an empty file: {files:?} {sizes:?}\n{stderr}"
+    );
     let r = read_recording(&files[0]).unwrap_or_else(|e| panic!("unreadable: {e}\n{stderr}"));
     let msgs: usize = r.channels.iter().map(|c| c.messages.len()).sum();
     println!(
