@@ -655,10 +655,10 @@ impl RxThread {
             }
             Incoming::TimeSyncAnswer { tc1, ts1 } => {
                 // hostile values (any i64) cannot overflow: i128 arithmetic, the offset
-                // clamped into i64
+                // clamped into i64; a vehicle clock before its epoch (tc1 < 0) is no answer
                 let now = i128::from(now);
                 let rtt = now - i128::from(ts1);
-                if ts1 > 0 && (0..i128::from(TIMESYNC_MAX_RTT_NS)).contains(&rtt) {
+                if ts1 > 0 && tc1 > 0 && (0..i128::from(TIMESYNC_MAX_RTT_NS)).contains(&rtt) {
                     let offset = (2 * i128::from(tc1) - i128::from(ts1) - now) / 2;
                     let offset_ns = offset.clamp(i128::from(i64::MIN), i128::from(i64::MAX)) as i64;
                     let _ = self.events.send(RxEvent::TimeSync {

@@ -2,13 +2,15 @@
 //! vehicle peer and a stranger on another port of the same host. udpout: a stranger's
 //! HEARTBEAT and COMMAND_ACKs change nothing. udpin: a stranger cannot take the vehicle's
 //! datagrams, before or after the vehicle spoke; a valid frame of the vehicle from a new
-//! address moves the pin (logged).
+//! address moves the pin (logged). TIMESYNC answers with hostile `tc1`/`ts1` (the i64 limits,
+//! clocks far in the past or future) are ignored without overflow: the first offset the link
+//! believes is the genuine one.
 
 #![allow(clippy::unwrap_used)]
 
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType, COMMAND_ACK_DATA,
-    HEARTBEAT_DATA,
+    HEARTBEAT_DATA, TIMESYNC_DATA,
 };
 use perch_common::{Inlet, PerchNode};
 use perch_ipc::{ProcessStats, Topic, VehicleStatus};
@@ -465,4 +467,117 @@ fn a_signed_stream_replayed_after_a_link_restart_is_refused() {
 
 fn frame_signed(w: &Wire, msg: &MavMessage) -> Vec<u8> {
     w.encode(1, 1, msg).raw_bytes().to_vec()
+}
+
+/// The next TIMESYNC request of the link (tc1 = 0) on `s`, heartbeats sent meanwhile: its ts1.
+fn timesync_request(s: &UdpSocket, to: SocketAddr, link: &mut Link) -> i64 {
+    let wire = Wire::unsigned();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut buf = [0u8; 2048];
+    let mut next_hb = Instant::now();
+    while Instant::now() < deadline {
+        if Instant::now() >= next_hb {
+            s.send_to(&frame(1, 1, &heartbeat(false)), to).unwrap();
+            next_hb += Duration::from_millis(200);
+        }
+        if let Ok((n, _)) = s.recv_from(&mut buf) {
+            if let Ok((_, MavMessage::TIMESYNC(t))) = wire.decode(&buf[..n]) {
+                if t.tc1 == 0 {
+                    return t.ts1;
+                }
+            }
+        }
+        link.alive();
+    }
+    panic!("the link sent no TIMESYNC request\n{}", link.logs());
+}
+
+fn timesync(tc1: i64, ts1: i64) -> MavMessage {
+    MavMessage::TIMESYNC(TIMESYNC_DATA {
+        tc1,
+        ts1,
+        target_system: 255,
+        target_component: 190,
+    })
+}
+
+/// The offsets, ms, of the link's "TIMESYNC: vehicle clock - ours = X ms" lines.
+fn logged_offsets_ms(logs: &str) -> Vec<f64> {
+    logs.lines()
+        .filter_map(|l| l.split("vehicle clock - ours = ").nth(1))
+        .filter_map(|r| r.split(" ms").next()?.parse().ok())
+        .collect()
+}
+
+#[test]
+fn hostile_timesync_answers_do_not_move_the_clock_offset() {
+    let ns = unique("lts");
+    let (target, follower) = (peer(), peer());
+    let mut link = Link::start(
+        "timesync",
+        &ns,
+        &format!("udpout:127.0.0.1:{}", port_of(&target)),
+        &format!("udpout:127.0.0.1:{}", port_of(&follower)),
+    );
+    let link_addr = first_from(&target, &mut link);
+    let ts1 = timesync_request(&target, link_addr, &mut link);
+    const FAR: i64 = 1_000_000_000_000_000; // 11.6 days, ns
+                                            // (tc1, ts1): the i64 limits, 0, a vehicle clock before its epoch, our request time far
+                                            // in the past or the future (a round trip of days, or negative)
+    let hostile = [
+        (i64::MIN, ts1),
+        (i64::MIN, i64::MIN),
+        (i64::MIN, i64::MAX),
+        (i64::MAX, i64::MIN),
+        (i64::MAX, i64::MAX),
+        (i64::MAX, 0),
+        (1, i64::MAX),
+        (1, 0),
+        (ts1, 0),
+        (-FAR, ts1),
+        (ts1, ts1 - FAR),
+        (ts1, ts1 + FAR),
+        (ts1, ts1.saturating_add(i64::MAX / 2)),
+        (0, i64::MIN), // tc1 = 0: a request of the vehicle, answered
+    ];
+    for (tc1, ts1) in hostile {
+        target
+            .send_to(&frame(1, 1, &timesync(tc1, ts1)), link_addr)
+            .unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    link.alive();
+    assert!(
+        logged_offsets_ms(&link.logs()).is_empty(),
+        "a hostile answer was believed:\n{}",
+        link.logs()
+    );
+    // a genuine answer: the vehicle's clock 250 ms ahead of ours
+    let ts1 = timesync_request(&target, link_addr, &mut link);
+    target
+        .send_to(&frame(1, 1, &timesync(ts1 + 250_000_000, ts1)), link_addr)
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let offsets = loop {
+        let o = logged_offsets_ms(&link.logs());
+        if !o.is_empty() || Instant::now() > deadline {
+            break o;
+        }
+        link.alive();
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    println!(
+        "{} hostile TIMESYNC answers ignored; the first offset believed {offsets:?} ms",
+        hostile.len()
+    );
+    assert_eq!(offsets.len(), 1, "{}", link.logs());
+    // 250 ms less half a loopback round trip
+    assert!((240.0..=250.0).contains(&offsets[0]), "{offsets:?}");
+    // a vehicle clock at the end of i64 after that: clamped, no overflow, the link runs on
+    let ts1 = timesync_request(&target, link_addr, &mut link);
+    target
+        .send_to(&frame(1, 1, &timesync(i64::MAX, ts1)), link_addr)
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    link.alive();
 }

@@ -8,7 +8,9 @@ use mavlink::dialects::common::{
     MavVtolState, ATTITUDE_DATA, COMMAND_ACK_DATA, EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA,
     LOCAL_POSITION_NED_DATA, STATUSTEXT_DATA, TIMESYNC_DATA,
 };
-use mavlink::dialects::common::{MavEstimatorType, MavFrame, MavParamType, PARAM_VALUE_DATA};
+use mavlink::dialects::common::{
+    MavCmd, MavEstimatorType, MavFrame, MavParamType, MavResult, PARAM_VALUE_DATA,
+};
 use mavlink::MavHeader;
 use rand_distr::num_traits::FromPrimitive;
 
@@ -87,6 +89,15 @@ impl MavVehicle {
                     c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                 ];
                 let result = px4.command_long(c.command, p);
+                // a new interval takes effect at once: a stream set to 100 s and back to its
+                // default would otherwise stay silent until the old due time
+                if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                    && result == MavResult::MAV_RESULT_ACCEPTED
+                {
+                    if let Some(k) = STREAMS.iter().position(|id| *id as f32 == p[0].round()) {
+                        self.next_stream_ns[k] = 0;
+                    }
+                }
                 out.push(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                     command: c.command,
                     result,

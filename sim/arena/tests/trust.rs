@@ -1,16 +1,21 @@
 //! The arena's vehicles pin their ground station as a real vehicle's udpin link must: the
 //! first address with a valid MAVLink frame, moved only by a valid frame of that system. A
-//! stranger at 50 Hz (garbage, another system's HEARTBEAT) gets no datagram.
+//! stranger at 50 Hz (garbage, another system's HEARTBEAT) gets no datagram. The NatNet
+//! server streams to at most 8 CONNECTed clients; a hostile SET_MESSAGE_INTERVAL is bounded
+//! or refused and the streams keep sane rates.
 #![allow(clippy::unwrap_used)]
 
 mod common;
 
-use common::peers::{ports, spawn_arena as spawn};
+use common::peers::{ports, spawn_arena as spawn, Reaped};
 use mavlink::dialects::common::{
-    MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, HEARTBEAT_DATA,
+    MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType, COMMAND_LONG_DATA,
+    HEARTBEAT_DATA,
 };
 use mavlink::MavHeader;
+use perch_mocap::{client_sender, encode_connect, peek_message_id};
 use std::net::UdpSocket;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn heartbeat(system_id: u8) -> Vec<u8> {
@@ -36,11 +41,19 @@ fn heartbeat(system_id: u8) -> Vec<u8> {
     out
 }
 
-#[test]
-fn a_stranger_cannot_take_the_arena_vehicles_output() {
-    let base = ports();
+/// Two vehicles on `base + 2` (target) and `base + 3` (follower), NatNet unicast only to
+/// CONNECTed clients, the command port on `base` when `natnet` is set.
+fn arena_config(base: u16, natnet: bool) -> std::path::PathBuf {
+    let natnet = if natnet {
+        format!(
+            "natnet_version = \"4.1\"\nnatnet_command = \"127.0.0.1:{base}\"\nnatnet_data_port = {}\n",
+            base + 4
+        )
+    } else {
+        String::new()
+    };
     let text = format!(
-        "[pipeline]\nnamespace = \"arenat{pid}x{base}\"\n[arena]\nnatnet_dest = \"\"\nseed = 3\n\
+        "[pipeline]\nnamespace = \"arenat{pid}x{base}\"\n[arena]\nnatnet_dest = \"\"\n{natnet}seed = 3\n\
          [[arena.vehicle]]\nname = \"target\"\nlisten = \"127.0.0.1:{t}\"\nsystem_id = 1\nbody_id = 1\npreset = \"CARRIER-1\"\nstart_ned = [0.0, 0.0, 0.0]\n\
          [[arena.vehicle]]\nname = \"follower\"\nlisten = \"127.0.0.1:{f}\"\nsystem_id = 2\nbody_id = 2\npreset = \"ANT-R\"\nstart_ned = [0.0, 2.0, 0.0]\n",
         pid = std::process::id(),
@@ -49,6 +62,13 @@ fn a_stranger_cannot_take_the_arena_vehicles_output() {
     );
     let cfg = std::env::temp_dir().join(format!("arena-trust-{}-{base}.toml", std::process::id()));
     std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
+#[test]
+fn a_stranger_cannot_take_the_arena_vehicles_output() {
+    let base = ports();
+    let cfg = arena_config(base, false);
     let _arena = spawn(&cfg);
     let vehicle = format!("127.0.0.1:{}", base + 3);
     let gcs = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -194,4 +214,207 @@ fn every_numeric_arena_key_refuses_nan_infinite_negative_and_absurd_values_namin
     ] {
         arena_config_with(key, value).unwrap_or_else(|e| panic!("{key} = {value}: {e}"));
     }
+}
+
+/// The most NatNet clients the arena streams to (`MAX_NATNET_CLIENTS` of sim/arena/src/run.rs).
+const MAX_NATNET_CLIENTS: usize = 8;
+
+#[test]
+fn natnet_streams_to_at_most_eight_connected_clients_and_the_arena_keeps_running() {
+    let base = ports();
+    let cfg = arena_config(base, true);
+    let log = cfg.with_extension("log");
+    let mut arena = Reaped(
+        Command::new(env!("CARGO_BIN_EXE_perch-arena"))
+            .args(["--config", &cfg.to_string_lossy(), "--log-level", "warn"])
+            .env("NO_COLOR", "1")
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(&log).unwrap())
+            .stderr(std::fs::File::create(log.with_extension("err")).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    let server = format!("127.0.0.1:{base}");
+    let connect = encode_connect(&client_sender(None)).unwrap();
+    let clients: Vec<UdpSocket> = (0..12)
+        .map(|_| {
+            let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+            s.set_read_timeout(Some(Duration::from_millis(1))).unwrap();
+            s
+        })
+        .collect();
+    // the first client CONNECTs until the server answers (the arena is up)
+    let mut buf = [0u8; 65536];
+    let deadline = Instant::now() + Duration::from_secs(20);
+    'up: loop {
+        clients[0].send_to(&connect, &server).unwrap();
+        let wait = Instant::now() + Duration::from_millis(100);
+        while Instant::now() < wait {
+            if clients[0].recv_from(&mut buf).is_ok() {
+                break 'up;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the arena never answered CONNECT"
+        );
+    }
+    // then eleven more, one CONNECT each, in order
+    for c in &clients[1..] {
+        c.send_to(&connect, &server).unwrap();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let frames_for_2_s = |clients: &[UdpSocket]| -> (Vec<u32>, Vec<u32>) {
+        let (mut frames, mut any) = (vec![0u32; clients.len()], vec![0u32; clients.len()]);
+        let mut buf = [0u8; 65536];
+        let until = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < until {
+            for (k, c) in clients.iter().enumerate() {
+                while let Ok((n, _)) = c.recv_from(&mut buf) {
+                    any[k] += 1;
+                    if peek_message_id(&buf[..n]) == Some(7) {
+                        frames[k] += 1;
+                    }
+                }
+            }
+        }
+        (frames, any)
+    };
+    let (frames, any) = frames_for_2_s(&clients);
+    println!("NatNet frames per client over 2 s (12 CONNECTed): {frames:?}");
+    let streamed = frames.iter().filter(|n| **n > 10).count();
+    assert_eq!(streamed, MAX_NATNET_CLIENTS, "{frames:?}");
+    // the first eight are served; the overflow gets nothing, not even SERVERINFO
+    assert!(
+        frames[..MAX_NATNET_CLIENTS].iter().all(|n| *n > 10),
+        "{frames:?}"
+    );
+    assert!(any[MAX_NATNET_CLIENTS..].iter().all(|n| *n == 0), "{any:?}");
+    // a client that disconnects frees its place for one that was refused
+    clients[0].send_to(&[9, 0, 0, 0], &server).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    while clients[0].recv_from(&mut buf).is_ok() {}
+    clients[MAX_NATNET_CLIENTS]
+        .send_to(&connect, &server)
+        .unwrap();
+    let (frames, _) = frames_for_2_s(&clients);
+    println!("after one DISCONNECT and one more CONNECT: {frames:?}");
+    assert!(frames[0] <= 2, "{frames:?}");
+    assert!(frames[MAX_NATNET_CLIENTS] > 10, "{frames:?}");
+    assert_eq!(
+        frames.iter().filter(|n| **n > 10).count(),
+        MAX_NATNET_CLIENTS
+    );
+    assert!(
+        arena.0.try_wait().unwrap().is_none(),
+        "the arena exited under a CONNECT flood"
+    );
+    drop(arena);
+    let logs = std::fs::read_to_string(&log).unwrap_or_default()
+        + &std::fs::read_to_string(log.with_extension("err")).unwrap_or_default();
+    // 4 refused: logged at the 1st, 2nd and 4th
+    let refused = logs.matches("NatNet CONNECT refused").count();
+    assert_eq!(refused, 3, "{logs}");
+    assert!(logs.contains("(4 refused so far)"), "{logs}");
+    for f in [cfg.clone(), log.clone(), log.with_extension("err")] {
+        let _ = std::fs::remove_file(f);
+    }
+}
+
+fn set_interval(msg_id: f32, interval_us: f32) -> Vec<u8> {
+    let mut out = Vec::new();
+    let msg = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: msg_id,
+        param2: interval_us,
+        param3: 0.0,
+        param4: 0.0,
+        param5: 0.0,
+        param6: 0.0,
+        param7: 0.0,
+        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        target_system: 2,
+        target_component: 1,
+        confirmation: 0,
+    });
+    let header = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    mavlink::write_v2_msg(&mut out, header, &msg).unwrap();
+    out
+}
+
+#[test]
+fn a_hostile_message_interval_over_udp_is_bounded_or_refused_and_the_streams_stay_sane() {
+    let base = ports();
+    let cfg = arena_config(base, false);
+    let mut arena = spawn(&cfg);
+    let vehicle = format!("127.0.0.1:{}", base + 3);
+    let gcs = UdpSocket::bind("127.0.0.1:0").unwrap();
+    gcs.set_read_timeout(Some(Duration::from_millis(5)))
+        .unwrap();
+    let mut buf = [0u8; 4096];
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        gcs.send_to(&heartbeat(255), &vehicle).unwrap();
+        if gcs.recv_from(&mut buf).is_ok() {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the arena never answered");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // receives for `d`: the ACKs of SET_MESSAGE_INTERVAL and the ATTITUDEs (id 30)
+    let mut listen = |d: Duration| -> (Vec<MavResult>, u32) {
+        let (mut acks, mut attitudes) = (Vec::new(), 0);
+        let until = Instant::now() + d;
+        while Instant::now() < until {
+            if let Ok((n, _)) = gcs.recv_from(&mut buf) {
+                perch_arena::parse_datagram(&buf[..n], |_, m| match m {
+                    MavMessage::COMMAND_ACK(a)
+                        if a.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL =>
+                    {
+                        acks.push(a.result)
+                    }
+                    MavMessage::ATTITUDE(_) => attitudes += 1,
+                    _ => {}
+                });
+            }
+        }
+        (acks, attitudes)
+    };
+    // (interval asked, µs; the acknowledgement; ATTITUDEs in the next second)
+    let accepted = MavResult::MAV_RESULT_ACCEPTED;
+    let steps: [(f32, MavResult, std::ops::RangeInclusive<u32>); 10] = [
+        (0.0, accepted, 30..=70),                        // the default, 50 Hz
+        (f32::MAX, accepted, 0..=1),                     // bounded to 100 s
+        (0.0, accepted, 30..=70),                        // and back at once
+        (-2.0, accepted, 0..=0),                         // below -1: disabled, as -1
+        (f32::NAN, MavResult::MAV_RESULT_DENIED, 0..=0), // refused, still disabled
+        (0.0, accepted, 30..=70),
+        (1e30, accepted, 0..=1),
+        (-1e30, accepted, 0..=0),
+        (f32::NAN, MavResult::MAV_RESULT_DENIED, 0..=0),
+        (10_000.0, accepted, 60..=140), // 100 Hz: the stream clock still works
+    ];
+    for (us, result, rate) in steps {
+        // asked until acknowledged (the arena's network model loses 0.5 %)
+        let mut acks = Vec::new();
+        for _ in 0..20 {
+            gcs.send_to(&set_interval(30.0, us), &vehicle).unwrap();
+            acks = listen(Duration::from_millis(200)).0;
+            if !acks.is_empty() {
+                break;
+            }
+        }
+        assert_eq!(acks.first(), Some(&result), "interval {us} µs: {acks:?}");
+        let (_, attitudes) = listen(Duration::from_secs(1));
+        println!("SET_MESSAGE_INTERVAL ATTITUDE {us} µs: {result:?}, {attitudes} ATTITUDE/s");
+        assert!(
+            rate.contains(&attitudes),
+            "interval {us} µs: {attitudes} ATTITUDE/s"
+        );
+        assert!(arena.0.try_wait().unwrap().is_none(), "the arena exited");
+    }
+    let _ = std::fs::remove_file(&cfg);
 }
