@@ -99,7 +99,16 @@ fn vehicles_see_heartbeats_setpoints_and_vision_and_only_approved_setpoints() {
             serde_json::json!([1]),
             "not MAV_FRAME_LOCAL_NED"
         );
-        assert_eq!(peer["seen"]["type_mask"], serde_json::json!([2552]));
+        // position only (safety's holds), or with the carrier's acceleration feed-forward
+        // against the follower's wake that its holds keep ([guidance.wake])
+        let masks = peer["seen"]["type_mask"]
+            .as_array()
+            .cloned()
+            .unwrap_or_default();
+        assert!(
+            !masks.is_empty() && masks.iter().all(|m| m == 2552 || m == 2048),
+            "type masks {masks:?}"
+        );
         let max_iv = peer["setpoint_intervals"]["max"].as_f64().unwrap_or(1.0);
         // a sanity bound on a shared machine, well inside PX4's offboard loss (COM_OF_LOSS_T
         // 1 s); the intervals themselves are measured by `perch bench` and printed in CI
