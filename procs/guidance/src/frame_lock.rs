@@ -13,7 +13,8 @@
 //! margin. Only the deadlines move: the tick indices, and so the integration's exact dt, go on
 //! as they were. A late or missing frame never delays a tick (the tick runs with the last frame, and it
 //! is counted); frames absent for `lost_after_ms`, or arriving at a rate that is not the tick
-//! rate within 2 %, put the loop back to free-running, as without the lock, and it says so.
+//! rate (within 2 % to lock, 5 % to stay locked), put the loop back to free-running, as without
+//! the lock, and it says so.
 //! No I/O: [`crate::run`] feeds it arrivals and applies its corrections to the timer.
 
 use serde::Deserialize;
@@ -149,7 +150,7 @@ impl FrameLock {
                 if self.intervals == 0 {
                     self.frame_period_ns = dt;
                 } else {
-                    self.frame_period_ns += 0.05 * (dt - self.frame_period_ns);
+                    self.frame_period_ns += 0.02 * (dt - self.frame_period_ns);
                 }
                 self.intervals = self.intervals.saturating_add(1);
             }
@@ -168,8 +169,16 @@ impl FrameLock {
     /// The shift to apply to the grid before its next deadline `next_deadline_ns`, at
     /// `now_ns`, ns (negative: earlier); 0 while free-running.
     pub fn correction(&mut self, next_deadline_ns: u64, now_ns: u64) -> i64 {
-        let steady = self.intervals >= MIN_INTERVALS
-            && (self.frame_period_ns / self.period_ns as f64 - 1.0).abs() < 0.02;
+        // the frames' rate against the tick's, with hysteresis: within 2 % to start locking,
+        // within 5 % to stay (a loaded host delays frames and stretches the measured period by
+        // a few per cent for a while; at 2 % both ways the lock flapped)
+        let off_rate = (self.frame_period_ns / self.period_ns as f64 - 1.0).abs();
+        let bound = if self.state == LockState::FreeRunning {
+            0.02
+        } else {
+            0.05
+        };
+        let steady = self.intervals >= MIN_INTERVALS && off_rate < bound;
         let Some(arrival) = self.last_arrival_ns else {
             return 0;
         };
