@@ -12,9 +12,15 @@ use std::process::Command;
 use std::time::Duration;
 
 fn perch(up: &Pipeline, args: &[&str]) -> (i32, String, String) {
+    perch_in(&up.ns, &up.config, args)
+}
+
+/// `perch --ns NS --config CONFIG ARGS...`: exit code, stdout and stderr (trimmed); callable from
+/// a thread of its own (no `Pipeline` borrowed).
+fn perch_in(ns: &str, config: &std::path::Path, args: &[&str]) -> (i32, String, String) {
     let out = Command::new(bin("perch"))
-        .args(["--ns", &up.ns, "--config"])
-        .arg(&up.config)
+        .args(["--ns", ns, "--config"])
+        .arg(config)
         .args(args)
         .output()
         .unwrap_or_else(|e| panic!("cannot run perch: {e}"));
@@ -61,19 +67,7 @@ fn abort_and_hold_with_guidance_down_are_latched_by_safety() {
     let handles: Vec<std::thread::JoinHandle<(i32, String, String)>> = (0..6)
         .map(|_| {
             let (ns, config) = (up.ns.clone(), up.config.clone());
-            std::thread::spawn(move || {
-                let out = Command::new(bin("perch"))
-                    .args(["--ns", &ns, "--config"])
-                    .arg(&config)
-                    .arg("hold")
-                    .output()
-                    .unwrap_or_else(|e| panic!("{e}"));
-                (
-                    out.status.code().unwrap_or(-1),
-                    String::from_utf8_lossy(&out.stdout).trim().to_string(),
-                    String::from_utf8_lossy(&out.stderr).trim().to_string(),
-                )
-            })
+            std::thread::spawn(move || perch_in(&ns, &config, &["hold"]))
         })
         .collect();
     for h in handles {
@@ -318,19 +312,7 @@ fn requests_stamped_in_the_future_or_the_past_are_refused_and_concurrent_command
         .map(|i| {
             let (ns, config) = (up.ns.clone(), up.config.clone());
             let op = if i % 2 == 0 { "hold" } else { "resume" };
-            std::thread::spawn(move || {
-                let out = Command::new(bin("perch"))
-                    .args(["--ns", &ns, "--config"])
-                    .arg(&config)
-                    .arg(op)
-                    .output()
-                    .unwrap_or_else(|e| panic!("{e}"));
-                (
-                    out.status.code().unwrap_or(-1),
-                    String::from_utf8_lossy(&out.stdout).trim().to_string(),
-                    String::from_utf8_lossy(&out.stderr).trim().to_string(),
-                )
-            })
+            std::thread::spawn(move || perch_in(&ns, &config, &[op]))
         })
         .collect();
     for h in handles {

@@ -295,8 +295,8 @@ pub struct Wire {
     require_signed: bool,
     /// Signed frames stamped before this (MAVLink signing time: 10 µs since 2015-01-01) are
     /// refused: the link's start. rust-mavlink takes a stream it has not seen yet when it is at
-    /// most a minute old, so without it a restarted link would take a replay of the previous
-    /// session's frames.
+    /// most a minute old, so without it a restarted link would take a replay of frames recorded
+    /// before it started.
     not_before: u64,
 }
 

@@ -356,14 +356,8 @@ impl Sink {
             publish_time: log_time,
         };
         if let Err(e) = f.writer.write_to_known_channel(&header, &json) {
-            let err = SinkError::Write {
-                path: f.path.clone(),
-                cause: e.to_string(),
-            };
-            self.dropped += 1;
-            self.failed(&err);
-            self.close(CloseReason::Error);
-            return Err(err);
+            let path = f.path.clone();
+            return Err(self.write_failed(path, e));
         }
         if let Some(since) = self.failing_since_ns.take() {
             tracing::warn!(
@@ -406,14 +400,8 @@ impl Sink {
                 publish_time: d.log_ns,
             };
             if let Err(e) = f.writer.write_to_known_channel(&header, &d.json) {
-                let err = SinkError::Write {
-                    path: f.path.clone(),
-                    cause: e.to_string(),
-                };
-                self.dropped += 1;
-                self.failed(&err);
-                self.close(CloseReason::Error);
-                return Err(err);
+                let path = f.path.clone();
+                return Err(self.write_failed(path, e));
             }
             f.well_known_counts[k] += 1;
             self.derived_messages += 1;
@@ -444,6 +432,19 @@ impl Sink {
             }
         }
         Ok(())
+    }
+
+    /// A message that could not be written to `path`: counted as dropped, the failure noted
+    /// (reported once, retried later) and the file closed; returns the error.
+    fn write_failed(&mut self, path: PathBuf, e: mcap::McapError) -> SinkError {
+        let err = SinkError::Write {
+            path,
+            cause: e.to_string(),
+        };
+        self.dropped += 1;
+        self.failed(&err);
+        self.close(CloseReason::Error);
+        err
     }
 
     /// True when no write failure holds the next file back.
