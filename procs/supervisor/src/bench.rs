@@ -17,6 +17,7 @@
 //! (start-up, first connections) and start again.
 
 use crate::launch::{resolve_command, write_isolated, LaunchFile};
+use crate::load::{Load, LoadError};
 use perch_common::{now_ns, Figures, Inlet, PerchNode, PeriodicTimer, Reader, Shutdown};
 use perch_ipc::{BenchHop, LoopFigures, ProcessStats, Topic};
 use serde_json::{json, Value};
@@ -39,6 +40,9 @@ pub enum BenchError {
     /// Set-up failed.
     #[error("bench set-up failed: {0}")]
     Setup(String),
+    /// The background load (`--load`) failed.
+    #[error(transparent)]
+    Load(#[from] LoadError),
 }
 
 fn setup<E: std::fmt::Display>(e: E) -> BenchError {
@@ -355,8 +359,25 @@ pub struct BenchView {
     pub client: Option<String>,
 }
 
-/// Runs the bench and returns its report as JSON.
+/// Runs the bench and returns its report as JSON; with `load`, everything (both baselines and
+/// the pipeline) runs beside that load ([`crate::load`]), and the report's `load` says what it
+/// was and what it got.
 pub fn run(
+    config: &Path,
+    seconds: f64,
+    view: Option<&BenchView>,
+    load: Option<Load>,
+    shutdown: &Shutdown,
+) -> Result<Value, BenchError> {
+    let background = load.map(crate::load::start).transpose()?;
+    let report = measure(config, seconds, view, shutdown);
+    let load = background.map(|b| b.finish()).transpose()?;
+    let mut report = report?;
+    report["load"] = load.unwrap_or(Value::Null);
+    Ok(report)
+}
+
+fn measure(
     config: &Path,
     seconds: f64,
     view: Option<&BenchView>,
@@ -593,6 +614,14 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         "perch bench over {} s (times in microseconds)",
         r["seconds"]
     );
+    if let Some(l) = r.get("load").filter(|l| !l.is_null()) {
+        println!(
+            "under load: `{}`: {:.1} % of the machine's CPU time, {:.0} ops/s",
+            l["command"].as_str().unwrap_or("?"),
+            l["cpu_percent"].as_f64().unwrap_or(f64::NAN),
+            l["ops_per_s"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
     println!(
         "{:<28} {:>8} {:>7} {:>9} {:>9} {:>9} {:>9}",
         "figure", "count", "missed", "p50", "p99", "p99.9", "max"

@@ -29,6 +29,7 @@ mod client;
 mod demo;
 mod fault;
 mod launch;
+mod load;
 mod operator;
 mod preflight;
 mod top;
@@ -44,6 +45,7 @@ pub use launch::{
     free_tcp_port, free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts,
     LaunchError, LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
+pub use load::{parse_figures as parse_load_figures, Load, LoadError, LoadRun};
 pub use operator::{
     land, land_once, paper_row, plot_options, print_reports, recorded_law, recording_from_mcap,
     report, report_file, simple as operator, Operator, Recording, Watch,

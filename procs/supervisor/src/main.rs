@@ -79,7 +79,7 @@ enum Cmd {
     /// Measure the machine's bare timer and iceoryx2 hop, then the pipeline, then the bare hop
     /// again (half as long, 2-10 s), in one run.
     #[command(
-        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json\n  \
+        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json\n  perch bench --seconds 20 --load cpu\n  \
                       perch bench --view --view-client '.venv/bin/python tests/py/foxglove_client.py --url {url} --duration 60'"
     )]
     Bench {
@@ -96,6 +96,10 @@ enum Cmd {
         /// Print the report as one JSON object.
         #[arg(long)]
         json: bool,
+        /// Run it all beside a load (stress-ng): cpu, a hog on every core; net, a UDP flood on
+        /// the loopback to an unrelated port.
+        #[arg(long, value_enum)]
+        load: Option<perch_supervisor::Load>,
     },
     /// Start a flight: the link arms both vehicles in OFFBOARD, guidance takes off and positions.
     #[command(after_help = "Example:\n  perch start && perch land --law jerk-limited --wait")]
@@ -303,11 +307,12 @@ fn run(cli: Cli) -> Result<i32, String> {
             json,
             view,
             view_client,
+            load,
         } => {
             let v = view.then(|| perch_supervisor::BenchView {
                 client: view_client.clone(),
             });
-            let r = perch_supervisor::bench(&cli.config, *seconds, v.as_ref(), &shutdown)
+            let r = perch_supervisor::bench(&cli.config, *seconds, v.as_ref(), *load, &shutdown)
                 .map_err(|e| e.to_string())?;
             // the table always (on stderr with --json, so stdout stays one JSON object)
             perch_supervisor::print_bench_table(&r, *json);
