@@ -5,6 +5,8 @@
 //! service name or a QoS value itself: it asks a [`Topic`] for them, so two binaries built from the
 //! same contract always agree, and two built from different contracts fail loudly
 //! (`IncompatibleTypes`) because every payload carries a versioned `#[type_name]`.
+//! Where a message has rules of validity that its publisher and its receiver must share (an
+//! [`ArenaFault`]'s: [`FaultSpec::validate`]), they are defined here too.
 //!
 //! ## Conventions (hold for every field of every message)
 //! - Frames: positions, velocities and accelerations are in the arena's local **NED** frame
@@ -31,10 +33,12 @@
 //! assert!(!frame.bodies[BODY_TARGET].is_valid());
 //! ```
 
+mod fault;
 mod messages;
 mod preflight;
 mod topics;
 
+pub use fault::*;
 pub use messages::*;
 pub use preflight::*;
 pub use topics::*;

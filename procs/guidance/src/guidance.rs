@@ -1295,7 +1295,7 @@ impl Guidance {
     /// After a hold the reference restarts from the measured gap and its (filtered) rate, eqs.
     /// 20-21: during a hold the vehicles fly safety's hold, not this reference, which came to
     /// rest wherever the law's own stop took it (the safety campaign,
-    /// procs/safety/tests/campaign.rs: a jerk-limited stop from 0.8 m/s runs 0.27 m on, so resuming from it stepped the follower's set-point 0.37 m down
+    /// sim/flight/tests/campaign.rs: a jerk-limited stop from 0.8 m/s runs 0.27 m on, so resuming from it stepped the follower's set-point 0.37 m down
     /// toward the platform while it was still off-centre). Without a tracked pair it resumes
     /// from the reference.
     fn resume_from_measured(&mut self) {

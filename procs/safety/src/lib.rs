@@ -172,7 +172,7 @@
 //! commands made by safety), `state-changes`, `no-command`, `operator-rejected`,
 //! `publish-errors`, `receive-errors`.
 //!
-//! ## The randomized campaign (`tests/campaign.rs`)
+//! ## The randomized campaign (`sim/flight/tests/campaign.rs`)
 //! Whole landings in the arena as a library ([`perch_flight`](../perch_flight/index.html):
 //! arena, guidance, this supervisor gating every setpoint as the process does, stand-ins for
 //! mocap and the link, whose vision is the published frames, so mocap faults reach PX4's
@@ -190,7 +190,7 @@
 //! floor faster than 1 m/s). Crashes after PX4 took a vehicle over (its failsafe: no longer
 //! in OFFBOARD, nothing the ground sends is flown) are counted apart.
 //!
-//! `PERCH_LONG=1 cargo test --release -p perch-safety --test campaign -- --nocapture`
+//! `PERCH_LONG=1 cargo test --release -p perch-flight --test campaign -- --nocapture`
 //! (120 landings, 3-6 s wall; the default run flies 20 in about 1 s):
 //!
 //! | fault | landings | landed | held-then-landed | aborted | other | PX4 failsafe (crashed) | detection p50 / p99 / max (ms) |

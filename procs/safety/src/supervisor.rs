@@ -494,7 +494,7 @@ impl Supervisor {
         }
         if self.anchor.z_r.is_none() {
             // Where the follower is relative to the target: the last plausible tracked poses
-            // (the randomized campaign, tests/campaign.rs: D_t^o - D_f^o of the approved setpoint is not z_r when the
+            // (the randomized campaign, sim/flight/tests/campaign.rs: D_t^o - D_f^o of the approved setpoint is not z_r when the
             // carrier sags under the downwash below its hover setpoint, or when the law flies
             // on velocity feed-forward: it put holds 7-10 cm into the platform). Else the
             // approved setpoint's D_t^o - D_f^o. Never below contact: a hold never presses.
@@ -530,7 +530,7 @@ impl Supervisor {
             _ => {
                 if self.anchor.follower_fallback.is_none() {
                     // where the follower was last measured (plausibly), else its last approved
-                    // set-point. Not the set-point first (the randomized campaign, tests/campaign.rs: a position-only
+                    // set-point. Not the set-point first (the randomized campaign, sim/flight/tests/campaign.rs: a position-only
                     // bang-bang landing lags its reference by up to 0.45 m; with every pose
                     // frozen, PX4's estimate froze too and the follower flew blind to the
                     // set-point below it, into the carrier at 1.3 m/s). Holding where it is

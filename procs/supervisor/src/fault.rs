@@ -1,12 +1,15 @@
 //! `perch fault KIND ...`: inject a fault into the running simulated arena (`arena/fault`).
-//! The request is checked here with the arena's own rules (so a bad one is refused with the
-//! reason before it is sent), stamped with the time, and published; the arena applies it at its
-//! next tick, logs it and counts it in `arena/stats` (`faults`, `faults-rejected`, ...).
+//! The request is checked here with the contract's rules, the ones the arena applies (so a bad
+//! one is refused with the reason before it is sent), stamped with the time, and published; the
+//! arena applies it at its next tick, logs it and counts it in `arena/stats` (`faults`,
+//! `faults-rejected`, ...).
 
 use crate::client::ClientError;
-use perch_arena::FaultSpec;
 use perch_common::{now_ns, PerchNode};
-use perch_ipc::{ArenaFault, FaultKind, Topic, BODY_FOLLOWER, BODY_TARGET, FAULT_ALL_BODIES};
+use perch_ipc::{
+    default_body, ArenaFault, FaultKind, FaultSpec, Topic, BODY_FOLLOWER, BODY_TARGET,
+    FAULT_ALL_BODIES,
+};
 
 fn ipc<E: std::fmt::Display>(e: E) -> ClientError {
     ClientError::Ipc(e.to_string())
@@ -82,7 +85,7 @@ pub fn spec_of(
 ) -> Result<FaultSpec, String> {
     let body = match body {
         Some(b) => parse_body(b)?,
-        None => perch_arena::fault::default_body(kind),
+        None => default_body(kind),
     };
     let force_n = match force {
         Some(f) => parse_force(f)?,

@@ -2,41 +2,18 @@
 //! the ground truth. Deterministic for a seed and the same inputs.
 
 use crate::config::{ArenaConfig, ArenaConfigError};
-use crate::fault::{ActiveFault, FaultError, FaultSpec, Faults};
+use crate::fault::{ActiveFault, Faults, InjectError};
+use crate::gravity::G;
+use crate::mocap::{MocapBody, MocapSample};
 use crate::physics::{self, Body};
 use crate::preset::Preset;
 use crate::px4::Px4;
-use crate::G;
 use nalgebra::{UnitQuaternion, Vector3};
-use perch_ipc::{ArenaTruth, TrueBody, BODY_FOLLOWER, BODY_TARGET, VEHICLES};
+use perch_ipc::{ArenaTruth, FaultSpec, TrueBody, BODY_FOLLOWER, BODY_TARGET, VEHICLES};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use std::collections::VecDeque;
-
-/// One body of a mocap frame, as Motive measured it (NED; converted to Y-up on the wire).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MocapBody {
-    /// Motive rigid-body id.
-    pub id: i32,
-    /// Position, NED, m (with noise).
-    pub position: [f64; 3],
-    /// Attitude `[w, x, y, z]`, body FRD to NED (with noise).
-    pub quat_wxyz: [f64; 4],
-    /// Tracking valid.
-    pub tracked: bool,
-}
-
-/// One mocap frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MocapSample {
-    /// Frame number (counts camera frames since the arena started).
-    pub frame_number: i32,
-    /// Simulated time of the cameras' mid-exposure, ns.
-    pub sim_ns: u64,
-    /// `[target, follower]`.
-    pub bodies: [MocapBody; VEHICLES],
-}
 
 /// Forces of the proximity models in the last step (for tests and plots).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -223,7 +200,7 @@ impl Arena {
 
     /// Injects a fault from now (simulated time) for its duration (see [`crate::fault`]);
     /// refused, counted and logged when invalid.
-    pub fn inject_fault(&mut self, spec: FaultSpec) -> Result<ActiveFault, FaultError> {
+    pub fn inject_fault(&mut self, spec: FaultSpec) -> Result<ActiveFault, InjectError> {
         match self.faults.inject(spec, self.sim_ns) {
             Ok(f) => {
                 tracing::info!(

@@ -1,103 +1,29 @@
 //! Fault injection: what goes wrong in a real lab, on demand and for a stated time.
 //!
-//! A [`FaultSpec`] (from an [`ArenaFault`] request or a library test) is validated by
-//! [`FaultSpec::from_request`] / [`Faults::inject`] and becomes an active fault from the
+//! A [`FaultSpec`] (from a [`perch_ipc::ArenaFault`] request or a library test) is validated by
+//! the contract's rules ([`FaultSpec::from_request`], [`FaultSpec::validate`]) in
+//! [`Faults::inject`] and becomes an active fault from the
 //! arena's current simulated time for its duration. The arena asks [`Faults`] what to do:
 //! [`Faults::apply_frame`] on every mocap frame (drop it, clear a body's tracking flag, NaN its
 //! position, repeat a frozen pose), [`Faults::gust`] for the external force on a body, and
-//! [`Faults::link_cut`] for a vehicle's MAVLink ([`crate::MavWire`] drops every datagram both ways;
+//! [`Faults::link_cut`] for a vehicle's MAVLink ([`crate::wire::MavWire`] drops every datagram both ways;
 //! the library's vision loopback, which stands for the link, too). Pure: no I/O, no clock.
 
-use crate::arena::{MocapBody, MocapSample};
-use perch_ipc::{ArenaFault, FaultKind, BODY_FOLLOWER, FAULT_ALL_BODIES, VEHICLES};
+use crate::mocap::{MocapBody, MocapSample};
+use perch_ipc::{FaultError, FaultKind, FaultSpec, VEHICLES};
 
-/// The longest fault accepted, ms (a minute: longer is a different test).
-pub const MAX_FAULT_MS: u32 = 60_000;
-/// The largest gust accepted, N per axis (about 7 times ANT-R's weight).
-pub const MAX_GUST_N: f64 = 50.0;
 /// Faults active at once (more are refused).
 pub const MAX_ACTIVE: usize = 32;
 
-/// A fault to inject.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FaultSpec {
-    /// What.
-    pub kind: FaultKind,
-    /// On which body / vehicle ([`perch_ipc::BODY_TARGET`], [`BODY_FOLLOWER`] or
-    /// [`FAULT_ALL_BODIES`]; a dropout takes every body whatever this says).
-    pub body: u8,
-    /// For how long, ms.
-    pub duration_ms: u32,
-    /// A gust's force, NED, N.
-    pub force_n: [f64; 3],
-}
-
-/// Why a fault was refused.
+/// Why [`Faults::inject`] refused a fault.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum FaultError {
-    /// The kind byte is not a [`FaultKind`].
-    #[error("fault kind {0} is unknown (mismatched binaries?)")]
-    Kind(u8),
-    /// The body is not 0, 1 or 255.
-    #[error("fault body {0} is not 0 (target), 1 (follower) or 255 (all)")]
-    Body(u8),
-    /// A gust on every body at once is not a gust.
-    #[error("a gust acts on one body (0 or 1), not on all")]
-    GustOnAll,
-    /// Zero or longer than [`MAX_FAULT_MS`].
-    #[error("fault duration {0} ms is not within 1..={MAX_FAULT_MS} ms")]
-    Duration(u32),
-    /// A gust force not finite or beyond [`MAX_GUST_N`] on an axis, or a force on another kind.
-    #[error("gust force {0:?} N is not finite or beyond {MAX_GUST_N} N on an axis")]
-    Force([f64; 3]),
+pub enum InjectError {
+    /// The spec is not valid ([`FaultSpec::validate`]).
+    #[error(transparent)]
+    Invalid(#[from] FaultError),
     /// Too many faults at once.
     #[error("{MAX_ACTIVE} faults are already active")]
     TooMany,
-}
-
-impl FaultSpec {
-    /// The spec of a request (the body of a gust defaults to the follower when 255 is given).
-    pub fn from_request(r: &ArenaFault) -> Result<Self, FaultError> {
-        let kind = FaultKind::try_from(r.kind).map_err(|_| FaultError::Kind(r.kind))?;
-        let spec = FaultSpec {
-            kind,
-            body: r.body,
-            duration_ms: r.duration_ms,
-            force_n: r.force_n,
-        };
-        spec.validate()?;
-        Ok(spec)
-    }
-
-    /// Checks the body, the duration and the force.
-    pub fn validate(&self) -> Result<(), FaultError> {
-        if self.body as usize >= VEHICLES && self.body != FAULT_ALL_BODIES {
-            return Err(FaultError::Body(self.body));
-        }
-        if self.kind == FaultKind::Gust && self.body == FAULT_ALL_BODIES {
-            return Err(FaultError::GustOnAll);
-        }
-        if self.duration_ms == 0 || self.duration_ms > MAX_FAULT_MS {
-            return Err(FaultError::Duration(self.duration_ms));
-        }
-        let bad = self
-            .force_n
-            .iter()
-            .any(|f| !f.is_finite() || f.abs() > MAX_GUST_N);
-        // exactly zero: a force on another kind is a mistake of the caller's
-        #[allow(clippy::float_cmp)]
-        let stray = self.kind != FaultKind::Gust && self.force_n.iter().any(|f| *f != 0.0);
-        if bad || stray {
-            return Err(FaultError::Force(self.force_n));
-        }
-        Ok(())
-    }
-
-    fn takes(&self, i: usize) -> bool {
-        self.kind == FaultKind::MocapDropout
-            || self.body == FAULT_ALL_BODIES
-            || self.body as usize == i
-    }
 }
 
 /// One fault in force.
@@ -140,10 +66,10 @@ pub struct Faults {
 impl Faults {
     /// Starts `spec` at `now_ns` (simulated) for its duration; refused (and counted) when
     /// invalid or when [`MAX_ACTIVE`] are active.
-    pub fn inject(&mut self, spec: FaultSpec, now_ns: u64) -> Result<ActiveFault, FaultError> {
+    pub fn inject(&mut self, spec: FaultSpec, now_ns: u64) -> Result<ActiveFault, InjectError> {
         let full = self.active.len() >= MAX_ACTIVE;
-        let r = spec.validate().and(if full {
-            Err(FaultError::TooMany)
+        let r = spec.validate().map_err(InjectError::from).and(if full {
+            Err(InjectError::TooMany)
         } else {
             Ok(())
         });
@@ -188,7 +114,7 @@ impl Faults {
             .iter()
             .filter(|a| a.spec.kind == FaultKind::Gust)
         {
-            if a.spec.takes(i) {
+            if a.spec.acts_on(i) {
                 for (k, x) in f.iter_mut().enumerate() {
                     *x += a.spec.force_n[k];
                 }
@@ -201,7 +127,7 @@ impl Faults {
     pub fn link_cut(&self, i: usize) -> bool {
         self.active
             .iter()
-            .any(|a| a.spec.kind == FaultKind::LinkCut && a.spec.takes(i))
+            .any(|a| a.spec.kind == FaultKind::LinkCut && a.spec.acts_on(i))
     }
 
     /// Counts one datagram dropped by a link cut.
@@ -218,7 +144,7 @@ impl Faults {
                 FaultKind::MocapDropout => send = false,
                 FaultKind::TrackingLost | FaultKind::NanPose | FaultKind::Frozen => {
                     for i in 0..VEHICLES {
-                        if !a.spec.takes(i) {
+                        if !a.spec.acts_on(i) {
                             continue;
                         }
                         let b = &mut sample.bodies[i];
@@ -242,20 +168,13 @@ impl Faults {
     }
 }
 
-/// The default body of a kind: the follower for a gust, every body otherwise.
-pub fn default_body(kind: FaultKind) -> u8 {
-    if kind == FaultKind::Gust {
-        BODY_FOLLOWER as u8
-    } else {
-        FAULT_ALL_BODIES
-    }
-}
-
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::float_cmp)]
 mod tests {
     use super::*;
-    use perch_ipc::BODY_TARGET;
+    use perch_ipc::{
+        ArenaFault, BODY_FOLLOWER, BODY_TARGET, FAULT_ALL_BODIES, MAX_FAULT_MS, MAX_GUST_N,
+    };
 
     fn spec(kind: FaultKind, body: u8, ms: u32) -> FaultSpec {
         FaultSpec {
@@ -299,18 +218,27 @@ mod tests {
             ),
             (spec(FaultKind::Gust, 255, 10), FaultError::GustOnAll),
         ] {
-            assert_eq!(f.inject(s, 0), Err(e));
+            assert_eq!(f.inject(s, 0), Err(InjectError::Invalid(e)));
         }
         let mut g = spec(FaultKind::Gust, 1, 10);
         g.force_n = [f64::NAN, 0.0, 0.0];
-        assert!(matches!(f.inject(g, 0), Err(FaultError::Force(_))));
+        assert!(matches!(
+            f.inject(g, 0),
+            Err(InjectError::Invalid(FaultError::Force(_)))
+        ));
         g.force_n = [MAX_GUST_N + 0.1, 0.0, 0.0];
-        assert!(matches!(f.inject(g, 0), Err(FaultError::Force(_))));
+        assert!(matches!(
+            f.inject(g, 0),
+            Err(InjectError::Invalid(FaultError::Force(_)))
+        ));
         g.force_n = [MAX_GUST_N, 0.0, 0.0]; // the boundary passes
         assert!(f.inject(g, 0).is_ok());
         let mut n = spec(FaultKind::NanPose, 1, 10);
         n.force_n = [1.0, 0.0, 0.0];
-        assert!(matches!(f.inject(n, 0), Err(FaultError::Force(_))));
+        assert!(matches!(
+            f.inject(n, 0),
+            Err(InjectError::Invalid(FaultError::Force(_)))
+        ));
         assert_eq!(f.counters.rejected, 6);
         assert_eq!(f.counters.injected, 1);
         for _ in 1..MAX_ACTIVE {
@@ -318,7 +246,7 @@ mod tests {
         }
         assert_eq!(
             f.inject(spec(FaultKind::TrackingLost, 0, 10), 0),
-            Err(FaultError::TooMany)
+            Err(InjectError::TooMany)
         );
     }
 
@@ -385,7 +313,5 @@ mod tests {
         f.expire(100_000_000);
         assert_eq!(f.gust(BODY_FOLLOWER), [0.0; 3]);
         assert!(!f.link_cut(BODY_FOLLOWER));
-        assert_eq!(default_body(FaultKind::Gust), BODY_FOLLOWER as u8);
-        assert_eq!(default_body(FaultKind::LinkCut), FAULT_ALL_BODIES);
     }
 }

@@ -5,10 +5,10 @@
 //! vision poses the link forwards; the physics of two drones in close proximity (ground effect,
 //! downwash, turbulence, contact); a NatNet server streaming both rigid bodies; MAVLink 2 per
 //! vehicle over UDP with Wi-Fi-like impairments. Seeded and deterministic. As a library it runs
-//! far faster than real time, so guidance and safety tests fly whole landings in milliseconds.
+//! far faster than real time, so whole landings fly in milliseconds (perch-flight and its tests).
 //!
 //! ```
-//! use perch_arena::{Arena, ArenaConfig, main_mode};
+//! use perch_arena::{Arena, ArenaConfig, main_mode, Px4Mavlink};
 //! use mavlink::dialects::common::{MavCmd, MavResult};
 //! let mut arena = Arena::new(ArenaConfig::default().ideal(), 7).unwrap();
 //! arena.set_vision_loopback(Some(5_000_000)); // the link's job, 5 ms late
@@ -103,7 +103,8 @@
 //!   than itself (the service's history) and repeated ids, logs each start and end, and counts
 //!   them in `arena/stats` (`faults`, `faults-active`, `faults-rejected`,
 //!   `fault-frames-dropped`, `fault-bodies-altered`, `fault-datagrams-cut`). Invalid requests
-//!   are refused with the reason ([`FaultError`]) and counted.
+//!   are refused with the reason ([`FaultError`], the contract's rules; [`InjectError`] when
+//!   too many are active) and counted.
 //! - **Tap**: `mavlink_tap` gets a copy of every datagram the vehicles receive, as it arrived
 //!   (before the network model and any fault): what left the ground station, for the
 //!   independent checker of the tests (`tests/py/checker.py`). The truth is published at every
@@ -128,8 +129,9 @@
 //!   with the network in it: the process feeds it from its sockets, and a library user gives it
 //!   a ground station's datagrams directly (`tests/wire.rs` flies the follower that way, 14 s
 //!   simulated in about 20 ms). A library user who does not speak MAVLink calls the autopilots
-//!   ([`Arena::px4`]) directly and [`Arena::set_vision_loopback`] stands for the link: no
-//!   network then.
+//!   ([`Arena::px4`]) directly, in their own terms ([`Px4::command`], [`Px4::set_target`]) or
+//!   in MAVLink's messages ([`Px4Mavlink`]), and [`Arena::set_vision_loopback`] stands for the
+//!   link: no network then.
 //! - **Process**: wakes every `tick_s` (5 ms) on an absolute-deadline timer, runs the 1 ms
 //!   physics steps up to the wall clock, serves non-blocking sockets. MAVLink per vehicle is
 //!   udpin-like (answers the last sender, silent before). Telemetry: HEARTBEAT 1 Hz, ATTITUDE
@@ -154,7 +156,9 @@
 mod arena;
 mod config;
 pub mod fault;
+mod gravity;
 mod mav;
+mod mocap;
 mod natnet;
 mod net;
 mod params;
@@ -164,30 +168,30 @@ mod px4;
 mod run;
 mod wire;
 
-/// Standard gravity, m/s².
-pub const G: f64 = 9.80665;
-
-pub use arena::{Arena, ExternalForceError, MocapBody, MocapSample, ProximityForces};
+pub use arena::{Arena, ExternalForceError, ProximityForces};
 pub use config::{
     ArenaConfig, ArenaConfigError, LinkImpairment, MocapNoiseConfig, NetworkConfig, PhysicsConfig,
     Px4Params, VehicleConfig,
 };
-pub use fault::{FaultError, FaultSpec, Faults};
-pub use mav::{MavCounters, MavVehicle, DEFAULT_INTERVAL_US, STREAMS};
+pub use fault::{Faults, InjectError};
+pub use gravity::G;
+pub use mav::{command_of, mav_result, position_target_of, MavCounters, MavVehicle, Px4Mavlink};
+pub use mocap::{MocapBody, MocapSample};
 pub use natnet::{encode_sample, frame_of, model_def, server_info};
 pub use net::DelayLine;
 pub use params::{
     check_value, decode_value, encode_value, param_index, param_type, ParamError, ParamType,
     BARO_OFFSET_M, PARAMS,
 };
-pub use perch_ipc::{ArenaTruth, BODY_FOLLOWER, BODY_TARGET};
+pub use perch_ipc::{ArenaTruth, FaultError, FaultSpec, BODY_FOLLOWER, BODY_TARGET};
 pub use physics::{
     attitude_of, cheeseman_bennett, friction, normal_force, overlap, wake_fraction, Actuation, Body,
 };
 pub use preset::{contact_z_r, Preset, ANT_R, CARRIER_1};
 pub use px4::{
-    auto_mode, landed_state, main_mode, Failsafe, HeartbeatFields, Mode, OffboardSetpoint, Px4,
-    SetpointRejected,
+    auto_mode, landed_state, main_mode, Command, CommandResult, Failsafe, HeartbeatFields, Mode,
+    OffboardSetpoint, PositionTarget, Px4, SetpointRejected, TargetFrame, DEFAULT_INTERVAL_US,
+    STREAMS,
 };
 pub use run::{run, RunError, RunSummary, PROCESS};
 pub use wire::{parse_datagram, MavWire, WireCounters};

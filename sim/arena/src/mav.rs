@@ -1,8 +1,14 @@
 //! The MAVLink 2 adapter of one simulated PX4: decoded messages in, replies and telemetry out.
-//! Thin on purpose: every rule lives in [`crate::Px4`]. No sockets here (see `run`).
+//! Thin on purpose: every rule lives in [`crate::Px4`], which speaks its own types; this file is
+//! the only place that translates MAVLink to them and back ([`command_of`], [`mav_result`],
+//! [`position_target_of`], and [`Px4Mavlink`] for a library user holding MAVLink messages).
+//! No sockets here (see `run`).
 
 use crate::physics::Body;
-use crate::px4::Px4;
+use crate::px4::{
+    Command, CommandResult, OffboardSetpoint, PositionTarget, Px4, SetpointRejected, TargetFrame,
+    DEFAULT_INTERVAL_US, STREAMS,
+};
 use mavlink::dialects::common::{
     MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavSeverity, MavState, MavType,
     MavVtolState, ATTITUDE_DATA, COMMAND_ACK_DATA, EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA,
@@ -10,16 +16,94 @@ use mavlink::dialects::common::{
 };
 use mavlink::dialects::common::{
     MavCmd, MavEstimatorType, MavFrame, MavParamType, MavResult, PARAM_VALUE_DATA,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 use mavlink::MavHeader;
 use rand_distr::num_traits::FromPrimitive;
 
-/// Message ids whose rate MAV_CMD_SET_MESSAGE_INTERVAL may set: ATTITUDE (30),
-/// LOCAL_POSITION_NED (32), EXTENDED_SYS_STATE (245).
-pub const STREAMS: [u32; 3] = [30, 32, 245];
-/// Default intervals of the streams, µs: ATTITUDE 50 Hz, LOCAL_POSITION_NED 30 Hz,
-/// EXTENDED_SYS_STATE 5 Hz (engineering choice, near PX4's onboard-link defaults).
-pub const DEFAULT_INTERVAL_US: [i64; 3] = [20_000, 33_333, 200_000];
+/// COMMAND_LONG's command and parameters as the autopilot's [`Command`]: arm/disarm (400,
+/// param2 21196 forces a disarm), set mode (176: param1 the base mode, its bit 0 custom, param2
+/// and param3 PX4's main and sub mode), land (21), message interval (511: param1 the id,
+/// param2 µs); any other command is [`Command::Unsupported`].
+pub fn command_of(cmd: MavCmd, params: [f32; 7]) -> Command {
+    match cmd {
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => Command::ArmDisarm {
+            arm: params[0] > 0.5,
+            force: (params[1] - 21196.0).abs() < 0.5,
+        },
+        MavCmd::MAV_CMD_DO_SET_MODE => Command::SetMode {
+            custom: (params[0] as u32) & 1 != 0,
+            main: params[1].round() as u8,
+            sub: params[2].round() as u8,
+        },
+        MavCmd::MAV_CMD_NAV_LAND => Command::Land,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => Command::SetMessageInterval {
+            message_id: params[0],
+            interval_us: params[1],
+        },
+        _ => Command::Unsupported,
+    }
+}
+
+/// The autopilot's [`CommandResult`] as COMMAND_ACK's result.
+pub fn mav_result(r: CommandResult) -> MavResult {
+    match r {
+        CommandResult::Accepted => MavResult::MAV_RESULT_ACCEPTED,
+        CommandResult::TemporarilyRejected => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        CommandResult::Denied => MavResult::MAV_RESULT_DENIED,
+        CommandResult::Unsupported => MavResult::MAV_RESULT_UNSUPPORTED,
+    }
+}
+
+/// SET_POSITION_TARGET_LOCAL_NED as the autopilot's [`PositionTarget`]: its type_mask bits say
+/// which fields are ignored (1, 2, 4 position; 8, 16, 32 velocity; 64, 128, 256
+/// acceleration; 512 FORCE_SET; 1024 yaw; the yaw rate is not used), so 2552 is position and
+/// yaw, 2048 position, velocity, acceleration and yaw.
+pub fn position_target_of(m: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> PositionTarget {
+    let mask = m.type_mask.bits();
+    let f = |bit: u16, v: f32| (mask & bit == 0).then_some(v as f64);
+    PositionTarget {
+        target_system: m.target_system,
+        target_component: m.target_component,
+        frame: if m.coordinate_frame == MavFrame::MAV_FRAME_LOCAL_NED {
+            TargetFrame::LocalNed
+        } else {
+            TargetFrame::Other(m.coordinate_frame as u32)
+        },
+        force: mask & 512 != 0,
+        setpoint: OffboardSetpoint {
+            position: [f(1, m.x), f(2, m.y), f(4, m.z)],
+            velocity: [f(8, m.vx), f(16, m.vy), f(32, m.vz)],
+            accel: [f(64, m.afx), f(128, m.afy), f(256, m.afz)],
+            yaw: f(1024, m.yaw),
+        },
+    }
+}
+
+/// The simulated PX4 spoken to in MAVLink's terms, for a library user who holds MAVLink
+/// messages but no socket (the translation of [`command_of`], [`mav_result`] and
+/// [`position_target_of`] around [`Px4::command`] and [`Px4::set_target`]).
+pub trait Px4Mavlink {
+    /// COMMAND_LONG's command and parameters, answered with COMMAND_ACK's result.
+    fn command_long(&mut self, cmd: MavCmd, params: [f32; 7]) -> MavResult;
+    /// SET_POSITION_TARGET_LOCAL_NED.
+    fn set_position_target(
+        &mut self,
+        m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    ) -> Result<(), SetpointRejected>;
+}
+
+impl Px4Mavlink for Px4 {
+    fn command_long(&mut self, cmd: MavCmd, params: [f32; 7]) -> MavResult {
+        mav_result(self.command(command_of(cmd, params)))
+    }
+    fn set_position_target(
+        &mut self,
+        m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    ) -> Result<(), SetpointRejected> {
+        self.set_target(&position_target_of(m))
+    }
+}
 
 /// What the adapter counted.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

@@ -2,7 +2,7 @@
 //! Frames and SERVERINFO use perch-mocap's encoder; MODELDEF (rigid bodies only) is encoded
 //! here, in the layout perch-mocap's decoder reads.
 
-use crate::arena::MocapSample;
+use crate::mocap::MocapSample;
 use perch_mocap::{
     encode_echo_response, encode_frame, encode_server_info, position_from_ned, quat_from_ned,
     CameraTicks, EncodeError, FrameOfData, NatNetVersion, RigidBody, Sender, ServerInfo,

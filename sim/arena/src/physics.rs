@@ -1,8 +1,8 @@
 //! Rigid-body translational dynamics with tilt and motor lag, the proximity models and contact.
 //! Pure functions of the state; no I/O, no randomness (the turbulence draws come in).
 
+use crate::gravity::G;
 use crate::preset::Preset;
-use crate::G;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 /// One vehicle's true state.

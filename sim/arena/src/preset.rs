@@ -1,5 +1,7 @@
 //! The two vehicles' parameters, each with its source.
 
+use crate::gravity::G;
+
 /// A vehicle's physical parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Preset {
@@ -49,7 +51,7 @@ pub const CARRIER_1: Preset = Preset {
     mass_kg: 2.9,
     rotors: 8,
     rotor_radius_m: 0.127,
-    thrust_max_n: 2.5 * 2.9 * crate::G,
+    thrust_max_n: 2.5 * 2.9 * G,
     tilt_tau_s: 0.12,
     motor_tau_s: 0.05,
     drag_per_s: 0.25,
@@ -77,7 +79,7 @@ pub const ANT_R: Preset = Preset {
     mass_kg: 0.73,
     rotors: 4,
     rotor_radius_m: 0.0635,
-    thrust_max_n: 4.0 * 0.73 * crate::G,
+    thrust_max_n: 4.0 * 0.73 * G,
     tilt_tau_s: 0.06,
     motor_tau_s: 0.02,
     drag_per_s: 0.30,
@@ -99,7 +101,7 @@ impl Preset {
     }
     /// The normalised collective thrust that holds the vehicle's own weight.
     pub fn hover_thrust(&self) -> f64 {
-        self.mass_kg * crate::G / self.thrust_max_n
+        self.mass_kg * G / self.thrust_max_n
     }
     /// Total rotor disc area, m².
     pub fn disc_area_m2(&self) -> f64 {

@@ -1,16 +1,96 @@
 //! A PX4-like autopilot: commander (modes, arming, failsafes, auto-disarm), EKF2-like
 //! external-vision estimator, the multicopter position controller (P position loop, PID velocity
-//! loop, acceleration to thrust, tilt limit) and the land detector. The same calls the MAVLink
-//! adapter makes ([`Px4::command_long`], [`Px4::set_position_target`], [`Px4::vision`],
-//! [`Px4::heartbeat`]) so the rules are tested once, without sockets.
+//! loop, acceleration to thrust, tilt limit) and the land detector. It speaks its own types
+//! ([`Command`] and [`CommandResult`], [`PositionTarget`], [`HeartbeatFields`]), not MAVLink's:
+//! the MAVLink adapter (`mav`) translates, and makes the same calls ([`Px4::command`],
+//! [`Px4::set_target`], [`Px4::vision`], [`Px4::heartbeat`]) a library test makes, so the rules
+//! are tested once, without sockets.
 
 use crate::config::Px4Params;
+use crate::gravity::G;
 use crate::physics::{Actuation, Body};
 use crate::preset::Preset;
-use crate::G;
-use mavlink::dialects::common::{MavCmd, MavFrame, MavResult, SET_POSITION_TARGET_LOCAL_NED_DATA};
 use nalgebra::Vector3;
 use std::collections::VecDeque;
+
+/// Message ids of the telemetry streams whose interval [`Command::SetMessageInterval`] may set:
+/// ATTITUDE (30), LOCAL_POSITION_NED (32), EXTENDED_SYS_STATE (245).
+pub const STREAMS: [u32; 3] = [30, 32, 245];
+/// Default intervals of the [`STREAMS`], µs: ATTITUDE 50 Hz, LOCAL_POSITION_NED 30 Hz,
+/// EXTENDED_SYS_STATE 5 Hz (engineering choice, near PX4's onboard-link defaults).
+pub const DEFAULT_INTERVAL_US: [i64; 3] = [20_000, 33_333, 200_000];
+
+/// A command to the autopilot (what a ground station's COMMAND_LONG asks, decoded).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Arm (`arm`) or disarm; `force` disarms in the air too (PX4's magic number 21196).
+    ArmDisarm {
+        /// Arm when true, disarm when false.
+        arm: bool,
+        /// Disarm even when not landed.
+        force: bool,
+    },
+    /// Change the mode to PX4's `main` (and `sub`) mode ([`main_mode`], [`auto_mode`]);
+    /// `custom` says the request is in PX4's custom modes, the only ones it takes.
+    SetMode {
+        /// The request names a custom mode.
+        custom: bool,
+        /// PX4 main mode.
+        main: u8,
+        /// PX4 sub-mode (AUTO's).
+        sub: u8,
+    },
+    /// Land where it is (AUTO.LAND).
+    Land,
+    /// Set the interval of a telemetry stream, as sent (checked here): a message id of
+    /// [`STREAMS`], µs (-1 disables, 0 restores the default).
+    SetMessageInterval {
+        /// The stream's message id.
+        message_id: f32,
+        /// The interval, µs.
+        interval_us: f32,
+    },
+    /// A command this autopilot does not handle.
+    Unsupported,
+}
+
+/// The autopilot's answer to a [`Command`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandResult {
+    /// Done.
+    Accepted,
+    /// Refused now, may succeed later (arming without a position, OFFBOARD without a stream).
+    TemporarilyRejected,
+    /// Refused: the arguments are not acceptable.
+    Denied,
+    /// Not a command (or a mode) this autopilot handles.
+    Unsupported,
+}
+
+/// The frame a [`PositionTarget`] is given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TargetFrame {
+    /// The local NED frame (the only one the autopilot takes offboard).
+    LocalNed,
+    /// Any other frame, by its number on the wire.
+    Other(u32),
+}
+
+/// An offboard position target as it reaches the autopilot: its addressee, its frame and the
+/// fields to use (a field is used when it is `Some`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PositionTarget {
+    /// The system it is for (0: any).
+    pub target_system: u8,
+    /// The component it is for (0: any).
+    pub target_component: u8,
+    /// Its frame.
+    pub frame: TargetFrame,
+    /// The acceleration is meant as a force (not supported, as in PX4).
+    pub force: bool,
+    /// Position, velocity, acceleration and yaw, each used when given.
+    pub setpoint: OffboardSetpoint,
+}
 
 /// PX4 main modes (custom_mode bits 16-23).
 pub mod main_mode {
@@ -111,12 +191,15 @@ pub enum SetpointRejected {
         /// target_component.
         component: u8,
     },
-    /// A frame other than MAV_FRAME_LOCAL_NED.
-    #[error("setpoint in frame {0}: only MAV_FRAME_LOCAL_NED is supported")]
+    /// A frame other than the local NED frame (its number on the wire).
+    #[error("setpoint in frame {0}: only the local NED frame (MAV_FRAME_LOCAL_NED) is supported")]
     Frame(u32),
-    /// FORCE_SET, or no axis of position nor velocity.
-    #[error("setpoint type_mask {0} is not supported")]
-    Mask(u16),
+    /// The acceleration given as a force (FORCE_SET).
+    #[error("setpoint with the acceleration as a force (FORCE_SET) is not supported")]
+    Force,
+    /// An axis (0 north, 1 east, 2 down) with neither a position nor a velocity.
+    #[error("setpoint axis {0} has neither a position nor a velocity")]
+    NoAxis(usize),
     /// A used field is not finite.
     #[error("setpoint has non-finite values")]
     NonFinite,
@@ -363,71 +446,62 @@ impl Px4 {
 
     // ---------------------------------------------------------------- inputs
 
-    /// COMMAND_LONG: arm/disarm (400), set mode (176), land (21), message interval (511).
-    /// Answers as PX4 would (`TEMPORARILY_REJECTED` for a refused arming or mode change).
-    pub fn command_long(&mut self, cmd: MavCmd, params: [f32; 7]) -> MavResult {
+    /// A command: arm/disarm, set mode, land, message interval. Answers as PX4 would
+    /// (`TemporarilyRejected` for a refused arming or mode change).
+    pub fn command(&mut self, cmd: Command) -> CommandResult {
         match cmd {
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
-                let force = (params[1] - 21196.0).abs() < 0.5;
-                if params[0] > 0.5 {
-                    self.arm()
-                } else {
-                    self.disarm(force)
-                }
-            }
-            MavCmd::MAV_CMD_DO_SET_MODE => {
-                if (params[0] as u32) & 1 == 0 {
-                    return MavResult::MAV_RESULT_UNSUPPORTED;
-                }
-                let main = params[1].round() as u8;
-                let sub = params[2].round() as u8;
-                self.set_mode(main, sub)
-            }
-            MavCmd::MAV_CMD_NAV_LAND => self.set_mode(main_mode::AUTO, auto_mode::LAND),
-            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
-                let id = params[0].round();
+            Command::ArmDisarm { arm: true, .. } => self.arm(),
+            Command::ArmDisarm { arm: false, force } => self.disarm(force),
+            Command::SetMode { custom: false, .. } => CommandResult::Unsupported,
+            Command::SetMode { main, sub, .. } => self.set_mode(main, sub),
+            Command::Land => self.set_mode(main_mode::AUTO, auto_mode::LAND),
+            Command::SetMessageInterval {
+                message_id,
+                interval_us,
+            } => {
+                let id = message_id.round();
                 if !(0.0..=u32::MAX as f32).contains(&id) {
-                    return MavResult::MAV_RESULT_DENIED;
+                    return CommandResult::Denied;
                 }
                 let id = id as u32;
-                if !crate::mav::STREAMS.contains(&id) {
-                    return MavResult::MAV_RESULT_UNSUPPORTED;
+                if !STREAMS.contains(&id) {
+                    return CommandResult::Unsupported;
                 }
                 // a hostile interval (NaN, 1e30) must not overflow the stream clock: refused
                 // unless finite, then bounded to 100 s
-                if !params[1].is_finite() {
-                    return MavResult::MAV_RESULT_DENIED;
+                if !interval_us.is_finite() {
+                    return CommandResult::Denied;
                 }
-                let us = (params[1].round() as i64).min(100_000_000);
+                let us = (interval_us.round() as i64).min(100_000_000);
                 self.intervals_us.retain(|(i, _)| *i != id);
                 if us != 0 {
                     self.intervals_us.push((id, us.max(-1)));
                 }
-                MavResult::MAV_RESULT_ACCEPTED
+                CommandResult::Accepted
             }
-            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+            Command::Unsupported => CommandResult::Unsupported,
         }
     }
 
-    fn arm(&mut self) -> MavResult {
+    fn arm(&mut self) -> CommandResult {
         if self.armed {
-            return MavResult::MAV_RESULT_ACCEPTED;
+            return CommandResult::Accepted;
         }
         if (0.0..=3.0).contains(&self.params.COM_RC_IN_MODE) {
             // the arena has no RC transmitter: PX4's "no manual control input" arming check
             self.text(3, "Arming denied: no manual control input (COM_RC_IN_MODE)");
-            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            return CommandResult::TemporarilyRejected;
         }
         if self.mode.needs_position() && !self.est.valid {
             self.text(3, "Arming denied: no valid local position (vision)");
-            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            return CommandResult::TemporarilyRejected;
         }
         if self.mode == Mode::Offboard && !self.offboard_stream_alive() {
             self.text(3, "Arming denied: no offboard setpoint stream");
-            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            return CommandResult::TemporarilyRejected;
         }
         if !self.landed {
-            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            return CommandResult::TemporarilyRejected;
         }
         self.armed = true;
         self.armed_ns = self.now_ns;
@@ -439,19 +513,19 @@ impl Px4 {
             self.hold_yaw = self.est.yaw;
         }
         self.text(6, "Armed");
-        MavResult::MAV_RESULT_ACCEPTED
+        CommandResult::Accepted
     }
 
-    fn disarm(&mut self, force: bool) -> MavResult {
+    fn disarm(&mut self, force: bool) -> CommandResult {
         if !self.armed {
-            return MavResult::MAV_RESULT_ACCEPTED;
+            return CommandResult::Accepted;
         }
         if !self.landed && !force {
             self.text(3, "Disarming denied: not landed");
-            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            return CommandResult::TemporarilyRejected;
         }
         self.do_disarm("Disarmed by command");
-        MavResult::MAV_RESULT_ACCEPTED
+        CommandResult::Accepted
     }
 
     fn do_disarm(&mut self, why: &str) {
@@ -473,48 +547,44 @@ impl Px4 {
         self.mode = mode;
     }
 
-    fn set_mode(&mut self, main: u8, sub: u8) -> MavResult {
+    fn set_mode(&mut self, main: u8, sub: u8) -> CommandResult {
         let want = match (main, sub) {
             (main_mode::OFFBOARD, _) => Mode::Offboard,
             (main_mode::POSCTL, _) => Mode::Posctl,
             (main_mode::AUTO, auto_mode::LOITER) => Mode::Loiter,
             (main_mode::AUTO, auto_mode::LAND) => Mode::Land,
-            _ => return MavResult::MAV_RESULT_UNSUPPORTED,
+            _ => return CommandResult::Unsupported,
         };
         if want == self.mode && self.failsafe.is_none() {
-            return MavResult::MAV_RESULT_ACCEPTED;
+            return CommandResult::Accepted;
         }
         if want == Mode::Offboard && !self.offboard_stream_alive() {
             self.text(
                 3,
                 "Switching to Offboard is currently not possible: no setpoint stream",
             );
-            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            return CommandResult::TemporarilyRejected;
         }
         if !self.est.valid {
             if want == Mode::Land && self.armed {
                 self.mode = Mode::Descend;
-                return MavResult::MAV_RESULT_ACCEPTED;
+                return CommandResult::Accepted;
             }
             self.text(3, "Mode change denied: no valid local position");
-            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+            return CommandResult::TemporarilyRejected;
         }
         self.failsafe = None;
         self.enter(want);
-        MavResult::MAV_RESULT_ACCEPTED
+        CommandResult::Accepted
     }
 
-    /// SET_POSITION_TARGET_LOCAL_NED, honoured as PX4's mavlink receiver does: only for this
-    /// system (or 0) and component (or 0), only MAV_FRAME_LOCAL_NED; type_mask bits say which
-    /// fields are used (2552 position + yaw, 2048 position, velocity, acceleration and yaw).
-    pub fn set_position_target(
-        &mut self,
-        m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
-    ) -> Result<(), SetpointRejected> {
-        let r = self.parse_setpoint(m);
-        match r {
-            Ok(sp) => {
-                self.setpoint = Some(sp);
+    /// An offboard position target, honoured as PX4's mavlink receiver does: only for this
+    /// system (or 0) and component (or 0), only in the local NED frame, not as a force, each
+    /// axis with a position or a velocity, every used field finite. Refusals are counted.
+    pub fn set_target(&mut self, t: &PositionTarget) -> Result<(), SetpointRejected> {
+        match self.check_target(t) {
+            Ok(()) => {
+                self.setpoint = Some(t.setpoint);
                 self.last_setpoint_ns = Some(self.now_ns);
                 Ok(())
             }
@@ -525,36 +595,25 @@ impl Px4 {
         }
     }
 
-    fn parse_setpoint(
-        &self,
-        m: &SET_POSITION_TARGET_LOCAL_NED_DATA,
-    ) -> Result<OffboardSetpoint, SetpointRejected> {
-        if !(m.target_system == self.system_id || m.target_system == 0)
-            || !(m.target_component == self.component_id || m.target_component == 0)
+    fn check_target(&self, t: &PositionTarget) -> Result<(), SetpointRejected> {
+        if !(t.target_system == self.system_id || t.target_system == 0)
+            || !(t.target_component == self.component_id || t.target_component == 0)
         {
             return Err(SetpointRejected::NotForMe {
-                system: m.target_system,
-                component: m.target_component,
+                system: t.target_system,
+                component: t.target_component,
             });
         }
-        if m.coordinate_frame != MavFrame::MAV_FRAME_LOCAL_NED {
-            return Err(SetpointRejected::Frame(m.coordinate_frame as u32));
+        if let TargetFrame::Other(frame) = t.frame {
+            return Err(SetpointRejected::Frame(frame));
         }
-        let mask = m.type_mask.bits();
-        if mask & 512 != 0 {
-            return Err(SetpointRejected::Mask(mask));
+        if t.force {
+            return Err(SetpointRejected::Force);
         }
-        let used = |bit: u16| mask & bit == 0;
-        let f = |bit: u16, v: f32| used(bit).then_some(v as f64);
-        let sp = OffboardSetpoint {
-            position: [f(1, m.x), f(2, m.y), f(4, m.z)],
-            velocity: [f(8, m.vx), f(16, m.vy), f(32, m.vz)],
-            accel: [f(64, m.afx), f(128, m.afy), f(256, m.afz)],
-            yaw: f(1024, m.yaw),
-        };
+        let sp = &t.setpoint;
         for axis in 0..3 {
             if sp.position[axis].is_none() && sp.velocity[axis].is_none() {
-                return Err(SetpointRejected::Mask(mask));
+                return Err(SetpointRejected::NoAxis(axis));
             }
         }
         let all = sp
@@ -567,7 +626,7 @@ impl Px4 {
         if all.into_iter().any(|v| !v.is_finite()) {
             return Err(SetpointRejected::NonFinite);
         }
-        Ok(sp)
+        Ok(())
     }
 
     /// A vision pose (VISION_POSITION_ESTIMATE or ODOMETRY with estimator type VISION), NED

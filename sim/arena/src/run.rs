@@ -4,11 +4,10 @@
 
 use crate::arena::Arena;
 use crate::config::ArenaConfig;
-use crate::fault::FaultSpec;
 use crate::natnet;
 use crate::wire::MavWire;
 use perch_common::{now_ns, Figures, PerchNode, PeriodicTimer, Shutdown, StatsOutlet};
-use perch_ipc::{ArenaFault, ArenaTruth, Topic, VEHICLES};
+use perch_ipc::{ArenaFault, ArenaTruth, FaultSpec, Topic, VEHICLES};
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;

@@ -4,7 +4,7 @@
 
 mod common;
 use common::*;
-use perch_arena::{Arena, FaultError, FaultSpec, BODY_FOLLOWER, BODY_TARGET};
+use perch_arena::{Arena, FaultError, FaultSpec, InjectError, BODY_FOLLOWER, BODY_TARGET};
 use perch_ipc::{FaultKind, FAULT_ALL_BODIES};
 
 fn spec(kind: FaultKind, body: usize, ms: u32) -> FaultSpec {
@@ -105,7 +105,10 @@ fn a_gust_pushes_the_hovering_follower_and_stops() {
     assert!(back < max_dy / 3.0, "PX4 brings it back: {back} m off");
     let mut bad = spec(FaultKind::Gust, i, 500);
     bad.force_n = [f64::INFINITY, 0.0, 0.0];
-    assert!(matches!(a.inject_fault(bad), Err(FaultError::Force(_))));
+    assert!(matches!(
+        a.inject_fault(bad),
+        Err(InjectError::Invalid(FaultError::Force(_)))
+    ));
     assert_eq!(a.faults().counters.rejected, 1);
 }
 

@@ -10,8 +10,8 @@ use mavlink::dialects::common::{
 };
 use mavlink::MavHeader;
 use perch_arena::{
-    decode_value, encode_value, Arena, ArenaConfig, MavVehicle, ParamType, BARO_OFFSET_M,
-    BODY_FOLLOWER, BODY_TARGET, PARAMS,
+    decode_value, encode_value, Arena, ArenaConfig, MavVehicle, ParamType, Px4Mavlink,
+    BARO_OFFSET_M, BODY_FOLLOWER, BODY_TARGET, PARAMS,
 };
 
 const GCS: MavHeader = MavHeader {

@@ -5,7 +5,8 @@ mod common;
 use common::*;
 use mavlink::dialects::common::{MavFrame, MavResult};
 use perch_arena::{
-    landed_state, main_mode, Arena, ArenaConfig, Failsafe, Mode, BODY_FOLLOWER, BODY_TARGET,
+    landed_state, main_mode, Arena, ArenaConfig, Failsafe, Mode, Px4Mavlink, BODY_FOLLOWER,
+    BODY_TARGET,
 };
 
 #[test]

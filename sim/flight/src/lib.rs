@@ -26,6 +26,11 @@
 //! Every command that reached the vehicles is recorded with the arena's truth at that instant
 //! ([`Flight::take_sent`]), for checks independent of safety's own measurements.
 //!
+//! The tests that fly the arena live in this crate's `tests/`: `landing.rs` (touchdown and
+//! the terminal phase), `arena_landing.rs` (each law ungated, a hold, an abort), `campaign.rs`
+//! (the randomized campaign of faults, gated by safety; `PERCH_LONG=1` flies 120 landings) and
+//! `trials.rs`.
+//!
 //! ## Decisions
 //! - Launch-file values ([`guidance_config`]): contact geometry from the arena's presets
 //!   (`contact_z_r` = 0.17 m), press 0.4 m at 0.15 m/s, contact tolerance 0.015 m; safety's
@@ -39,7 +44,9 @@
 use mavlink::dialects::common::{
     MavCmd, MavFrame, MavResult, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
-use perch_arena::{main_mode, Arena, ArenaConfig, ArenaConfigError, MocapBody, MocapSample};
+use perch_arena::{
+    main_mode, Arena, ArenaConfig, ArenaConfigError, MocapBody, MocapSample, Px4Mavlink,
+};
 use perch_common::Tick;
 use perch_guidance::{Guidance, GuidanceConfig, LandRefused, ReferenceTarget, TakeOver};
 use perch_ipc::{

@@ -6,7 +6,7 @@ pub mod peers;
 use mavlink::dialects::common::{
     MavCmd, MavFrame, MavResult, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
-use perch_arena::{main_mode, Arena, ArenaConfig};
+use perch_arena::{main_mode, Arena, ArenaConfig, Px4Mavlink};
 
 pub const ARM: MavCmd = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM;
 pub const SET_MODE: MavCmd = MavCmd::MAV_CMD_DO_SET_MODE;
