@@ -1,10 +1,12 @@
 //! The `[mocap]` and `[natnet_sim]` sections of the launch file, checked: every error names
 //! the file, the section and the key.
 
-use crate::convert::UpAxis;
-use crate::natnet::NatNetVersion;
-use crate::source::Pace;
+use crate::pace::Pace;
 use perch_common::{ConfigError, PipelineFile, RtConfig};
+use perch_natnet::{
+    BodyRef, NatNetVersion, UnknownUpAxis, UnsupportedVersion, UpAxis, NATNET_COMMAND_PORT,
+    NATNET_DATA_PORT,
+};
 use serde::Deserialize;
 use std::net::{Ipv4Addr, SocketAddr};
 use std::path::{Path, PathBuf};
@@ -111,13 +113,13 @@ fn default_pace() -> String {
     "recorded".into()
 }
 fn default_command_port() -> u16 {
-    crate::source::NATNET_COMMAND_PORT
+    NATNET_COMMAND_PORT
 }
 fn default_true() -> bool {
     true
 }
 fn default_data_port() -> u16 {
-    crate::source::NATNET_DATA_PORT
+    NATNET_DATA_PORT
 }
 fn default_keepalive() -> u64 {
     1000
@@ -127,15 +129,6 @@ fn default_echo() -> u64 {
 }
 fn default_time_source() -> String {
     "echo".into()
-}
-
-/// A rigid body chosen by its Motive id or by its name (mapped to an id by MODELDEF).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum BodyRef {
-    /// Motive's streaming id.
-    Id(i32),
-    /// The rigid body's name in Motive (exact match).
-    Name(String),
 }
 
 /// How capture times are found when both ways are possible.
@@ -252,17 +245,21 @@ impl MocapConfig {
     pub fn from_file(file: &PipelineFile) -> Result<Self, SectionError> {
         const S: &str = "mocap";
         let raw: RawMocap = file.section(S)?;
-        let natnet_version =
-            if raw.natnet_version.trim() == "auto" {
-                None
-            } else {
-                Some(raw.natnet_version.parse().map_err(
-                    |e: crate::natnet::UnsupportedVersion| {
+        let natnet_version = if raw.natnet_version.trim() == "auto" {
+            None
+        } else {
+            Some(
+                raw.natnet_version
+                    .parse()
+                    .map_err(|e: UnsupportedVersion| {
                         key_err(file, S, "natnet_version")(format!("{e}, or \"auto\""))
-                    },
-                )?)
-            };
-        let up_axis = raw.up_axis.parse().map_err(key_err(file, S, "up_axis"))?;
+                    })?,
+            )
+        };
+        let up_axis = raw
+            .up_axis
+            .parse()
+            .map_err(|e: UnknownUpAxis| key_err(file, S, "up_axis")(e.to_string()))?;
         let body =
             |id: Option<i32>, name: &str, who: &str, id_key, name_key| match (id, name.trim()) {
                 (Some(id), "") => Ok(BodyRef::Id(id)),

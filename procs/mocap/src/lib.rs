@@ -1,18 +1,23 @@
 //! # perch-mocap: OptiTrack Motive (NatNet) in, NED frames out
 //!
 //! The mocap process of perch. It receives NatNet frames from Motive (live UDP, unicast or
-//! multicast) or replays them from a pcap/pcapng capture (or a perch recording), decodes them, picks the two rigid
+//! multicast) or replays them from a pcap/pcapng capture (or a perch recording), decodes them
+//! (perch-natnet's decoder), picks the two rigid
 //! bodies (target = carrier, follower = lander), converts them to NED and publishes one
 //! [`perch_ipc::MocapFrame`] per new frame on `perch/v1/<ns>/mocap/frame` (send + notify),
 //! with its figures on `perch/v1/<ns>/mocap/stats` at 1 Hz. The crate also holds
 //! `perch-natnet-sim`, a NatNet 3.0 sender of two moving bodies that stands in for the arena.
-//! With `server` set, mocap is a NatNet client on Motive's command channel ([`Session`]):
-//! SERVERINFO picks the decoder, MODELDEF maps bodies by name, KEEPALIVE holds a unicast
-//! stream, and echo round trips carry Motive's clock onto CLOCK_MONOTONIC ([`ClockSync`]).
+//! With `server` set, mocap is a NatNet client on Motive's command channel (perch-natnet's
+//! [`Session`]): SERVERINFO picks the decoder, MODELDEF maps bodies by name, KEEPALIVE holds a
+//! unicast stream, and echo round trips carry Motive's clock onto CLOCK_MONOTONIC
+//! ([`ClockSync`]).
+//!
+//! [`Session`]: perch_natnet::Session
+//! [`ClockSync`]: perch_natnet::ClockSync
 //!
 //! ```
-//! use perch_mocap::{decode_frame, encode_frame, FrameMapper, FrameOfData, NatNetVersion,
-//!                   RigidBody, UpAxis};
+//! use perch_mocap::FrameMapper;
+//! use perch_natnet::{decode_frame, encode_frame, FrameOfData, NatNetVersion, RigidBody, UpAxis};
 //! // a Motive frame (Y-up) with the follower (id 2) 1.5 m up and 0.2 m east
 //! let mut frame = FrameOfData::empty(7);
 //! frame.rigid_bodies.push(RigidBody {
@@ -28,36 +33,34 @@
 //! ```
 //!
 //! ## Figures
-//! Decode time per frame (`cargo bench -p perch-mocap --bench decode`, criterion, 2-core VM
-//! shared with other builds, median of the 95 % interval): NatNet 3.0 Motive 2.1 fixture
-//! (336 B) 618 ns; 4.1 encoder frame of two bodies (202 B) 499 ns; 2.5 Motive 1.5 fixture
-//! (325 B, markers per body) 943 ns; the whole per-datagram path on the 3.0 fixture (decode,
-//! sequence checks, NED mapping: [`Processor::process`]) 765 ns. The mocap hop (datagram
+//! The whole per-datagram path on the NatNet 3.0 Motive 2.1 fixture (decode, sequence checks,
+//! NED mapping: [`Processor::process`]; `cargo bench -p perch-mocap --bench process`,
+//! criterion, 2-core VM shared with other builds, median of the 95 % interval) 765 ns; the
+//! decoder alone is perch-natnet's `decode` bench (618 ns of it). The mocap hop (datagram
 //! received -> frame published, the `decode` figure of `mocap/stats`) is a row of
 //! `./perch bench`'s table.
 //!
 //! ## Decisions
-//! - **Our own decoder, not the `natnet` crate.** `natnet` 0.1 is young and covers NatNet
-//!   3.0-4.1 only; perch's fixtures and arenas include Motive 1.x (NatNet 2.5-2.9). The decoder
-//!   here ([`decode`], [`decode_frame`]) follows the SDK's `PacketClient.cpp` for 2.5-4.1 and is
-//!   checked against real Motive packets of 2.5, 2.6, 2.7, 2.9 and 3.0 (tests/fixtures.rs); 3.1,
-//!   4.0 and 4.1 (no public capture exists) are tested by round trip against the encoder.
-//! - **Bounds-checked, never panics.** Every read checks its length; counts are checked against
-//!   the bytes left before anything is allocated; a datagram whose header size differs from its
-//!   length, or that has bytes left after the end-of-data tag (often a wrong
-//!   `natnet_version`), is a [`DecodeError`] saying what and at which offset, counted in
-//!   `malformed` and by kind ([`DecodeError::kind`], [`Rejections`]: in the run summary and
-//!   the exit log). Random bytes and truncations of real packets are fuzzed by proptest
-//!   (tests/roundtrip.rs); tests/fuzz.rs is a time-bounded campaign in CI (stable, seeded:
-//!   3 s by default, 60 s with `PERCH_LONG=1`, `PERCH_FUZZ_SECS`/`PERCH_FUZZ_SEED` to
-//!   override) of truncations, bit flips, overwrites, splices, insertions, deletions,
-//!   oversizing, wrong ids and wrong versions of the real fixtures and 3.1/4.0/4.1 encoder
-//!   frames through the decoder and the [`Processor`]: about 430 000 datagrams a second
-//!   here, no panic, the rejections by kind adding up to `malformed`. cargo-fuzz was not
-//!   used: it needs nightly and libFuzzer in CI; this runs in `cargo test`.
+//! - **The NatNet codec is perch-natnet** (its decisions: our own decoder for NatNet 2.5-4.1,
+//!   bounds-checked, never panics). What mocap adds: a [`DecodeError`] is counted in
+//!   `malformed` and by kind ([`Rejections`]: in the run summary and the exit log), and
+//!   tests/fuzz.rs is a time-bounded campaign in CI (stable, seeded: 3 s by default, 60 s
+//!   with `PERCH_LONG=1`, `PERCH_FUZZ_SECS`/`PERCH_FUZZ_SEED` to override) of truncations,
+//!   bit flips, overwrites, splices, insertions, deletions, oversizing, wrong ids and wrong
+//!   versions of the real fixtures and 3.1/4.0/4.1 encoder frames through the decoder and the
+//!   [`Processor`]: about 430 000 datagrams a second here, no panic, the rejections by kind
+//!   adding up to `malformed`. cargo-fuzz was not used: it needs nightly and libFuzzer in CI;
+//!   this runs in `cargo test`.
+//!
+//!   [`DecodeError`]: perch_natnet::DecodeError
+//!   [`Rejections`]: perch_natnet::Rejections
 //! - **Frames.** Motive Y-up (its default) with +X north: NED = (x, z, -y), quaternion
 //!   (w, qx, qz, -qy); Z-up: (x, -y, -z), (w, qx, -qy, -qz) ([`position_to_ned`],
-//!   [`quat_to_ned`]). Both maps are proper rotations, so orientations stay right-handed.
+//!   [`quat_to_ned`], in perch-natnet). Both maps are proper rotations, so orientations stay
+//!   right-handed.
+//!
+//!   [`position_to_ned`]: perch_natnet::position_to_ned
+//!   [`quat_to_ned`]: perch_natnet::quat_to_ned
 //! - **Validity.** A configured body missing from a frame, untracked (params bit 0 clear),
 //!   non-finite, or with a quaternion far from unit has `valid = 0` and an all-zero pose: an old
 //!   pose is never reused. NatNet 2.5 has no tracking flag: a body present is taken as tracked.
@@ -80,15 +83,15 @@
 //!   `clock_hz`; in a replay, the capture's SERVERINFO clock wins over `clock_hz`.
 //! - **Clock offset** ([`ClockSync`]): an ECHOREQUEST carries our CLOCK_MONOTONIC send time
 //!   `t0`; the ECHORESPONSE returns it with Motive's clock `ts` at the request's arrival; at
-//!   its arrival `t3`, `offset = (t0 + t3) / 2 - ts`. Of the last [`ECHO_WINDOW`] (8) round
+//!   its arrival `t3`, `offset = (t0 + t3) / 2 - ts`. Of the last `ECHO_WINDOW` (8) round
 //!   trips the one with the shortest round trip is used (NTP's minimum-delay filter); its
 //!   error is at most half its round trip (`echo-bound-us` in the stats), plus the drift
 //!   between the two crystals over the window (tens of ppm: < 0.5 ms over 8 s at the default
-//!   1 Hz). Round trips over [`MAX_ECHO_RTT_NS`] (100 ms) are refused. Why echo rather than
+//!   1 Hz). Round trips over `MAX_ECHO_RTT_NS` (100 ms) are refused. Why echo rather than
 //!   latency alone: Motive's reported latency ends at its transmit stamp, so the network and
 //!   any queue after it are invisible to it; the echo sees them (tests/command.rs: a fake
 //!   Motive that under-reports its latency by 3 ms is timed within 4 µs by echo).
-//! - **Command channel** ([`Session`], `server`, `command_port`): optional (`server = ""`:
+//! - **Command channel** (perch-natnet's `Session`, `server`, `command_port`): optional (`server = ""`:
 //!   mocap only listens, as before). CONNECT (resent each second until SERVERINFO),
 //!   REQUEST_MODELDEF (resent until MODELDEF, and again when a frame's params say the tracked
 //!   models changed), KEEPALIVE every `keepalive_ms`, ECHOREQUEST every `echo_period_ms`;
@@ -124,7 +127,7 @@
 //!   or in a loop. `pcap-file` 2.0 misreads pcapng timestamps as nanoseconds: they are
 //!   rescaled by the interface's `if_tsresol` ([`Capture`]). `source = "recording"`
 //!   ([`RecordingSource`]) replays the `mocap/frame` channel of a perch recording (read by
-//!   perch-recorder's `read_recording`, not a second MCAP reader) at the recorded receive
+//!   perch-mcap's `read_recording`, not a second MCAP reader) at the recorded receive
 //!   times or fast, once or looped: each frame as recorded, its receive time moved to now and
 //!   its capture time keeping its recorded age ([`moved_to`]), through the same
 //!   frame-sequence checks ([`Processor::replayed`]), so downstream sees what it saw live.
@@ -145,45 +148,29 @@
 mod capture;
 mod config;
 mod convert;
-mod natnet;
+mod pace;
 mod process;
 mod recording;
 mod run;
-mod session;
 mod sim;
 mod source;
 
 pub use capture::{ticks_to_ns, Capture, CaptureError, CaptureStats, CapturedDatagram};
 pub use config::{
-    resolve, BodyRef, CommandConfig, MocapConfig, SectionError, SimConfig, SourceConfig, TimeChoice,
+    resolve, CommandConfig, MocapConfig, SectionError, SimConfig, SourceConfig, TimeChoice,
 };
 pub use convert::{
-    capture_ns, capture_ns_echo, position_from_ned, position_to_ned, quat_from_ned, quat_to_ned,
-    FrameMapper, TimeSource, UpAxis, ECHO_SLACK_NS, MAX_VELOCITY_GAP_NS,
+    capture_ns, capture_ns_echo, FrameMapper, TimeSource, ECHO_SLACK_NS, MAX_VELOCITY_GAP_NS,
 };
-pub use natnet::{
-    decode, decode_frame, encode_connect, encode_echo_request, encode_echo_response, encode_empty,
-    encode_frame, encode_model_def, encode_server_info, message_id, peek_message_id, split_header,
-    AnalogData, CameraTicks, DataDescription, DecodeError, EncodeError, FrameOfData, LabeledMarker,
-    MarkerDescription, MarkerSet, Message, NatNetVersion, PrecisionTimestamp, RawSection,
-    Rejections, RigidBody, RigidBodyDescription, RigidBodyMarker, Sender, ServerInfo, ServerStream,
-    Skeleton, UnsupportedVersion, SENDER_BYTES, SERVER_STREAM_BYTES,
-};
+pub use pace::{Event, Pace, POLL};
 pub use process::{Counters, Outcome, Processor, RESTART_JUMP};
 pub use recording::{moved_to, RecordingError, RecordingSource};
 pub use run::{
     apply_session, open_source, run, stat_counters, Applied, RateLimit, RunError, RunSummary,
     PROCESS, UNRESOLVED_ID,
 };
-pub use session::{
-    client_sender, ticks_ns, ClockSync, EchoRejected, EchoSample, Session, SessionConfig,
-    SessionCounters, Update, ECHO_WINDOW, MAX_ECHO_RTT_NS,
-};
 pub use sim::{
     run_sim, scene, sim_frame, ticks_at, NedPose, SimCommand, SimError, SimSummary, SIM_AGE_NS,
     SIM_CLIENT_TIMEOUT_NS,
 };
-pub use source::{
-    stream_mismatch, Event, LiveSource, Pace, ReplaySource, Source, SourceError,
-    NATNET_COMMAND_PORT, NATNET_DATA_PORT, POLL,
-};
+pub use source::{stream_mismatch, LiveSource, ReplaySource, Source, SourceError};

@@ -3,8 +3,8 @@
 //! binary all share it.
 
 use crate::convert::{FrameMapper, TimeSource};
-use crate::natnet::{self, message_id, DecodeError, Message, NatNetVersion, Rejections};
 use perch_ipc::MocapFrame;
+use perch_natnet::{self as natnet, message_id, DecodeError, Message, NatNetVersion, Rejections};
 
 /// A backwards jump in frame numbers of more than this is a restart of the stream (Motive
 /// or the sender restarted, a take looped, a replay looped); smaller ones are late or repeated
@@ -257,8 +257,7 @@ impl Processor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::convert::UpAxis;
-    use crate::natnet::{encode_frame, FrameOfData};
+    use perch_natnet::{encode_frame, FrameOfData, UpAxis};
 
     fn dgram(n: i32) -> Vec<u8> {
         encode_frame(&FrameOfData::empty(n), NatNetVersion::V3_0).expect("encodes")

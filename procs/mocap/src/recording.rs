@@ -1,5 +1,5 @@
 //! Replay of perch's own recordings: the `mocap/frame` channel of an MCAP file written by
-//! perch-recorder (read with its [`perch_recorder::read_recording`]), frame by frame at the
+//! perch-recorder (read with perch-mcap's [`perch_mcap::read_recording`]), frame by frame at the
 //! recorded pace or as fast as possible, once or in a loop.
 //!
 //! A replayed frame is what mocap published then, moved to now: its receive time becomes the
@@ -7,7 +7,7 @@
 //! guidance and safety see the same ages as live; `seq` and `publish_ns` are the outlet's, as
 //! for any frame. Poses, velocities, validity, ids and frame numbers are as recorded.
 
-use crate::source::{Due, Event, Pace, Schedule};
+use crate::pace::{Due, Event, Pace, Schedule};
 use perch_common::now_ns;
 use perch_ipc::{MocapFrame, Topic};
 use std::path::{Path, PathBuf};
@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 pub enum RecordingError {
     /// The file is not a readable recording.
     #[error(transparent)]
-    Read(#[from] perch_recorder::ReadError),
+    Read(#[from] perch_mcap::ReadError),
     /// The recording has no mocap frame to replay (or is no MCAP at all).
     #[error("{path} holds no {topic} message to replay (channels: {channels}){why}")]
     NoFrames {
@@ -59,8 +59,8 @@ impl RecordingSource {
     /// logged; a recording cut short by a killed recorder replays what it holds, logged).
     pub fn open(path: impl AsRef<Path>, pace: Pace, looping: bool) -> Result<Self, RecordingError> {
         let path = path.as_ref().to_path_buf();
-        let rec = perch_recorder::read_recording(&path)?;
-        let topic = perch_recorder::channel_name(Topic::Frame);
+        let rec = perch_mcap::read_recording(&path)?;
+        let topic = perch_mcap::channel_name(Topic::Frame);
         let messages = rec.messages(&topic);
         if messages.is_empty() {
             let channels: Vec<String> = rec

@@ -1,13 +1,14 @@
 //! The process: source -> [`Processor`] -> `mocap/frame`, with stats at 1 Hz.
 
-use crate::config::{BodyRef, MocapConfig, SourceConfig, TimeChoice};
+use crate::config::{MocapConfig, SourceConfig, TimeChoice};
 use crate::convert::FrameMapper;
+use crate::pace::Event;
 use crate::process::{Counters, Outcome, Processor};
 use crate::recording::RecordingSource;
-use crate::session::{Session, SessionConfig, SessionCounters};
-use crate::source::{Event, LiveSource, ReplaySource, Source, SourceError};
+use crate::source::{LiveSource, ReplaySource, Source, SourceError};
 use perch_common::{now_ns, Figures, NodeError, PerchNode, Shutdown, StatsOutlet};
 use perch_ipc::{MocapFrame, OpenError, Topic};
+use perch_natnet::{BodyRef, NatNetVersion, Session, SessionConfig, SessionCounters};
 
 /// The process name (node, stats topic).
 pub const PROCESS: &str = "mocap";
@@ -188,9 +189,7 @@ pub fn open_source(cfg: &MocapConfig) -> Result<(Source, u64), SourceError> {
             pace,
             looping,
         } => {
-            let version = cfg
-                .natnet_version
-                .unwrap_or(crate::natnet::NatNetVersion::V3_0);
+            let version = cfg.natnet_version.unwrap_or(NatNetVersion::V3_0);
             let s = ReplaySource::open(file, *pace, *looping, version)?;
             let mut clock = cfg.clock_hz;
             if let Some(c) = s

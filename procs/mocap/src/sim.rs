@@ -19,13 +19,12 @@
 //! heard within [`SIM_CLIENT_TIMEOUT_NS`].
 
 use crate::config::SimConfig;
-use crate::convert::{position_from_ned, quat_from_ned, UpAxis};
-use crate::natnet::{
-    decode, encode_echo_response, encode_frame, encode_model_def, encode_server_info, message_id,
-    CameraTicks, EncodeError, FrameOfData, Message, NatNetVersion, RigidBody, RigidBodyDescription,
-    Sender, ServerInfo, ServerStream,
-};
 use perch_common::{now_ns, PeriodicTimer, Shutdown};
+use perch_natnet::{
+    decode, encode_echo_response, encode_frame, encode_model_def, encode_server_info, message_id,
+    position_from_ned, quat_from_ned, CameraTicks, EncodeError, FrameOfData, Message,
+    NatNetVersion, RigidBody, RigidBodyDescription, Sender, ServerInfo, ServerStream, UpAxis,
+};
 use std::f64::consts::PI;
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 use std::time::Duration;
@@ -363,7 +362,7 @@ pub fn run_sim(
 mod tests {
     use super::*;
     use crate::convert::FrameMapper;
-    use crate::natnet::decode_frame;
+    use perch_natnet::decode_frame;
 
     fn cfg() -> SimConfig {
         SimConfig {

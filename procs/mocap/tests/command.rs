@@ -8,9 +8,12 @@
 use perch_common::now_ns;
 use perch_ipc::{MocapFrame, BODY_FOLLOWER, BODY_TARGET};
 use perch_mocap::{
-    apply_session, decode, encode_echo_response, encode_frame, message_id, Applied, BodyRef,
-    CameraTicks, Event, FrameMapper, FrameOfData, LiveSource, Message, NatNetVersion, Outcome,
-    Processor, RigidBody, SessionConfig, TimeChoice, UpAxis, UNRESOLVED_ID,
+    apply_session, Applied, Event, FrameMapper, LiveSource, Outcome, Processor, TimeChoice,
+    UNRESOLVED_ID,
+};
+use perch_natnet::{
+    decode, encode_echo_response, encode_frame, message_id, BodyRef, CameraTicks, FrameOfData,
+    Message, NatNetVersion, RigidBody, SessionConfig, UpAxis,
 };
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;

@@ -17,10 +17,11 @@
 mod common;
 
 use common::{all_fixture_packets, fix_header, real_frames};
-use perch_mocap::{
-    decode, decode_frame, encode_frame, CameraTicks, DecodeError, FrameMapper, FrameOfData,
-    LabeledMarker, MarkerSet, NatNetVersion, Outcome, PrecisionTimestamp, Processor, RawSection,
-    RigidBody, RigidBodyMarker, Skeleton, UpAxis,
+use perch_mocap::{FrameMapper, Outcome, Processor};
+use perch_natnet::{
+    decode, decode_frame, encode_frame, CameraTicks, DecodeError, FrameOfData, LabeledMarker,
+    MarkerSet, NatNetVersion, PrecisionTimestamp, RawSection, RigidBody, RigidBodyMarker, Skeleton,
+    UpAxis,
 };
 use std::collections::BTreeMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};

@@ -1,17 +1,18 @@
 //! Replay of perch's own recordings: frames as live mocap makes them (the sender's frames
 //! through the decoder and mapper, with a tracking loss and a gap) recorded through
-//! perch-recorder's Sink into MCAP, then replayed by mocap's `run` (`source = "recording"`)
+//! perch-mcap's Sink (the recorder's writer) into MCAP, then replayed by mocap's `run` (`source = "recording"`)
 //! onto iceoryx2, fast and at the recorded pace: every frame comes out as recorded (poses,
 //! velocities, validity, ids, frame numbers, the age receive - capture), moved to now.
 #![allow(clippy::float_cmp)] // the values must come back exactly
 
 use perch_common::{now_ns, PerchNode, Shutdown};
 use perch_ipc::{MocapFrame, Topic, BODY_FOLLOWER};
+use perch_mcap::{Sink, SinkConfig};
 use perch_mocap::{
-    encode_frame, moved_to, sim_frame, Event, FrameMapper, MocapConfig, NatNetVersion, Outcome,
-    Pace, Processor, RecordingError, RecordingSource, SimConfig, SourceError, UpAxis,
+    moved_to, sim_frame, Event, FrameMapper, MocapConfig, Outcome, Pace, Processor, RecordingError,
+    RecordingSource, SimConfig, SourceError,
 };
-use perch_recorder::{RecorderConfig, Sink};
+use perch_natnet::{encode_frame, NatNetVersion, UpAxis};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
@@ -31,7 +32,7 @@ fn temp_dir(tag: &str) -> PathBuf {
 }
 
 /// 200 frames at 100 Hz (receive times with jitter) as mocap publishes them, the follower
-/// lost for frames 50-59 and frame 120 missing, written to an MCAP by the recorder's Sink.
+/// lost for frames 50-59 and frame 120 missing, written to an MCAP by perch-mcap's Sink.
 fn record(dir: &Path) -> (PathBuf, Vec<MocapFrame>) {
     let sim = SimConfig {
         dest: "127.0.0.1:9".parse().expect("addr"),
@@ -52,7 +53,7 @@ fn record(dir: &Path) -> (PathBuf, Vec<MocapFrame>) {
         NatNetVersion::V3_0,
         FrameMapper::new(1, 2, UpAxis::Y, sim.clock_hz),
     );
-    let cfg = RecorderConfig {
+    let cfg = SinkConfig {
         output_dir: dir.to_path_buf(),
         rotate_per_landing: false,
         ..Default::default()
@@ -271,7 +272,7 @@ fn a_file_that_is_not_a_recording_of_frames_is_a_clear_error() {
     let junk = dir.join("junk.mcap");
     std::fs::write(&junk, b"not an mcap file").expect("write");
     let e = RecordingSource::open(&junk, Pace::Fast, false).expect_err("refused");
-    // (perch-recorder's reader reads what it can: here nothing, and says why it stopped)
+    // (perch-mcap's reader reads what it can: here nothing, and says why it stopped)
     assert!(
         matches!(e, RecordingError::Read(_) | RecordingError::NoFrames { .. }),
         "{e}"
@@ -283,7 +284,7 @@ fn a_file_that_is_not_a_recording_of_frames_is_a_clear_error() {
     );
     println!("{shown}");
     // a recording without mocap frames names the channels it has
-    let cfg = RecorderConfig {
+    let cfg = SinkConfig {
         output_dir: dir.clone(),
         rotate_per_landing: false,
         ..Default::default()

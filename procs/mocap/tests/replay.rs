@@ -6,10 +6,8 @@ use pcap_file::pcap::{PcapHeader, PcapPacket, PcapWriter};
 use pcap_file::pcapng::{Block, PcapNgReader};
 use pcap_file::DataLink;
 use perch_common::now_ns;
-use perch_mocap::{
-    decode_frame, encode_frame, Event, FrameMapper, FrameOfData, LiveSource, NatNetVersion,
-    Outcome, Pace, Processor, ReplaySource, UpAxis,
-};
+use perch_mocap::{Event, FrameMapper, LiveSource, Outcome, Pace, Processor, ReplaySource};
+use perch_natnet::{decode_frame, encode_frame, FrameOfData, NatNetVersion, UpAxis};
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

@@ -5,7 +5,8 @@
 
 use perch_common::{now_ns, PerchNode};
 use perch_ipc::{MocapFrame, ProcessStats, Topic, BODY_FOLLOWER};
-use perch_mocap::{encode_frame, scene, sim_frame, NatNetVersion, SimConfig};
+use perch_mocap::{scene, sim_frame, SimConfig};
+use perch_natnet::{encode_frame, NatNetVersion};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};

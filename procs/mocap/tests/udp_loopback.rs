@@ -6,9 +6,10 @@
 use perch_common::{now_ns, PerchNode, Shutdown};
 use perch_ipc::{MocapFrame, ProcessStats, Topic, BODY_FOLLOWER, BODY_TARGET};
 use perch_mocap::{
-    encode_echo_request, encode_frame, run_sim, scene, sim_frame, Event, FrameMapper, LiveSource,
-    NatNetVersion, Outcome, Processor, SimConfig, UpAxis, SIM_AGE_NS,
+    run_sim, scene, sim_frame, Event, FrameMapper, LiveSource, Outcome, Processor, SimConfig,
+    SIM_AGE_NS,
 };
+use perch_natnet::{encode_echo_request, encode_frame, NatNetVersion, UpAxis};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

@@ -2,6 +2,7 @@
 
 use perch_channels::{Geometry, GeometryError};
 use perch_common::{ConfigError, PipelineFile, RtConfig};
+use perch_mcap::SinkConfig;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -152,6 +153,18 @@ impl RecorderConfig {
     /// The size limit in bytes (0: none; a hand-built value out of range saturates).
     pub fn rotate_bytes(&self) -> u64 {
         (self.rotate_mb.clamp(0.0, MAX_ROTATE_MB) * 1024.0 * 1024.0) as u64
+    }
+    /// What the [`Sink`](perch_mcap::Sink) is told: the directory, the rotation, the
+    /// compression (`"zstd"`, else none), the well-known channels and their geometry.
+    pub fn sink_config(&self) -> SinkConfig {
+        SinkConfig {
+            output_dir: self.output_dir.clone(),
+            rotate_bytes: self.rotate_bytes(),
+            rotate_per_landing: self.rotate_per_landing,
+            zstd: self.compression == "zstd",
+            well_known: self.well_known,
+            geometry: self.geometry.clone(),
+        }
     }
 }
 

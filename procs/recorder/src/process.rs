@@ -1,7 +1,6 @@
 //! The recorder process: every service's buffered subscriber, drained on events and on an
 //! interval, into the [`Sink`].
 
-use crate::sink::{FileEvent, Sink, SinkError, SinkTotals};
 use crate::RecorderConfig;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
@@ -13,6 +12,7 @@ use perch_ipc::{
     ArenaFault, ArenaTruth, Command, MocapFrame, OpenError, OperatorRequest, ProcessStats,
     Setpoint, SupervisorStatus, Topic, VehicleStatus, Verdict,
 };
+use perch_mcap::{FileEvent, Sink, SinkError, SinkTotals};
 use std::time::Duration;
 
 /// The subscriber buffer of every recorded service (the most the services allow).
@@ -128,7 +128,7 @@ fn print_events(sink: &mut Sink) {
 /// last file is closed. The summary line `summary messages=...` is printed on stdout.
 pub fn run(cfg: &RecorderConfig, ns: &str, shutdown: &Shutdown) -> Result<SinkTotals, RunError> {
     let node = PerchNode::new("recorder", ns)?;
-    let mut sink = Sink::create(cfg, ns)?;
+    let mut sink = Sink::create(&cfg.sink_config(), ns)?;
     let sources = open_sources(&node, &sink)?;
     let mut stats = StatsOutlet::new(&node, "recorder")?;
     let mut lag = Figures::new("lag", 0);

@@ -4,7 +4,7 @@
 
 use perch_common::PerchNode;
 use perch_ipc::{MocapFrame, Topic};
-use perch_recorder::read_recording;
+use perch_mcap::read_recording;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 

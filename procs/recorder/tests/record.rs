@@ -9,7 +9,7 @@ use perch_ipc::{
     ArenaTruth, Command, MocapFrame, OperatorRequest, Phase, ProcessStats, Setpoint,
     SupervisorStatus, Topic, VehicleStatus, Verdict,
 };
-use perch_recorder::{read_recording, recorded_channels, Recording, WELL_KNOWN};
+use perch_mcap::{read_recording, recorded_channels, Recording, WELL_KNOWN};
 use std::collections::BTreeMap;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};

@@ -314,7 +314,7 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
 
 /// Plots every recorded landing of the demo into `DIR/plots/<recording>/` and notes the files
 /// in the reports (in landing order).
-fn plot_recordings(dir: &Path, opts: &perch_recorder::PlotOptions, reports: &mut [Value]) {
+fn plot_recordings(dir: &Path, opts: &perch_mcap::PlotOptions, reports: &mut [Value]) {
     let Ok(entries) = std::fs::read_dir(dir.join("recordings")) else {
         return;
     };
@@ -340,7 +340,7 @@ fn plot_recordings(dir: &Path, opts: &perch_recorder::PlotOptions, reports: &mut
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
         let out = dir.join("plots").join(&stem);
-        match perch_recorder::plot_with(&f, &out, opts) {
+        match perch_mcap::plot_with(&f, &out, opts) {
             Ok(s) => {
                 say(&format!(
                     "{}: {} figures in {}",

@@ -365,7 +365,7 @@ fn run(cli: Cli) -> Result<i32, String> {
         }
         Cmd::Plot { file, out } => {
             let opts = perch_supervisor::plot_options(&cli.config);
-            let s = perch_recorder::plot_with(file, out, &opts).map_err(|e| e.to_string())?;
+            let s = perch_mcap::plot_with(file, out, &opts).map_err(|e| e.to_string())?;
             for f in &s.figures {
                 println!("{}", f.path.display());
             }

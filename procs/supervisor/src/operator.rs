@@ -628,11 +628,11 @@ pub fn land_once(
 /// Reads the samples of a recording (`perch-recorder`'s MCAP) back into a [`Recording`].
 /// Messages that do not parse are counted in the second value.
 pub fn recording_from_mcap(path: &std::path::Path) -> Result<(Recording, usize), ClientError> {
-    let r = perch_recorder::read_recording(path).map_err(|e| ClientError::Usage(e.to_string()))?;
+    let r = perch_mcap::read_recording(path).map_err(|e| ClientError::Usage(e.to_string()))?;
     let mut rec = Recording::default();
     let mut bad = 0;
     fn take<T: serde::de::DeserializeOwned>(
-        r: &perch_recorder::Recording,
+        r: &perch_mcap::Recording,
         topic: &str,
         bad: &mut usize,
     ) -> Vec<T> {
@@ -695,7 +695,7 @@ pub fn report_file(path: &std::path::Path, as_json: bool) -> Result<i32, ClientE
 
 /// The plot options for a launch file: measured z_r made gear-to-platform with `[guidance]`'s
 /// `platform_height_m + gear_offset_m`, as guidance's z_r^o (0 when the file has none).
-pub fn plot_options(config: &std::path::Path) -> perch_recorder::PlotOptions {
+pub fn plot_options(config: &std::path::Path) -> perch_mcap::PlotOptions {
     let offset = perch_common::PipelineFile::load(config)
         .ok()
         .and_then(|f| f.section::<toml::Table>("guidance").ok())
@@ -704,7 +704,7 @@ pub fn plot_options(config: &std::path::Path) -> perch_recorder::PlotOptions {
             v("platform_height_m") + v("gear_offset_m")
         })
         .unwrap_or(0.0);
-    perch_recorder::PlotOptions {
+    perch_mcap::PlotOptions {
         z_r_offset_m: -offset,
         ..Default::default()
     }

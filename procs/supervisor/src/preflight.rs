@@ -38,7 +38,7 @@ use perch_ipc::{
     LinkPreflight, MocapFrame, Topic, VehicleStatus, BODY_FOLLOWER, BODY_TARGET, PREFLIGHT_PARAMS,
     VEHICLES,
 };
-use perch_mocap::{BodyRef, NatNetVersion, Session, SessionConfig, UpAxis};
+use perch_natnet::{BodyRef, NatNetVersion, Session, SessionConfig, UpAxis};
 use serde::{Deserialize, Serialize};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::Path;
@@ -1016,8 +1016,8 @@ pub fn probe_server(
         }
         if let Ok((n, src)) = sock.recv_from(&mut buf) {
             if src == server {
-                match perch_mocap::peek_message_id(&buf[..n]) {
-                    Some(perch_mocap::message_id::FRAMEOFDATA) => session.heard(now),
+                match perch_natnet::peek_message_id(&buf[..n]) {
+                    Some(perch_natnet::message_id::FRAMEOFDATA) => session.heard(now),
                     _ => {
                         session.handle(&buf[..n], perch_common::now_ns());
                     }
@@ -1030,7 +1030,7 @@ pub fn probe_server(
     }
     if session.connected() {
         let _ = sock.send_to(
-            &perch_mocap::encode_empty(perch_mocap::message_id::DISCONNECT),
+            &perch_natnet::encode_empty(perch_natnet::message_id::DISCONNECT),
             server,
         );
     }

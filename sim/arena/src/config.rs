@@ -592,10 +592,10 @@ impl ArenaConfig {
     }
 
     /// The NatNet version of the frames, if supported ("3.0" or "4.1").
-    pub fn natnet_version_parsed(&self) -> Option<perch_mocap::NatNetVersion> {
+    pub fn natnet_version_parsed(&self) -> Option<perch_natnet::NatNetVersion> {
         match self.natnet_version.as_str() {
-            "3.0" => Some(perch_mocap::NatNetVersion::V3_0),
-            "4.1" => Some(perch_mocap::NatNetVersion::V4_1),
+            "3.0" => Some(perch_natnet::NatNetVersion::V3_0),
+            "4.1" => Some(perch_natnet::NatNetVersion::V4_1),
             _ => None,
         }
     }

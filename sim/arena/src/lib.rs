@@ -111,8 +111,9 @@
 //! - **Mocap**: frames at `rate_hz` on the simulated clock, noise per axis (0.3 mm, 1 mrad),
 //!   optional dropped frames and tracking-lost intervals; camera ticks at `clock_hz` with
 //!   mid-exposure = the sample's time and transmit = `mocap.latency_s` (3 ms) later, the frame
-//!   sent then. NatNet 3.0 or 4.1, Motive's Y-up (via perch-mocap's encoder); MODELDEF is
-//!   encoded here (rigid bodies, no markers). Unicast push to `natnet_dest` (unless ""), plus,
+//!   sent then. NatNet 3.0 or 4.1, Motive's Y-up, frames, SERVERINFO and MODELDEF (rigid
+//!   bodies, no markers) all through perch-natnet's encoder, whose output the official SDK's
+//!   decoder reads (tests/natnetsdk.rs). Unicast push to `natnet_dest` (unless ""), plus,
 //!   as Motive's "unicast" transmission type, any client that sent CONNECT on
 //!   `natnet_command` (kept 30 s past its last KEEPALIVE). With `natnet_multicast_group` set,
 //!   Motive's "multicast" type: frames to group:`natnet_multicast_port` (default 1511) out of

@@ -1,12 +1,12 @@
 //! What Motive sends: frames of both rigid bodies in its Y-up frame, SERVERINFO and MODELDEF.
-//! Frames and SERVERINFO use perch-mocap's encoder; MODELDEF (rigid bodies only) is encoded
-//! here, in the layout perch-mocap's decoder reads.
+//! All three are encoded by perch-natnet's encoder (checked against the official NatNet SDK's
+//! decoder by tests/natnetsdk.rs).
 
 use crate::arena::MocapSample;
-use perch_mocap::{
-    encode_echo_response, encode_frame, encode_server_info, position_from_ned, quat_from_ned,
-    CameraTicks, EncodeError, FrameOfData, NatNetVersion, RigidBody, Sender, ServerInfo,
-    ServerStream, UpAxis,
+use perch_natnet::{
+    encode_echo_response, encode_frame, encode_model_def, encode_server_info, position_from_ned,
+    quat_from_ned, CameraTicks, EncodeError, FrameOfData, NatNetVersion, RigidBody,
+    RigidBodyDescription, Sender, ServerInfo, ServerStream, UpAxis,
 };
 use std::net::Ipv4Addr;
 
@@ -88,27 +88,18 @@ pub fn echo_response(request: &[u8], now_ns: u64, clock_hz: u64) -> Option<Vec<u
     Some(encode_echo_response(u64::from_le_bytes(s), ticks))
 }
 
-/// MODELDEF (id 5) with one rigid-body description per `(name, id)`, no markers.
-pub fn model_def(version: NatNetVersion, bodies: &[(&str, i32)]) -> Vec<u8> {
-    let mut b: Vec<u8> = vec![5, 0, 0, 0];
-    b.extend_from_slice(&(bodies.len() as i32).to_le_bytes());
-    for (name, id) in bodies {
-        let mut d = Vec::new();
-        d.extend_from_slice(name.replace('\0', "").as_bytes());
-        d.push(0);
-        d.extend_from_slice(&id.to_le_bytes());
-        d.extend_from_slice(&(-1i32).to_le_bytes()); // parent
-        d.extend_from_slice(&[0u8; 12]); // offset
-        if version.at_least(3, 0) {
-            d.extend_from_slice(&0i32.to_le_bytes()); // markers
-        }
-        b.extend_from_slice(&1i32.to_le_bytes()); // type: rigid body
-        if version.has_section_sizes() {
-            b.extend_from_slice(&(d.len() as i32).to_le_bytes());
-        }
-        b.extend_from_slice(&d);
-    }
-    let len = (b.len() - 4) as u16;
-    b[2..4].copy_from_slice(&len.to_le_bytes());
-    b
+/// MODELDEF (id 5) with one rigid-body description per `(name, id)`, no markers, no parent,
+/// no offset (a NUL in a name is dropped: it would end the name early on the wire).
+pub fn model_def(version: NatNetVersion, bodies: &[(&str, i32)]) -> Result<Vec<u8>, EncodeError> {
+    let descriptions: Vec<RigidBodyDescription> = bodies
+        .iter()
+        .map(|(name, id)| RigidBodyDescription {
+            name: name.replace('\0', ""),
+            id: *id,
+            parent_id: -1,
+            offset: [0.0; 3],
+            markers: Vec::new(),
+        })
+        .collect();
+    encode_model_def(&descriptions, version)
 }

@@ -109,7 +109,7 @@ pub fn run(
     let mut arena = Arena::new(cfg.clone(), cfg.seed)?;
     let version = cfg
         .natnet_version_parsed()
-        .unwrap_or(perch_mocap::NatNetVersion::V3_0);
+        .unwrap_or(perch_natnet::NatNetVersion::V3_0);
     let socks: Vec<UdpSocket> = cfg
         .vehicle
         .iter()
@@ -256,7 +256,7 @@ pub fn run(
         // NatNet commands
         if let Some(cmd) = &command {
             while let Ok((n, src)) = cmd.recv_from(&mut buf) {
-                let id = perch_mocap::peek_message_id(&buf[..n]);
+                let id = perch_natnet::peek_message_id(&buf[..n]);
                 let reply = match id {
                     Some(0) => {
                         if !clients.iter().any(|c| c.0 == src) {
@@ -279,7 +279,7 @@ pub fn run(
                         )
                         .ok()
                     }
-                    Some(4) => Some(natnet::model_def(version, &names)),
+                    Some(4) => natnet::model_def(version, &names).ok(),
                     Some(10) => {
                         for c in clients.iter_mut().filter(|c| c.0 == src) {
                             c.1 = t0;

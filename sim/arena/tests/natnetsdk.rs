@@ -1,8 +1,10 @@
-//! The official NatNet SDK Python client (PyPI `natnetsdk` 4.1.1, its `NatNetClient`
-//! unpacker) decodes the arena's frames (two rigid bodies with noise, tracking lost in some
-//! frames, camera ticks on the arena clock) and a full encoder frame (marker sets, other
-//! markers, a skeleton, an asset, labeled markers, a force plate, a device) to the values
-//! perch-mocap's decoder reads, in NatNet 3.0, 4.0 and 4.1.
+//! perch-natnet's encoder checked by the official decoder: the NatNet SDK Python client (PyPI
+//! `natnetsdk` 4.1.1, its `NatNetClient` unpacker) decodes the arena's frames (two rigid
+//! bodies with noise, tracking lost in some frames, camera ticks on the arena clock) and a full
+//! encoder frame (marker sets, other markers, a skeleton, an asset, labeled markers, a force
+//! plate, a device) to the values the encoder was given, in NatNet 3.0, 4.0 and 4.1; and the
+//! arena's MODELDEF and SERVERINFO to the bodies' names and ids and the server's versions.
+//! No perch decoder is in the loop (perch-natnet's own round trip is its tests/roundtrip.rs).
 //!
 //! What the SDK cannot read, stated precisely: in 4.0 it reads the 4.1 precision timestamp
 //! (`if major >= 4:` in `__unpack_frame_suffix_data`, NatNetClient.py, under its own comment
@@ -16,10 +18,12 @@
 mod common;
 
 use common::peers::python;
-use perch_arena::{encode_sample, Arena, ArenaConfig, MocapSample};
-use perch_mocap::{
-    decode_frame, encode_frame, AnalogData, CameraTicks, FrameOfData, LabeledMarker, MarkerSet,
-    NatNetVersion, PrecisionTimestamp, RawSection, RigidBody, RigidBodyMarker, Skeleton,
+use perch_arena::{
+    encode_sample, frame_of, model_def, server_info, Arena, ArenaConfig, MocapSample,
+};
+use perch_natnet::{
+    encode_frame, AnalogData, CameraTicks, FrameOfData, LabeledMarker, MarkerSet, NatNetVersion,
+    PrecisionTimestamp, RawSection, RigidBody, RigidBodyMarker, Skeleton,
 };
 use serde_json::Value;
 use std::path::PathBuf;
@@ -177,7 +181,7 @@ fn f32_of(v: &Value) -> f32 {
     v.as_f64().unwrap() as f32
 }
 
-/// The SDK's bodies equal perch's decode, value for value (the wire's f32s exactly).
+/// The SDK's bodies equal the encoder's input, value for value (the wire's f32s exactly).
 fn assert_bodies(sdk: &Value, bodies: &[RigidBody], full: bool, ctx: &str) {
     let got = sdk["bodies"].as_array().unwrap();
     assert_eq!(got.len(), bodies.len(), "{ctx}: {sdk}");
@@ -197,7 +201,7 @@ fn assert_bodies(sdk: &Value, bodies: &[RigidBody], full: bool, ctx: &str) {
     }
 }
 
-/// The frame suffix the SDK read equals perch's.
+/// The frame suffix the SDK read equals the encoder's input.
 fn assert_suffix(sdk: &Value, f: &FrameOfData, v: NatNetVersion, ctx: &str) {
     assert_eq!(
         sdk["frame"].as_i64().unwrap(),
@@ -229,15 +233,20 @@ fn assert_suffix(sdk: &Value, f: &FrameOfData, v: NatNetVersion, ctx: &str) {
 
 fn check(v: NatNetVersion) {
     let samples = arena_samples();
+    // what the arena sends (its own encoding path) and the frames it encodes
     let mut datagrams: Vec<Vec<u8>> = samples
         .iter()
         .map(|s| encode_sample(s, v, CLOCK_HZ, LATENCY_NS).unwrap())
         .collect();
+    let mut frames: Vec<FrameOfData> = samples
+        .iter()
+        .map(|s| frame_of(s, CLOCK_HZ, LATENCY_NS))
+        .collect();
+    frames.push(full_frame(v));
     datagrams.push(encode_frame(&full_frame(v), v).unwrap());
     let sdk = sdk_decode(&datagrams, v, "stream");
     let mut untracked = 0;
-    for (i, (d, s)) in datagrams.iter().zip(&sdk).enumerate() {
-        let f = decode_frame(d, v).unwrap();
+    for (i, (f, s)) in frames.iter().zip(&sdk).enumerate() {
         let ctx = format!("NatNet {v}, datagram {i}");
         if v == NatNetVersion::V4_0 {
             // the SDK reads a precision timestamp 4.0 does not have, then fails in the suffix
@@ -265,7 +274,7 @@ fn check(v: NatNetVersion) {
         if v == NatNetVersion::V4_0 {
             "delivered the rigid bodies of, then failed in the suffix of,"
         } else {
-            "decoded, to perch's values,"
+            "decoded, to the encoder's input,"
         },
         datagrams.len(),
         samples.len()
@@ -273,16 +282,72 @@ fn check(v: NatNetVersion) {
 }
 
 #[test]
-fn natnetsdk_decodes_the_arena_and_encoder_frames_in_3_0_like_perch() {
+fn natnetsdk_decodes_the_arena_and_encoder_frames_in_3_0_to_their_values() {
     check(NatNetVersion::V3_0);
 }
 
 #[test]
-fn natnetsdk_decodes_the_arena_and_encoder_frames_in_4_1_like_perch() {
+fn natnetsdk_decodes_the_arena_and_encoder_frames_in_4_1_to_their_values() {
     check(NatNetVersion::V4_1);
 }
 
 #[test]
 fn natnetsdk_reads_4_0_frames_as_4_1_and_fails_in_the_suffix() {
     check(NatNetVersion::V4_0);
+}
+
+#[test]
+fn natnetsdk_reads_the_arenas_modeldef_and_serverinfo() {
+    for v in [
+        NatNetVersion::V3_0,
+        NatNetVersion::V4_0,
+        NatNetVersion::V4_1,
+    ] {
+        let datagrams = vec![
+            model_def(v, &[("target", 1), ("follower", 2)]).unwrap(),
+            server_info(v, CLOCK_HZ, 1511, None).unwrap(),
+        ];
+        let sdk = sdk_decode(&datagrams, v, "modeldef");
+        let ctx = format!("NatNet {v}");
+        let (md, si) = (&sdk[0], &sdk[1]);
+        assert!(md["ok"].as_bool().unwrap(), "{ctx}: {md}");
+        let bodies: Vec<(String, i64, i64)> = md["descriptions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| {
+                let d = d.as_array().unwrap();
+                for k in 3..6 {
+                    assert_eq!(d[k].as_f64(), Some(0.0), "{ctx}: offset {d:?}");
+                }
+                assert_eq!(d[6].as_u64(), Some(0), "{ctx}: no markers {d:?}");
+                (
+                    d[0].as_str().unwrap().to_string(),
+                    d[1].as_i64().unwrap(),
+                    d[2].as_i64().unwrap(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            bodies,
+            vec![("target".into(), 1, -1), ("follower".into(), 2, -1)],
+            "{ctx}"
+        );
+        assert_eq!(
+            md["consumed"], md["size"],
+            "{ctx}: the SDK read the whole MODELDEF"
+        );
+        assert!(si["ok"].as_bool().unwrap(), "{ctx}: {si}");
+        assert_eq!(si["app"], "Motive", "{ctx}");
+        assert_eq!(si["app_version"], serde_json::json!([3, 1, 0, 0]), "{ctx}");
+        assert_eq!(
+            si["natnet_version"],
+            serde_json::json!([v.major, v.minor, 0, 0]),
+            "{ctx}"
+        );
+        // the SDK reads the 264-byte sender block; the 15 bytes of clock and stream follow
+        assert_eq!(si["consumed"].as_u64(), Some(264), "{ctx}");
+        assert_eq!(si["size"].as_u64(), Some(264 + 15), "{ctx}");
+    }
+    println!("natnetsdk read the arena's MODELDEF and SERVERINFO in NatNet 3.0, 4.0 and 4.1");
 }

@@ -1,6 +1,8 @@
 //! The `perch-arena` binary against real peers: pymavlink as a user's ground station (with the
-//! official NatNet SDK Python client decoding the stream), perch-mocap's decoder over a real
-//! socket for NatNet 4.1 and MODELDEF, and the process's CPU use at 100 Hz.
+//! official NatNet SDK Python client decoding the stream), the NatNet 4.1 handshake and stream
+//! over a real socket (read with perch-natnet's decoder: the encoder's bytes themselves are
+//! checked against the SDK's decoder by tests/natnetsdk.rs), and the process's CPU use at
+//! 100 Hz.
 //!
 //! Needs the venv with pymavlink and natnetsdk: `PERCH_PYTHON`, else `<repo>/.venv/bin/python`.
 #![allow(clippy::unwrap_used)]
@@ -8,7 +10,7 @@
 mod common;
 
 use common::peers::{ports, python, spawn_arena as spawn};
-use perch_mocap::{decode, decode_frame, Message, NatNetVersion};
+use perch_natnet::{decode, decode_frame, Message, NatNetVersion};
 use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::process::Command;
@@ -78,7 +80,7 @@ fn pymavlink_gcs_arms_takes_off_one_metre_and_lands() {
 }
 
 #[test]
-fn natnet_4_1_frames_and_modeldef_decode_with_perch_mocap_and_cpu_is_low() {
+fn natnet_4_1_frames_and_modeldef_over_the_socket_and_cpu_is_low() {
     let base = ports();
     let cfg = config(base, "4.1", false);
     let rx = UdpSocket::bind(("127.0.0.1", base)).unwrap();
@@ -104,7 +106,7 @@ fn natnet_4_1_frames_and_modeldef_decode_with_perch_mocap_and_cpu_is_low() {
                     names = d
                         .iter()
                         .filter_map(|x| match x {
-                            perch_mocap::DataDescription::RigidBody(r) => {
+                            perch_natnet::DataDescription::RigidBody(r) => {
                                 Some((r.name.clone(), r.id))
                             }
                             _ => None,

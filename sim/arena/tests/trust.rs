@@ -13,7 +13,7 @@ use mavlink::dialects::common::{
     HEARTBEAT_DATA,
 };
 use mavlink::MavHeader;
-use perch_mocap::{client_sender, encode_connect, peek_message_id};
+use perch_natnet::{client_sender, encode_connect, peek_message_id};
 use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -2,7 +2,7 @@
 //! the robustness tests.
 #![allow(dead_code)]
 
-use perch_mocap::NatNetVersion;
+use perch_natnet::NatNetVersion;
 use std::path::PathBuf;
 
 pub fn fixture(rel: &str) -> Vec<u8> {

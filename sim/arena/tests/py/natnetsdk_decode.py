@@ -1,13 +1,16 @@
-"""Decodes NatNet FRAMEOFDATA datagrams with the official NatNet SDK Python client (PyPI
-natnetsdk) and prints what it read, one JSON line per datagram, for the Rust side to compare
-with perch-mocap's decoder.
+"""Decodes NatNet datagrams (FRAMEOFDATA, MODELDEF, SERVERINFO) with the official NatNet SDK
+Python client (PyPI natnetsdk) and prints what it read, one JSON line per datagram, for the
+Rust side to compare with what perch's encoder was given.
 
 usage: natnetsdk_decode.py FILE MAJOR MINOR
 FILE holds the datagrams as records: u32 little-endian length, then the bytes.
 Each line: {"ok", "error", "bodies": [[id, x, y, z, qx, qy, qz, qw, error, valid]],
 "frame", "timestamp", "mid", "received", "transmit", "prec_secs", "prec_frac", "param",
 "consumed", "size"}; "bodies" holds what the SDK delivered to its rigid-body listener even
-when it failed later in the frame.
+when it failed later in the frame. A MODELDEF's line: {"ok", "error", "descriptions": [[name,
+id, parent, x, y, z, markers]] (its rigid bodies), "consumed", "size"}; a SERVERINFO's: {"ok",
+"error", "app", "app_version", "natnet_version", "consumed", "size"} (the SDK reads the
+sender block only, not the 3.0+ clock and stream that follow it).
 """
 import contextlib, io, json, struct, sys
 
@@ -30,6 +33,24 @@ while at < len(data):
     out = {"ok": False, "error": None, "size": n - 4}
     try:
         msg_id, size = struct.unpack_from("<HH", d, 0)
+        if msg_id == 5:
+            with contextlib.redirect_stdout(io.StringIO()):
+                consumed, descs = client._NatNetClient__unpack_data_descriptions(
+                    d[4:], size, major, minor)
+            out.update(ok=True, consumed=consumed, descriptions=[
+                [r.sz_name.decode("utf-8"), r.id_num, r.parent_id, *r.pos,
+                 len(r.rb_marker_list)] for r in descs.rigid_body_list])
+            print(json.dumps(out))
+            continue
+        if msg_id == 1:
+            with contextlib.redirect_stdout(io.StringIO()):
+                consumed = client._NatNetClient__unpack_server_info(d[4:], size, major, minor)
+            out.update(ok=True, consumed=consumed,
+                       app=client._NatNetClient__application_name,
+                       app_version=list(client._NatNetClient__server_version),
+                       natnet_version=list(client._NatNetClient__nat_net_stream_version_server))
+            print(json.dumps(out))
+            continue
         assert msg_id == 7, f"message id {msg_id}"
         with contextlib.redirect_stdout(io.StringIO()):
             consumed, m = unpack(d[4:], size, major, minor)

@@ -1,7 +1,56 @@
-//! NatNet, the protocol of OptiTrack Motive: message types, the decoder and the encoder.
+//! # perch-natnet: NatNet, the protocol of OptiTrack Motive
 //!
+//! A pure protocol library (no sockets, no clock, no IPC): the message types, a bounds-checked
+//! decoder ([`decode`], [`decode_frame`]) and its mirror encoder ([`encode_frame`] and the
+//! small messages) for NatNet 2.5 to 4.1; the command-channel client [`Session`] (CONNECT,
+//! SERVERINFO, MODELDEF, KEEPALIVE, echo) as a state machine fed with datagrams and times,
+//! with [`ClockSync`], the echo estimate of Motive's clock offset; and Motive's axes
+//! ([`UpAxis`], [`position_to_ned`], [`quat_to_ned`]) mapped to perch's NED. perch's mocap
+//! process decodes with it, the arena and `perch-natnet-sim` encode with it, and the
+//! supervisor's preflight talks to Motive through [`Session`].
+//!
+//! ```
+//! use perch_natnet::{decode_frame, encode_frame, position_to_ned, FrameOfData,
+//!                    NatNetVersion, RigidBody, UpAxis};
+//! // a Motive frame (Y-up) with body 2 at 1.5 m up and 0.2 m east
+//! let mut frame = FrameOfData::empty(7);
+//! frame.rigid_bodies.push(RigidBody {
+//!     id: 2, position: [0.0, 1.5, 0.2], orientation: [0.0, 0.0, 0.0, 1.0],
+//!     markers: vec![], mean_error: 0.0003, params: Some(1),
+//! });
+//! let datagram = encode_frame(&frame, NatNetVersion::V3_0).unwrap();
+//! let decoded = decode_frame(&datagram, NatNetVersion::V3_0).unwrap();
+//! assert_eq!(decoded, frame);
+//! let body = decoded.rigid_body(2).unwrap();
+//! assert!(body.tracking_valid());
+//! let ned = position_to_ned(body.position.map(f64::from), UpAxis::Y);
+//! assert_eq!(ned, [0.0, 0.2f32 as f64, -1.5]);
+//! ```
+//!
+//! ## Figures
+//! Decode time per frame (`cargo bench -p perch-natnet --bench decode`, criterion, 2-core VM
+//! shared with other builds, median of the 95 % interval): NatNet 3.0 Motive 2.1 fixture
+//! (336 B) 618 ns; 4.1 encoder frame of two bodies (202 B) 499 ns; 2.5 Motive 1.5 fixture
+//! (325 B, markers per body) 943 ns.
+//!
+//! ## Decisions
+//! - **Our own decoder, not the `natnet` crate.** `natnet` 0.1 is young and covers NatNet
+//!   3.0-4.1 only; perch's fixtures and arenas include Motive 1.x (NatNet 2.5-2.9). The decoder
+//!   follows the SDK's `PacketClient.cpp` for 2.5-4.1 and is checked against real Motive
+//!   packets of 2.5, 2.6, 2.7, 2.9 and 3.0 (tests/fixtures.rs); 3.1, 4.0 and 4.1 (no public
+//!   capture exists) are tested by round trip against the encoder, and the encoder's 3.0, 4.0
+//!   and 4.1 frames against the official SDK's Python decoder (sim/arena/tests/natnetsdk.rs).
+//! - **Bounds-checked, never panics.** Every read checks its length; counts are checked against
+//!   the bytes left before anything is allocated; a datagram whose header size differs from its
+//!   length, or that has bytes left after the end-of-data tag (often a wrong version), is a
+//!   [`DecodeError`] saying what and at which offset, counted by kind ([`DecodeError::kind`],
+//!   [`Rejections`]). Random bytes and truncations of real packets are fuzzed by proptest
+//!   (tests/roundtrip.rs), and mocap's tests/fuzz.rs runs a time-bounded campaign of mutations
+//!   through the decoder and mocap's per-datagram path.
+//!
+//! ## Layout of the wire
 //! The layout follows the NatNet SDK's `PacketClient.cpp` (the SDK's own reference decoder),
-//! checked against real Motive packets (`fixtures/natnet/` (a copy of the shared fixtures), NatNet 2.5 to 3.0). Every
+//! checked against real Motive packets (`fixtures/natnet/`, NatNet 2.5 to 3.0). Every
 //! datagram is `u16 message id, u16 payload bytes, payload`, little-endian. What depends on the
 //! NatNet version in a FRAMEOFDATA (message 7):
 //!
@@ -29,15 +78,29 @@
 //! carry markers like rigid bodies do; no fixture has a skeleton, so that part follows the SDK
 //! only.
 
+mod axes;
 mod decode;
 mod encode;
 mod reader;
+mod session;
 
+pub use axes::{
+    position_from_ned, position_to_ned, quat_from_ned, quat_to_ned, UnknownUpAxis, UpAxis,
+};
 pub use decode::*;
 pub use encode::*;
+pub use session::{
+    client_sender, ticks_ns, ClockSync, EchoRejected, EchoSample, Session, SessionConfig,
+    SessionCounters, Update, ECHO_WINDOW, MAX_ECHO_RTT_NS,
+};
 
 use std::fmt;
 use std::net::Ipv4Addr;
+
+/// NatNet's data port: Motive sends its frames from it (unicast and multicast alike).
+pub const NATNET_DATA_PORT: u16 = 1511;
+/// NatNet's command port (CONNECT, SERVERINFO, MODELDEF, KEEPALIVE and echo travel there).
+pub const NATNET_COMMAND_PORT: u16 = 1510;
 
 /// NatNet message ids (`u16` at the start of every datagram).
 pub mod message_id {
@@ -73,6 +136,16 @@ pub mod message_id {
     pub const DISCOVERY: u16 = 14;
     /// The server did not understand a request.
     pub const UNRECOGNIZED_REQUEST: u16 = 100;
+}
+
+/// A rigid body chosen by its Motive streaming id or by its name (mapped to an id by
+/// MODELDEF: [`Session::body_id`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BodyRef {
+    /// Motive's streaming id.
+    Id(i32),
+    /// The rigid body's name in Motive (exact match).
+    Name(String),
 }
 
 /// A NatNet protocol version this decoder supports.

@@ -1,13 +1,13 @@
-//! Decode time per frame: `cargo bench -p perch-mocap --bench decode`.
+//! Decode time per frame: `cargo bench -p perch-natnet --bench decode`.
 //! The real Motive 2.1 frame (NatNet 3.0 fixture), a 4.1 frame of the encoder (the arena's
 //! content: two rigid bodies, camera ticks, precision timestamp), the real Motive 1.5 frame
-//! (NatNet 2.5 fixture); and the whole per-datagram path (decode, sequence checks, NED
-//! mapping) for the 3.0 frame.
+//! (NatNet 2.5 fixture). The whole per-datagram path of the mocap process (decode, sequence
+//! checks, NED mapping) is perch-mocap's `process` bench.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use perch_mocap::{
-    decode_frame, encode_frame, CameraTicks, FrameMapper, FrameOfData, NatNetVersion,
-    PrecisionTimestamp, Processor, RigidBody, UpAxis,
+use perch_natnet::{
+    decode_frame, encode_frame, CameraTicks, FrameOfData, NatNetVersion, PrecisionTimestamp,
+    RigidBody,
 };
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -62,18 +62,6 @@ fn decode(c: &mut Criterion) {
         });
     }
     g.finish();
-    // decode + sequence + NED mapping, as the process does per datagram
-    let mut p = Processor::new(
-        NatNetVersion::V3_0,
-        FrameMapper::new(1, 2, UpAxis::Y, 10_000_000),
-    );
-    let mut t = 0u64;
-    c.bench_function("Processor::process 3.0 fixture", |b| {
-        b.iter(|| {
-            t += 10_000_000;
-            black_box(p.process(black_box(&v3), t))
-        })
-    });
 }
 
 criterion_group!(benches, decode);

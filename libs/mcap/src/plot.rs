@@ -14,7 +14,7 @@
 //! `ab_glyph` feature): no system fonts, fontconfig or freetype needed.
 //!
 //! ```no_run
-//! let summary = perch_recorder::plot("landing.mcap".as_ref(), "plots".as_ref()).unwrap();
+//! let summary = perch_mcap::plot("landing.mcap".as_ref(), "plots".as_ref()).unwrap();
 //! for f in &summary.figures { println!("{}", f.path.display()); }
 //! ```
 

@@ -1,7 +1,7 @@
 //! A bounds-checked little-endian reader: every read either succeeds or returns a
 //! [`DecodeError`] naming the field and its offset in the datagram. Nothing here can panic.
 
-use super::DecodeError;
+use crate::DecodeError;
 
 /// Reads little-endian values from a byte slice. `base` is the offset of `buf[0]` within the
 /// datagram, so errors report datagram offsets even inside a sub-reader.

@@ -1,4 +1,4 @@
-//! Draws the paper's figures of a recording: `cargo run --release -p perch-recorder --example
+//! Draws the paper's figures of a recording: `cargo run --release -p perch-mcap --example
 //! plot -- FILE.mcap OUT_DIR` (the `perch plot` command calls the same function).
 
 fn main() -> std::process::ExitCode {
@@ -7,7 +7,7 @@ fn main() -> std::process::ExitCode {
         eprintln!("usage: plot FILE.mcap OUT_DIR");
         return std::process::ExitCode::from(2);
     };
-    match perch_recorder::plot(file.as_ref(), out.as_ref()) {
+    match perch_mcap::plot(file.as_ref(), out.as_ref()) {
         Ok(s) => {
             for f in &s.figures {
                 println!("{} ({}x{})", f.path.display(), f.width, f.height);

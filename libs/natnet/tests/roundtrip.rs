@@ -6,7 +6,7 @@
 mod common;
 
 use common::{all_fixture_packets, fix_header, fixture, real_frames};
-use perch_mocap::{
+use perch_natnet::{
     decode, decode_frame, encode_echo_request, encode_echo_response, encode_frame,
     encode_server_info, AnalogData, CameraTicks, DecodeError, FrameOfData, LabeledMarker,
     MarkerSet, Message, NatNetVersion, PrecisionTimestamp, RawSection, RigidBody, RigidBodyMarker,
@@ -198,7 +198,7 @@ fn model_def(v: NatNetVersion) -> Vec<u8> {
 
 #[test]
 fn model_defs_of_3_0_4_0_and_4_1() {
-    use perch_mocap::DataDescription;
+    use perch_natnet::DataDescription;
     for v in [
         NatNetVersion::V3_0,
         NatNetVersion::V4_0,

@@ -1,11 +1,11 @@
 //! The rotating MCAP files: channels, messages, gap counts and per-file metadata. No IPC here,
 //! so tests (and tools) can write recordings from plain values.
 
-use crate::RecorderConfig;
 use mcap::records::{MessageHeader, Metadata};
 use mcap::write::{WriteOptions, Writer};
 use perch_channels::{
-    recorded_channels, ChannelSpec, Derived, Recordable, Scene, SeqEvent, SeqTracker, WELL_KNOWN,
+    recorded_channels, ChannelSpec, Derived, Geometry, Recordable, Scene, SeqEvent, SeqTracker,
+    WELL_KNOWN,
 };
 use perch_ipc::{Phase, Topic};
 use std::cell::Cell;
@@ -14,6 +14,40 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
+
+/// How a [`Sink`] writes: where, when it starts a new file, compression, and the Foxglove
+/// well-known channels. The recorder process builds it from its `[recorder]` section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SinkConfig {
+    /// Where the MCAP files go (created if missing).
+    pub output_dir: PathBuf,
+    /// Start a new file when the current one reaches this size, bytes (0: no size limit).
+    pub rotate_bytes: u64,
+    /// Start a new file each time the setpoint phase enters `landing` (from any phase other
+    /// than `hold`: a resumed landing stays in its file).
+    pub rotate_per_landing: bool,
+    /// Chunks compressed with zstd (else uncompressed).
+    pub zstd: bool,
+    /// Write the Foxglove well-known channels (`/tf`, `/scene`, `/path/reference`,
+    /// `/path/follower`, `/log`) beside the perch channels.
+    pub well_known: bool,
+    /// The scene's geometry (the cone, the vehicles) for the well-known channels.
+    pub geometry: Geometry,
+}
+
+impl Default for SinkConfig {
+    /// `recordings/`, one file per landing, no size limit, zstd, the well-known channels on.
+    fn default() -> Self {
+        Self {
+            output_dir: PathBuf::from("recordings"),
+            rotate_bytes: 0,
+            rotate_per_landing: true,
+            zstd: true,
+            well_known: true,
+            geometry: Geometry::default(),
+        }
+    }
+}
 
 /// The name of the metadata record written at the end of every file.
 pub const METADATA_NAME: &str = "perch.recorder";
@@ -228,7 +262,7 @@ impl std::fmt::Debug for Sink {
 impl Sink {
     /// Creates the output directory and opens the first file,
     /// `<dir>/perch-<ns>-<UTC date>-<time>-001.mcap`.
-    pub fn create(cfg: &RecorderConfig, ns: &str) -> Result<Self, SinkError> {
+    pub fn create(cfg: &SinkConfig, ns: &str) -> Result<Self, SinkError> {
         std::fs::create_dir_all(&cfg.output_dir).map_err(|cause| SinkError::Dir {
             dir: cfg.output_dir.clone(),
             cause,
@@ -240,9 +274,9 @@ impl Sink {
             dir,
             ns: ns.to_string(),
             stem: format!("perch-{ns}-{}", utc_stamp(std::time::SystemTime::now())),
-            rotate_bytes: cfg.rotate_bytes(),
+            rotate_bytes: cfg.rotate_bytes,
             rotate_per_landing: cfg.rotate_per_landing,
-            compression: cfg.compression == "zstd",
+            compression: cfg.zstd,
             trackers: vec![SeqTracker::default(); specs.len()],
             unsequenced: vec![0; specs.len()],
             specs,

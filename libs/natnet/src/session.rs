@@ -19,9 +19,9 @@
 //! Nothing heard from the server (frames included) for `silence` while connected: the session
 //! is lost (logged, counted in `reconnects`) and CONNECT starts again.
 
-use crate::natnet::{
-    self, encode_connect, encode_echo_request, encode_empty, message_id, DataDescription,
-    DecodeError, Message, NatNetVersion, Sender, ServerInfo,
+use crate::{
+    encode_connect, encode_echo_request, encode_empty, message_id, DataDescription, DecodeError,
+    Message, NatNetVersion, Sender, ServerInfo,
 };
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -281,7 +281,7 @@ impl Session {
         self.heard(receive_ns);
         // SERVERINFO and the echo do not depend on the version; MODELDEF needs the decoder's
         let version = self.decoder_version().unwrap_or(NatNetVersion::V3_0);
-        let msg = match natnet::decode(datagram, version) {
+        let msg = match crate::decode(datagram, version) {
             Ok(m) => m,
             Err(e) => {
                 self.counters.malformed += 1;
@@ -334,7 +334,7 @@ impl Session {
             },
             other => {
                 self.counters.other += 1;
-                let id = natnet::peek_message_id(datagram).unwrap_or(u16::MAX);
+                let id = crate::peek_message_id(datagram).unwrap_or(u16::MAX);
                 if let Message::Other { id, payload_len } = other {
                     tracing::debug!(id, payload_len, "command channel message ignored");
                 }
@@ -526,7 +526,7 @@ impl ClockSync {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::natnet::{
+    use crate::{
         encode_echo_response, encode_model_def, encode_server_info, RigidBodyDescription,
         ServerStream,
     };
@@ -555,7 +555,7 @@ mod tests {
 
     fn ids(out: &[Vec<u8>]) -> Vec<u16> {
         out.iter()
-            .map(|b| natnet::peek_message_id(b).expect("id"))
+            .map(|b| crate::peek_message_id(b).expect("id"))
             .collect()
     }
 

@@ -1,8 +1,8 @@
 //! The decoder: datagram bytes -> [`Message`]. Every read is bounds-checked; a malformed or
 //! truncated datagram is a [`DecodeError`], never a panic.
 
-use super::reader::Reader;
-use super::*;
+use crate::reader::Reader;
+use crate::*;
 
 /// Size of the `sSender` block: 256-byte name, 4 version bytes, 4 NatNet version bytes.
 pub const SENDER_BYTES: usize = 264;

@@ -3,7 +3,7 @@
 //! the round-trip tests. Fields a version does not carry are not written; an absent optional
 //! field that the version does carry is written as 0.
 
-use super::*;
+use crate::*;
 
 struct Writer {
     buf: Vec<u8>,

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use perch_ipc::{BodyPose, Law, MocapFrame, Phase, SafetyState, Setpoint, Topic, Verdict};
-use perch_recorder::{plot, plot::figure_height, PlotError, RecorderConfig, Sink};
+use perch_mcap::{plot, plot::figure_height, PlotError, Sink, SinkConfig};
 use std::path::{Path, PathBuf};
 
 fn tmpdir(tag: &str) -> PathBuf {
@@ -15,7 +15,7 @@ fn tmpdir(tag: &str) -> PathBuf {
 
 /// Writes ~16 s: 2 s positioning, the landing (with a 0.6 s hold at t = 3 s), touchdown, landed.
 fn synthetic_landing(dir: &Path) -> PathBuf {
-    let cfg = RecorderConfig {
+    let cfg = SinkConfig {
         output_dir: dir.to_path_buf(),
         rotate_per_landing: false,
         ..Default::default()
@@ -194,7 +194,7 @@ fn plots_of_a_synthetic_landing_exist_have_their_size_and_show_the_curves() {
 #[test]
 fn a_recording_without_the_needed_topics_is_a_clear_error() {
     let dir = tmpdir("empty");
-    let cfg = RecorderConfig {
+    let cfg = SinkConfig {
         output_dir: dir.clone(),
         ..Default::default()
     };
