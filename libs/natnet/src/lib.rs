@@ -20,7 +20,7 @@
 //! });
 //! let datagram = encode_frame(&frame, NatNetVersion::V3_0).unwrap();
 //! let decoded = decode_frame(&datagram, NatNetVersion::V3_0).unwrap();
-//! assert_eq!(decoded, frame);
+//! assert_eq!(decoded.rigid_bodies, frame.rigid_bodies); // absent 3.0 fields come back as 0
 //! let body = decoded.rigid_body(2).unwrap();
 //! assert!(body.tracking_valid());
 //! let ned = position_to_ned(body.position.map(f64::from), UpAxis::Y);
