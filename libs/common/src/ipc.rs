@@ -294,11 +294,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
 }
 
 /// A WaitSet with iceoryx2's signal handling off.
-pub fn waitset() -> Result<WaitSet<Ipc>, String> {
+pub fn waitset() -> Result<WaitSet<Ipc>, crate::WaitSetError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
-        .map_err(|e| format!("cannot create a WaitSet: {e:?}"))
+        .map_err(|e| crate::WaitSetError::new("cannot create it", e))
 }
 
 /// The names of the iceoryx2 nodes alive on this machine (for `perch status`).

@@ -5,7 +5,8 @@
 //! ([`StatsOutlet`]), the iceoryx2 publish+notify / subscribe pairs every process uses ([`Outlet`],
 //! [`Inlet`], and [`Reader`] for a process that reads on its own clock), opt-in real-time
 //! settings ([`RtConfig`]), shutdown on Ctrl-C or SIGTERM ([`Shutdown`]), the launch file's
-//! sections ([`PipelineFile`]) and logging ([`init_logging`]).
+//! sections ([`PipelineFile`]), the flags every process takes ([`ProcessArgs`]), the
+//! iceoryx2 failures a process's run shares ([`IpcError`]) and logging ([`init_logging`]).
 //!
 //! ```
 //! use perch_common::{PeriodicTimer, Figures, now_ns};
@@ -20,8 +21,10 @@
 //! assert_eq!(wake.count(), 3);
 //! ```
 
+mod args;
 mod clock;
 mod config;
+mod error;
 mod ipc;
 mod lock;
 mod logging;
@@ -31,8 +34,10 @@ mod shutdown;
 mod splitmix;
 mod stats;
 
+pub use args::*;
 pub use clock::*;
 pub use config::*;
+pub use error::*;
 pub use ipc::*;
 pub use lock::*;
 pub use logging::*;

@@ -1,28 +1,26 @@
 //! The body every process's `main` shares.
 
-use crate::{init_logging, PipelineFile, Shutdown};
+use crate::{init_logging, PipelineFile, ProcessArgs, Shutdown};
 use std::fmt::Display;
-use std::path::Path;
 use std::process::ExitCode;
 
-/// Starts logging, reads the launch file, the process's section (`load`) and the namespace,
+/// Starts logging at `args`' level, reads `args`' launch file, the process's section (`load`) and the namespace,
 /// takes the process's lock in the namespace ([`crate::RoleLock`]: a second one is refused
 /// with the holder's pid), installs the shutdown handler and runs the process (`run(config, namespace, shutdown)`).
 /// Errors are printed as `NAME: ...`; the exit status is 2 for a config error, 1 when the run
 /// fails, 0 otherwise.
 pub fn process_main<C, T, E1: Display, E2: Display>(
     name: &str,
-    config: &Path,
-    log_level: Option<&str>,
+    args: &ProcessArgs,
     load: impl FnOnce(&PipelineFile) -> Result<C, E1>,
     run: impl FnOnce(&C, &str, &Shutdown) -> Result<T, E2>,
 ) -> ExitCode {
-    init_logging(log_level);
+    init_logging(args.log_level());
     let fail = |code: u8, msg: String| {
         eprintln!("{name}: {msg}");
         ExitCode::from(code)
     };
-    let file = match PipelineFile::load(config) {
+    let file = match PipelineFile::load(&args.config) {
         Ok(f) => f,
         Err(e) => return fail(2, e.to_string()),
     };

@@ -1,11 +1,15 @@
 //! The `[guidance]` section of the launch file.
 
+use crate::any_law::AnyLaw;
 use crate::jerk::{JerkLimited, JerkLimits};
-use crate::laws::{AnyLaw, BangBang, BangZeroBang, Bounds};
+use crate::laws::{BangBang, BangZeroBang, Bounds};
 use perch_common::{ConfigError, PipelineFile, RtConfig};
 use perch_ipc::Law as WireLaw;
 use serde::{Deserialize, Deserializer};
 use std::path::PathBuf;
+
+/// The most frames a contact streak may need (`touchdown.contact_frames`).
+pub const CONTACT_FRAMES_MAX: usize = 64;
 
 /// The section name in the launch file.
 pub const SECTION: &str = "guidance";
@@ -784,7 +788,7 @@ impl GuidanceConfig {
             }
         }
         if self.touchdown.contact_frames == 0
-            || self.touchdown.contact_frames as usize > crate::guidance::CONTACT_FRAMES_MAX
+            || self.touchdown.contact_frames as usize > CONTACT_FRAMES_MAX
         {
             return bad(
                 "touchdown.contact_frames",
@@ -861,12 +865,12 @@ impl GuidanceConfig {
         }
     }
 
-    /// The law `law` with this section's limits (`None` for a law this build does not fly).
-    pub fn law_for(&self, law: WireLaw) -> Option<AnyLaw> {
+    /// The law `law` with this section's limits (every law of the contract is flown).
+    pub fn law_for(&self, law: WireLaw) -> AnyLaw {
         match law {
-            WireLaw::BangBang => Some(AnyLaw::BangBang(self.bang_bang_law())),
-            WireLaw::BangZeroBang => Some(AnyLaw::BangZeroBang(self.bang_zero_bang_law())),
-            WireLaw::JerkLimited => Some(AnyLaw::JerkLimited(self.jerk_limited_law())),
+            WireLaw::BangBang => AnyLaw::BangBang(self.bang_bang_law()),
+            WireLaw::BangZeroBang => AnyLaw::BangZeroBang(self.bang_zero_bang_law()),
+            WireLaw::JerkLimited => AnyLaw::JerkLimited(self.jerk_limited_law()),
         }
     }
 }

@@ -2,8 +2,9 @@
 //! setpoints out. Pure and deterministic: no clock, no I/O; the same inputs and ticks give
 //! bit-identical setpoints.
 
-use crate::config::{GuidanceConfig, ReferenceTarget};
-use crate::laws::{curve_velocity, AnyLaw, Law, RefState};
+use crate::any_law::AnyLaw;
+use crate::config::{GuidanceConfig, ReferenceTarget, CONTACT_FRAMES_MAX};
+use crate::laws::{curve_velocity, Law, RefState};
 use perch_common::Tick;
 use perch_ipc::{
     BadWireValue, FlightState, Law as WireLaw, MocapFrame, OperatorOp, Phase, Reference,
@@ -58,9 +59,6 @@ pub enum LandRefused {
     /// The follower is not above the target.
     #[error("the follower is {0:.3} m above the target: it must be above it (paper eq. 2)")]
     BelowTarget(f64),
-    /// This build does not fly that law.
-    #[error("the law {0} is not implemented by this guidance build")]
-    LawUnavailable(WireLaw),
 }
 
 /// The figures of one landing (Table 2 of the paper and more), logged at the touchdown.
@@ -237,9 +235,6 @@ pub enum NoTakeOver {
     BelowTarget(f64),
 }
 
-/// The most frames a contact streak may need (`touchdown.contact_frames`).
-pub const CONTACT_FRAMES_MAX: usize = 64;
-
 /// The least-squares rate, m/s, of the `(capture time s, gap m)` samples `w` (any order);
 /// 0 when their times do not spread.
 fn window_rate(w: &[(f64, f64)]) -> f64 {
@@ -340,9 +335,7 @@ pub struct Guidance {
 impl Guidance {
     /// A guidance in phase Idle. The config must have passed [`GuidanceConfig::validate`].
     pub fn new(cfg: &GuidanceConfig) -> Self {
-        let law = cfg
-            .law_for(cfg.law)
-            .unwrap_or(AnyLaw::BangZeroBang(cfg.bang_zero_bang_law()));
+        let law = cfg.law_for(cfg.law);
         Self {
             cfg: cfg.clone(),
             law,
@@ -591,7 +584,7 @@ impl Guidance {
         }
         let (law, l) = match WireLaw::try_from(v.guidance_law)
             .ok()
-            .and_then(|w| self.cfg.law_for(w).map(|l| (w, l)))
+            .map(|w| (w, self.cfg.law_for(w)))
         {
             Some(x) => x,
             None => (self.law.kind(), self.law),
@@ -620,10 +613,7 @@ impl Guidance {
         mask: Option<u16>,
         tick: u64,
     ) -> Result<(), LandRefused> {
-        let l = self
-            .cfg
-            .law_for(law)
-            .ok_or(LandRefused::LawUnavailable(law))?;
+        let l = self.cfg.law_for(law);
         let mask = mask.unwrap_or(self.cfg.landing_type_mask(law));
         match self.phase {
             Phase::Ready => {

@@ -52,7 +52,8 @@
 //! short closed form, is allocation-free and deterministic by construction, and is tested against
 //! a brute-force time-optimal search on a lattice (`tests/jerk.rs`).
 
-use crate::laws::{Bounds, RefState, TOUCHDOWN_EPS};
+use crate::laws::{Bounds, Law, RefState, TOUCHDOWN_EPS};
+use perch_ipc::Law as WireLaw;
 
 /// The limits of the jerk-limited law (`[guidance.jerk_limited]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -405,5 +406,24 @@ impl JerkLimited {
             s.u = 0.0;
         }
         s.u
+    }
+}
+
+impl Law for JerkLimited {
+    fn kind(&self) -> WireLaw {
+        WireLaw::JerkLimited
+    }
+    fn bounds(&self) -> Bounds {
+        JerkLimited::bounds(self)
+    }
+    fn want(&self, s: &RefState, dt: f64) -> f64 {
+        let s0 = (s.z_r, s.dz_r, s.u);
+        self.plan(s0).eval(s0, dt).1
+    }
+    fn step(&self, s: &mut RefState, dt: f64) -> f64 {
+        JerkLimited::step(self, s, dt)
+    }
+    fn hold(&self, s: &mut RefState, dt: f64) -> f64 {
+        JerkLimited::hold(self, s, dt)
     }
 }

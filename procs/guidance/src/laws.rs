@@ -1,7 +1,6 @@
 //! The guidance laws of the paper (sections 3-4), pure: no I/O, no clock, no allocation.
 //! The derivations are in the docs of [`Law`].
 
-use crate::jerk::JerkLimited;
 use perch_ipc::Law as WireLaw;
 
 /// A step that reaches `z_r^o <= TOUCHDOWN_EPS` (metres) is the touchdown.
@@ -225,25 +224,6 @@ pub trait Law {
     }
 }
 
-impl Law for JerkLimited {
-    fn kind(&self) -> WireLaw {
-        WireLaw::JerkLimited
-    }
-    fn bounds(&self) -> Bounds {
-        JerkLimited::bounds(self)
-    }
-    fn want(&self, s: &RefState, dt: f64) -> f64 {
-        let s0 = (s.z_r, s.dz_r, s.u);
-        self.plan(s0).eval(s0, dt).1
-    }
-    fn step(&self, s: &mut RefState, dt: f64) -> f64 {
-        JerkLimited::step(self, s, dt)
-    }
-    fn hold(&self, s: &mut RefState, dt: f64) -> f64 {
-        JerkLimited::hold(self, s, dt)
-    }
-}
-
 /// Bang-bang (eq. 11, with its switching curve corrected; see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BangBang {
@@ -281,55 +261,6 @@ impl Law for BangZeroBang {
     }
     fn want(&self, s: &RefState, dt: f64) -> f64 {
         curve_velocity(s.z_r, self.bounds.brake(), dt).max(-self.vmax)
-    }
-}
-
-/// One of the laws, chosen by configuration.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum AnyLaw {
-    /// Bang-bang.
-    BangBang(BangBang),
-    /// Bang-zero-bang.
-    BangZeroBang(BangZeroBang),
-    /// Jerk-limited time-optimal (beyond the paper).
-    JerkLimited(JerkLimited),
-}
-
-impl Law for AnyLaw {
-    fn kind(&self) -> WireLaw {
-        match self {
-            AnyLaw::BangBang(l) => l.kind(),
-            AnyLaw::BangZeroBang(l) => l.kind(),
-            AnyLaw::JerkLimited(l) => l.kind(),
-        }
-    }
-    fn bounds(&self) -> Bounds {
-        match self {
-            AnyLaw::BangBang(l) => l.bounds(),
-            AnyLaw::BangZeroBang(l) => Law::bounds(l),
-            AnyLaw::JerkLimited(l) => Law::bounds(l),
-        }
-    }
-    fn want(&self, s: &RefState, dt: f64) -> f64 {
-        match self {
-            AnyLaw::BangBang(l) => l.want(s, dt),
-            AnyLaw::BangZeroBang(l) => l.want(s, dt),
-            AnyLaw::JerkLimited(l) => l.want(s, dt),
-        }
-    }
-    fn step(&self, s: &mut RefState, dt: f64) -> f64 {
-        match self {
-            AnyLaw::BangBang(l) => l.step(s, dt),
-            AnyLaw::BangZeroBang(l) => l.step(s, dt),
-            AnyLaw::JerkLimited(l) => Law::step(l, s, dt),
-        }
-    }
-    fn hold(&self, s: &mut RefState, dt: f64) -> f64 {
-        match self {
-            AnyLaw::BangBang(l) => l.hold(s, dt),
-            AnyLaw::BangZeroBang(l) => l.hold(s, dt),
-            AnyLaw::JerkLimited(l) => Law::hold(l, s, dt),
-        }
     }
 }
 

@@ -116,6 +116,7 @@
 //! assert!(s.touchdown_dz_r.abs() < 2.5 * 0.01);
 //! ```
 
+mod any_law;
 mod config;
 mod frame_lock;
 mod guidance;
@@ -123,6 +124,7 @@ mod jerk;
 mod laws;
 mod run;
 
+pub use any_law::AnyLaw;
 pub use config::{
     BangBangConfig, BangZeroBangConfig, GuidanceConfig, InvalidConfig, JerkLimitedConfig,
     LoadConfigError, PositioningConfig, ReferenceTarget, TerminalConfig, TouchdownConfig,
@@ -133,7 +135,7 @@ pub use guidance::{Guidance, GuidanceCounters, LandRefused, LandingReport, NoTak
 pub use jerk::{integrate, velocity_change, JerkLimited, JerkLimits, Phase as JerkPhase, Profile};
 pub use laws::{
     bang_bang_continuous, bang_zero_bang_continuous, curve_velocity, discrete_stopping_distance,
-    predicted_rest_position, stopping_distance, AnyLaw, BangBang, BangZeroBang, Bounds, Law,
-    RefState, TOUCHDOWN_EPS,
+    predicted_rest_position, stopping_distance, BangBang, BangZeroBang, Bounds, Law, RefState,
+    TOUCHDOWN_EPS,
 };
 pub use run::{run, RunError, RunSummary, PROCESS};

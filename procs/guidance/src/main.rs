@@ -1,9 +1,8 @@
 //! `perch-guidance --config FILE`: the guidance process (see the library's docs).
 
 use clap::Parser;
-use perch_common::process_main;
+use perch_common::{process_main, ProcessArgs};
 use perch_guidance::GuidanceConfig;
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// The guidance of perch: the paper's time-optimal landing reference at 100 Hz, setpoints at
@@ -18,20 +17,15 @@ use std::process::ExitCode;
                   [pipeline] namespace."
 )]
 struct Cli {
-    /// The launch file (pipeline.toml).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
-    #[arg(long, value_name = "LEVEL")]
-    log_level: Option<String>,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     process_main(
         "perch-guidance",
-        &cli.config,
-        cli.log_level.as_deref(),
+        &cli.process,
         GuidanceConfig::from_file,
         |cfg, ns, shutdown| perch_guidance::run(cfg, ns, shutdown, None),
     )

@@ -5,27 +5,19 @@ use crate::frame_lock::{FrameLock, LockState};
 use crate::guidance::{Guidance, TakeOver};
 use crate::laws::Law;
 use perch_common::{
-    now_ns, Figures, NodeError, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
+    now_ns, Figures, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
 };
 use perch_ipc::{
-    FeedForward, Law as WireLaw, MocapFrame, OpenError, OperatorOp, OperatorRequest,
-    RequestOutcome, Setpoint, Topic, VehicleStatus, Verdict,
+    FeedForward, Law as WireLaw, MocapFrame, OperatorOp, OperatorRequest, RequestOutcome, Setpoint,
+    Topic, VehicleStatus, Verdict,
 };
 use std::time::Duration;
 
 /// The process name (node, stats topic, logs).
 pub const PROCESS: &str = "guidance";
 
-/// Starting the loop failed.
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    /// The iceoryx2 node could not be created.
-    #[error(transparent)]
-    Node(#[from] NodeError),
-    /// A service could not be opened.
-    #[error(transparent)]
-    Open(#[from] OpenError),
-}
+/// Starting the loop failed: its node or a service (guidance has no failure of its own).
+pub type RunError = perch_common::IpcError;
 
 /// What the loop did, returned when it stops.
 #[derive(Debug)]

@@ -1,9 +1,8 @@
 //! `perch-link`: the MAVLink link process (see the library docs).
 
 use clap::Parser;
-use perch_common::{init_logging, Shutdown};
+use perch_common::{init_logging, ProcessArgs, Shutdown};
 use perch_link::{run, LinkSettings};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// perch's MAVLink 2 link to the two PX4 vehicles: streams the approved setpoints
@@ -26,18 +25,14 @@ Operator Start/Stop (perch/v1/<ns>/operator/request) run the PX4 offboard protoc
 The namespace comes from PERCH_NS, else [pipeline] namespace."
 )]
 struct Cli {
-    /// The launch file (pipeline.toml).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
-    #[arg(long, value_name = "LEVEL")]
-    log_level: Option<String>,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging(cli.log_level.as_deref());
-    let settings = match LinkSettings::load(&cli.config) {
+    init_logging(cli.process.log_level());
+    let settings = match LinkSettings::load(&cli.process.config) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("perch-link: {e}");

@@ -10,7 +10,9 @@ use crate::offboard::{Flight, FlightConfig, FlightOut, HeartbeatView, Request, R
 use crate::stream::{CommandOutcome, SetpointStream, Slot};
 use iceoryx2::prelude::*;
 use mavlink::dialects::common::{MavCmd, MavMessage, TIMESYNC_DATA};
-use perch_common::{now_ns, waitset, Figures, Inlet, Outlet, PerchNode, Shutdown, StatsOutlet};
+use perch_common::{
+    now_ns, waitset, Figures, Inlet, Outlet, PerchNode, Shutdown, StatsOutlet, WaitSetError,
+};
 use perch_ipc::{
     BodyPose, Command, FlightState, MocapFrame, OperatorOp, OperatorRequest, Phase, Topic,
     VehicleSetpoint, VehicleState, VehicleStatus, BODY_FOLLOWER, VEHICLES,
@@ -30,19 +32,14 @@ const MSG_LOCAL_POSITION_NED: u32 = 32;
 /// Running the link failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// The iceoryx2 node.
+    /// Its node, a topic's service or the WaitSet.
     #[error(transparent)]
-    Node(#[from] perch_common::NodeError),
-    /// A topic's service.
-    #[error(transparent)]
-    Open(#[from] perch_ipc::OpenError),
+    Ipc(#[from] perch_common::IpcError),
     /// A vehicle's connection.
     #[error(transparent)]
     Link(#[from] OpenLinkError),
-    /// The WaitSet.
-    #[error("the WaitSet failed: {0}")]
-    WaitSet(String),
 }
+perch_common::wraps_ipc_error!(RunError::Ipc);
 
 /// The link's counters (published in its stats).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -253,21 +250,21 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
         next_preflight_ns: start_ns,
     };
 
-    let ws = waitset().map_err(RunError::WaitSet)?;
+    let ws = waitset()?;
     let tick = ws
         .attach_interval(TICK)
-        .map_err(|e| RunError::WaitSet(format!("cannot attach the 20 ms interval: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("cannot attach the 20 ms interval", e))?;
     // attached once: reading an inlet takes `&self`, so the guards stay for the whole run
     // (no epoll_ctl on the way of a command)
     let gc = ws
         .attach_notification(&commands.listener)
-        .map_err(|e| RunError::WaitSet(format!("cannot attach the command listener: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("cannot attach the command listener", e))?;
     let gf = ws
         .attach_notification(&frames.listener)
-        .map_err(|e| RunError::WaitSet(format!("cannot attach the frame listener: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("cannot attach the frame listener", e))?;
     let go = ws
         .attach_notification(&operator.listener)
-        .map_err(|e| RunError::WaitSet(format!("cannot attach the operator listener: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("cannot attach the operator listener", e))?;
     link.on_tick(now_ns());
     // A sample arrived after its notification was consumed: serve it without waiting.
     let mut pending = false;
@@ -293,7 +290,7 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
                 Duration::from_millis(100)
             },
         )
-        .map_err(|e| RunError::WaitSet(format!("wait failed: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("waiting", e))?;
         // Commands first, read from shared memory (no system call): the setpoint's way to
         // the socket; the notifications are consumed after.
         while let Some(cmd) = commands.next() {

@@ -1,9 +1,8 @@
 //! `perch-mocap`: NatNet (Motive) frames in, `mocap/frame` out. All logic is in the library.
 
 use clap::Parser;
-use perch_common::process_main;
+use perch_common::{process_main, ProcessArgs};
 use perch_mocap::{run, MocapConfig};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// perch's mocap process: receives OptiTrack Motive (NatNet 2.5-4.1) frames over UDP or
@@ -15,20 +14,15 @@ use std::process::ExitCode;
     after_help = "Example:\n  perch-mocap --config pipeline.toml --log-level debug\n\nReads the [mocap] section of the launch file; PERCH_NS overrides [pipeline] namespace."
 )]
 struct Cli {
-    /// The launch file (pipeline.toml).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
-    #[arg(long, value_name = "LEVEL")]
-    log_level: Option<String>,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     process_main(
         "perch-mocap",
-        &cli.config,
-        cli.log_level.as_deref(),
+        &cli.process,
         MocapConfig::from_file,
         |cfg, ns, shutdown| {
             cfg.rt.apply("mocap");

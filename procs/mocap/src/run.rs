@@ -6,8 +6,8 @@ use crate::process::{Counters, Outcome, Processor};
 use crate::recording::RecordingSource;
 use crate::session::{Session, SessionConfig, SessionCounters};
 use crate::source::{Event, LiveSource, ReplaySource, Source, SourceError};
-use perch_common::{now_ns, Figures, NodeError, PerchNode, Shutdown, StatsOutlet};
-use perch_ipc::{MocapFrame, OpenError, Topic};
+use perch_common::{now_ns, Figures, IpcError, PerchNode, Shutdown, StatsOutlet};
+use perch_ipc::{MocapFrame, Topic};
 
 /// The process name (node, stats topic).
 pub const PROCESS: &str = "mocap";
@@ -18,13 +18,11 @@ pub enum RunError {
     /// The source could not be opened.
     #[error(transparent)]
     Source(#[from] SourceError),
-    /// The iceoryx2 node could not be created.
+    /// Its node or a service.
     #[error(transparent)]
-    Node(#[from] NodeError),
-    /// A service could not be opened.
-    #[error(transparent)]
-    Open(#[from] OpenError),
+    Ipc(#[from] IpcError),
 }
+perch_common::wraps_ipc_error!(RunError::Ipc);
 
 /// What a run did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,9 +1,8 @@
 //! `perch-recorder`: records every service of the pipeline to MCAP (see the library docs).
 
 use clap::Parser;
-use perch_common::process_main;
+use perch_common::{process_main, ProcessArgs};
 use perch_recorder::{run, RecorderConfig};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// The recorder: subscribes to every service of the pipeline with its own buffers and writes
@@ -22,21 +21,11 @@ use std::process::ExitCode;
                   finished properly."
 )]
 struct Args {
-    /// The launch file (pipeline.toml).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Log level (error, warn, info, debug, trace); RUST_LOG wins when set.
-    #[arg(long, value_name = "LEVEL")]
-    log_level: Option<String>,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    process_main(
-        "perch-recorder",
-        &args.config,
-        args.log_level.as_deref(),
-        RecorderConfig::load,
-        run,
-    )
+    process_main("perch-recorder", &args.process, RecorderConfig::load, run)
 }

@@ -7,7 +7,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use perch_channels::Recordable;
 use perch_common::{
-    now_ns, waitset, Figures, Inlet, Ipc, NodeError, PerchNode, Shutdown, StatsOutlet,
+    now_ns, waitset, Figures, Inlet, Ipc, IpcError, PerchNode, Shutdown, StatsOutlet, WaitSetError,
 };
 use perch_ipc::{
     ArenaFault, ArenaTruth, Command, MocapFrame, OpenError, OperatorRequest, ProcessStats,
@@ -21,19 +21,14 @@ pub const RECORDER_BUFFER: usize = 256;
 /// Running the recorder failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// The iceoryx2 node could not be created.
+    /// Its node, a service or the WaitSet.
     #[error(transparent)]
-    Node(#[from] NodeError),
-    /// A service could not be opened.
-    #[error(transparent)]
-    Open(#[from] OpenError),
+    Ipc(#[from] IpcError),
     /// The first file could not be created.
     #[error(transparent)]
     Sink(#[from] SinkError),
-    /// The WaitSet could not be created, attached or waited on.
-    #[error("{0}")]
-    WaitSet(String),
 }
+perch_common::wraps_ipc_error!(RunError::Ipc);
 
 /// One recorded service: its buffered inlet, type-erased.
 trait Source {
@@ -134,21 +129,21 @@ pub fn run(cfg: &RecorderConfig, ns: &str, shutdown: &Shutdown) -> Result<SinkTo
     let mut lag = Figures::new("lag", 0);
     let mut wake = Figures::new("drain", 0);
 
-    let ws = waitset().map_err(RunError::WaitSet)?;
+    let ws = waitset()?;
     let mut guards = Vec::with_capacity(sources.len());
     for s in &sources {
         let g = ws.attach_notification(s.listener()).map_err(|e| {
-            RunError::WaitSet(format!(
-                "cannot attach the {} listener to the WaitSet: {e:?}",
-                s.topic().service_name(ns)
-            ))
+            WaitSetError::new(
+                format!("cannot attach the {} listener", s.topic().service_name(ns)),
+                e,
+            )
         })?;
         guards.push(g);
     }
     let interval = Duration::from_millis(cfg.interval_ms);
     let _tick = ws
         .attach_interval(interval)
-        .map_err(|e| RunError::WaitSet(format!("cannot attach the interval: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("cannot attach the interval", e))?;
     cfg.rt.apply("recorder");
     tracing::info!(
         ns,
@@ -179,7 +174,7 @@ pub fn run(cfg: &RecorderConfig, ns: &str, shutdown: &Shutdown) -> Result<SinkTo
             }
             CallbackProgression::Continue
         })
-        .map_err(|e| RunError::WaitSet(format!("waiting on the WaitSet failed: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("waiting", e))?;
         let t0 = now_ns();
         for (s, t) in sources.iter().zip(&triggered) {
             if *t {

@@ -282,7 +282,7 @@ impl Default for SafetyConfig {
 
 /// Loading the `[safety]` section failed.
 #[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
+pub enum LoadError {
     /// The file or the section could not be read (names the file and the key).
     #[error(transparent)]
     File(#[from] perch_common::ConfigError),
@@ -298,7 +298,7 @@ pub enum ConfigError {
     },
 }
 
-/// A value of the section is out of range (without the file, see [`ConfigError::Invalid`]).
+/// A value of the section is out of range (without the file, see [`LoadError::Invalid`]).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("`{key}` {why}")]
 pub struct InvalidValue {
@@ -334,9 +334,9 @@ impl SafetyConfig {
     }
 
     /// Reads and checks `[safety]` of `file`.
-    pub fn load(file: &PipelineFile) -> Result<Self, ConfigError> {
+    pub fn load(file: &PipelineFile) -> Result<Self, LoadError> {
         let cfg: SafetyConfig = file.section("safety")?;
-        cfg.validate().map_err(|e| ConfigError::Invalid {
+        cfg.validate().map_err(|e| LoadError::Invalid {
             path: file.path.clone(),
             key: e.key,
             why: e.why,

@@ -248,7 +248,7 @@ pub use checks::{
     h_b, h_tf, is_offboard, measured_dz_r, mocap_reasons, setpoint_reasons, setpoint_time_ns,
     vehicle_details, yaw_of, z_r, Limits, SETPOINT_INVALID,
 };
-pub use config::{ConfigError, InvalidValue, SafetyConfig};
+pub use config::{InvalidValue, LoadError, SafetyConfig};
 pub use process::{run, Counters, RunError};
 pub use supervisor::{
     passthrough, Change, Decision, Measures, OperatorError, Supervisor, TYPE_MASK_POSITION,

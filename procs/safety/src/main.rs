@@ -1,9 +1,8 @@
 //! `perch-safety`: the safety supervisor process (see the library docs).
 
 use clap::Parser;
-use perch_common::process_main;
+use perch_common::{process_main, ProcessArgs};
 use perch_safety::{run, SafetyConfig};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// The safety supervisor: gates every guidance setpoint, publishes the verdict and the command
@@ -17,21 +16,11 @@ use std::process::ExitCode;
                   pipeline's namespace."
 )]
 struct Args {
-    /// The launch file (pipeline.toml).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Log level (error, warn, info, debug, trace); RUST_LOG wins when set.
-    #[arg(long, value_name = "LEVEL")]
-    log_level: Option<String>,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    process_main(
-        "perch-safety",
-        &args.config,
-        args.log_level.as_deref(),
-        SafetyConfig::load,
-        run,
-    )
+    process_main("perch-safety", &args.process, SafetyConfig::load, run)
 }

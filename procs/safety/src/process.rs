@@ -6,11 +6,12 @@ use crate::supervisor::{Change, Decision, Measures, Supervisor};
 use iceoryx2::prelude::CallbackProgression;
 use perch_common::Inlet as Input;
 use perch_common::{
-    now_ns, sleep_until_ns, waitset, Figures, NodeError, Outlet, PerchNode, Shutdown, StatsOutlet,
+    now_ns, sleep_until_ns, waitset, Figures, IpcError, Outlet, PerchNode, Shutdown, StatsOutlet,
+    WaitSetError,
 };
 use perch_ipc::{
-    reason, Command, CommandSource, FlightState, MocapFrame, OpenError, OperatorRequest,
-    SafetyState, Setpoint, Topic, VehicleStatus, Verdict, BODY_FOLLOWER, BODY_TARGET,
+    reason, Command, CommandSource, FlightState, MocapFrame, OperatorRequest, SafetyState,
+    Setpoint, Topic, VehicleStatus, Verdict, BODY_FOLLOWER, BODY_TARGET,
 };
 use std::time::Duration;
 
@@ -28,16 +29,11 @@ pub enum RunError {
     /// The configuration is out of range.
     #[error("invalid [safety] configuration: {0}")]
     Config(#[from] InvalidValue),
-    /// The iceoryx2 node could not be created.
+    /// Its node, a service or the WaitSet.
     #[error(transparent)]
-    Node(#[from] NodeError),
-    /// A service could not be opened.
-    #[error(transparent)]
-    Open(#[from] OpenError),
-    /// The WaitSet could not be created, attached or waited on.
-    #[error("{0}")]
-    WaitSet(String),
+    Ipc(#[from] IpcError),
 }
+perch_common::wraps_ipc_error!(RunError::Ipc);
 
 /// What the process did, returned when it stops.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -243,24 +239,20 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
     let mut hold_reaction = Figures::new("hold-reaction", 0);
     let mut hold_wake = Figures::new("hold-wake", period_ns);
 
-    let ws = waitset().map_err(RunError::WaitSet)?;
-    let attach_err = |what: &str, e: &dyn std::fmt::Debug| {
-        RunError::WaitSet(format!(
-            "cannot attach the {what} listener to the WaitSet: {e:?}"
-        ))
-    };
+    let ws = waitset()?;
+    let attach_err = |what: &str, e: &dyn std::fmt::Debug| WaitSetError::new(what, e);
     let sp_guard = ws
         .attach_deadline(&setpoints.listener, deadline)
-        .map_err(|e| attach_err("setpoint", &e))?;
+        .map_err(|e| attach_err("cannot attach the setpoint listener", &e))?;
     let frame_guard = ws
         .attach_notification(&frames.listener)
-        .map_err(|e| attach_err("frame", &e))?;
+        .map_err(|e| attach_err("cannot attach the frame listener", &e))?;
     let op_guard = ws
         .attach_notification(&operator.listener)
-        .map_err(|e| attach_err("operator", &e))?;
+        .map_err(|e| attach_err("cannot attach the operator listener", &e))?;
     let vehicles_guard = ws
         .attach_notification(&vehicles.listener)
-        .map_err(|e| attach_err("vehicles", &e))?;
+        .map_err(|e| attach_err("cannot attach the vehicles listener", &e))?;
 
     cfg.rt.apply("safety");
     tracing::info!(
@@ -327,7 +319,7 @@ pub fn run(cfg: &SafetyConfig, ns: &str, shutdown: &Shutdown) -> Result<Counters
             },
             Duration::from_nanos(wait_ns),
         )
-        .map_err(|e| RunError::WaitSet(format!("waiting on the WaitSet failed: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("waiting", e))?;
         let mut now = now_ns();
 
         // Inputs are read from shared memory first (no system call) and their notifications

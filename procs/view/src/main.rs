@@ -1,9 +1,8 @@
 //! `perch-view`: the pipeline live in Foxglove (see the library docs).
 
 use clap::Parser;
-use perch_common::process_main;
+use perch_common::{process_main, ProcessArgs};
 use perch_view::{init_logging, run, ViewConfig};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// The live view: serves the pipeline's services over the Foxglove WebSocket protocol (the
@@ -21,23 +20,13 @@ use std::process::ExitCode;
                   the cone from [safety]; PERCH_NS overrides the pipeline's namespace."
 )]
 struct Args {
-    /// The launch file (pipeline.toml).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Log level (error, warn, info, debug, trace); RUST_LOG wins when set.
-    #[arg(long, value_name = "LEVEL")]
-    log_level: Option<String>,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
     // before process_main's: the server's complaints about clients are counted, not logged
-    init_logging(args.log_level.as_deref());
-    process_main(
-        "perch-view",
-        &args.config,
-        args.log_level.as_deref(),
-        ViewConfig::load,
-        run,
-    )
+    init_logging(args.process.log_level());
+    process_main("perch-view", &args.process, ViewConfig::load, run)
 }

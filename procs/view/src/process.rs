@@ -7,7 +7,9 @@ use iceoryx2::prelude::*;
 use perch_channels::{
     recorded_channels, Derived, Recordable, Scene, SeqEvent, SeqTracker, WELL_KNOWN,
 };
-use perch_common::{now_ns, waitset, Figures, NodeError, PerchNode, Reader, Shutdown, StatsOutlet};
+use perch_common::{
+    now_ns, waitset, Figures, IpcError, PerchNode, Reader, Shutdown, StatsOutlet, WaitSetError,
+};
 use perch_ipc::{
     ArenaFault, ArenaTruth, Command, MocapFrame, OpenError, OperatorRequest, ProcessStats,
     Setpoint, SupervisorStatus, Topic, VehicleStatus, Verdict,
@@ -18,12 +20,9 @@ use std::time::Duration;
 /// Running the view failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    /// The iceoryx2 node could not be created.
+    /// Its node, a service or the WaitSet.
     #[error(transparent)]
-    Node(#[from] NodeError),
-    /// A service could not be opened.
-    #[error(transparent)]
-    Open(#[from] OpenError),
+    Ipc(#[from] IpcError),
     /// The WebSocket server could not start (the address is taken, or not this machine's).
     #[error("cannot serve the Foxglove WebSocket protocol on {addr}: {cause}")]
     Serve {
@@ -40,10 +39,8 @@ pub enum RunError {
         /// Why.
         cause: String,
     },
-    /// The WaitSet could not be created, attached or waited on.
-    #[error("{0}")]
-    WaitSet(String),
 }
+perch_common::wraps_ipc_error!(RunError::Ipc);
 
 /// What the view counted, published on `view/stats` every second.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
@@ -248,10 +245,10 @@ pub fn run(cfg: &ViewConfig, ns: &str, shutdown: &Shutdown) -> Result<ViewTotals
         "serving the Foxglove WebSocket protocol (Foxglove: Open connection, Foxglove WebSocket, {url})");
     println!("view {url}");
 
-    let ws = waitset().map_err(RunError::WaitSet)?;
+    let ws = waitset()?;
     let _tick = ws
         .attach_interval(Duration::from_millis(cfg.poll_ms))
-        .map_err(|e| RunError::WaitSet(format!("cannot attach the interval: {e:?}")))?;
+        .map_err(|e| WaitSetError::new("cannot attach the interval", e))?;
     let mut scene = Scene::new(cfg.geometry.clone(), cfg.rates());
     let mut derived = Vec::new();
     let mut totals = ViewTotals::default();
@@ -260,7 +257,7 @@ pub fn run(cfg: &ViewConfig, ns: &str, shutdown: &Shutdown) -> Result<ViewTotals
     let mut report = RejectionReport::default();
     while !shutdown.requested() {
         ws.wait_and_process_once(|_| CallbackProgression::Continue)
-            .map_err(|e| RunError::WaitSet(format!("waiting on the WaitSet failed: {e:?}")))?;
+            .map_err(|e| WaitSetError::new("waiting", e))?;
         let t0 = now_ns();
         // nothing is built for a channel no client subscribed to
         for (i, ch) in well_known.iter().enumerate() {

@@ -2,8 +2,7 @@
 
 use clap::Parser;
 use perch_arena::{run, ArenaConfig};
-use perch_common::{process_main, PipelineFile};
-use std::path::PathBuf;
+use perch_common::{process_main, PipelineFile, ProcessArgs};
 use std::process::ExitCode;
 
 /// The virtual flying arena: two PX4-like vehicles behind MAVLink 2 (UDP, one endpoint each)
@@ -13,12 +12,8 @@ use std::process::ExitCode;
 #[derive(Debug, Parser)]
 #[command(version, about, long_about = None, after_help = "Example:\n  perch-arena --config pipeline.toml\n  (reads [arena]; PERCH_NS overrides [pipeline] namespace)")]
 struct Cli {
-    /// The launch file (its [arena] section).
-    #[arg(long)]
-    config: PathBuf,
-    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
-    #[arg(long)]
-    log_level: Option<String>,
+    #[command(flatten)]
+    process: ProcessArgs,
     /// Stop after this many simulated seconds (tests).
     #[arg(long)]
     max_sim_s: Option<f64>,
@@ -26,7 +21,7 @@ struct Cli {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let config = cli.config.clone();
+    let config = cli.process.config.clone();
     let load = |file: &PipelineFile| -> Result<ArenaConfig, String> {
         let cfg: ArenaConfig = file
             .section_or_default("arena")
@@ -35,11 +30,7 @@ fn main() -> ExitCode {
             .map_err(|e| format!("{}: {e}", config.display()))?;
         Ok(cfg)
     };
-    process_main(
-        "perch-arena",
-        &cli.config,
-        cli.log_level.as_deref(),
-        load,
-        |cfg, ns, shutdown| run(cfg, ns, shutdown, cli.max_sim_s),
-    )
+    process_main("perch-arena", &cli.process, load, |cfg, ns, shutdown| {
+        run(cfg, ns, shutdown, cli.max_sim_s)
+    })
 }

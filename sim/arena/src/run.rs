@@ -32,10 +32,11 @@ pub enum RunError {
         /// The OS's reason.
         cause: std::io::Error,
     },
-    /// iceoryx2 failed.
-    #[error("iceoryx2: {0}")]
-    Ipc(String),
+    /// Its node or a service.
+    #[error(transparent)]
+    Ipc(#[from] perch_common::IpcError),
 }
+perch_common::wraps_ipc_error!(RunError::Ipc);
 
 /// What a run did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -137,17 +138,13 @@ pub fn run(
     } else {
         Some(bind(&cfg.natnet_command, "NatNet command")?)
     };
-    let node = PerchNode::new(PROCESS, ns).map_err(|e| RunError::Ipc(e.to_string()))?;
-    let mut truth_out = node
-        .outlet::<ArenaTruth>(Topic::Truth)
-        .map_err(|e| RunError::Ipc(e.to_string()))?;
-    let faults_in = node
-        .inlet_buffered::<ArenaFault>(Topic::Fault, 16)
-        .map_err(|e| RunError::Ipc(e.to_string()))?;
+    let node = PerchNode::new(PROCESS, ns)?;
+    let mut truth_out = node.outlet::<ArenaTruth>(Topic::Truth)?;
+    let faults_in = node.inlet_buffered::<ArenaFault>(Topic::Fault, 16)?;
     let tap: Option<SocketAddr> = cfg.mavlink_tap.parse().ok();
     let mut last_fault_id = 0u64;
     let mut frames_published = 0u64;
-    let mut stats = StatsOutlet::new(&node, PROCESS).map_err(|e| RunError::Ipc(e.to_string()))?;
+    let mut stats = StatsOutlet::new(&node, PROCESS)?;
     let applied = cfg.rt.apply(PROCESS);
     for r in &applied.refused {
         tracing::warn!("real-time setting refused: {r}");

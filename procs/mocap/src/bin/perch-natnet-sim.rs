@@ -2,9 +2,8 @@
 //! All logic is in the library (`perch_mocap::run_sim`).
 
 use clap::Parser;
-use perch_common::{init_logging, Shutdown};
+use perch_common::{init_logging, ProcessArgs, Shutdown};
 use perch_mocap::{run_sim, SimConfig};
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Streams NatNet 3.0 FRAMEOFDATA of a hovering, swaying target and a follower above it, in
@@ -17,18 +16,14 @@ use std::process::ExitCode;
     after_help = "Example:\n  perch-natnet-sim --config pipeline.toml\n\nReads the [natnet_sim] section of the launch file."
 )]
 struct Cli {
-    /// The launch file (pipeline.toml).
-    #[arg(long, value_name = "FILE")]
-    config: PathBuf,
-    /// Log level (error, warn, info, debug, trace); RUST_LOG wins.
-    #[arg(long, value_name = "LEVEL")]
-    log_level: Option<String>,
+    #[command(flatten)]
+    process: ProcessArgs,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging(cli.log_level.as_deref());
-    let cfg = match SimConfig::load(&cli.config) {
+    init_logging(cli.process.log_level());
+    let cfg = match SimConfig::load(&cli.process.config) {
         Ok(c) => c,
         Err(e) => return fail(&e.to_string()),
     };
