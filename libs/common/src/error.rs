@@ -1,7 +1,17 @@
 //! The failures every process's run shares: its iceoryx2 node, its services, its WaitSet.
+//! (A service's failure, [`OpenError`], is the contract's.)
 
-use crate::NodeError;
 use std::fmt::Debug;
+
+/// Creating a node failed.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot create the iceoryx2 node `{name}`: {cause}")]
+pub struct NodeError {
+    /// The node's name.
+    pub name: String,
+    /// iceoryx2's reason.
+    pub cause: String,
+}
 
 /// A WaitSet could not be created, could not attach a listener or an interval, or its wait
 /// failed.

@@ -1,5 +1,6 @@
 //! The iceoryx2 ports every process uses: a node, publish+notify, subscribe+listen.
 
+use crate::error::{NodeError, WaitSetError};
 use crate::now_ns;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
@@ -20,16 +21,6 @@ pub struct PerchNode {
     pub node: Node<Ipc>,
     /// The namespace (service-name prefix) of this pipeline instance.
     pub ns: String,
-}
-
-/// Creating a node failed.
-#[derive(Debug, thiserror::Error)]
-#[error("cannot create the iceoryx2 node `{name}`: {cause}")]
-pub struct NodeError {
-    /// The node's name.
-    pub name: String,
-    /// iceoryx2's reason.
-    pub cause: String,
 }
 
 impl PerchNode {
@@ -294,11 +285,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
 }
 
 /// A WaitSet with iceoryx2's signal handling off.
-pub fn waitset() -> Result<WaitSet<Ipc>, crate::WaitSetError> {
+pub fn waitset() -> Result<WaitSet<Ipc>, WaitSetError> {
     WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Ipc>()
-        .map_err(|e| crate::WaitSetError::new("cannot create it", e))
+        .map_err(|e| WaitSetError::new("cannot create it", e))
 }
 
 /// The names of the iceoryx2 nodes alive on this machine (for `perch status`).

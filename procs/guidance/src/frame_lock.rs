@@ -15,7 +15,7 @@
 //! is counted); frames absent for `lost_after_ms`, or arriving at a rate that is not the tick
 //! rate (within 2 % to lock, 5 % to stay locked), put the loop back to free-running, as without
 //! the lock, and it says so.
-//! No I/O: [`crate::run`] feeds it arrivals and applies its corrections to the timer.
+//! No I/O: the process loop (`run`) feeds it arrivals and applies its corrections to the timer.
 
 use serde::Deserialize;
 

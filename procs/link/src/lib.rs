@@ -199,6 +199,7 @@ mod config;
 mod conn;
 mod encode;
 mod offboard;
+mod param;
 mod preflight;
 mod run;
 mod stream;
@@ -219,9 +220,10 @@ pub use offboard::{
     is_offboard, Flight, FlightConfig, FlightOut, HeartbeatView, Pending, Poll, Request, RetryRule,
     Setup, SetupOut, Transition, PX4_CUSTOM_MODE_AUTO_LAND, PX4_CUSTOM_MODE_OFFBOARD,
 };
+pub use param::{bytewise, decode_param_value};
 pub use preflight::{
-    bytewise, decode_param_value, report as preflight_report, ParamReader, RoundTrips,
-    PARAM_MAX_AGE_NS, PARAM_PERIOD_NS, REPORT_NS,
+    report as preflight_report, ParamReader, RoundTrips, PARAM_MAX_AGE_NS, PARAM_PERIOD_NS,
+    REPORT_NS,
 };
 pub use run::{missed_periods, run, Counters, LinkFigures, RunError, TICK};
 pub use stream::{CommandOutcome, SetpointStream, Slot, TickOutcome};

@@ -208,10 +208,7 @@ impl Telemetry {
                 Incoming::LocalPosition
             }
             MavMessage::PARAM_VALUE(v) if autopilot => {
-                match crate::preflight::decode_param_value(
-                    v,
-                    crate::preflight::bytewise(self.autopilot),
-                ) {
+                match crate::param::decode_param_value(v, crate::param::bytewise(self.autopilot)) {
                     Some((slot, value)) => {
                         self.params[slot] = perch_ipc::ParamReading {
                             value,
