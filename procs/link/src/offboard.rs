@@ -244,6 +244,58 @@ impl Pending {
     }
 }
 
+/// A COMMAND_ACK for `command` with `result`, taken by the command in flight when it is of that
+/// MAV_CMD. True when taken. (The flight protocol and the set-up share it.)
+fn ack_pending(pending: &mut Option<Pending>, command: MavCmd, result: MavResult) -> bool {
+    match pending {
+        Some(p) if p.request.command() == command => {
+            p.on_ack(result);
+            true
+        }
+        _ => false,
+    }
+}
+
+/// How a poll of the command in flight ended.
+enum Polled {
+    /// Nothing in flight, or waiting.
+    Idle,
+    /// Send it (again) with this confirmation.
+    Send(Request, u8),
+    /// Complete: it left the slot.
+    Complete(Request),
+    /// Refused after every retry (the reason): it left the slot.
+    Refused(Request, String),
+}
+
+/// Polls the command in flight at `now_ns`; a complete or refused one leaves `pending`.
+/// (The flight protocol and the set-up share it.)
+fn poll_pending(
+    pending: &mut Option<Pending>,
+    now_ns: u64,
+    hb: &HeartbeatView,
+    rule: RetryRule,
+) -> Polled {
+    let Some(p) = pending else {
+        return Polled::Idle;
+    };
+    match p.poll(now_ns, hb, rule) {
+        Poll::Wait => Polled::Idle,
+        Poll::Send(c) => Polled::Send(p.request, c),
+        Poll::Complete => {
+            let r = p.request;
+            *pending = None;
+            Polled::Complete(r)
+        }
+        Poll::Exhausted => {
+            let why = p.refusal();
+            let r = p.request;
+            *pending = None;
+            Polled::Refused(r, why)
+        }
+    }
+}
+
 /// Why the flight state changed (for the log).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Transition {
@@ -403,13 +455,7 @@ impl Flight {
 
     /// A COMMAND_ACK for `command` with `result`.
     pub fn on_ack(&mut self, command: MavCmd, result: MavResult) -> bool {
-        match &mut self.pending {
-            Some(p) if p.request.command() == command => {
-                p.on_ack(result);
-                true
-            }
-            _ => false,
-        }
+        ack_pending(&mut self.pending, command, result)
     }
 
     /// One tick at `now_ns` with the vehicle's heartbeat view.
@@ -444,20 +490,13 @@ impl Flight {
             }
             _ => {}
         }
-        let Some(p) = &mut self.pending else {
-            return out;
-        };
-        match p.poll(now_ns, hb, self.config.rule) {
-            Poll::Wait => {}
-            Poll::Send(c) => out.send = Some((p.request, c)),
-            Poll::Exhausted => {
-                let why = p.refusal();
-                self.pending = None;
+        match poll_pending(&mut self.pending, now_ns, hb, self.config.rule) {
+            Polled::Idle => {}
+            Polled::Send(r, c) => out.send = Some((r, c)),
+            Polled::Refused(_, why) => {
                 out.transition = self.go(FlightState::Refused, why);
             }
-            Poll::Complete => {
-                let done = p.request;
-                self.pending = None;
+            Polled::Complete(done) => {
                 let t = match done {
                     Request::SetOffboard => {
                         let mut next = Pending::new(Request::Arm, now_ns);
@@ -522,13 +561,7 @@ impl Setup {
 
     /// A COMMAND_ACK of SET_MESSAGE_INTERVAL.
     pub fn on_ack(&mut self, command: MavCmd, result: MavResult) -> bool {
-        match &mut self.pending {
-            Some(p) if p.request.command() == command => {
-                p.on_ack(result);
-                true
-            }
-            _ => false,
-        }
+        ack_pending(&mut self.pending, command, result)
     }
 
     /// One tick.
@@ -540,20 +573,11 @@ impl Setup {
                 None => return out,
             }
         }
-        let Some(p) = &mut self.pending else {
-            return out;
-        };
-        match p.poll(now_ns, hb, rule) {
-            Poll::Wait => {}
-            Poll::Send(c) => out.send = Some((p.request, c)),
-            Poll::Complete => {
-                out.accepted = Some(p.request);
-                self.pending = None;
-            }
-            Poll::Exhausted => {
-                out.refused = Some((p.request, p.refusal()));
-                self.pending = None;
-            }
+        match poll_pending(&mut self.pending, now_ns, hb, rule) {
+            Polled::Idle => {}
+            Polled::Send(r, c) => out.send = Some((r, c)),
+            Polled::Complete(r) => out.accepted = Some(r),
+            Polled::Refused(r, why) => out.refused = Some((r, why)),
         }
         out
     }

@@ -146,38 +146,60 @@ impl Limits {
     }
 }
 
-/// The finer reasons behind the contract's [`reason`] bits, for the log and for tests. Most map
-/// one to one onto a contract bit; the contract merges "not armed" and "not in OFFBOARD" into
+/// The finer reasons behind the contract's [`reason`] bits, for the log and for tests. Most are
+/// the contract's bits themselves; the contract merges "not armed" and "not in OFFBOARD" into
 /// [`reason::VEHICLE_MODE`], and the measured follower below the target shares
-/// [`reason::BELOW_TARGET`] with a commanded z_r^o < 0 ([`detail::contract_bits`] is the map).
+/// [`reason::BELOW_TARGET`] with a commanded z_r^o < 0, so those three have bits of their own
+/// above the contract's ([`detail::contract_bits`] is the map).
 pub mod detail {
     use perch_ipc::reason;
 
     /// A tracked body's pose bit-identical for longer than `frozen_ms` (`mocap-frozen`).
-    pub const MOCAP_FROZEN: u32 = 1 << 0;
+    pub const MOCAP_FROZEN: u32 = reason::MOCAP_FROZEN;
     /// A tracked body moved farther than any vehicle can between two frames (`mocap-jump`).
-    pub const MOCAP_JUMP: u32 = 1 << 1;
+    pub const MOCAP_JUMP: u32 = reason::MOCAP_JUMP;
     /// A setpoint outside the geofence (as `geofence`).
-    pub const GEOFENCE: u32 = 1 << 2;
+    pub const GEOFENCE: u32 = reason::GEOFENCE;
     /// A vehicle in flight whose heartbeat is lost (`link_ok = 0`; `vehicle-link`).
-    pub const HEARTBEAT_LOST: u32 = 1 << 3;
-    /// The follower not armed in a phase of `vehicle_mode_phases` (`vehicle-mode`).
-    pub const FOLLOWER_NOT_ARMED: u32 = 1 << 4;
-    /// The follower not in OFFBOARD in a phase of `vehicle_mode_phases` (`vehicle-mode`).
-    pub const FOLLOWER_NOT_OFFBOARD: u32 = 1 << 5;
+    pub const HEARTBEAT_LOST: u32 = reason::VEHICLE_LINK;
     /// A vehicle left OFFBOARD on its own, i.e. a failsafe or the pilot (FlightState
     /// LeftOffboard; `vehicle-failsafe`).
-    pub const FAILSAFE: u32 = 1 << 6;
-    /// The measured follower below the target, eq. 2 violated (as `below-target`).
-    pub const FOLLOWER_BELOW: u32 = 1 << 7;
+    pub const FAILSAFE: u32 = reason::VEHICLE_FAILSAFE;
     /// The measured separation closing faster than `touchdown_speed_mps` near contact
     /// (`closing-speed`).
-    pub const CLOSING_FAST: u32 = 1 << 8;
+    pub const CLOSING_FAST: u32 = reason::CLOSING_SPEED;
     /// A Hold escalated to Abort after `hold_escalation_ms` (the abort keeps the reasons of
     /// the hold that escalated, plus `escalated`).
-    pub const ESCALATED: u32 = 1 << 9;
+    pub const ESCALATED: u32 = reason::ESCALATED;
+    /// The follower not armed in a phase of `vehicle_mode_phases` (`vehicle-mode`).
+    pub const FOLLOWER_NOT_ARMED: u32 = 1 << 29;
+    /// The follower not in OFFBOARD in a phase of `vehicle_mode_phases` (`vehicle-mode`).
+    pub const FOLLOWER_NOT_OFFBOARD: u32 = 1 << 30;
+    /// The measured follower below the target, eq. 2 violated (as `below-target`).
+    pub const FOLLOWER_BELOW: u32 = 1 << 31;
 
-    /// Names of the bits, in bit order.
+    /// Every bit of the contract's reasons.
+    const CONTRACT: u32 = {
+        let mut all = 0;
+        let mut i = 0;
+        while i < reason::NAMES.len() {
+            all |= reason::NAMES[i].0;
+            i += 1;
+        }
+        all
+    };
+    /// The finer bits of safety's own, with the contract bit each travels as.
+    const FINER: [(u32, u32); 3] = [
+        (FOLLOWER_NOT_ARMED, reason::VEHICLE_MODE),
+        (FOLLOWER_NOT_OFFBOARD, reason::VEHICLE_MODE),
+        (FOLLOWER_BELOW, reason::BELOW_TARGET),
+    ];
+    const _: () = assert!(
+        CONTRACT & (FOLLOWER_NOT_ARMED | FOLLOWER_NOT_OFFBOARD | FOLLOWER_BELOW) == 0,
+        "the finer bits must lie above the contract's reasons"
+    );
+
+    /// Names of the bits, in the order the log lists them.
     pub const NAMES: &[(u32, &str)] = &[
         (MOCAP_FROZEN, "mocap-frozen"),
         (MOCAP_JUMP, "mocap-jump"),
@@ -200,23 +222,13 @@ pub mod detail {
             .collect()
     }
 
-    /// The contract bits the details travel as.
+    /// The contract bits the details travel as: the contract's own bits as they are, the
+    /// finer ones as the contract bit they refine.
     pub fn contract_bits(bits: u32) -> u32 {
-        let map = [
-            (MOCAP_FROZEN, reason::MOCAP_FROZEN),
-            (MOCAP_JUMP, reason::MOCAP_JUMP),
-            (GEOFENCE, reason::GEOFENCE),
-            (HEARTBEAT_LOST, reason::VEHICLE_LINK),
-            (FOLLOWER_NOT_ARMED, reason::VEHICLE_MODE),
-            (FOLLOWER_NOT_OFFBOARD, reason::VEHICLE_MODE),
-            (FAILSAFE, reason::VEHICLE_FAILSAFE),
-            (FOLLOWER_BELOW, reason::BELOW_TARGET),
-            (CLOSING_FAST, reason::CLOSING_SPEED),
-            (ESCALATED, reason::ESCALATED),
-        ];
-        map.iter()
+        FINER
+            .iter()
             .filter(|(d, _)| bits & d != 0)
-            .fold(0, |r, (_, b)| r | b)
+            .fold(bits & CONTRACT, |r, (_, b)| r | b)
     }
 }
 
