@@ -1,4 +1,6 @@
-//! The process: iceoryx2 in, MAVLink out, in one event-driven main thread.
+//! The process: iceoryx2 in, MAVLink out, in one event-driven main thread. This file holds the
+//! loop and what it forwards (commands, vision); `counters` the figures and stats, `status`
+//! what it publishes of the vehicles, `requests` the offboard protocol's commands.
 
 use crate::config::{vehicle_name, LinkSettings, OdometryVelocity, VisionMessage};
 use crate::conn::{OpenLinkError, RateLimit, RxEvent, Sent, VehicleLink};
@@ -6,18 +8,24 @@ use crate::encode::{
     gcs_heartbeat, odometry_message, setpoint_message, vision_message, EncodeError, Target,
     VisionNoise,
 };
-use crate::offboard::{Flight, FlightConfig, FlightOut, HeartbeatView, Request, RetryRule, Setup};
+use crate::offboard::{Flight, FlightConfig, RetryRule, Setup};
 use crate::stream::{CommandOutcome, SetpointStream, Slot};
 use iceoryx2::prelude::*;
-use mavlink::dialects::common::{MavCmd, MavMessage, TIMESYNC_DATA};
+use mavlink::dialects::common::{MavCmd, MavMessage};
 use perch_common::{
-    now_ns, waitset, Figures, Inlet, Outlet, PerchNode, Shutdown, StatsOutlet, WaitSetError,
+    now_ns, waitset, Inlet, Outlet, PerchNode, Shutdown, StatsOutlet, WaitSetError,
 };
 use perch_ipc::{
-    BodyPose, Command, FlightState, MocapFrame, OperatorOp, OperatorRequest, Phase, Topic,
-    VehicleSetpoint, VehicleState, VehicleStatus, BODY_FOLLOWER, VEHICLES,
+    BodyPose, Command, MocapFrame, OperatorRequest, Phase, Topic, VehicleSetpoint, VehicleState,
+    VehicleStatus, BODY_FOLLOWER, VEHICLES,
 };
 use std::time::Duration;
+
+mod counters;
+mod requests;
+mod status;
+
+pub use counters::{missed_periods, Counters, LinkFigures};
 
 /// The grid of the hold repetition, the heartbeat and the status (20 ms = the 50 Hz stream).
 pub const TICK: Duration = Duration::from_millis(20);
@@ -40,82 +48,6 @@ pub enum RunError {
     Link(#[from] OpenLinkError),
 }
 perch_common::wraps_ipc_error!(RunError::Ipc);
-
-/// The link's counters (published in its stats).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Counters {
-    /// SET_POSITION_TARGET_LOCAL_NED written (commands and holds).
-    pub setpoints: u64,
-    /// VISION_POSITION_ESTIMATE written.
-    pub vision: u64,
-    /// Autopilot HEARTBEATs received, all vehicles.
-    pub heartbeats_in: u64,
-    /// Messages from unexpected system ids, dropped.
-    pub rejected: u64,
-    /// Frames that did not decode, dropped.
-    pub undecodable: u64,
-    /// Damaged stretches of received bytes (garbage, truncated, bad CRC), dropped.
-    pub damaged: u64,
-    /// MAVLink 1 frames, refused.
-    pub mavlink1: u64,
-    /// Unsigned frames refused on links with `require_signed`.
-    pub unsigned: u64,
-    /// Signed frames whose signature did not verify, refused.
-    pub bad_signature: u64,
-    /// Datagrams from another address than a vehicle's (configured or pinned), dropped.
-    pub foreign: u64,
-    /// Times a learnt (udpin, udpbcast) vehicle address was pinned or moved.
-    pub peer_changes: u64,
-    /// Writes that failed (counted by each connection).
-    pub send_errors: u64,
-    /// Link-hold episodes (commands stopped).
-    pub link_holds: u64,
-    /// Inputs not forwarded: stale commands, refused setpoints, stale or unusable poses.
-    pub dropped_inputs: u64,
-}
-
-/// The link's figures.
-#[derive(Debug)]
-pub struct LinkFigures {
-    /// Datagram written minus the command's origin (the guidance tick deadline).
-    pub setpoint_latency: Figures,
-    /// Datagram written minus the setpoint's publish time in guidance: the setpoint's two
-    /// hops (guidance to safety to the link) and the write, without the tick's own wake-up
-    /// and integration (guidance setpoints only, not safety's holds).
-    pub setpoint_hops: Figures,
-    /// Datagram written minus the command's publish time in safety: the last hop and the
-    /// write (every command, holds included).
-    pub command_hop: Figures,
-    /// Datagram written minus the frame's receive time.
-    pub vision_latency: Figures,
-    /// Between consecutive setpoint writes to the follower (period 20 ms; an interval over 30 ms
-    /// misses `round(interval / 20 ms) - 1`).
-    pub setpoint_interval: Figures,
-    /// TIMESYNC round trips, both vehicles.
-    pub timesync_rtt: Figures,
-}
-
-impl Default for LinkFigures {
-    fn default() -> Self {
-        Self {
-            setpoint_latency: Figures::new("setpoint-latency", 0),
-            setpoint_hops: Figures::new("setpoint-hops", 0),
-            command_hop: Figures::new("command-hop", 0),
-            vision_latency: Figures::new("vision-latency", 0),
-            setpoint_interval: Figures::new("setpoint-interval", TICK_NS),
-            timesync_rtt: Figures::new("timesync-rtt", 0),
-        }
-    }
-}
-
-/// Missed periods of one setpoint interval: 0 up to 30 ms, else `round(interval / 20 ms) - 1`.
-pub fn missed_periods(interval_ns: u64) -> u64 {
-    if interval_ns <= 30_000_000 {
-        0
-    } else {
-        ((interval_ns + TICK_NS / 2) / TICK_NS).saturating_sub(1)
-    }
-}
 
 struct Link {
     settings: LinkSettings,
@@ -332,18 +264,18 @@ pub fn run(settings: LinkSettings, shutdown: &Shutdown) -> Result<Counters, RunE
 }
 
 impl Link {
-    fn time_boot_ms(&self, now: u64) -> u32 {
+    pub(super) fn time_boot_ms(&self, now: u64) -> u32 {
         (now.saturating_sub(self.start_ns) / 1_000_000) as u32
     }
 
-    fn target(v: &VehicleLink) -> Target {
+    pub(super) fn target(v: &VehicleLink) -> Target {
         Target {
             system: v.spec.config.system_id,
             component: v.spec.config.component_id,
         }
     }
 
-    fn dropped(&mut self, what: std::fmt::Arguments<'_>) {
+    pub(super) fn dropped(&mut self, what: std::fmt::Arguments<'_>) {
         self.counters.dropped_inputs += 1;
         if let Some(n) = self.drop_log.hit(now_ns()) {
             tracing::warn!(
@@ -354,7 +286,7 @@ impl Link {
     }
 
     /// Writes a setpoint to vehicle `k` (position in `self.vehicles`); returns the write time.
-    fn write_setpoint(&mut self, k: usize, sp: &VehicleSetpoint) -> Option<u64> {
+    pub(super) fn write_setpoint(&mut self, k: usize, sp: &VehicleSetpoint) -> Option<u64> {
         let now = now_ns();
         let v = &self.vehicles[k];
         let (index, target) = (v.spec.index, Self::target(v));
@@ -386,7 +318,7 @@ impl Link {
         Some(written)
     }
 
-    fn write(&mut self, k: usize, msg: &MavMessage) -> bool {
+    pub(super) fn write(&mut self, k: usize, msg: &MavMessage) -> bool {
         match self.vehicles[k].send(msg) {
             Sent::Written(_) => true,
             Sent::NoPeer => false,
@@ -394,7 +326,7 @@ impl Link {
         }
     }
 
-    fn on_command(&mut self, cmd: &Command) {
+    pub(super) fn on_command(&mut self, cmd: &Command) {
         let now = now_ns();
         match self.stream.on_command(cmd, now) {
             CommandOutcome::Stale { age_ns } => {
@@ -451,7 +383,11 @@ impl Link {
         }
     }
 
-    fn vision_of(&self, body: &BodyPose, capture_ns: u64) -> Result<MavMessage, EncodeError> {
+    pub(super) fn vision_of(
+        &self,
+        body: &BodyPose,
+        capture_ns: u64,
+    ) -> Result<MavMessage, EncodeError> {
         let c = &self.settings.config;
         match c.vision_message {
             VisionMessage::VisionPositionEstimate => vision_message(body, capture_ns, &self.noise),
@@ -464,7 +400,7 @@ impl Link {
         }
     }
 
-    fn on_frame(&mut self, frame: &MocapFrame) {
+    pub(super) fn on_frame(&mut self, frame: &MocapFrame) {
         let now = now_ns();
         let age = now.saturating_sub(frame.receive_ns);
         let limit = self.settings.config.vision_max_age_ms;
@@ -511,7 +447,7 @@ impl Link {
         }
     }
 
-    fn on_tick(&mut self, now: u64) {
+    pub(super) fn on_tick(&mut self, now: u64) {
         // The hold: repeat the last approved positions with zero feed-forward.
         let t = self.stream.on_tick(now);
         if t.entered_hold {
@@ -564,355 +500,7 @@ impl Link {
         self.publish_stats_maybe();
     }
 
-    fn states(&mut self, now: u64) -> [VehicleState; VEHICLES] {
-        let timeout_ns = self.settings.config.heartbeat_timeout_ms * 1_000_000;
-        let mut out = [VehicleState::default(); VEHICLES];
-        let (mut hb, mut rej, mut undec, mut send_err) = (0, 0, 0, 0);
-        let (mut damaged, mut v1, mut unsigned, mut badsig) = (0, 0, 0, 0);
-        let (mut foreign, mut peer_changes) = (0, 0);
-        for v in &self.vehicles {
-            let t = v.telemetry();
-            let i = v.spec.index;
-            hb += t.heartbeats;
-            rej += t.rejected;
-            undec += t.undecodable;
-            damaged += t.damaged;
-            v1 += t.mavlink1;
-            unsigned += t.unsigned;
-            badsig += t.bad_signature;
-            foreign += t.foreign;
-            peer_changes += t.peer_changes;
-            send_err += v.send_errors();
-            out[i] = VehicleState {
-                last_heartbeat_ns: t.last_heartbeat_ns,
-                heartbeats: t.heartbeats,
-                setpoints_sent: self.setpoints_sent[i],
-                vision_sent: self.vision_sent[i],
-                rejected: t.refused(),
-                custom_mode: t.custom_mode,
-                system_id: t.system_id,
-                base_mode: t.base_mode,
-                system_status: t.system_status,
-                armed: u8::from(t.armed),
-                landed_state: t.landed_state,
-                link_ok: u8::from(t.link_ok(now, timeout_ns)),
-                link_hold: u8::from(self.stream.holding_vehicle(i)),
-                flight: FlightState::Idle as u8,
-            };
-        }
-        for (k, v) in self.vehicles.iter().enumerate() {
-            out[v.spec.index].flight = self.flights[k].state() as u8;
-        }
-        self.counters.heartbeats_in = hb;
-        self.counters.rejected = rej;
-        self.counters.undecodable = undec;
-        self.counters.damaged = damaged;
-        self.counters.mavlink1 = v1;
-        self.counters.unsigned = unsigned;
-        self.counters.bad_signature = badsig;
-        self.counters.foreign = foreign;
-        self.counters.peer_changes = peer_changes;
-        self.counters.send_errors = send_err;
-        out
-    }
-
-    /// The pre-flight parameter reads due, and the `link/preflight` report every REPORT_NS.
-    fn preflight_tick(&mut self, now: u64) {
-        for k in 0..self.vehicles.len() {
-            let t = self.vehicles[k].telemetry();
-            for m in self.param_readers[k].due(now, &t) {
-                self.write(k, &m);
-            }
-        }
-        if now < self.next_preflight_ns {
-            return;
-        }
-        self.next_preflight_ns = now + crate::preflight::REPORT_NS;
-        let mut vehicles = [perch_ipc::VehicleReport::default(); VEHICLES];
-        for (k, v) in self.vehicles.iter().enumerate() {
-            let t = v.telemetry();
-            vehicles[v.spec.index] =
-                crate::preflight::report(&t, &self.param_readers[k], &self.round_trips[k]);
-        }
-        if let Err(e) = self
-            .preflight
-            .publish(|seq, publish_ns| perch_ipc::LinkPreflight {
-                seq,
-                publish_ns,
-                vehicles,
-            })
-        {
-            if let Some(n) = self.publish_log.hit(now) {
-                tracing::warn!("{e} ({n} times since the last report)");
-            }
-        }
-    }
-
-    fn publish_status(&mut self, states: [VehicleState; VEHICLES], now: u64) {
-        let operator_ack = self.last_operator_id.map_or(0, perch_ipc::ack);
-        if let Err(e) = self.status.publish(|seq, publish_ns| VehicleStatus {
-            seq,
-            publish_ns,
-            vehicles: states,
-            operator_ack,
-            _pad: [0; 4],
-        }) {
-            if let Some(n) = self.publish_log.hit(now) {
-                tracing::warn!("{e} ({n} times since the last report)");
-            }
-        }
-        self.last_status = Some(states);
-        self.last_status_ns = now;
-    }
-
-    fn counter_list(&self) -> [(&'static str, u64); 14] {
-        let c = &self.counters;
-        [
-            ("setpoints", c.setpoints),
-            ("vision", c.vision),
-            ("heartbeats-in", c.heartbeats_in),
-            ("rejected", c.rejected),
-            ("send-errors", c.send_errors),
-            ("link-holds", c.link_holds),
-            ("undecodable", c.undecodable),
-            ("dropped-inputs", c.dropped_inputs),
-            ("damaged", c.damaged),
-            ("mavlink1", c.mavlink1),
-            ("unsigned", c.unsigned),
-            ("bad-signature", c.bad_signature),
-            ("foreign", c.foreign),
-            ("peer-changes", c.peer_changes),
-        ]
-    }
-
-    fn publish_stats_maybe(&mut self) {
-        let counters = self.counter_list();
-        let f = &mut self.figures;
-        self.stats.maybe_publish(
-            &mut [
-                &mut f.setpoint_latency,
-                &mut f.setpoint_hops,
-                &mut f.command_hop,
-                &mut f.vision_latency,
-                &mut f.setpoint_interval,
-                &mut f.timesync_rtt,
-            ],
-            &counters,
-        );
-    }
-
-    fn publish_stats(&mut self) {
-        let counters = self.counter_list();
-        let f = &self.figures;
-        self.stats.publish(
-            &[
-                &f.setpoint_latency,
-                &f.setpoint_hops,
-                &f.command_hop,
-                &f.vision_latency,
-                &f.setpoint_interval,
-                &f.timesync_rtt,
-            ],
-            &counters,
-        );
-    }
-
-    fn flight_summary(&self) -> String {
-        self.vehicles
-            .iter()
-            .zip(&self.flights)
-            .map(|(v, f)| format!("{}: {}", v.spec.config.name, f.state()))
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
-
-    fn heartbeat_view(&self, k: usize, now: u64) -> HeartbeatView {
-        let t = self.vehicles[k].telemetry();
-        HeartbeatView {
-            link_ok: t.link_ok(now, self.settings.config.heartbeat_timeout_ms * 1_000_000),
-            armed: t.armed,
-            custom_mode: t.custom_mode,
-        }
-    }
-
-    fn log_transition(&self, k: usize, out: &FlightOut) {
-        let Some(t) = &out.transition else {
-            return;
-        };
-        let name = &self.vehicles[k].spec.config.name;
-        match t.to {
-            FlightState::Refused => {
-                tracing::error!(vehicle = %name, "flight {} -> {}: {}", t.from, t.to, t.why)
-            }
-            FlightState::LeftOffboard => {
-                tracing::warn!(vehicle = %name, "flight {} -> {}: {}", t.from, t.to, t.why)
-            }
-            _ => tracing::info!(vehicle = %name, "flight {} -> {}: {}", t.from, t.to, t.why),
-        }
-    }
-
-    fn on_operator(&mut self, req: &OperatorRequest) {
-        let now = now_ns();
-        if self.last_operator_id == Some(req.id) {
-            return;
-        }
-        self.last_operator_id = Some(req.id);
-        let op = match OperatorOp::try_from(req.op) {
-            Ok(op) => op,
-            Err(e) => {
-                self.dropped(format_args!("operator request {}: {e}", req.id));
-                return;
-            }
-        };
-        if !matches!(op, OperatorOp::Start | OperatorOp::Stop) {
-            return; // land, abort, hold, resume are guidance's and safety's
-        }
-        // aged on arrival by this process's clock: a future stamp never passes
-        if let Err(e) = req.age_on_arrival(now) {
-            self.dropped(format_args!("operator {op} request {} {e}", req.id));
-            return;
-        }
-        tracing::info!("operator request {}: {op}", req.id);
-        for k in 0..self.vehicles.len() {
-            let hb = self.heartbeat_view(k, now);
-            let t = match op {
-                OperatorOp::Start => {
-                    let t = self.flights[k].start();
-                    if t.is_none() {
-                        tracing::warn!(
-                            vehicle = %self.vehicles[k].spec.config.name,
-                            "operator Start ignored: the flight is {}",
-                            self.flights[k].state()
-                        );
-                    }
-                    t
-                }
-                _ => self.flights[k].stop(now, &hb),
-            };
-            let out = FlightOut {
-                send: None,
-                transition: t,
-            };
-            self.log_transition(k, &out);
-        }
-    }
-
-    fn on_touchdown(&mut self, now: u64) {
-        for k in 0..self.vehicles.len() {
-            if self.vehicles[k].spec.index == BODY_FOLLOWER {
-                let out = FlightOut {
-                    send: None,
-                    transition: self.flights[k].touchdown(now),
-                };
-                self.log_transition(k, &out);
-            }
-        }
-    }
-
-    fn send_request(&mut self, k: usize, request: Request, confirmation: u8) {
-        let v = &self.vehicles[k];
-        let msg = request.message(
-            v.spec.config.system_id,
-            v.spec.config.component_id,
-            confirmation,
-        );
-        let level_retry = confirmation > 0;
-        if level_retry {
-            tracing::info!(
-                vehicle = %v.spec.config.name,
-                "{}: retry {confirmation}",
-                request.name()
-            );
-        } else {
-            tracing::info!(vehicle = %v.spec.config.name, "{}: sent", request.name());
-        }
-        self.commands_sent += 1;
-        self.write(k, &msg);
-    }
-
-    fn protocol_tick(&mut self, now: u64) {
-        let timesync_due = now >= self.next_timesync_ns;
-        if timesync_due {
-            self.next_timesync_ns += self.settings.config.timesync_period_ms * 1_000_000;
-            if self.next_timesync_ns <= now {
-                self.next_timesync_ns = now + self.settings.config.timesync_period_ms * 1_000_000;
-            }
-        }
-        for k in 0..self.vehicles.len() {
-            self.drain_events(k);
-            let hb = self.heartbeat_view(k, now);
-            let name = self.vehicles[k].spec.config.name.clone();
-            // Heartbeat loss and recovery.
-            if hb.link_ok != self.link_was_ok[k] {
-                self.link_was_ok[k] = hb.link_ok;
-                if hb.link_ok {
-                    tracing::info!(vehicle = %name, "heartbeat seen: asking for the message rates");
-                    let requests = self.message_requests();
-                    self.setups[k].begin(&requests);
-                } else if self.flights[k].engaged() {
-                    tracing::error!(
-                        vehicle = %name,
-                        "vehicle LOST while {}: no heartbeat for {} ms",
-                        self.flights[k].state(),
-                        self.settings.config.heartbeat_timeout_ms
-                    );
-                } else if self.vehicles[k].telemetry().heartbeats > 0 {
-                    tracing::warn!(
-                        vehicle = %name,
-                        "vehicle lost: no heartbeat for {} ms",
-                        self.settings.config.heartbeat_timeout_ms
-                    );
-                }
-            }
-            // The offboard protocol.
-            let out = self.flights[k].tick(now, &hb);
-            self.log_transition(k, &out);
-            if let Some((r, c)) = out.send {
-                self.send_request(k, r, c);
-            }
-            // The message rates.
-            if hb.link_ok {
-                let s = self.setups[k].tick(now, &hb, self.rule);
-                if let Some((r, c)) = s.send {
-                    self.send_request(k, r, c);
-                }
-                if let Some(r) = s.accepted {
-                    tracing::info!(vehicle = %name, "{r:?} accepted");
-                }
-                if let Some((_, why)) = s.refused {
-                    tracing::warn!(vehicle = %name, "{why}: the vehicle keeps its own rate");
-                }
-            }
-            // Our TIMESYNC request (tc1 = 0, ts1 = our time).
-            if timesync_due && hb.link_ok {
-                let v = &self.vehicles[k];
-                let msg = MavMessage::TIMESYNC(TIMESYNC_DATA {
-                    tc1: 0,
-                    ts1: now_ns() as i64,
-                    target_system: v.spec.config.system_id,
-                    target_component: v.spec.config.component_id,
-                });
-                self.write(k, &msg);
-            }
-        }
-    }
-
-    fn message_requests(&self) -> Vec<Request> {
-        let r = self.settings.config.message_interval_hz;
-        [
-            (MSG_EXTENDED_SYS_STATE, r.extended_sys_state),
-            (MSG_LOCAL_POSITION_NED, r.local_position_ned),
-        ]
-        .into_iter()
-        .filter(|(_, hz)| *hz > 0.0)
-        .map(|(message_id, hz)| Request::MessageInterval {
-            message_id,
-            interval_us: (1e6 / hz) as f32,
-        })
-        .collect()
-    }
-
-    fn drain_events(&mut self, k: usize) {
+    pub(super) fn drain_events(&mut self, k: usize) {
         while let Some(e) = self.vehicles[k].next_event() {
             match e {
                 RxEvent::Ack { command, result } => {
