@@ -37,13 +37,22 @@ struct Crate {
 }
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 fn workspace() -> BTreeMap<String, Crate> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = std::process::Command::new(cargo)
-        .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--no-deps",
+            "--offline",
+        ])
         .current_dir(root())
         .output()
         .expect("cargo metadata runs");
@@ -63,7 +72,11 @@ fn workspace() -> BTreeMap<String, Crate> {
     for p in packages {
         let manifest = PathBuf::from(p["manifest_path"].as_str().unwrap());
         let dir = manifest.parent().unwrap().to_path_buf();
-        let rel = dir.strip_prefix(&root).unwrap().to_string_lossy().to_string();
+        let rel = dir
+            .strip_prefix(&root)
+            .unwrap()
+            .to_string_lossy()
+            .to_string();
         let floor = if rel == "ipc-types" || rel.starts_with("libs/") {
             Floor::Bottom
         } else if rel == "procs/supervisor" {
@@ -139,7 +152,11 @@ fn processes_meet_only_through_the_contract() {
             }
         }
     }
-    assert!(wrong.is_empty(), "dependencies across the floors:\n{}", wrong.join("\n"));
+    assert!(
+        wrong.is_empty(),
+        "dependencies across the floors:\n{}",
+        wrong.join("\n")
+    );
 }
 
 /// The top-level module each file of `src` belongs to (`src/a.rs` and `src/a/b.rs` -> `a`),
@@ -160,7 +177,12 @@ fn modules(src: &Path) -> BTreeMap<String, Vec<PathBuf>> {
     let mut m: BTreeMap<String, Vec<PathBuf>> = BTreeMap::new();
     for f in files {
         let rel = f.strip_prefix(src).unwrap();
-        let first = rel.components().next().unwrap().as_os_str().to_string_lossy();
+        let first = rel
+            .components()
+            .next()
+            .unwrap()
+            .as_os_str()
+            .to_string_lossy();
         let module = first.trim_end_matches(".rs").to_string();
         if matches!(module.as_str(), "lib" | "main" | "bin") {
             continue;
@@ -245,7 +267,11 @@ fn no_circles_between_the_files_of_a_crate() {
             }
         }
     }
-    assert!(circles.is_empty(), "modules in circles:\n{}", circles.join("\n"));
+    assert!(
+        circles.is_empty(),
+        "modules in circles:\n{}",
+        circles.join("\n")
+    );
 }
 
 #[test]
