@@ -219,7 +219,11 @@ fn assert_suffix(sdk: &Value, f: &FrameOfData, v: NatNetVersion, ctx: &str) {
     assert_eq!(sdk["transmit"].as_u64(), Some(t.transmit), "{ctx}");
     assert_eq!(sdk["param"].as_i64(), f.params.map(i64::from), "{ctx}");
     if v.at_least(4, 1) {
-        let p = f.precision_timestamp.unwrap();
+        // the arena's frames carry none: the encoder writes an absent field as 0
+        let p = f.precision_timestamp.unwrap_or(PrecisionTimestamp {
+            secs: 0,
+            fraction: 0,
+        });
         assert_eq!(sdk["prec_secs"].as_u64(), Some(p.secs as u64), "{ctx}");
         assert_eq!(sdk["prec_frac"].as_u64(), Some(p.fraction as u64), "{ctx}");
     }
