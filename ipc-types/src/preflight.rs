@@ -1,7 +1,13 @@
-//! `link/preflight`: what `perch preflight` needs from the vehicles that only the link can
-//! read (the link owns the vehicles' MAVLink endpoints): the PX4 parameters that matter (read
-//! with PARAM_REQUEST_READ), the heartbeat's autopilot, heartbeats from a system id other than
-//! the configured one, the vehicle's own LOCAL_POSITION_NED and the TIMESYNC round trip.
+//! What `perch preflight` needs from the processes, published by each process about itself so
+//! that the check never reads another process's configuration:
+//! - `link/preflight` ([`LinkPreflight`]): what only the link can read from the vehicles (it owns
+//!   their MAVLink endpoints): the configured system id, the PX4 parameters that matter (read
+//!   with PARAM_REQUEST_READ), the heartbeat's autopilot, heartbeats from a system id other than
+//!   the configured one, the vehicle's own LOCAL_POSITION_NED and the TIMESYNC round trip.
+//! - `mocap/facts` ([`MocapFacts`]): how mocap reads Motive: the command address, the NatNet
+//!   version, the up axis and the two rigid bodies.
+//! - `guidance/facts` ([`GuidanceFacts`]): the speeds guidance may command and the contact
+//!   geometry, which PX4's limits and the resting vehicles are checked against.
 
 use iceoryx2::prelude::ZeroCopySend;
 use serde::Serialize;
@@ -77,8 +83,11 @@ pub struct VehicleReport {
     pub autopilot: u8,
     /// MAV_TYPE of the vehicle's heartbeat.
     pub mav_type: u8,
+    /// The system id the link is configured with for this vehicle (0: no such vehicle
+    /// configured; MAVLink system ids start at 1).
+    pub system_id: u8,
     /// Explicit padding, always 0.
-    pub _pad: [u8; 5],
+    pub _pad: [u8; 4],
     /// [`PREFLIGHT_PARAMS`] in order.
     pub params: [ParamReading; PREFLIGHT_PARAM_COUNT],
 }
@@ -94,4 +103,153 @@ pub struct LinkPreflight {
     pub publish_ns: u64,
     /// `[target, follower]`.
     pub vehicles: [VehicleReport; VEHICLES],
+}
+
+/// Bytes of a [`FactText`].
+pub const FACT_TEXT_BYTES: usize = 64;
+
+/// A fixed-size, NUL-padded UTF-8 text of a facts message (a rigid body's name in Motive).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct FactText {
+    bytes: [u8; FACT_TEXT_BYTES],
+}
+
+impl FactText {
+    /// The text, or `None` when it does not fit in [`FACT_TEXT_BYTES`] or holds a NUL byte.
+    pub fn new(s: &str) -> Option<Self> {
+        if s.len() > FACT_TEXT_BYTES || s.as_bytes().contains(&0) {
+            return None;
+        }
+        let mut bytes = [0u8; FACT_TEXT_BYTES];
+        bytes[..s.len()].copy_from_slice(s.as_bytes());
+        Some(Self { bytes })
+    }
+    /// The text (`None`: invalid UTF-8 from a foreign writer).
+    pub fn as_str(&self) -> Option<&str> {
+        let end = self
+            .bytes
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(FACT_TEXT_BYTES);
+        std::str::from_utf8(&self.bytes[..end]).ok()
+    }
+    /// True when no text was set.
+    pub fn is_empty(&self) -> bool {
+        self.bytes[0] == 0
+    }
+}
+
+impl Default for FactText {
+    fn default() -> Self {
+        Self {
+            bytes: [0; FACT_TEXT_BYTES],
+        }
+    }
+}
+
+impl Serialize for FactText {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.as_str().unwrap_or("?"))
+    }
+}
+
+/// [`MocapFacts::up_axis`]: Motive streams Y up (its default).
+pub const UP_AXIS_Y: u8 = b'y';
+/// [`MocapFacts::up_axis`]: Motive streams Z up.
+pub const UP_AXIS_Z: u8 = b'z';
+
+/// One rigid body as mocap is configured to pick it from Motive's frames.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[repr(C)]
+pub struct BodyFact {
+    /// Motive's streaming id (when [`BodyFact::by_name`] is 0).
+    pub id: i32,
+    /// 1: the body is given by its name in Motive ([`BodyFact::name`]), mapped to an id by
+    /// MODELDEF; 0: by its id.
+    pub by_name: u8,
+    /// Explicit padding, always 0.
+    pub _pad: [u8; 3],
+    /// The rigid body's name in Motive (empty when given by id).
+    pub name: FactText,
+}
+
+/// `perch/v1/<ns>/mocap/facts`: how mocap reads Motive, at 1 Hz (history 1, so a late
+/// subscriber has it at once).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("perch.v1.MocapFacts")]
+#[repr(C)]
+pub struct MocapFacts {
+    /// This publisher's sequence number.
+    pub seq: u64,
+    /// When this sample was published, CLOCK_MONOTONIC ns.
+    pub publish_ns: u64,
+    /// Motive's command address: the IP as 16 bytes (an IPv4 address mapped into IPv6,
+    /// `::ffff:a.b.c.d`).
+    pub command_ip: [u8; 16],
+    /// Motive's command port (0: no command channel, mocap only listens, or not a live source).
+    pub command_port: u16,
+    /// The configured NatNet version `[major, minor]` (`[0, 0]`: "auto", SERVERINFO's).
+    pub natnet_version: [u8; 2],
+    /// The up axis mocap converts from: [`UP_AXIS_Y`] or [`UP_AXIS_Z`].
+    pub up_axis: u8,
+    /// 1: a live source (Motive over UDP); 0: a replay of a capture or a recording.
+    pub live: u8,
+    /// Explicit padding, always 0.
+    pub _pad: [u8; 2],
+    /// `[target, follower]`.
+    pub bodies: [BodyFact; VEHICLES],
+}
+
+impl MocapFacts {
+    /// Motive's command address, when mocap has a command channel.
+    pub fn command_server(&self) -> Option<std::net::SocketAddr> {
+        if self.command_port == 0 {
+            return None;
+        }
+        let v6 = std::net::Ipv6Addr::from(self.command_ip);
+        let ip = match v6.to_ipv4_mapped() {
+            Some(v4) => std::net::IpAddr::V4(v4),
+            None => std::net::IpAddr::V6(v6),
+        };
+        Some(std::net::SocketAddr::new(ip, self.command_port))
+    }
+
+    /// Sets [`MocapFacts::command_ip`] and [`MocapFacts::command_port`] from an address.
+    pub fn set_command_server(&mut self, server: std::net::SocketAddr) {
+        self.command_ip = match server.ip() {
+            std::net::IpAddr::V4(v4) => v4.to_ipv6_mapped().octets(),
+            std::net::IpAddr::V6(v6) => v6.octets(),
+        };
+        self.command_port = server.port();
+    }
+}
+
+/// `perch/v1/<ns>/guidance/facts`: the speeds guidance may command and the contact geometry,
+/// at 1 Hz (history 1). Speeds are magnitudes, m/s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("perch.v1.GuidanceFacts")]
+#[repr(C)]
+pub struct GuidanceFacts {
+    /// This publisher's sequence number.
+    pub seq: u64,
+    /// When this sample was published, CLOCK_MONOTONIC ns.
+    pub publish_ns: u64,
+    /// The highest relative descent speed any of the laws may command from the configured
+    /// start, m/s: the largest of the three below.
+    pub descent_mps: f64,
+    /// Bang-bang's peak descent speed from the start height at rest (its switching point).
+    pub bang_bang_mps: f64,
+    /// Bang-zero-bang's speed bound (`vmax`).
+    pub bang_zero_bang_mps: f64,
+    /// The jerk-limited law's speed bound (`vmax`).
+    pub jerk_limited_mps: f64,
+    /// The start height `z_r(t_0)` above the platform the laws start from, m.
+    pub start_z_r_m: f64,
+    /// Positioning's climb speed (the take-off and the abort), m/s.
+    pub climb_mps: f64,
+    /// Positioning's horizontal speed, m/s.
+    pub horizontal_mps: f64,
+    /// `z_r` of the rigid-body origins at contact: `platform_height_m + gear_offset_m`, m.
+    pub contact_z_r_m: f64,
 }

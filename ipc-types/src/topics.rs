@@ -42,6 +42,10 @@ pub enum Topic {
     Fault,
     /// [`crate::LinkPreflight`] from link: parameters, autopilot, local position, TIMESYNC.
     Preflight,
+    /// [`crate::MocapFacts`] from mocap: how it reads Motive.
+    MocapFacts,
+    /// [`crate::GuidanceFacts`] from guidance: its speeds and the contact geometry.
+    GuidanceFacts,
 }
 
 /// The stats topics of the pipeline's processes, in pipeline order.
@@ -98,6 +102,8 @@ impl Topic {
             Topic::Truth => "arena/truth".to_string(),
             Topic::Fault => "arena/fault".to_string(),
             Topic::Preflight => "link/preflight".to_string(),
+            Topic::MocapFacts => "mocap/facts".to_string(),
+            Topic::GuidanceFacts => "guidance/facts".to_string(),
         };
         format!("perch/{CONTRACT}/{ns}/{tail}")
     }

@@ -369,6 +369,20 @@ pub fn bang_zero_bang_continuous(z: f64, dz: f64, bounds: &Bounds, vmax: f64) ->
     }
 }
 
+/// Bang-bang's peak closing speed `|dz_r^o|` from a start at rest at `z0` (m), m/s: the speed at
+/// its switching point. Closing at `a` from rest, the state meets the braking parabola
+/// `z = dz^2 / (2b)` (eq. 11, corrected) where `z0 - dz^2 / (2a) = dz^2 / (2b)`, so
+/// `|dz| = sqrt(2 z0 a b / (a + b))`: 0.537 m/s from Table 1's limits and `z0 = 1.5` m. The
+/// discrete law of [`BangBang`] peaks within one tick's speed change `a dt` of it (tested).
+/// 0 for `z0 <= 0` (already landed).
+pub fn bang_bang_peak_speed(z0: f64, bounds: &Bounds) -> f64 {
+    let (a, b) = (bounds.acc, bounds.brake());
+    if !(z0 > 0.0) || !(a > 0.0) || !(b > 0.0) {
+        return 0.0;
+    }
+    (2.0 * z0 * a * b / (a + b)).sqrt()
+}
+
 /// The stopping distance of the discrete integrator of eqs. 17-18 under braking `b > 0` from
 /// `dz` with step `h`: `D(v) = -h Σ_{k=1..m} (v + kbh)`, `m = floor(-v/(bh))` (0 when not closing).
 pub fn discrete_stopping_distance(dz: f64, b: f64, h: f64) -> f64 {
@@ -425,6 +439,33 @@ mod tests {
             let c = stopping_distance(v, b);
             assert!(d0 <= c + 1e-12 && c - d0 <= -v * H / 2.0 + b * H * H);
         }
+    }
+
+    #[test]
+    fn bang_bang_peaks_at_its_switching_point() {
+        let bounds = Bounds {
+            dec: -2.5,
+            acc: 0.1,
+        };
+        let peak = bang_bang_peak_speed(1.5, &bounds);
+        assert!((peak - 0.5370).abs() < 1e-4, "Table 1 from 1.5 m: {peak}");
+        // the discrete law from rest at 1.5 m reaches it within one tick's speed change
+        let law = BangBang { bounds };
+        let mut s = RefState::initial(1.5, 0.0);
+        let mut fastest = 0.0f64;
+        for _ in 0..2000 {
+            law.step(&mut s, H);
+            fastest = fastest.max(-s.dz_r);
+            if s.landed {
+                break;
+            }
+        }
+        assert!(s.landed);
+        assert!(
+            (fastest - peak).abs() <= bounds.acc * H + 1e-9,
+            "discrete peak {fastest}, continuous {peak}"
+        );
+        assert_eq!(bang_bang_peak_speed(0.0, &bounds), 0.0);
     }
 
     #[test]

@@ -13,7 +13,9 @@
 //!   lands on `z_r^o = 0` without overshoot. The derivations are in the docs of [`Law`].
 //! - [`Guidance`]: the state machine, pure and deterministic (the same frames, verdicts and ticks
 //!   give bit-identical setpoints).
-//! - [`run`]: the process loop (iceoryx2 in and out, the drift-free 100 Hz timer, stats).
+//! - [`run`]: the process loop (iceoryx2 in and out, the drift-free 100 Hz timer, stats), and
+//!   at 1 Hz the speeds it may command and the contact geometry ([`facts`]) on
+//!   `guidance/facts` for `perch preflight`.
 //!
 //! ## Phases ([`Guidance`])
 //! `Idle` (valid setpoints holding each vehicle where it was at idle entry, so the link can
@@ -117,6 +119,7 @@
 //! ```
 
 mod config;
+mod facts;
 mod frame_lock;
 mod guidance;
 mod jerk;
@@ -128,12 +131,13 @@ pub use config::{
     LoadConfigError, PositioningConfig, ReferenceTarget, TerminalConfig, TouchdownConfig,
     WakeConfig, SECTION,
 };
+pub use facts::{facts, FactsOutlet, FACTS_PERIOD_NS};
 pub use frame_lock::{FrameLock, FrameLockConfig, LockState};
 pub use guidance::{Guidance, GuidanceCounters, LandRefused, LandingReport, NoTakeOver, TakeOver};
 pub use jerk::{integrate, velocity_change, JerkLimited, JerkLimits, Phase as JerkPhase, Profile};
 pub use laws::{
-    bang_bang_continuous, bang_zero_bang_continuous, curve_velocity, discrete_stopping_distance,
-    predicted_rest_position, stopping_distance, AnyLaw, BangBang, BangZeroBang, Bounds, Law,
-    RefState, TOUCHDOWN_EPS,
+    bang_bang_continuous, bang_bang_peak_speed, bang_zero_bang_continuous, curve_velocity,
+    discrete_stopping_distance, predicted_rest_position, stopping_distance, AnyLaw, BangBang,
+    BangZeroBang, Bounds, Law, RefState, TOUCHDOWN_EPS,
 };
 pub use run::{run, RunError, RunSummary, PROCESS};

@@ -63,6 +63,7 @@ pub fn run(
     let operator = node.reader_buffered::<OperatorRequest>(Topic::Operator, 16)?;
     let mut setpoints = node.outlet::<Setpoint>(Topic::Setpoint)?;
     let mut stats = StatsOutlet::new(&node, PROCESS)?;
+    let mut facts = crate::facts::FactsOutlet::new(&node, cfg)?;
 
     let period = Duration::from_millis(cfg.period_ms);
     let period_ns = period.as_nanos() as u64;
@@ -235,6 +236,7 @@ pub fn run(
         let done = now_ns();
         compute.record(done.saturating_sub(t0));
         timer.shift(lock.correction(timer.next_deadline_ns(), done));
+        facts.maybe_publish(done);
         let c = g.counters();
         stats.maybe_publish(
             &mut [&mut wake, &mut compute, &mut frame_age],

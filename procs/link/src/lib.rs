@@ -32,8 +32,9 @@
 //!   (MAV_CMD_SET_MESSAGE_INTERVAL) once its heartbeat is seen, and again when it comes back;
 //! - reads the PX4 parameters `perch preflight` checks (PARAM_REQUEST_READ after the first
 //!   heartbeat, again when unanswered after 1 s or older than 10 s; PX4's bytewise integers
-//!   decoded) and publishes `link/preflight` at 2 Hz with them, the autopilot, heartbeats from
-//!   other system ids, LOCAL_POSITION_NED and the TIMESYNC round trips (module `preflight`:
+//!   decoded) and publishes `link/preflight` at 2 Hz with them, each vehicle's configured
+//!   system id, the autopilot, heartbeats from other system ids, LOCAL_POSITION_NED and the
+//!   TIMESYNC round trips (module `preflight`:
 //!   the link owns the vehicles' endpoints, so the check reads through it);
 //! - answers the vehicles' TIMESYNC requests and sends its own at 1 Hz: the round trip is the
 //!   `timesync-rtt` figure, the offset (vehicle clock minus ours) is logged.

@@ -122,8 +122,13 @@ impl RoundTrips {
     }
 }
 
-/// The report of one vehicle.
-pub fn report(t: &Telemetry, reader: &ParamReader, rtt: &RoundTrips) -> VehicleReport {
+/// The report of one vehicle, whose configured MAVLink system id is `system_id`.
+pub fn report(
+    t: &Telemetry,
+    reader: &ParamReader,
+    rtt: &RoundTrips,
+    system_id: u8,
+) -> VehicleReport {
     let p = t.local_position;
     VehicleReport {
         local_position: p.position.map(f64::from),
@@ -138,7 +143,8 @@ pub fn report(t: &Telemetry, reader: &ParamReader, rtt: &RoundTrips) -> VehicleR
         foreign_system_id: t.foreign_system_id,
         autopilot: t.autopilot,
         mav_type: t.mav_type,
-        _pad: [0; 5],
+        system_id,
+        _pad: [0; 4],
         params: t.params,
     }
 }
@@ -228,8 +234,12 @@ mod tests {
         // ten seconds later the answered one is old: asked again
         let later = r.due(11_000_000_000, &t);
         assert_eq!(later.len(), PREFLIGHT_PARAM_COUNT);
-        let rep = report(&t, &r, &RoundTrips::default());
+        let rep = report(&t, &r, &RoundTrips::default(), 2);
         assert_eq!(rep.params[1].value, 15.0);
+        assert_eq!(
+            rep.system_id, 2,
+            "the configured system id travels with the report"
+        );
         assert_eq!(rep.param_requests, 3 * PREFLIGHT_PARAM_COUNT as u64 - 1);
     }
 

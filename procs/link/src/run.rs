@@ -634,8 +634,12 @@ impl Link {
         let mut vehicles = [perch_ipc::VehicleReport::default(); VEHICLES];
         for (k, v) in self.vehicles.iter().enumerate() {
             let t = v.telemetry();
-            vehicles[v.spec.index] =
-                crate::preflight::report(&t, &self.param_readers[k], &self.round_trips[k]);
+            vehicles[v.spec.index] = crate::preflight::report(
+                &t,
+                &self.param_readers[k],
+                &self.round_trips[k],
+                v.spec.config.system_id,
+            );
         }
         if let Err(e) = self
             .preflight

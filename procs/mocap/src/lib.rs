@@ -4,7 +4,9 @@
 //! multicast) or replays them from a pcap/pcapng capture (or a perch recording), decodes them, picks the two rigid
 //! bodies (target = carrier, follower = lander), converts them to NED and publishes one
 //! [`perch_ipc::MocapFrame`] per new frame on `perch/v1/<ns>/mocap/frame` (send + notify),
-//! with its figures on `perch/v1/<ns>/mocap/stats` at 1 Hz. The crate also holds
+//! with its figures on `perch/v1/<ns>/mocap/stats` at 1 Hz, and how it reads Motive (command
+//! address, NatNet version, up axis, the bodies: [`facts`]) on `perch/v1/<ns>/mocap/facts` at
+//! 1 Hz for `perch preflight`. The crate also holds
 //! `perch-natnet-sim`, a NatNet 3.0 sender of two moving bodies that stands in for the arena.
 //! With `server` set, mocap is a NatNet client on Motive's command channel ([`Session`]):
 //! SERVERINFO picks the decoder, MODELDEF maps bodies by name, KEEPALIVE holds a unicast
@@ -145,6 +147,7 @@
 mod capture;
 mod config;
 mod convert;
+mod facts;
 mod natnet;
 mod process;
 mod recording;
@@ -161,6 +164,7 @@ pub use convert::{
     capture_ns, capture_ns_echo, position_from_ned, position_to_ned, quat_from_ned, quat_to_ned,
     FrameMapper, TimeSource, UpAxis, ECHO_SLACK_NS, MAX_VELOCITY_GAP_NS,
 };
+pub use facts::{facts, FactsError, FactsOutlet, FACTS_PERIOD_NS};
 pub use natnet::{
     decode, decode_frame, encode_connect, encode_echo_request, encode_echo_response, encode_empty,
     encode_frame, encode_model_def, encode_server_info, message_id, peek_message_id, split_header,

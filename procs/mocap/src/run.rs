@@ -235,12 +235,14 @@ fn linger(linger_ms: u64, shutdown: &Shutdown, mut tick: impl FnMut()) {
 
 /// Runs the process until `shutdown` or the end of a replay (plus
 /// `replay_end_linger_ms`): publishes one [`MocapFrame`] per
-/// new frame on `mocap/frame` of namespace `ns` and its stats on `mocap/stats`.
+/// new frame on `mocap/frame` of namespace `ns`, its stats on `mocap/stats` and its
+/// configuration's facts on `mocap/facts` (1 Hz each).
 pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummary, RunError> {
     let (mut source, clock_hz) = open_source(cfg)?;
     let node = PerchNode::new(PROCESS, ns)?;
     let mut outlet = node.outlet::<MocapFrame>(Topic::Frame)?;
     let mut stats = StatsOutlet::new(&node, PROCESS)?;
+    let mut facts = crate::facts::FactsOutlet::new(&node, cfg)?;
     let mut decode = Figures::new("decode", 0);
     let fixed = |b: &BodyRef| match b {
         BodyRef::Id(id) => *id,
@@ -284,6 +286,7 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
             Event::Idle => None,
             Event::End => {
                 linger(cfg.end_linger_ms, shutdown, || {
+                    facts.maybe_publish(now_ns());
                     stats.maybe_publish(
                         &mut [&mut decode],
                         &stat_counters(&processor, source.session(), source.foreign()),
@@ -355,6 +358,7 @@ pub fn run(cfg: &MocapConfig, ns: &str, shutdown: &Shutdown) -> Result<RunSummar
                 s.request_model(now_ns());
             }
         }
+        facts.maybe_publish(now_ns());
         stats.maybe_publish(
             &mut [&mut decode],
             &stat_counters(&processor, source.session(), source.foreign()),

@@ -49,8 +49,9 @@ pub use operator::{
     report, report_file, simple as operator, Operator, Recording, Watch,
 };
 pub use preflight::{
-    check_param, evaluate, observe, probe_server, render as render_preflight, run as preflight,
-    Expected, Item, Observed, PreflightConfig, PreflightError, ServerSeen, Status,
+    check_param, evaluate, mocap_expected, observe, probe_server, render as render_preflight,
+    run as preflight, Expected, FactError, Item, MocapExpected, ObserveError, Observed,
+    PreflightConfig, PreflightConfigError, PreflightError, ProbeError, ServerSeen, Status,
 };
 pub use top::run as top;
 pub use up::{run as up, UpError, STOP_GRACE};
