@@ -36,19 +36,47 @@ const MSG_HEARTBEAT: u32 = 0;
 /// Running the bench failed.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
-    /// Set-up failed.
+    /// The iceoryx2 node.
     #[error("bench set-up failed: {0}")]
-    Setup(String),
-}
-
-fn setup<E: std::fmt::Display>(e: E) -> BenchError {
-    BenchError::Setup(e.to_string())
+    Node(#[from] perch_common::NodeError),
+    /// A service.
+    #[error("bench set-up failed: {0}")]
+    Open(#[from] perch_ipc::OpenError),
+    /// Publishing the bare hop's sample.
+    #[error("bench set-up failed: {0}")]
+    Publish(#[from] perch_common::PublishError),
+    /// The isolated copy of the launch file.
+    #[error("bench set-up failed: {0}")]
+    Launch(#[from] crate::launch::LaunchError),
+    /// The isolated copy of the launch file.
+    #[error("bench set-up failed: {0}")]
+    Isolate(#[from] crate::launch::IsolateError),
+    /// Where this executable is (to start the hop sender).
+    #[error("bench set-up failed: cannot find this executable: {0}")]
+    Exe(std::io::Error),
+    /// A UDP socket of the vehicle tap.
+    #[error("bench set-up failed: cannot bind the vehicle tap: {0}")]
+    Tap(std::io::Error),
+    /// The launch file lacks a process the bench runs.
+    #[error("bench set-up failed: the launch file has no process `{0}` for the bench")]
+    NoProcess(String),
+    /// A process could not be started.
+    #[error("bench set-up failed: cannot start `{what}`: {cause}")]
+    Start {
+        /// The command (or the view client's shell line).
+        what: String,
+        /// The OS's reason.
+        cause: std::io::Error,
+    },
+    /// A measuring thread panicked.
+    #[error("bench set-up failed: the {0} panicked")]
+    Panicked(&'static str),
 }
 
 /// `perch __hop-sender`: the sending half of the bare hop.
 pub fn hop_sender(ns: &str, seconds: f64) -> Result<i32, BenchError> {
-    let node = PerchNode::new("bench-hop-sender", ns).map_err(setup)?;
-    let mut out = node.outlet::<BenchHop>(Topic::BenchHop).map_err(setup)?;
+    let node = PerchNode::new("bench-hop-sender", ns)?;
+    let mut out = node.outlet::<BenchHop>(Topic::BenchHop)?;
     let mut timer = PeriodicTimer::new(Duration::from_millis(10));
     let n = (seconds * 100.0) as u64;
     for _ in 0..n {
@@ -57,8 +85,7 @@ pub fn hop_sender(ns: &str, seconds: f64) -> Result<i32, BenchError> {
             seq,
             publish_ns: now,
             ..Default::default()
-        })
-        .map_err(setup)?;
+        })?;
     }
     Ok(0)
 }
@@ -100,7 +127,7 @@ fn baseline(
     });
     let timer = timer_thread
         .join()
-        .map_err(|_| setup("the timer thread panicked"))?;
+        .map_err(|_| BenchError::Panicked("timer thread"))?;
     let hop = bare_hop(seconds, "b", shutdown)?;
     Ok((timer, hop))
 }
@@ -109,14 +136,17 @@ fn baseline(
 /// waits on the listener and takes the sample (namespace suffix `tag`).
 fn bare_hop(seconds: f64, tag: &str, shutdown: &Shutdown) -> Result<Figures, BenchError> {
     let ns = format!("bench{}{tag}", std::process::id());
-    let node = PerchNode::new("bench", &ns).map_err(setup)?;
-    let inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16).map_err(setup)?;
-    let exe = std::env::current_exe().map_err(setup)?;
+    let node = PerchNode::new("bench", &ns)?;
+    let inlet: Inlet<BenchHop> = node.inlet_buffered(Topic::BenchHop, 16)?;
+    let exe = std::env::current_exe().map_err(BenchError::Exe)?;
     let mut sender = Command::new(exe)
         .args(["__hop-sender", "--seconds", &seconds.to_string()])
         .env(perch_ipc::NAMESPACE_ENV, &ns)
         .spawn()
-        .map_err(setup)?;
+        .map_err(|cause| BenchError::Start {
+            what: "perch __hop-sender".into(),
+            cause,
+        })?;
     let mut hop = Figures::new("bare-hop", 0);
     let until = now_ns() + ((seconds + 3.0) * 1e9) as u64;
     loop {
@@ -374,14 +404,14 @@ pub fn run(
     let (timer, hop) = baseline(seconds, rt.clone(), shutdown)?;
     let ns = format!("bench{}p", std::process::id());
     let dir = std::env::temp_dir().join(format!("perch-bench-{}", std::process::id()));
-    let (path, ports) = write_isolated(config, &dir, &ns).map_err(setup)?;
-    let launch = LaunchFile::load(&path).map_err(setup)?;
+    let (path, ports) = write_isolated(config, &dir, &ns)?;
+    let launch = LaunchFile::load(&path)?;
     let socks: Vec<UdpSocket> = ports
         .vehicles
         .iter()
         .map(|p| UdpSocket::bind(("127.0.0.1", *p)))
         .collect::<Result<_, _>>()
-        .map_err(setup)?;
+        .map_err(BenchError::Tap)?;
     let warmup = 2.0;
     let t0 = now_ns();
     let measure_from = t0 + (warmup * 1e9) as u64;
@@ -401,11 +431,9 @@ pub fn run(
         let argv = if *name == "natnet-sim" {
             resolve_command(&sender, &path)
         } else {
-            let spec = launch.process(name).ok_or_else(|| {
-                setup(format!(
-                    "the launch file has no process `{name}` for the bench"
-                ))
-            })?;
+            let spec = launch
+                .process(name)
+                .ok_or_else(|| BenchError::NoProcess(name.to_string()))?;
             resolve_command(&spec.cmd, &path)
         };
         let mut cmd = Command::new(&argv[0]);
@@ -419,7 +447,10 @@ pub fn run(
             .env(perch_common::FIGURES_FROM_ENV, measure_from.to_string())
             .process_group(0)
             .spawn()
-            .map_err(|e| setup(format!("cannot start `{}`: {e}", argv[0])))?;
+            .map_err(|cause| BenchError::Start {
+                what: argv[0].clone(),
+                cause,
+            })?;
         children.push((name.to_string(), child));
     }
     let url = format!("ws://127.0.0.1:{}", ports.view);
@@ -431,13 +462,16 @@ pub fn run(
             .stdout(std::process::Stdio::null())
             .process_group(0)
             .spawn()
-            .map_err(|e| setup(format!("cannot start the view client `{cmd}`: {e}")))?;
+            .map_err(|cause| BenchError::Start {
+                what: format!("the view client `{cmd}`"),
+                cause,
+            })?;
         children.push(("view-client".to_string(), child));
     } else if view.is_some() {
         eprintln!("bench: the live view on {url}, no client");
     }
     eprintln!("bench: the pipeline for {warmup} s warm-up + {seconds} s ...");
-    let node = PerchNode::new("bench-reader", &ns).map_err(setup)?;
+    let node = PerchNode::new("bench-reader", &ns)?;
     let tap_thread = std::thread::spawn(move || tap_vehicles(socks, stop_at, measure_from));
     // The processes' stats (1 Hz) are read as they come: the first sample after the warm-up
     // (CPU at the start) and the first after the end (CPU and figures over the window, which
@@ -459,7 +493,7 @@ pub fn run(
     let view_stats = view_reader.as_ref().and_then(|r| r.latest());
     let taps = tap_thread
         .join()
-        .map_err(|_| setup("the vehicle tap panicked"))?;
+        .map_err(|_| BenchError::Panicked("vehicle tap"))?;
     let died: Vec<String> = children
         .iter_mut()
         .filter_map(|(n, c)| matches!(c.try_wait(), Ok(Some(_))).then(|| n.clone()))

@@ -9,9 +9,22 @@ use std::time::Duration;
 /// Talking to the pipeline failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
-    /// iceoryx2 could not be set up.
+    /// iceoryx2 could not be set up, its reason as text (the fault injector's; the other
+    /// commands use the typed variants below).
     #[error("{0}")]
     Ipc(String),
+    /// The iceoryx2 node could not be created.
+    #[error("{0}")]
+    Node(#[from] perch_common::NodeError),
+    /// A service could not be opened.
+    #[error("{0}")]
+    Open(#[from] OpenError),
+    /// A request could not be published.
+    #[error("{0}")]
+    Publish(#[from] perch_common::PublishError),
+    /// A recording could not be read.
+    #[error("{0}")]
+    Recording(#[from] perch_recorder::ReadError),
     /// No `perch up` answered.
     #[error(
         "no `perch up` is running in namespace `{0}` (nothing published its status within {1:?})"
@@ -23,10 +36,6 @@ pub enum ClientError {
     /// A bad argument.
     #[error("{0}")]
     Usage(String),
-}
-
-fn ipc<E: std::fmt::Display>(e: E) -> ClientError {
-    ClientError::Ipc(e.to_string())
 }
 
 /// Waits up to `timeout` for a sample (history gives the last one at once when it exists).
@@ -102,8 +111,8 @@ fn vehicles_json(v: &VehicleStatus) -> Value {
 
 /// `perch status`: every process, its loops, the safety state and the vehicles.
 pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
-    let node = PerchNode::new(&format!("status-{}", std::process::id()), ns).map_err(ipc)?;
-    let mut sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus).map_err(ipc)?;
+    let node = PerchNode::new(&format!("status-{}", std::process::id()), ns)?;
+    let mut sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus)?;
     let timeout = Duration::from_millis(1500);
     let sup_status = wait_latest(&mut sup, timeout);
     // wait for the stats only of the pipeline processes that `perch up` says are running
@@ -121,13 +130,13 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
         .iter()
         .filter(|p| running.iter().any(|r| r == *p))
     {
-        let i: Inlet<ProcessStats> = node.inlet(Topic::Stats(p)).map_err(ipc)?;
+        let i: Inlet<ProcessStats> = node.inlet(Topic::Stats(p))?;
         let first = i.latest();
         stats.push((i, first));
     }
-    let vi: Inlet<Verdict> = node.inlet(Topic::Verdict).map_err(ipc)?;
-    let ve: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles).map_err(ipc)?;
-    let se: Inlet<Setpoint> = node.inlet(Topic::Setpoint).map_err(ipc)?;
+    let vi: Inlet<Verdict> = node.inlet(Topic::Verdict)?;
+    let ve: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles)?;
+    let se: Inlet<Setpoint> = node.inlet(Topic::Setpoint)?;
     // stats come at 1 Hz: give the rest one more period to arrive
     let until = now_ns() + 1_100_000_000;
     let (mut verdict, mut vehicles, mut setpoint) = (vi.latest(), ve.latest(), se.latest());
@@ -275,11 +284,11 @@ pub fn echo(
     as_json: bool,
     shutdown: &perch_common::Shutdown,
 ) -> Result<i32, ClientError> {
-    let node = PerchNode::new(&format!("echo-{}", std::process::id()), ns).map_err(ipc)?;
+    let node = PerchNode::new(&format!("echo-{}", std::process::id()), ns)?;
     let mut printed = 0u64;
     macro_rules! run {
         ($t:ty, $topic:expr, $to_json:expr) => {{
-            let inlet: Inlet<$t> = node.inlet_buffered($topic, 64).map_err(ipc)?;
+            let inlet: Inlet<$t> = node.inlet_buffered($topic, 64)?;
             while !shutdown.requested() && count.is_none_or(|c| printed < c) {
                 inlet.wait_event(Duration::from_millis(100));
                 while let Some(m) = inlet.next() {
@@ -355,8 +364,8 @@ pub fn control(
     process: &str,
     argv: &[String],
 ) -> Result<i32, ClientError> {
-    let node = PerchNode::new(&format!("ctl-{}", std::process::id()), ns).map_err(ipc)?;
-    let mut sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus).map_err(ipc)?;
+    let node = PerchNode::new(&format!("ctl-{}", std::process::id()), ns)?;
+    let mut sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus)?;
     let timeout = Duration::from_millis(2500);
     let before = wait_latest(&mut sup, timeout)
         .ok_or_else(|| ClientError::NoSupervisor(ns.into(), timeout))?;
@@ -374,10 +383,8 @@ pub fn control(
     }
     let id = now_ns();
     let req = SupervisorControl::new(id, op, process, argv).map_err(ClientError::Usage)?;
-    let mut out = node
-        .outlet::<SupervisorControl>(Topic::SupervisorControl)
-        .map_err(ipc)?;
-    out.publish(|_, _| req).map_err(ipc)?;
+    let mut out = node.outlet::<SupervisorControl>(Topic::SupervisorControl)?;
+    out.publish(|_, _| req)?;
     let until = now_ns() + 10_000_000_000;
     while now_ns() < until {
         sup.wait_event(Duration::from_millis(50));

@@ -8,7 +8,7 @@
 //! everything. Exit status 0 only if every landing touched down on the platform with no abort.
 
 use crate::client::ClientError;
-use crate::launch::write_isolated;
+use crate::launch::{write_isolated, IsolateError};
 use crate::operator::{land_once, print_reports, Operator, Watch};
 use perch_common::{now_ns, PerchNode, Shutdown};
 use perch_ipc::{FeedForward, FlightState, Law, OperatorOp, Phase};
@@ -28,6 +28,33 @@ pub struct DemoOptions {
     pub out: Option<PathBuf>,
     /// One JSON object per law on stdout instead of the table.
     pub json: bool,
+}
+
+/// `perch demo` could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    /// The isolated copy of the launch file.
+    #[error(transparent)]
+    Isolate(#[from] IsolateError),
+    /// Reading or writing a file of the demo's directory.
+    #[error("cannot {what} {}: {cause}", path.display())]
+    File {
+        /// What was being done: `read`, `write`, `create`.
+        what: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// The OS's reason.
+        cause: std::io::Error,
+    },
+    /// Where this executable is (to run `perch up`).
+    #[error("cannot find this executable to run perch up: {0}")]
+    Exe(std::io::Error),
+    /// `perch up` could not be started.
+    #[error("cannot start perch up: {0}")]
+    Start(std::io::Error),
+    /// Talking to the pipeline.
+    #[error(transparent)]
+    Client(#[from] ClientError),
 }
 
 /// The demo's landings for `--law L|all` and `--feed-forward`: with `all` and no
@@ -107,7 +134,7 @@ fn wait_phase(
 }
 
 /// Runs the demo; returns the exit status (0: every landing landed).
-pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> {
+pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, DemoError> {
     let tmp;
     let dir: &Path = match &opts.out {
         Some(d) => d,
@@ -117,10 +144,13 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         }
     };
     let ns = format!("demo{}", std::process::id());
-    let (path, _ports) =
-        write_isolated(&opts.config, dir, &ns).map_err(|e| ClientError::Usage(e.to_string()))?;
+    let (path, _ports) = write_isolated(&opts.config, dir, &ns)?;
+    let file = |what: &'static str, path: &Path| {
+        let path = path.to_path_buf();
+        move |cause| DemoError::File { what, path, cause }
+    };
     // guidance waits for the operator (this demo) instead of landing from the first frames
-    let mut text = std::fs::read_to_string(&path).map_err(|e| ClientError::Usage(e.to_string()))?;
+    let mut text = std::fs::read_to_string(&path).map_err(file("read", &path))?;
     // (the shipped launch file has autostart = false already; a user's may not)
     text = text.replace("autostart = true", "autostart = false");
     // the recorder (when the launch file has one) writes into the demo's directory; the live
@@ -165,10 +195,10 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         }
         text = toml::to_string(&t).unwrap_or(text);
     }
-    std::fs::write(&path, &text).map_err(|e| ClientError::Usage(e.to_string()))?;
-    let log =
-        std::fs::File::create(dir.join("up.log")).map_err(|e| ClientError::Usage(e.to_string()))?;
-    let exe = std::env::current_exe().map_err(|e| ClientError::Usage(e.to_string()))?;
+    std::fs::write(&path, &text).map_err(file("write", &path))?;
+    let log_path = dir.join("up.log");
+    let log = std::fs::File::create(&log_path).map_err(file("create", &log_path))?;
+    let exe = std::env::current_exe().map_err(DemoError::Exe)?;
     say(&format!(
         "starting the pipeline with the simulated arena ({}; log {})",
         path.display(),
@@ -179,18 +209,18 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         .arg(&path)
         .stdout(
             log.try_clone()
-                .map_err(|e| ClientError::Usage(e.to_string()))?,
+                .map_err(file("duplicate the handle of", &log_path))?,
         )
         .stderr(log)
         .spawn()
-        .map_err(|e| ClientError::Usage(format!("cannot start perch up: {e}")))?;
+        .map_err(DemoError::Start)?;
     let _up = UpChild(child);
     if let Some(url) = &view_url {
         say(&format!(
             "live view: {url} (Foxglove: Open connection, Foxglove WebSocket; layout docs/foxglove-layout.json)"
         ));
     }
-    let node = PerchNode::new("demo", &ns).map_err(|e| ClientError::Ipc(e.to_string()))?;
+    let node = PerchNode::new("demo", &ns).map_err(ClientError::from)?;
     let mut watch = Watch::new(&node)?;
     let mut operator = Operator::new(&node)?;
     if !watch.wait(Duration::from_secs(20), false, |w| {
@@ -199,7 +229,8 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         return Err(ClientError::Refused(format!(
             "no setpoints within 20 s: see {}",
             dir.join("up.log").display()
-        )));
+        ))
+        .into());
     }
     // the link must hear both vehicles before a flight can start
     let both_ok = |w: &Watch| {
@@ -210,7 +241,8 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, ClientError> 
         return Err(ClientError::Refused(format!(
             "the link did not hear both vehicles within 20 s: see {}",
             dir.join("up.log").display()
-        )));
+        ))
+        .into());
     }
     let mut reports: Vec<Value> = Vec::new();
     for (i, (law, ff)) in opts.laws.iter().enumerate() {

@@ -354,6 +354,41 @@ pub fn isolate(
     ))
 }
 
+/// Writing an isolated copy of a launch file failed.
+#[derive(Debug, thiserror::Error)]
+pub enum IsolateError {
+    /// The launch file could not be read or parsed.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Free ports for the copy could not be found.
+    #[error("cannot find free ports for an isolated pipeline: {0}")]
+    Ports(std::io::Error),
+    /// The directory of the copy.
+    #[error("cannot create {}: {cause}", dir.display())]
+    Dir {
+        /// The directory.
+        dir: PathBuf,
+        /// The OS's reason.
+        cause: std::io::Error,
+    },
+    /// The copy's text.
+    #[error("{}: cannot write the isolated copy as TOML: {cause}", path.display())]
+    Serialize {
+        /// The launch file copied.
+        path: PathBuf,
+        /// toml's reason.
+        cause: toml::ser::Error,
+    },
+    /// Writing the copy.
+    #[error("cannot write {}: {cause}", path.display())]
+    Write {
+        /// The copy.
+        path: PathBuf,
+        /// The OS's reason.
+        cause: std::io::Error,
+    },
+}
+
 /// Writes an isolated copy of the launch file at `src` into `dir` and returns its path and ports.
 /// Relative paths in the file (e.g. `replay_file`) keep working because `dir`'s copy gets
 /// them made absolute against `src`'s directory.
@@ -361,13 +396,9 @@ pub fn write_isolated(
     src: &Path,
     dir: &Path,
     namespace: &str,
-) -> Result<(PathBuf, IsolatedPorts), LaunchError> {
+) -> Result<(PathBuf, IsolatedPorts), IsolateError> {
     let file = PipelineFile::load(src)?;
-    let io = |e: std::io::Error| LaunchError::Invalid {
-        path: src.to_path_buf(),
-        what: e.to_string(),
-    };
-    let (mut t, ports) = isolate(&file.table, namespace).map_err(io)?;
+    let (mut t, ports) = isolate(&file.table, namespace).map_err(IsolateError::Ports)?;
     let base = src.parent().map(Path::to_path_buf).unwrap_or_default();
     let base = std::fs::canonicalize(&base).unwrap_or(base);
     if let Some(toml::Value::Table(m)) = t.get_mut("mocap") {
@@ -377,12 +408,18 @@ pub fn write_isolated(
             }
         }
     }
-    std::fs::create_dir_all(dir).map_err(io)?;
-    let path = dir.join(format!("pipeline-{namespace}.toml"));
-    let text = toml::to_string(&t).map_err(|e| LaunchError::Invalid {
-        path: src.to_path_buf(),
-        what: e.to_string(),
+    std::fs::create_dir_all(dir).map_err(|cause| IsolateError::Dir {
+        dir: dir.to_path_buf(),
+        cause,
     })?;
-    std::fs::write(&path, text).map_err(io)?;
+    let path = dir.join(format!("pipeline-{namespace}.toml"));
+    let text = toml::to_string(&t).map_err(|cause| IsolateError::Serialize {
+        path: src.to_path_buf(),
+        cause,
+    })?;
+    std::fs::write(&path, text).map_err(|cause| IsolateError::Write {
+        path: path.clone(),
+        cause,
+    })?;
     Ok((path, ports))
 }

@@ -38,11 +38,11 @@ pub use bench::{
     hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError, BenchView,
 };
 pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
-pub use demo::{demo_landings, run as demo, DemoOptions};
+pub use demo::{demo_landings, run as demo, DemoError, DemoOptions};
 pub use fault::{parse_body, parse_force, run as fault, spec_of as fault_spec, Injector};
 pub use launch::{
-    free_tcp_port, free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts,
-    LaunchError, LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
+    free_tcp_port, free_udp_ports, isolate, resolve_command, write_isolated, IsolateError,
+    IsolatedPorts, LaunchError, LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
 pub use operator::{
     land, land_once, paper_row, plot_options, print_reports, recorded_law, recording_from_mcap,

@@ -231,16 +231,73 @@ enum Cmd {
     },
 }
 
-fn namespace(cli: &Cli) -> Result<String, String> {
+/// A command failed: its own error, said on stderr as `perch: ...` (exit status 2).
+#[derive(Debug, thiserror::Error)]
+enum CliError {
+    /// The namespace (`--ns`, PERCH_NS or the launch file's) is not valid: the contract's reason.
+    #[error("{0}")]
+    Namespace(String),
+    /// An argument is not valid: the parser's reason.
+    #[error("{0}")]
+    Args(String),
+    /// The launch file.
+    #[error(transparent)]
+    Launch(#[from] perch_supervisor::LaunchError),
+    /// `perch up`.
+    #[error(transparent)]
+    Up(#[from] perch_supervisor::UpError),
+    /// A command that talks to the pipeline.
+    #[error(transparent)]
+    Client(#[from] perch_supervisor::ClientError),
+    /// `perch bench`.
+    #[error(transparent)]
+    Bench(#[from] perch_supervisor::BenchError),
+    /// `perch demo`.
+    #[error(transparent)]
+    Demo(#[from] perch_supervisor::DemoError),
+    /// `perch plot`.
+    #[error(transparent)]
+    Plot(#[from] perch_recorder::PlotError),
+    /// `perch preflight`.
+    #[error(transparent)]
+    Preflight(#[from] perch_supervisor::PreflightError),
+    /// `perch trials`.
+    #[error(transparent)]
+    Trials(#[from] TrialsError),
+}
+
+/// `perch trials` could not hand over to `perch-trials`.
+#[derive(Debug, thiserror::Error)]
+enum TrialsError {
+    /// Where this executable is.
+    #[error("trials: where is perch? {0}")]
+    Exe(std::io::Error),
+    /// This executable's path has no directory.
+    #[error("trials: {} has no directory", .0.display())]
+    NoDirectory(std::path::PathBuf),
+    /// `perch-trials` was not built.
+    #[error("trials: {} is missing: build it with `cargo build --release -p perch-flight` (the ./perch script builds every binary)", .0.display())]
+    Missing(std::path::PathBuf),
+    /// It could not be run.
+    #[error("trials: cannot run {}: {cause}", bin.display())]
+    Exec {
+        /// The binary.
+        bin: std::path::PathBuf,
+        /// The OS's reason.
+        cause: std::io::Error,
+    },
+}
+
+fn namespace(cli: &Cli) -> Result<String, CliError> {
     if let Some(ns) = &cli.ns {
-        perch_ipc::validate_namespace(ns)?;
+        perch_ipc::validate_namespace(ns).map_err(CliError::Namespace)?;
         return Ok(ns.clone());
     }
     if std::env::var(perch_ipc::NAMESPACE_ENV).is_ok() {
-        return perch_ipc::namespace_from_env();
+        return perch_ipc::namespace_from_env().map_err(CliError::Namespace);
     }
     match perch_common::PipelineFile::load(&cli.config) {
-        Ok(f) => f.namespace(),
+        Ok(f) => f.namespace().map_err(CliError::Namespace),
         Err(_) => Ok(perch_ipc::DEFAULT_NAMESPACE.to_string()),
     }
 }
@@ -248,56 +305,45 @@ fn namespace(cli: &Cli) -> Result<String, String> {
 /// `perch trials`: replaces this process with the `perch-trials` binary in this executable's
 /// directory (the `./perch` script builds every workspace binary), its arguments passed through.
 /// The supervisor does not link the simulation crates (the design's layering).
-fn trials(args: &[String]) -> Result<i32, String> {
+fn trials(args: &[String]) -> Result<i32, TrialsError> {
     use std::os::unix::process::CommandExt;
-    let exe = std::env::current_exe().map_err(|e| format!("trials: where is perch? {e}"))?;
+    let exe = std::env::current_exe().map_err(TrialsError::Exe)?;
     let dir = exe
         .parent()
-        .ok_or_else(|| format!("trials: {} has no directory", exe.display()))?;
+        .ok_or_else(|| TrialsError::NoDirectory(exe.clone()))?;
     let bin = dir.join("perch-trials");
     if !bin.is_file() {
-        return Err(format!(
-            "trials: {} is missing: build it with `cargo build --release -p perch-flight` (the \
-             ./perch script builds every binary)",
-            bin.display()
-        ));
+        return Err(TrialsError::Missing(bin));
     }
-    let e = std::process::Command::new(&bin).args(args).exec();
-    Err(format!("trials: cannot run {}: {e}", bin.display()))
+    let cause = std::process::Command::new(&bin).args(args).exec();
+    Err(TrialsError::Exec { bin, cause })
 }
 
-fn run(cli: Cli) -> Result<i32, String> {
+fn run(cli: Cli) -> Result<i32, CliError> {
     if let Cmd::Trials { args } = &cli.cmd {
-        return trials(args);
+        return Ok(trials(args)?);
     }
     let shutdown = Shutdown::install();
-    match &cli.cmd {
+    let code = match &cli.cmd {
         Cmd::Up => {
-            let mut launch =
-                perch_supervisor::LaunchFile::load(&cli.config).map_err(|e| e.to_string())?;
+            let mut launch = perch_supervisor::LaunchFile::load(&cli.config)?;
             if let Some(ns) = &cli.ns {
-                perch_ipc::validate_namespace(ns)?;
+                perch_ipc::validate_namespace(ns).map_err(CliError::Namespace)?;
                 launch.namespace = ns.clone();
             }
-            perch_supervisor::up(launch, &shutdown).map_err(|e| e.to_string())
+            perch_supervisor::up(launch, &shutdown)?
         }
-        Cmd::Status { json } => {
-            perch_supervisor::status(&namespace(&cli)?, *json).map_err(|e| e.to_string())
-        }
+        Cmd::Status { json } => perch_supervisor::status(&namespace(&cli)?, *json)?,
         Cmd::Echo { topic, count, json } => {
-            perch_supervisor::echo(&namespace(&cli)?, topic, *count, *json, &shutdown)
-                .map_err(|e| e.to_string())
+            perch_supervisor::echo(&namespace(&cli)?, topic, *count, *json, &shutdown)?
         }
         Cmd::Swap { name, cmd } => {
-            perch_supervisor::control(&namespace(&cli)?, ControlOp::Swap, name, cmd)
-                .map_err(|e| e.to_string())
+            perch_supervisor::control(&namespace(&cli)?, ControlOp::Swap, name, cmd)?
         }
         Cmd::Restart { name } => {
-            perch_supervisor::control(&namespace(&cli)?, ControlOp::Restart, name, &[])
-                .map_err(|e| e.to_string())
+            perch_supervisor::control(&namespace(&cli)?, ControlOp::Restart, name, &[])?
         }
-        Cmd::Down => perch_supervisor::control(&namespace(&cli)?, ControlOp::Down, "", &[])
-            .map_err(|e| e.to_string()),
+        Cmd::Down => perch_supervisor::control(&namespace(&cli)?, ControlOp::Down, "", &[])?,
         Cmd::Bench {
             seconds,
             json,
@@ -307,79 +353,70 @@ fn run(cli: Cli) -> Result<i32, String> {
             let v = view.then(|| perch_supervisor::BenchView {
                 client: view_client.clone(),
             });
-            let r = perch_supervisor::bench(&cli.config, *seconds, v.as_ref(), &shutdown)
-                .map_err(|e| e.to_string())?;
+            let r = perch_supervisor::bench(&cli.config, *seconds, v.as_ref(), &shutdown)?;
             // the table always (on stderr with --json, so stdout stays one JSON object)
             perch_supervisor::print_bench_table(&r, *json);
             if *json {
                 println!("{r}");
             }
-            Ok(0)
+            0
         }
-        Cmd::Start => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Start)
-            .map_err(|e| e.to_string()),
-        Cmd::Abort => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Abort)
-            .map_err(|e| e.to_string()),
-        Cmd::Hold => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Hold)
-            .map_err(|e| e.to_string()),
-        Cmd::Resume => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Resume)
-            .map_err(|e| e.to_string()),
-        Cmd::Stop => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Stop)
-            .map_err(|e| e.to_string()),
+        Cmd::Start => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Start)?,
+        Cmd::Abort => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Abort)?,
+        Cmd::Hold => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Hold)?,
+        Cmd::Resume => {
+            perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Resume)?
+        }
+        Cmd::Stop => perch_supervisor::operator(&namespace(&cli)?, perch_ipc::OperatorOp::Stop)?,
         Cmd::Fault {
             kind,
             body,
             ms,
             force,
         } => {
-            let spec = perch_supervisor::fault_spec(*kind, body.as_deref(), *ms, force.as_deref())?;
-            perch_supervisor::fault(&namespace(&cli)?, spec).map_err(|e| e.to_string())
+            let spec = perch_supervisor::fault_spec(*kind, body.as_deref(), *ms, force.as_deref())
+                .map_err(CliError::Args)?;
+            perch_supervisor::fault(&namespace(&cli)?, spec)?
         }
         Cmd::Land {
             law,
             feed_forward,
             wait,
             json,
-        } => perch_supervisor::land(&namespace(&cli)?, *law, *feed_forward, *wait, *json)
-            .map_err(|e| e.to_string()),
+        } => perch_supervisor::land(&namespace(&cli)?, *law, *feed_forward, *wait, *json)?,
         Cmd::Demo {
             law,
             feed_forward,
             json,
             out,
         } => {
-            let laws = perch_supervisor::demo_landings(law, *feed_forward)?;
+            let laws =
+                perch_supervisor::demo_landings(law, *feed_forward).map_err(CliError::Args)?;
             let opts = perch_supervisor::DemoOptions {
                 config: cli.config.clone(),
                 laws,
                 out: out.clone(),
                 json: *json,
             };
-            perch_supervisor::demo(&opts, &shutdown).map_err(|e| e.to_string())
+            perch_supervisor::demo(&opts, &shutdown)?
         }
-        Cmd::Top { frames } => {
-            perch_supervisor::top(&namespace(&cli)?, &shutdown, *frames).map_err(|e| e.to_string())
-        }
-        Cmd::Report { file, json } => {
-            perch_supervisor::report_file(file, *json).map_err(|e| e.to_string())
-        }
+        Cmd::Top { frames } => perch_supervisor::top(&namespace(&cli)?, &shutdown, *frames)?,
+        Cmd::Report { file, json } => perch_supervisor::report_file(file, *json)?,
         Cmd::Plot { file, out } => {
             let opts = perch_supervisor::plot_options(&cli.config);
-            let s = perch_recorder::plot_with(file, out, &opts).map_err(|e| e.to_string())?;
+            let s = perch_recorder::plot_with(file, out, &opts)?;
             for f in &s.figures {
                 println!("{}", f.path.display());
             }
-            Ok(0)
+            0
         }
         Cmd::Preflight { json } => {
-            perch_supervisor::preflight(&cli.config, &namespace(&cli)?, *json, &shutdown)
-                .map_err(|e| e.to_string())
+            perch_supervisor::preflight(&cli.config, &namespace(&cli)?, *json, &shutdown)?
         }
-        Cmd::Trials { args } => trials(args),
-        Cmd::HopSender { seconds } => {
-            perch_supervisor::hop_sender(&namespace(&cli)?, *seconds).map_err(|e| e.to_string())
-        }
-    }
+        Cmd::Trials { args } => trials(args)?,
+        Cmd::HopSender { seconds } => perch_supervisor::hop_sender(&namespace(&cli)?, *seconds)?,
+    };
+    Ok(code)
 }
 
 fn main() -> ExitCode {

@@ -7,10 +7,6 @@ use perch_ipc::*;
 use serde_json::{json, Value};
 use std::time::Duration;
 
-fn ipc<E: std::fmt::Display>(e: E) -> ClientError {
-    ClientError::Ipc(e.to_string())
-}
-
 /// The paper's Table 2 for a law: (t_l - t_0 in s, dz_r(t_l) in m/s), flown in FlyART.
 pub fn paper_row(law: Law) -> Option<(f64, f64)> {
     match law {
@@ -31,9 +27,7 @@ impl Operator {
     /// Opens the operator service.
     pub fn new(node: &PerchNode) -> Result<Self, ClientError> {
         Ok(Self {
-            out: node
-                .outlet::<OperatorRequest>(Topic::Operator)
-                .map_err(ipc)?,
+            out: node.outlet::<OperatorRequest>(Topic::Operator)?,
         })
     }
     /// Publishes one request; returns its id.
@@ -48,16 +42,14 @@ impl Operator {
         ff: FeedForward,
     ) -> Result<u64, ClientError> {
         let id = now_ns();
-        self.out
-            .publish(|_, now| OperatorRequest {
-                id,
-                publish_ns: now,
-                op: op as u8,
-                law: law as u8,
-                feed_forward: ff as u8,
-                _pad: [0; 5],
-            })
-            .map_err(ipc)?;
+        self.out.publish(|_, now| OperatorRequest {
+            id,
+            publish_ns: now,
+            op: op as u8,
+            law: law as u8,
+            feed_forward: ff as u8,
+            _pad: [0; 5],
+        })?;
         Ok(id)
     }
 }
@@ -97,12 +89,12 @@ impl Watch {
     /// Subscribes to every topic a report needs (buffered: every sample is kept).
     pub fn new(node: &PerchNode) -> Result<Self, ClientError> {
         Ok(Self {
-            frames: node.inlet_buffered(Topic::Frame, 256).map_err(ipc)?,
-            setpoints: node.inlet_buffered(Topic::Setpoint, 256).map_err(ipc)?,
-            verdicts: node.inlet_buffered(Topic::Verdict, 256).map_err(ipc)?,
-            commands: node.inlet_buffered(Topic::Command, 256).map_err(ipc)?,
-            truth: node.inlet_buffered(Topic::Truth, 256).map_err(ipc)?,
-            vehicles_in: node.inlet(Topic::Vehicles).map_err(ipc)?,
+            frames: node.inlet_buffered(Topic::Frame, 256)?,
+            setpoints: node.inlet_buffered(Topic::Setpoint, 256)?,
+            verdicts: node.inlet_buffered(Topic::Verdict, 256)?,
+            commands: node.inlet_buffered(Topic::Command, 256)?,
+            truth: node.inlet_buffered(Topic::Truth, 256)?,
+            vehicles_in: node.inlet(Topic::Vehicles)?,
             last_setpoint: None,
             vehicles: None,
             rec: Recording::default(),
@@ -399,14 +391,27 @@ fn state_of(v: &Verdict) -> &'static str {
     SafetyState::try_from(v.state).map_or("?", |s| s.as_str())
 }
 
+/// Safety's verdict does not show a request that guidance took.
+#[derive(Debug, thiserror::Error)]
+#[error("{line}, but its verdict does not show it ({what}): reasons {reasons}")]
+struct NotShown {
+    /// What the request did so far.
+    line: String,
+    /// What the verdict should show.
+    what: &'static str,
+    /// The verdict's reasons.
+    reasons: String,
+}
+
 /// A request that was not taken: said on stderr, exit code 1.
 /// `line` with what safety's verdict shows of `op` added, or why the verdict does not show it.
-fn with_safety_shows(op: OperatorOp, verdict: &Verdict, line: String) -> Result<String, String> {
+fn with_safety_shows(op: OperatorOp, verdict: &Verdict, line: String) -> Result<String, NotShown> {
     match safety_shows(op) {
-        Some((shows, what)) if !shows(verdict) => Err(format!(
-            "{line}, but its verdict does not show it ({what}): reasons {}",
-            reason::names(verdict.reasons).join(",")
-        )),
+        Some((shows, what)) if !shows(verdict) => Err(NotShown {
+            line,
+            what,
+            reasons: reason::names(verdict.reasons).join(","),
+        }),
         Some((_, what)) => Ok(format!("{line}, {what}")),
         None => Ok(line),
     }
@@ -427,10 +432,10 @@ fn not_taken(msg: String) -> Result<i32, ClientError> {
 /// Exit 0 when every one took it; 1, with a line on stderr that says which did not (refused in
 /// phase X, or no answer, or no guidance at all), when not.
 pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
-    let node = PerchNode::new(&format!("op-{}", std::process::id()), ns).map_err(ipc)?;
-    let mut sp: Inlet<Setpoint> = node.inlet_buffered(Topic::Setpoint, 64).map_err(ipc)?;
-    let mut verdicts: Inlet<Verdict> = node.inlet_buffered(Topic::Verdict, 64).map_err(ipc)?;
-    let mut status: Inlet<VehicleStatus> = node.inlet_buffered(Topic::Vehicles, 16).map_err(ipc)?;
+    let node = PerchNode::new(&format!("op-{}", std::process::id()), ns)?;
+    let mut sp: Inlet<Setpoint> = node.inlet_buffered(Topic::Setpoint, 64)?;
+    let mut verdicts: Inlet<Verdict> = node.inlet_buffered(Topic::Verdict, 64)?;
+    let mut status: Inlet<VehicleStatus> = node.inlet_buffered(Topic::Vehicles, 16)?;
     let Some(before) = wait_latest(&mut sp, Duration::from_millis(1500)) else {
         if matches!(op, OperatorOp::Abort | OperatorOp::Hold) {
             // safety latches an abort or a hold alone: guidance being down is when it matters
@@ -485,7 +490,7 @@ pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
             let Some((later, ())) = wait_for(&mut verdicts, ACK_WAIT, |v| {
                 (v.operator_ack != mine).then_some(())
             }) else {
-                return not_taken(msg);
+                return not_taken(msg.to_string());
             };
             line = format!(
                 "{op}: accepted by guidance (phase {} -> {}); safety applied it, then a later \
@@ -540,7 +545,7 @@ fn safety_alone(
     );
     match with_safety_shows(op, &verdict, line) {
         Ok(l) => line = l,
-        Err(msg) => return not_taken(msg),
+        Err(msg) => return not_taken(msg.to_string()),
     }
     println!("{line}");
     Ok(0)
@@ -555,7 +560,7 @@ pub fn land(
     wait: bool,
     as_json: bool,
 ) -> Result<i32, ClientError> {
-    let node = PerchNode::new(&format!("land-{}", std::process::id()), ns).map_err(ipc)?;
+    let node = PerchNode::new(&format!("land-{}", std::process::id()), ns)?;
     let mut watch = Watch::new(&node)?;
     watch.wait(Duration::from_millis(1500), false, |w| {
         w.last_setpoint.is_some()
@@ -628,7 +633,7 @@ pub fn land_once(
 /// Reads the samples of a recording (`perch-recorder`'s MCAP) back into a [`Recording`].
 /// Messages that do not parse are counted in the second value.
 pub fn recording_from_mcap(path: &std::path::Path) -> Result<(Recording, usize), ClientError> {
-    let r = perch_recorder::read_recording(path).map_err(|e| ClientError::Usage(e.to_string()))?;
+    let r = perch_recorder::read_recording(path)?;
     let mut rec = Recording::default();
     let mut bad = 0;
     fn take<T: serde::de::DeserializeOwned>(

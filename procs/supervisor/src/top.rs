@@ -47,19 +47,16 @@ fn name<T: Copy, E>(v: Result<T, E>, f: impl Fn(T) -> &'static str) -> &'static 
 
 /// Runs the live view until `q`, Ctrl-C, or `frames` refreshes (for tests; 0 = forever).
 pub fn run(ns: &str, shutdown: &Shutdown, frames: u64) -> Result<i32, ClientError> {
-    let node = PerchNode::new(&format!("top-{}", std::process::id()), ns)
-        .map_err(|e| ClientError::Ipc(e.to_string()))?;
-    let ipc = |e: OpenError| ClientError::Ipc(e.to_string());
-    let sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus).map_err(ipc)?;
-    let sp: Inlet<Setpoint> = node.inlet(Topic::Setpoint).map_err(ipc)?;
-    let fr: Inlet<MocapFrame> = node.inlet(Topic::Frame).map_err(ipc)?;
-    let vd: Inlet<Verdict> = node.inlet(Topic::Verdict).map_err(ipc)?;
-    let ve: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles).map_err(ipc)?;
+    let node = PerchNode::new(&format!("top-{}", std::process::id()), ns)?;
+    let sup: Inlet<SupervisorStatus> = node.inlet(Topic::SupervisorStatus)?;
+    let sp: Inlet<Setpoint> = node.inlet(Topic::Setpoint)?;
+    let fr: Inlet<MocapFrame> = node.inlet(Topic::Frame)?;
+    let vd: Inlet<Verdict> = node.inlet(Topic::Verdict)?;
+    let ve: Inlet<VehicleStatus> = node.inlet(Topic::Vehicles)?;
     let stats: Vec<Inlet<ProcessStats>> = STATS_PROCESSES
         .iter()
         .map(|p| node.inlet(Topic::Stats(p)))
-        .collect::<Result<_, _>>()
-        .map_err(ipc)?;
+        .collect::<Result<_, _>>()?;
     let _term = RawTerminal::new();
     let (mut s_sup, mut s_sp, mut s_fr, mut s_vd, mut s_ve) = (None, None, None, None, None);
     let mut s_stats: Vec<Option<ProcessStats>> = vec![None; stats.len()];

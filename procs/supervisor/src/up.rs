@@ -40,9 +40,12 @@ struct Proc {
 /// Starting `perch up` failed.
 #[derive(Debug, thiserror::Error)]
 pub enum UpError {
-    /// iceoryx2 could not be set up.
+    /// The iceoryx2 node could not be created.
     #[error("{0}")]
-    Ipc(String),
+    Node(#[from] perch_common::NodeError),
+    /// A service could not be opened.
+    #[error("{0}")]
+    Open(#[from] perch_ipc::OpenError),
     /// Another `perch up` runs this namespace.
     #[error(transparent)]
     Lock(#[from] perch_common::LockError),
@@ -258,14 +261,9 @@ pub fn run(launch: LaunchFile, shutdown: &Shutdown) -> Result<i32, UpError> {
     // one pipeline per namespace: a second `perch up` is refused before it starts anything
     let _lock = perch_common::RoleLock::acquire(&launch.namespace, "up")?;
     check_sections(&launch)?;
-    let node =
-        PerchNode::new("supervisor", &launch.namespace).map_err(|e| UpError::Ipc(e.to_string()))?;
-    let mut status_out = node
-        .outlet::<SupervisorStatus>(Topic::SupervisorStatus)
-        .map_err(|e| UpError::Ipc(e.to_string()))?;
-    let control_in = node
-        .inlet_buffered::<SupervisorControl>(Topic::SupervisorControl, 16)
-        .map_err(|e| UpError::Ipc(e.to_string()))?;
+    let node = PerchNode::new("supervisor", &launch.namespace)?;
+    let mut status_out = node.outlet::<SupervisorStatus>(Topic::SupervisorStatus)?;
+    let control_in = node.inlet_buffered::<SupervisorControl>(Topic::SupervisorControl, 16)?;
     let mut procs: Vec<Proc> = launch
         .processes
         .iter()
