@@ -253,3 +253,44 @@ pub struct GuidanceFacts {
     /// `z_r` of the rigid-body origins at contact: `platform_height_m + gear_offset_m`, m.
     pub contact_z_r_m: f64,
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::Topic;
+    use std::mem::size_of;
+
+    #[test]
+    fn the_facts_services_are_named_and_the_messages_fixed_without_hidden_padding() {
+        assert_eq!(Topic::MocapFacts.service_name("x"), "perch/v1/x/mocap/facts");
+        assert_eq!(
+            Topic::GuidanceFacts.service_name("x"),
+            "perch/v1/x/guidance/facts"
+        );
+        assert_eq!(size_of::<BodyFact>(), 4 + 1 + 3 + FACT_TEXT_BYTES);
+        assert_eq!(
+            size_of::<MocapFacts>(),
+            8 + 8 + 16 + 2 + 2 + 1 + 1 + 2 + 2 * size_of::<BodyFact>()
+        );
+        assert_eq!(size_of::<GuidanceFacts>(), 10 * 8);
+        // the system id took a byte of the padding: the report's size is unchanged
+        assert_eq!(size_of::<VehicleReport>(), 3 * 8 + 8 * 8 + 8 + 13 * 24);
+    }
+
+    #[test]
+    fn the_command_address_and_names_survive_shared_memory_encoding() {
+        let mut f = MocapFacts::default();
+        assert_eq!(f.command_server(), None, "port 0: no command channel");
+        for a in ["10.0.0.5:1510", "[fe80::1]:1600"] {
+            f.set_command_server(a.parse().unwrap());
+            assert_eq!(f.command_server(), Some(a.parse().unwrap()));
+        }
+        let n = FactText::new("CARRIER-1").unwrap();
+        assert_eq!(n.as_str(), Some("CARRIER-1"));
+        assert!(FactText::default().is_empty());
+        assert!(FactText::new(&"x".repeat(FACT_TEXT_BYTES)).is_some());
+        assert!(FactText::new(&"x".repeat(FACT_TEXT_BYTES + 1)).is_none());
+        assert!(FactText::new("a\0b").is_none());
+    }
+}
