@@ -263,7 +263,10 @@ mod tests {
 
     #[test]
     fn the_facts_services_are_named_and_the_messages_fixed_without_hidden_padding() {
-        assert_eq!(Topic::MocapFacts.service_name("x"), "perch/v1/x/mocap/facts");
+        assert_eq!(
+            Topic::MocapFacts.service_name("x"),
+            "perch/v1/x/mocap/facts"
+        );
         assert_eq!(
             Topic::GuidanceFacts.service_name("x"),
             "perch/v1/x/guidance/facts"
