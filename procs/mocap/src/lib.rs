@@ -5,7 +5,9 @@
 //! (perch-natnet's decoder), picks the two rigid
 //! bodies (target = carrier, follower = lander), converts them to NED and publishes one
 //! [`perch_ipc::MocapFrame`] per new frame on `perch/v1/<ns>/mocap/frame` (send + notify),
-//! with its figures on `perch/v1/<ns>/mocap/stats` at 1 Hz. The crate also holds
+//! with its figures on `perch/v1/<ns>/mocap/stats` at 1 Hz, and how it reads Motive (command
+//! address, NatNet version, up axis, the bodies: [`facts`]) on `perch/v1/<ns>/mocap/facts` at
+//! 1 Hz for `perch preflight`. The crate also holds
 //! `perch-natnet-sim`, a NatNet 3.0 sender of two moving bodies that stands in for the arena.
 //! With `server` set, mocap is a NatNet client on Motive's command channel (perch-natnet's
 //! [`Session`]): SERVERINFO picks the decoder, MODELDEF maps bodies by name, KEEPALIVE holds a
@@ -148,6 +150,7 @@
 mod capture;
 mod config;
 mod convert;
+mod facts;
 mod pace;
 mod process;
 mod recording;
@@ -162,6 +165,7 @@ pub use config::{
 pub use convert::{
     capture_ns, capture_ns_echo, FrameMapper, TimeSource, ECHO_SLACK_NS, MAX_VELOCITY_GAP_NS,
 };
+pub use facts::{facts, FactsError, FactsOutlet, FACTS_PERIOD_NS};
 pub use pace::{Event, Pace, POLL};
 pub use process::{Counters, Outcome, Processor, RESTART_JUMP};
 pub use recording::{moved_to, RecordingError, RecordingSource};

@@ -39,11 +39,11 @@ pub use bench::{
     hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError, BenchView,
 };
 pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
-pub use demo::{demo_landings, run as demo, DemoOptions};
+pub use demo::{demo_landings, run as demo, DemoError, DemoOptions};
 pub use fault::{parse_body, parse_force, run as fault, spec_of as fault_spec, Injector};
 pub use launch::{
-    free_tcp_port, free_udp_ports, isolate, resolve_command, write_isolated, IsolatedPorts,
-    LaunchError, LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
+    free_tcp_port, free_udp_ports, isolate, resolve_command, write_isolated, IsolateError,
+    IsolatedPorts, LaunchError, LaunchFile, ProcessSpec, RestartPolicy, KNOWN_SECTIONS,
 };
 pub use load::{parse_figures as parse_load_figures, Load, LoadError, LoadRun};
 pub use operator::{
@@ -51,8 +51,9 @@ pub use operator::{
     report, report_file, simple as operator, Operator, Recording, Watch,
 };
 pub use preflight::{
-    check_param, evaluate, observe, probe_server, render as render_preflight, run as preflight,
-    Expected, Item, Observed, PreflightConfig, PreflightError, ServerSeen, Status,
+    check_param, evaluate, mocap_expected, observe, probe_server, render as render_preflight,
+    run as preflight, Expected, FactError, Item, MocapExpected, ObserveError, Observed,
+    PreflightConfig, PreflightConfigError, PreflightError, ProbeError, ServerSeen, Status,
 };
 pub use top::run as top;
 pub use up::{run as up, UpError, STOP_GRACE};
