@@ -9,10 +9,6 @@ use std::time::Duration;
 /// Talking to the pipeline failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
-    /// iceoryx2 could not be set up, its reason as text (the fault injector's; the other
-    /// commands use the typed variants below).
-    #[error("{0}")]
-    Ipc(String),
     /// The iceoryx2 node could not be created.
     #[error("{0}")]
     Node(#[from] perch_common::NodeError),

@@ -11,10 +11,6 @@ use perch_ipc::{
     FAULT_ALL_BODIES,
 };
 
-fn ipc<E: std::fmt::Display>(e: E) -> ClientError {
-    ClientError::Ipc(e.to_string())
-}
-
 /// Parses a body: `target`, `follower` or `all`.
 pub fn parse_body(s: &str) -> Result<u8, String> {
     match s {
@@ -47,7 +43,7 @@ impl Injector {
     /// Opens `arena/fault`.
     pub fn new(node: &PerchNode) -> Result<Self, ClientError> {
         Ok(Self {
-            out: node.outlet::<ArenaFault>(Topic::Fault).map_err(ipc)?,
+            out: node.outlet::<ArenaFault>(Topic::Fault)?,
         })
     }
     /// Checks and publishes one fault; returns the request (its `publish_ns` is when it was
@@ -57,20 +53,18 @@ impl Injector {
             .map_err(|e| ClientError::Usage(format!("fault refused: {e}")))?;
         let id = now_ns();
         let mut sent = ArenaFault::default();
-        self.out
-            .publish(|_, now| {
-                sent = ArenaFault {
-                    id,
-                    publish_ns: now,
-                    force_n: spec.force_n,
-                    duration_ms: spec.duration_ms,
-                    kind: spec.kind as u8,
-                    body: spec.body,
-                    _pad: [0; 2],
-                };
-                sent
-            })
-            .map_err(ipc)?;
+        self.out.publish(|_, now| {
+            sent = ArenaFault {
+                id,
+                publish_ns: now,
+                force_n: spec.force_n,
+                duration_ms: spec.duration_ms,
+                kind: spec.kind as u8,
+                body: spec.body,
+                _pad: [0; 2],
+            };
+            sent
+        })?;
         Ok(sent)
     }
 }
@@ -103,11 +97,9 @@ pub fn spec_of(
 pub fn run(ns: &str, spec: FaultSpec) -> Result<i32, ClientError> {
     spec.validate()
         .map_err(|e| ClientError::Usage(format!("fault refused: {e}")))?;
-    let node = PerchNode::new(&format!("fault-{}", std::process::id()), ns).map_err(ipc)?;
+    let node = PerchNode::new(&format!("fault-{}", std::process::id()), ns)?;
     // the arena publishes its truth: no truth, no arena to hear the fault
-    let mut truth = node
-        .inlet::<perch_ipc::ArenaTruth>(Topic::Truth)
-        .map_err(ipc)?;
+    let mut truth = node.inlet::<perch_ipc::ArenaTruth>(Topic::Truth)?;
     if crate::client::wait_latest(&mut truth, std::time::Duration::from_millis(1500)).is_none() {
         return Err(ClientError::Usage(format!(
             "no simulated arena is running in namespace `{ns}` (no arena/truth within 1.5 s)"
