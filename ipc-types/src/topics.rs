@@ -46,10 +46,24 @@ pub enum Topic {
     MocapFacts,
     /// [`crate::GuidanceFacts`] from guidance: its speeds and the contact geometry.
     GuidanceFacts,
+    /// [`crate::LogLine`]s of the named process: its warnings and errors.
+    ///
+    /// One service per process rather than one shared `log` service: every service here
+    /// allows [`QOS`]`.max_publishers` = 2 publishers (a swapped process overlapping its
+    /// predecessor), and a shared service would need one per process plus the overlaps, and
+    /// would let one process's burst overwrite another's lines in a subscriber's buffer.
+    /// The process's name is in the message too, so a reader of several needs no lookup.
+    Log(&'static str),
 }
 
 /// The stats topics of the pipeline's processes, in pipeline order.
 pub const STATS_PROCESSES: &[&str] = &["mocap", "guidance", "safety", "link"];
+
+/// The processes whose log lines ([`Topic::Log`]) are recorded and served: every process
+/// that `perch up` starts.
+pub const LOG_PROCESSES: &[&str] = &[
+    "arena", "mocap", "guidance", "safety", "link", "recorder", "view",
+];
 
 /// Quality of service of a topic. Consumers that want the latest value subscribe with
 /// `buffer = 1`; a consumer that must see every sample (the recorder) asks for up to
@@ -98,6 +112,7 @@ impl Topic {
             Topic::SupervisorStatus => "supervisor/status".to_string(),
             Topic::SupervisorControl => "supervisor/control".to_string(),
             Topic::Stats(p) => format!("{p}/stats"),
+            Topic::Log(p) => format!("{p}/log"),
             Topic::BenchHop => "bench/hop".to_string(),
             Topic::Truth => "arena/truth".to_string(),
             Topic::Fault => "arena/fault".to_string(),

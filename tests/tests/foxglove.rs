@@ -5,7 +5,8 @@
 //! the `mcap` library).
 
 use perch_common::{Inlet, PerchNode};
-use perch_ipc::{Phase, ProcessStats, Setpoint, Topic};
+use perch_ipc::{LogLevel, LogLine, Phase, ProcessStats, Setpoint, Topic};
+use perch_mcap::read_recording;
 use perch_tests::{python, root, wait_until, Pipeline};
 use serde_json::Value;
 use std::io::BufReader;
@@ -318,6 +319,105 @@ fn a_foxglove_client_sees_the_follower_where_the_arena_has_it_and_the_cone_of_eq
     );
 }
 
+/// The recordings of a pipeline brought down, in order.
+fn recordings_after_down(up: &mut Pipeline) -> Vec<PathBuf> {
+    let (code, out) = up.perch(&["down"]);
+    assert_eq!(code, 0, "down: {out}");
+    assert_eq!(up.wait_exit(Duration::from_secs(20)), Some(0));
+    let mut files: Vec<PathBuf> = std::fs::read_dir(up.dir.join("recordings"))
+        .expect("recordings")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty(), "no recording");
+    files
+}
+
+/// Runs the independent validator over `files`; its summary.
+fn validate(up: &Pipeline, files: &[PathBuf]) -> Value {
+    let schemas = official_schemas(&up.dir);
+    let out = Command::new(python())
+        .arg(root().join("tests/py/validate_recording.py"))
+        .arg("--schemas")
+        .arg(&schemas)
+        .args(files)
+        .output()
+        .expect("the validator");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "validator failed: {}\n{stdout}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_str(stdout.lines().last().unwrap_or("null"))
+        .unwrap_or_else(|e| panic!("validator summary ({e}): {stdout}"))
+}
+
+#[test]
+fn a_process_warning_is_on_the_recordings_log_and_valid_under_the_official_schema() {
+    let mut up = Pipeline::up("fxwarn");
+    let node = PerchNode::new("foxglove-test-warn", &up.ns).expect("node");
+    let sp: Inlet<Setpoint> = node.inlet(Topic::Setpoint).expect("setpoint inlet");
+    let mut last = None;
+    wait_until(Duration::from_secs(20), "phase idle", || {
+        if let Some(s) = sp.latest() {
+            last = Phase::try_from(s.phase).ok();
+        }
+        last == Some(Phase::Idle)
+    });
+    // nothing flies in idle: guidance refuses an abort, with a warning
+    let (code, out) = up.perch(&["abort"]);
+    assert_ne!(code, 0, "an abort in idle is refused by guidance: {out}");
+    let mut lines: Inlet<LogLine> = node
+        .inlet(Topic::Log("guidance"))
+        .expect("guidance log inlet");
+    let line = perch_supervisor::wait_latest(&mut lines, Duration::from_secs(5))
+        .expect("guidance published its warning");
+    assert_eq!(line.level(), Ok(LogLevel::Warn), "{line:?}");
+    assert!(line.message().contains("refused"), "{}", line.message());
+    drop(lines);
+    drop(sp);
+    drop(node);
+    let files = recordings_after_down(&mut up);
+    let mut logs = Vec::new();
+    let mut raw = Vec::new();
+    for f in &files {
+        let r = read_recording(f).unwrap_or_else(|e| panic!("{e}"));
+        logs.extend(r.messages("/log").iter().map(|m| m.value.clone()));
+        raw.extend(r.messages("/guidance/log").iter().map(|m| m.value.clone()));
+    }
+    let warning = logs
+        .iter()
+        .find(|l| l["name"] == "guidance" && l["level"] == 3)
+        .unwrap_or_else(|| panic!("guidance's warning on /log: {logs:?}"));
+    let message = warning["message"].as_str().unwrap_or("");
+    assert!(
+        message.contains("operator request refused: abort does nothing in phase idle"),
+        "{warning}"
+    );
+    assert!(
+        warning["file"].as_str().is_some_and(|f| f.ends_with(".rs"))
+            && warning["line"].as_u64() > Some(0),
+        "the warning's source location: {warning}"
+    );
+    assert!(
+        raw.iter()
+            .any(|l| l["process"] == "guidance" && l["level"] == 3),
+        "the perch channel /guidance/log: {raw:?}"
+    );
+    let r = validate(&up, &files);
+    println!("{r}");
+    assert_eq!(
+        r["self_check"], true,
+        "the validator rejects a broken message"
+    );
+    let t = &r["topics"]["/log"];
+    assert_eq!(t["schema"], "foxglove.Log", "{r}");
+    assert!(t["messages"].as_u64().unwrap_or(0) > 0, "/log: no messages");
+    assert_eq!(t["invalid"], 0, "/log: {}", t["first_error"]);
+}
+
 /// The official schemas of `@foxglove/schemas` (installed by `./perch test` in tests/js), as
 /// one JSON file written by node.
 fn official_schemas(dir: &Path) -> PathBuf {
@@ -343,32 +443,8 @@ fn every_well_known_message_of_a_recording_is_valid_under_the_official_schemas()
     fly_one_landing(&up);
     let (code, out) = up.perch(&["stop"]);
     assert_eq!(code, 0, "stop: {out}");
-    let (code, out) = up.perch(&["down"]);
-    assert_eq!(code, 0, "down: {out}");
-    assert_eq!(up.wait_exit(Duration::from_secs(20)), Some(0));
-    let mut files: Vec<PathBuf> = std::fs::read_dir(up.dir.join("recordings"))
-        .expect("recordings")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    files.sort();
-    assert!(!files.is_empty(), "no recording");
-    let schemas = official_schemas(&up.dir);
-    let out = Command::new(python())
-        .arg(root().join("tests/py/validate_recording.py"))
-        .arg("--schemas")
-        .arg(&schemas)
-        .args(&files)
-        .output()
-        .expect("the validator");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "validator failed: {}\n{stdout}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: Value = serde_json::from_str(stdout.lines().last().unwrap_or("null"))
-        .unwrap_or_else(|e| panic!("validator summary ({e}): {stdout}"));
+    let files = recordings_after_down(&mut up);
+    let r = validate(&up, &files);
     println!("{r}");
     assert_eq!(
         r["self_check"], true,

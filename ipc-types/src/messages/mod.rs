@@ -1,5 +1,5 @@
 //! The message types, one file per producer (mocap, guidance, safety, link, the operator's
-//! tools, the supervisor, every process's stats, the simulated arena); this file holds what
+//! tools, the supervisor, every process's stats and log lines, the simulated arena); this file holds what
 //! they share: the vehicle indices, fixed-size names, the wire enumerations' macro and
 //! error, and the acknowledgement of a request. See the crate docs for units, frames and time
 //! conventions.
@@ -99,6 +99,7 @@ macro_rules! wire_enum {
 mod arena;
 mod guidance;
 mod link;
+mod log;
 mod mocap;
 mod operator;
 mod safety;
@@ -108,6 +109,7 @@ mod supervisor;
 pub use arena::*;
 pub use guidance::*;
 pub use link::*;
+pub use log::*;
 pub use mocap::*;
 pub use operator::*;
 pub use safety::*;

@@ -12,7 +12,7 @@
 //!   their size, the platform, the cone of eqs. 27-29 at the current z_r, the reference point
 //!   and the set-points), `/path/reference` and `/path/follower` (`foxglove.PosesInFrame`) and
 //!   `/log` (`foxglove.Log`: phase and safety changes, operator requests, faults, processes
-//!   that exit). Their messages are JSON valid under the official JSON schemas, which this crate
+//!   that exit, and every process's warnings and errors from its `<process>/log` service). Their messages are JSON valid under the official JSON schemas, which this crate
 //!   ships ([`WellKnown::schema`], copied from the `@foxglove/schemas` package), so Foxglove's
 //!   3D panel shows a recording as it shows the live view.
 //!

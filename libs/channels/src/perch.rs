@@ -3,8 +3,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 use perch_ipc::{
-    ArenaFault, ArenaTruth, Command, MocapFrame, OperatorRequest, ProcessStats, Setpoint,
-    SupervisorStatus, Topic, VehicleStatus, Verdict, STATS_PROCESSES,
+    ArenaFault, ArenaTruth, Command, LogLine, MocapFrame, OperatorRequest, ProcessStats, Setpoint,
+    SupervisorStatus, Topic, VehicleStatus, Verdict, LOG_PROCESSES, STATS_PROCESSES,
 };
 use serde::Serialize;
 use serde_json::{json, Map, Value};
@@ -69,6 +69,7 @@ recordable!(
     supervisor
 );
 recordable!(ProcessStats, "perch.v1.ProcessStats", seq);
+recordable!(LogLine, "perch.v1.LogLine", seq, log_line);
 
 impl Recordable for Setpoint {
     const SCHEMA: &'static str = "perch.v1.Setpoint";
@@ -168,6 +169,9 @@ pub fn recorded_channels() -> Vec<ChannelSpec> {
     for p in STATS_PROCESSES {
         v.push(spec::<ProcessStats>(Topic::Stats(p)));
     }
+    for p in LOG_PROCESSES {
+        v.push(spec::<LogLine>(Topic::Log(p)));
+    }
     v
 }
 
@@ -222,18 +226,20 @@ mod tests {
     fn names_drop_the_namespace_prefix() {
         assert_eq!(channel_name(Topic::Frame), "/mocap/frame");
         assert_eq!(channel_name(Topic::Stats("link")), "/link/stats");
+        assert_eq!(channel_name(Topic::Log("guidance")), "/guidance/log");
         assert_eq!(channel_name(Topic::SupervisorStatus), "/supervisor/status");
     }
 
     #[test]
     fn every_service_of_the_pipeline_has_a_channel_and_an_object_schema() {
         let ch = recorded_channels();
-        assert_eq!(ch.len(), 13);
+        assert_eq!(ch.len(), 13 + LOG_PROCESSES.len());
         assert!(ch.iter().any(|c| c.name == "/arena/fault" && !c.has_seq));
         let mut names: Vec<_> = ch.iter().map(|c| c.name.clone()).collect();
         names.sort();
         names.dedup();
-        assert_eq!(names.len(), 13, "channel names are unique");
+        assert_eq!(names.len(), ch.len(), "channel names are unique");
+        assert!(ch.iter().any(|c| c.name == "/mocap/log" && c.has_seq));
         for c in &ch {
             let s: Value = serde_json::from_str(&c.schema).expect("valid JSON");
             assert_eq!(s["type"], "object", "{}", c.name);
@@ -258,5 +264,8 @@ mod tests {
         assert_eq!(veh["items"]["properties"]["position"]["maxItems"], 3);
         let s: Value = serde_json::from_str(&json_schema::<ProcessStats>("t")).unwrap();
         assert_eq!(s["properties"]["process"]["type"], "string");
+        let s: Value = serde_json::from_str(&json_schema::<LogLine>("t")).unwrap();
+        assert_eq!(s["properties"]["message"]["type"], "string");
+        assert_eq!(s["properties"]["level"]["type"], "integer");
     }
 }

@@ -12,8 +12,9 @@
 
 use crate::Geometry;
 use perch_ipc::{
-    reason, ArenaFault, ArenaTruth, FaultKind, Law, MocapFrame, OperatorOp, OperatorRequest, Phase,
-    SafetyState, Setpoint, SupervisorStatus, Verdict, BODY_FOLLOWER, BODY_TARGET,
+    reason, ArenaFault, ArenaTruth, FaultKind, Law, LogLevel, LogLine, MocapFrame, OperatorOp,
+    OperatorRequest, Phase, SafetyState, Setpoint, SupervisorStatus, Verdict, BODY_FOLLOWER,
+    BODY_TARGET,
 };
 use serde_json::{json, Value};
 use std::collections::VecDeque;
@@ -30,7 +31,7 @@ pub enum WellKnown {
     /// `/path/follower`: `foxglove.PosesInFrame`, the follower as mocap saw it.
     FollowerPath,
     /// `/log`: `foxglove.Log`, phase and safety state changes, operator requests, faults,
-    /// processes that exit or restart.
+    /// processes that exit or restart, and the processes' own warnings and errors.
     Log,
     /// `/relative`: `perch.v1.Relative`, the measured relative state beside its reference and
     /// the cone's figures, one per frame: what the layout's plots show.
@@ -218,6 +219,7 @@ fn cylinder(center: [f64; 3], d: f64, h: f64, bottom: f64, top: f64, c: Value) -
 /// The well-known log levels.
 #[derive(Debug, Clone, Copy)]
 enum Level {
+    Unknown = 0,
     Info = 2,
     Warning = 3,
     Error = 4,
@@ -284,6 +286,33 @@ impl Scene {
         let v = json!({
             "timestamp": stamp(ns), "level": level as u8, "message": message,
             "name": name, "file": "", "line": 0,
+        });
+        self.emit(out, WellKnown::Log, ns, &v);
+    }
+
+    /// A process's warning or error: logged at its level, with its source location and, when
+    /// lines were lost before it (the publisher's rate limit), how many.
+    pub fn log_line(&mut self, l: &LogLine, out: &mut Vec<Derived>) {
+        if !self.wants(WellKnown::Log) {
+            return;
+        }
+        let level = match l.level() {
+            Ok(LogLevel::Error) => Level::Error,
+            Ok(LogLevel::Warn) => Level::Warning,
+            Err(_) => Level::Unknown,
+        };
+        let mut message = l.message().to_string();
+        if l.dropped > 0 {
+            message.push_str(&format!(" ({} lines dropped)", l.dropped));
+        }
+        let ns = if l.event_ns != 0 {
+            l.event_ns
+        } else {
+            l.publish_ns
+        };
+        let v = json!({
+            "timestamp": stamp(ns), "level": level as u8, "message": message,
+            "name": l.process(), "file": l.file(), "line": l.line,
         });
         self.emit(out, WellKnown::Log, ns, &v);
     }
@@ -752,5 +781,24 @@ mod tests {
         );
         assert_eq!(logs[2]["level"], 3);
         assert!(logs[2]["message"].as_str().unwrap().contains("cone"));
+    }
+
+    #[test]
+    fn a_process_warning_is_logged_with_its_name_location_and_losses() {
+        let mut s = Scene::new(Geometry::default(), SceneRates::default());
+        let mut out = Vec::new();
+        let mut l = LogLine::new(LogLevel::Error, "mocap", "perch_mocap::run", "no frames")
+            .with_location("procs/mocap/src/run.rs", 42);
+        l.event_ns = 2_500_000_000;
+        l.dropped = 12;
+        s.log_line(&l, &mut out);
+        let v = parse(&out[0]);
+        assert_eq!(out[0].channel, WellKnown::Log);
+        assert_eq!(v["level"], 4);
+        assert_eq!(v["name"], "mocap");
+        assert_eq!(v["message"], "no frames (12 lines dropped)");
+        assert_eq!(v["file"], "procs/mocap/src/run.rs");
+        assert_eq!(v["line"], 42);
+        assert_eq!(v["timestamp"]["sec"], 2);
     }
 }

@@ -6,11 +6,12 @@ use std::process::ExitCode;
 
 /// Starts logging at `args`' level, reads `args`' launch file, the process's section (`load`) and the namespace,
 /// takes the process's lock in the namespace ([`crate::RoleLock`]: a second one is refused
-/// with the holder's pid), installs the shutdown handler and runs the process (`run(config, namespace, shutdown)`).
+/// with the holder's pid), starts publishing its warnings and errors on `<role>/log`
+/// ([`crate::start_log_service`]), installs the shutdown handler and runs the process (`run(config, namespace, shutdown)`).
 /// Errors are printed as `NAME: ...`; the exit status is 2 for a config error, 1 when the run
 /// fails, 0 otherwise.
 pub fn process_main<C, T, E1: Display, E2: Display>(
-    name: &str,
+    name: &'static str,
     args: &ProcessArgs,
     load: impl FnOnce(&PipelineFile) -> Result<C, E1>,
     run: impl FnOnce(&C, &str, &Shutdown) -> Result<T, E2>,
@@ -43,6 +44,7 @@ pub fn process_main<C, T, E1: Display, E2: Display>(
         Ok(l) => l,
         Err(e) => return fail(1, e.to_string()),
     };
+    let _log = crate::start_log_service(role, &ns);
     let shutdown = Shutdown::install();
     match run(&cfg, &ns, &shutdown) {
         Ok(_) => ExitCode::SUCCESS,

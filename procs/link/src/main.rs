@@ -50,6 +50,8 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    // its warnings and errors on perch/v1/<ns>/link/log, as process_main does for the others
+    let _log = perch_common::start_log_service("link", &settings.namespace);
     let shutdown = Shutdown::install();
     match run(settings, &shutdown) {
         Ok(_) => ExitCode::SUCCESS,

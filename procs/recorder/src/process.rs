@@ -9,7 +9,7 @@ use perch_common::{
     now_ns, waitset, Figures, Inlet, Ipc, IpcError, PerchNode, Shutdown, StatsOutlet, WaitSetError,
 };
 use perch_ipc::{
-    ArenaFault, ArenaTruth, Command, MocapFrame, OpenError, OperatorRequest, ProcessStats,
+    ArenaFault, ArenaTruth, Command, LogLine, MocapFrame, OpenError, OperatorRequest, ProcessStats,
     Setpoint, SupervisorStatus, Topic, VehicleStatus, Verdict,
 };
 use perch_mcap::{FileEvent, Sink, SinkError, SinkTotals};
@@ -90,6 +90,7 @@ fn open_sources(node: &PerchNode, sink: &Sink) -> Result<Vec<Box<dyn Source>>, O
             Topic::Truth => source::<ArenaTruth>(node, c.topic),
             Topic::SupervisorStatus => source::<SupervisorStatus>(node, c.topic),
             Topic::Fault => source::<ArenaFault>(node, c.topic),
+            Topic::Log(_) => source::<LogLine>(node, c.topic),
             // the channel list holds nothing else (see perch_channels::recorded_channels)
             _ => source::<ProcessStats>(node, c.topic),
         })

@@ -271,6 +271,13 @@ pub const ECHO_TOPICS: &[&str] = &[
     "stats:link",
     "stats:recorder",
     "stats:view",
+    "log:arena",
+    "log:mocap",
+    "log:guidance",
+    "log:safety",
+    "log:link",
+    "log:recorder",
+    "log:view",
 ];
 
 /// Processes beside the pipeline's four that publish stats (`perch echo stats:NAME`).
@@ -346,6 +353,20 @@ pub fn echo(
                     ))
                 })?;
             run!(ProcessStats, Topic::Stats(p), stats_json)
+        }
+        t if t.starts_with("log:") => {
+            let p = LOG_PROCESSES
+                .iter()
+                .find(|p| **p == &t[4..])
+                .ok_or_else(|| {
+                    ClientError::Usage(format!(
+                        "unknown process in `{t}`: expected one of {}",
+                        LOG_PROCESSES.join(", ")
+                    ))
+                })?;
+            run!(LogLine, Topic::Log(p), |m: &LogLine| {
+                serde_json::to_value(m).unwrap_or(Value::Null)
+            })
         }
         other => {
             return Err(ClientError::Usage(format!(

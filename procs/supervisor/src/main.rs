@@ -42,9 +42,9 @@ enum Cmd {
         json: bool,
     },
     /// Print the messages of a topic: frame, setpoint, verdict, command, vehicles, operator,
-    /// supervisor, stats:<process>.
+    /// supervisor, stats:<process>, log:<process> (its warnings and errors).
     #[command(
-        after_help = "Example:\n  perch echo setpoint --count 5 --json\n  perch echo stats:guidance"
+        after_help = "Example:\n  perch echo setpoint --count 5 --json\n  perch echo stats:guidance\n  perch echo log:mocap"
     )]
     Echo {
         /// The topic.

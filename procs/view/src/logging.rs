@@ -60,8 +60,9 @@ impl<S: Subscriber> Layer<S> for Counter {
     }
 }
 
-/// Starts logging as every perch process does (stderr, `RUST_LOG` or `level`, else info),
-/// with the server's complaints about clients counted instead of written.
+/// Starts logging as every perch process does (stderr, `RUST_LOG` or `level`, else info;
+/// warnings and errors published on `view/log`), with the server's complaints about clients
+/// counted instead of written or published.
 pub fn init_logging(level: Option<&str>) {
     let filter = match std::env::var("RUST_LOG") {
         Ok(v) if !v.is_empty() => EnvFilter::new(v),
@@ -78,6 +79,11 @@ pub fn init_logging(level: Option<&str>) {
         .with_filter(filter);
     let _ = tracing_subscriber::registry()
         .with(fmt)
+        .with(
+            perch_common::log_layer().with_filter(tracing_subscriber::filter::filter_fn(|m| {
+                !is_client_complaint(m)
+            })),
+        )
         .with(Counter)
         .try_init();
 }

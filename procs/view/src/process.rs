@@ -11,7 +11,7 @@ use perch_common::{
     now_ns, waitset, Figures, IpcError, PerchNode, Reader, Shutdown, StatsOutlet, WaitSetError,
 };
 use perch_ipc::{
-    ArenaFault, ArenaTruth, Command, MocapFrame, OpenError, OperatorRequest, ProcessStats,
+    ArenaFault, ArenaTruth, Command, LogLine, MocapFrame, OpenError, OperatorRequest, ProcessStats,
     Setpoint, SupervisorStatus, Topic, VehicleStatus, Verdict,
 };
 use std::sync::Arc;
@@ -230,6 +230,7 @@ pub fn run(cfg: &ViewConfig, ns: &str, shutdown: &Shutdown) -> Result<ViewTotals
             Topic::Truth => source::<ArenaTruth>(&node, c.topic, b, ch),
             Topic::SupervisorStatus => source::<SupervisorStatus>(&node, c.topic, b, ch),
             Topic::Fault => source::<ArenaFault>(&node, c.topic, b, ch),
+            Topic::Log(_) => source::<LogLine>(&node, c.topic, b, ch),
             // the channel list holds nothing else (see perch_channels::recorded_channels)
             _ => source::<ProcessStats>(&node, c.topic, b, ch),
         }?);
