@@ -366,12 +366,13 @@ fn a_process_warning_is_on_the_recordings_log_and_valid_under_the_official_schem
         }
         last == Some(Phase::Idle)
     });
-    // nothing flies in idle: guidance refuses an abort, with a warning
-    let (code, out) = up.perch(&["abort"]);
-    assert_ne!(code, 0, "an abort in idle is refused by guidance: {out}");
+    // connected before the warning (a publisher hands its history only when it next sends)
     let mut lines: Inlet<LogLine> = node
         .inlet(Topic::Log("guidance"))
         .expect("guidance log inlet");
+    // nothing flies in idle: guidance refuses an abort, with a warning
+    let (code, out) = up.perch(&["abort"]);
+    assert_ne!(code, 0, "an abort in idle is refused by guidance: {out}");
     let line = perch_supervisor::wait_latest(&mut lines, Duration::from_secs(5))
         .expect("guidance published its warning");
     assert_eq!(line.level(), Ok(LogLevel::Warn), "{line:?}");

@@ -219,11 +219,11 @@ impl Visit for Capped {
         };
     }
     fn record_str(&mut self, field: &Field, value: &str) {
-        use std::fmt::Write;
         if field.name() == "message" {
             self.record_debug(field, &format_args!("{value}"));
         } else {
-            let _ = write!(self, " {}={value}", field.name());
+            // quoted, as on stderr
+            self.record_debug(field, &value);
         }
     }
 }

@@ -36,12 +36,12 @@ fn warnings_and_errors_are_published_at_most_n_per_second_with_the_losses_counte
 
     tracing::info!("an info line is not published");
     for i in 0..25 {
-        tracing::warn!(i, "warning {i}");
+        tracing::warn!(i, who = "test", "warning {i}");
     }
     let n = LOG_LINES_PER_S as usize;
     let got = drain(&reader, n, Duration::from_secs(3));
     assert_eq!(got.len(), n, "{got:?}");
-    assert_eq!(got[0].message(), "warning 0 i=0");
+    assert_eq!(got[0].message(), "warning 0 i=0 who=\"test\"");
     assert_eq!(got[0].process(), "logtest");
     assert_eq!(got[0].level(), Ok(LogLevel::Warn));
     assert!(got[0].file().ends_with("log.rs"), "{}", got[0].file());
