@@ -59,6 +59,38 @@ pub fn python() -> PathBuf {
     p
 }
 
+/// `perch bench --seconds SECONDS --json --log-level warn EXTRA... --config pipeline.toml`: its
+/// jitter table printed (bench writes it on stderr with --json, warnings left out), its success
+/// asserted, its JSON report printed and returned.
+pub fn perch_bench(seconds: u32, extra: &[&str]) -> Value {
+    let out = Command::new(bin("perch"))
+        .args(["bench", "--seconds", &seconds.to_string(), "--json"])
+        .args(["--log-level", "warn"])
+        .args(extra)
+        .arg("--config")
+        .arg(root().join("pipeline.toml"))
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run perch bench: {e}"));
+    eprintln!(
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+            .lines()
+            .filter(|l| !l.contains("WARN"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    assert!(
+        out.status.success(),
+        "perch bench {} failed: {}",
+        extra.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value =
+        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("bad bench JSON: {e}"));
+    println!("{}", serde_json::to_string(&r).unwrap_or_default());
+    r
+}
+
 /// True when the long campaigns should run (`./perch test --long`, as CI does).
 pub fn long() -> bool {
     std::env::var("PERCH_LONG").is_ok_and(|v| v == "1")

@@ -3,9 +3,8 @@
 //! sanity bounds are asserted: this machine is shared, so tight wall-clock bounds would be noise.
 //! `./perch test --long` (CI) runs it for 60 s instead of 10 s.
 
-use perch_tests::{bin, long, root};
+use perch_tests::{long, perch_bench};
 use serde_json::Value;
-use std::process::Command;
 
 fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
@@ -14,36 +13,7 @@ fn f(v: &Value) -> f64 {
 #[test]
 fn bench_pipeline_against_the_bare_baseline() {
     let seconds = if long() { 60 } else { 10 };
-    let out = Command::new(bin("perch"))
-        .args([
-            "bench",
-            "--seconds",
-            &seconds.to_string(),
-            "--json",
-            "--log-level",
-            "warn",
-            "--config",
-        ])
-        .arg(root().join("pipeline.toml"))
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run perch bench: {e}"));
-    // the jitter table (bench prints it on stderr with --json)
-    eprintln!(
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-            .lines()
-            .filter(|l| !l.contains("WARN"))
-            .collect::<Vec<_>>()
-            .join("\n")
-    );
-    assert!(
-        out.status.success(),
-        "perch bench failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: Value =
-        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("bad bench JSON: {e}"));
-    println!("{}", serde_json::to_string(&r).unwrap_or_default());
+    let r = perch_bench(seconds, &[]);
 
     assert_eq!(
         r["processes_died"],

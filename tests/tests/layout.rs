@@ -192,6 +192,14 @@ fn modules(src: &Path) -> BTreeMap<String, Vec<PathBuf>> {
     m
 }
 
+/// Adds the module an item of a `use crate::{..}` group starts with, when it is one.
+fn push_head(item: &str, modules: &BTreeSet<String>, out: &mut BTreeSet<String>) {
+    let head = item.trim().split("::").next().unwrap_or("").trim();
+    if modules.contains(head) {
+        out.insert(head.to_string());
+    }
+}
+
 /// The crate's modules a source text names through `crate::` (paths and `use crate::{..}`).
 fn uses(text: &str, modules: &BTreeSet<String>) -> BTreeSet<String> {
     let mut out = BTreeSet::new();
@@ -204,13 +212,23 @@ fn uses(text: &str, modules: &BTreeSet<String>) -> BTreeSet<String> {
     while let Some(i) = rest.find("crate::") {
         rest = &rest[i + "crate::".len()..];
         if let Some(group) = rest.strip_prefix('{') {
-            let end = group.find('}').unwrap_or(group.len());
-            for item in group[..end].split(',') {
-                let head = item.trim().split("::").next().unwrap_or("").trim();
-                if modules.contains(head) {
-                    out.insert(head.to_string());
+            // the items of the group at its own depth: `{a::{X, Y}, b}` names a and b
+            let (mut depth, mut item) = (0usize, String::new());
+            for c in group.chars() {
+                match c {
+                    '{' => depth += 1,
+                    '}' if depth == 0 => break,
+                    '}' => depth -= 1,
+                    ',' if depth == 0 => {
+                        push_head(&item, modules, &mut out);
+                        item.clear();
+                        continue;
+                    }
+                    _ => {}
                 }
+                item.push(c);
             }
+            push_head(&item, modules, &mut out);
         } else {
             let head: String = rest
                 .chars()
@@ -281,6 +299,12 @@ fn the_module_scan_sees_a_circle() {
     let keys: BTreeSet<String> = ["laws", "jerk", "config"].map(String::from).into();
     let a = "use crate::{jerk::Profile, config::X};\nfn f() { crate::laws::g() }";
     let b = "// crate::config is not a use\nuse crate::laws;";
+    let nested = "use crate::{laws::{A, B}, jerk::C};";
+    assert_eq!(
+        uses(nested, &keys),
+        ["jerk", "laws"].map(String::from).into(),
+        "every item of a nested group"
+    );
     assert_eq!(
         uses(a, &keys),
         ["config", "jerk", "laws"].map(String::from).into()

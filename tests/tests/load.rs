@@ -5,45 +5,18 @@
 //! died, both vehicles got their 50 Hz set-points and vision. `./perch test --long` (CI) runs
 //! 20 s each instead of 5 s.
 
-use perch_tests::{bin, long, root};
+use perch_tests::{long, perch_bench};
 use serde_json::Value;
-use std::process::Command;
 
 fn f(v: &Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
-}
-
-fn bench_under(load: &str, seconds: u32) -> Value {
-    let out = Command::new(bin("perch"))
-        .args(["bench", "--seconds", &seconds.to_string(), "--json"])
-        .args(["--load", load, "--log-level", "warn", "--config"])
-        .arg(root().join("pipeline.toml"))
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run perch bench: {e}"));
-    eprintln!(
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-            .lines()
-            .filter(|l| !l.contains("WARN"))
-            .collect::<Vec<_>>()
-            .join("\n")
-    );
-    assert!(
-        out.status.success(),
-        "perch bench --load {load} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: Value =
-        serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("bad bench JSON: {e}"));
-    println!("{}", serde_json::to_string(&r).unwrap_or_default());
-    r
 }
 
 #[test]
 fn the_pipeline_keeps_its_set_points_under_cpu_and_network_load() {
     let seconds = if long() { 20 } else { 5 };
     for load in ["cpu", "net"] {
-        let r = bench_under(load, seconds);
+        let r = perch_bench(seconds, &["--load", load]);
         let l = &r["load"];
         assert_eq!(l["kind"], load, "{l}");
         // the load ran and got its share: a hog on every core takes most of the machine, the

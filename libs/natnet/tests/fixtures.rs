@@ -8,16 +8,8 @@ use perch_natnet::{
     decode, decode_frame, message_id, DataDescription, FrameOfData, Message, NatNetVersion,
 };
 use std::net::Ipv4Addr;
-use std::path::PathBuf;
-
-fn fixtures() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/natnet")
-}
-
-fn read(rel: &str) -> Vec<u8> {
-    let p = fixtures().join(rel);
-    std::fs::read(&p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))
-}
+mod common;
+use common::{fixture as read, near, near3};
 
 fn v3(name: &str) -> Vec<u8> {
     read(&format!("natnet-3.0-motive-2.1/{name}"))
@@ -25,18 +17,6 @@ fn v3(name: &str) -> Vec<u8> {
 
 fn v2(name: &str) -> Vec<u8> {
     read(&format!("natnet-2.x-motive-1.x/{name}"))
-}
-
-#[track_caller]
-fn near(a: f64, b: f64, tol: f64) {
-    assert!((a - b).abs() <= tol, "{a} != {b} (tolerance {tol})");
-}
-
-#[track_caller]
-fn near3(a: [f32; 3], b: [f64; 3], tol: f64) {
-    for k in 0..3 {
-        near(a[k] as f64, b[k], tol);
-    }
 }
 
 // ---------------------------------------------------------------- NatNet 3.0 (Motive 2.1)

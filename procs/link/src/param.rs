@@ -40,10 +40,11 @@ pub fn bytewise(autopilot: u8) -> bool {
 
 #[cfg(test)]
 #[allow(clippy::float_cmp)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn value(name: &str, raw: f32, ty: MavParamType) -> PARAM_VALUE_DATA {
+    /// A PARAM_VALUE of `name` with the raw float `raw` (the module's tests and preflight's).
+    pub(crate) fn value(name: &str, raw: f32, ty: MavParamType) -> PARAM_VALUE_DATA {
         PARAM_VALUE_DATA {
             param_value: raw,
             param_count: 1,

@@ -118,18 +118,9 @@ pub fn report(
 #[allow(clippy::float_cmp)]
 mod tests {
     use super::*;
-    use mavlink::dialects::common::{MavParamType, PARAM_VALUE_DATA};
+    use crate::param::tests::value;
+    use mavlink::dialects::common::MavParamType;
     use mavlink::MavHeader;
-
-    fn value(name: &str, raw: f32, ty: MavParamType) -> PARAM_VALUE_DATA {
-        PARAM_VALUE_DATA {
-            param_value: raw,
-            param_count: 1,
-            param_index: 0,
-            param_id: name.into(),
-            param_type: ty,
-        }
-    }
 
     #[test]
     fn parameters_are_asked_after_the_heartbeat_then_again_only_when_unanswered_or_old() {

@@ -12,31 +12,12 @@ use perch_natnet::{
     decode, decode_frame, message_id, FrameOfData, Message, NatNetVersion, UpAxis, NATNET_DATA_PORT,
 };
 use std::net::Ipv4Addr;
-use std::path::PathBuf;
-
-fn fixtures() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/natnet")
-}
-
-fn read(rel: &str) -> Vec<u8> {
-    let p = fixtures().join(rel);
-    std::fs::read(&p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))
-}
+#[path = "../../../libs/natnet/tests/common/mod.rs"]
+mod common;
+use common::{fixture as read, fixtures, near, near3};
 
 fn v3(name: &str) -> Vec<u8> {
     read(&format!("natnet-3.0-motive-2.1/{name}"))
-}
-
-#[track_caller]
-fn near(a: f64, b: f64, tol: f64) {
-    assert!((a - b).abs() <= tol, "{a} != {b} (tolerance {tol})");
-}
-
-#[track_caller]
-fn near3(a: [f32; 3], b: [f64; 3], tol: f64) {
-    for k in 0..3 {
-        near(a[k] as f64, b[k], tol);
-    }
 }
 
 // ---------------------------------------------------------------- NatNet 3.0 (Motive 2.1)

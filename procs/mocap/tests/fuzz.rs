@@ -14,6 +14,7 @@
 //! another version than the packet's); each of the byte mutations half the time with the
 //! header's payload size fixed, so the mutation reaches past the length check.
 
+#[path = "../../../libs/natnet/tests/common/mod.rs"]
 mod common;
 
 use common::{all_fixture_packets, fix_header, real_frames};

@@ -1,15 +1,31 @@
 //! The real NatNet packets of `fixtures/natnet/` (Motive 1.5-2.1, NatNet 2.5-3.0), shared by
-//! the robustness tests.
+//! the robustness and conformance tests of perch-natnet and perch-mocap (mocap includes this
+//! file by path).
 #![allow(dead_code)]
 
 use perch_natnet::NatNetVersion;
 use std::path::PathBuf;
 
+/// `fixtures/natnet/` at the repository's root (the including crate sits two levels down).
+pub fn fixtures() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/natnet")
+}
+
 pub fn fixture(rel: &str) -> Vec<u8> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../fixtures/natnet")
-        .join(rel);
+    let p = fixtures().join(rel);
     std::fs::read(&p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))
+}
+
+#[track_caller]
+pub fn near(a: f64, b: f64, tol: f64) {
+    assert!((a - b).abs() <= tol, "{a} != {b} (tolerance {tol})");
+}
+
+#[track_caller]
+pub fn near3(a: [f32; 3], b: [f64; 3], tol: f64) {
+    for k in 0..3 {
+        near(a[k] as f64, b[k], tol);
+    }
 }
 
 /// The real frames and the version they are in.
