@@ -192,6 +192,10 @@ pub struct Cli {
     /// noise), no gusts, sway, dropouts, push or platform-height error: the baseline.
     #[arg(long)]
     pub calm: bool,
+    /// off: no turbulence near the carrier and a steady wake on it (the arena's
+    /// `physics.turbulence`), everything else drawn as with on: what the turbulence alone costs.
+    #[arg(long, value_parser = parse_on_off, default_value = "on", action = clap::ArgAction::Set)]
+    pub turbulence: bool,
     /// Worker threads.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub threads: u32,
@@ -364,6 +368,9 @@ pub struct Trial {
     pub feed_forward: bool,
     /// The preset.
     pub preset: &'static Preset,
+    /// The arena's turbulence near the carrier (and the wake's unsteadiness on it) as drawn;
+    /// false: off (`--turbulence off`).
+    pub turbulence: bool,
 }
 
 impl Trial {
@@ -378,7 +385,13 @@ impl Trial {
             law,
             feed_forward: feed_forward.unwrap_or(default),
             preset,
+            turbulence: true,
         }
+    }
+
+    /// The same trial with the turbulence on or off.
+    pub fn with_turbulence(self, turbulence: bool) -> Self {
+        Self { turbulence, ..self }
     }
 
     /// The arena of a run: the shipped arena, the preset's PX4 gain, the draw's turbulence and
@@ -388,7 +401,7 @@ impl Trial {
         if let Some(kp) = self.preset.mpc_z_p {
             a.px4.MPC_Z_P = kp;
         }
-        a.physics.turbulence = d.turbulence_sigma > 0.0;
+        a.physics.turbulence = self.turbulence && d.turbulence_sigma > 0.0;
         a.physics.turbulence_sigma = d.turbulence_sigma;
         a.mocap.position_sigma_m = d.position_sigma_m;
         a.mocap.attitude_sigma_rad = d.attitude_sigma_rad;
@@ -448,6 +461,14 @@ pub struct Run {
     pub t_land_s: Option<f64>,
     /// |dz_r| at the first true contact, m/s.
     pub touchdown_speed_mps: Option<f64>,
+    /// The follower's true downward speed at the last tick before the first contact (0-10 ms
+    /// before it), m/s: with the carrier's, what the touchdown speed is made of.
+    pub follower_descent_at_contact_mps: Option<f64>,
+    /// The carrier's true upward speed then (towards the follower), m/s.
+    pub carrier_climb_at_contact_mps: Option<f64>,
+    /// The first contact came before the reference reached the deck (the follower ahead of
+    /// its reference: tracking, a gust, the carrier rising, a platform-height error).
+    pub contact_before_reference: bool,
     /// t_0 to the first true contact (the arena's), s: what a stopwatch on the vehicles reads,
     /// where t_l is guidance's detection of it.
     pub t_contact_s: Option<f64>,
@@ -485,6 +506,9 @@ pub fn fly(trial: &Trial, run: u64, seed: u64, d: &Disturbances) -> Run {
         off_platform: false,
         t_land_s: None,
         touchdown_speed_mps: None,
+        follower_descent_at_contact_mps: None,
+        carrier_climb_at_contact_mps: None,
+        contact_before_reference: false,
         t_contact_s: None,
         max_h_tf_m: 0.0,
         contact_wait_s: None,
@@ -525,6 +549,9 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     let mut truth_contact: Option<f64> = None;
     let mut truth_contact_t: Option<f64> = None;
     let mut detected_ns: Option<u64> = None;
+    // the vertical velocities (NED, down +) of [carrier, follower] at the previous tick
+    let mut before = [0.0f64; 2];
+    let mut at_contact: Option<[f64; 2]> = None;
     r.outcome = Outcome::Timeout;
     loop {
         let now = f.now_ns();
@@ -534,7 +561,13 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
             truth_contact = Some(truth.touchdown_dz_r.abs());
             truth_contact_t = Some(truth.touchdown_sim_ns.saturating_sub(t0_ns) as f64 * 1e-9);
             r.off_platform |= truth.off_platform != 0;
+            at_contact = Some(before);
+            r.contact_before_reference = detected_ns.is_none() && f.g.landing_time_s().is_none();
         }
+        before = [
+            truth.bodies[BODY_TARGET].velocity[2],
+            truth.bodies[BODY_FOLLOWER].velocity[2],
+        ];
         if detected_ns.is_none() {
             r.max_h_tf_m = r.max_h_tf_m.max(f.true_h_tf());
             let c = truth.bodies[BODY_TARGET].position;
@@ -594,6 +627,8 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     if r.outcome == Outcome::Landed {
         r.touchdown_speed_mps = truth_contact;
         r.t_contact_s = truth_contact_t;
+        r.carrier_climb_at_contact_mps = at_contact.map(|v| 0.0 - v[0]);
+        r.follower_descent_at_contact_mps = at_contact.map(|v| v[1]);
     }
     Ok(())
 }
@@ -702,6 +737,12 @@ pub struct Summary {
     pub t_land_s: Stats,
     /// |dz_r(t_l)| at the first true contact, m/s.
     pub touchdown_speed_mps: Stats,
+    /// The follower's true downward speed just before the first contact, m/s.
+    pub follower_descent_at_contact_mps: Stats,
+    /// The carrier's true upward speed then, m/s (negative: it was sinking away).
+    pub carrier_climb_at_contact_mps: Stats,
+    /// Landings whose first contact came before the reference reached the deck.
+    pub contacts_before_reference: u64,
     /// t_0 to the first true contact, s.
     pub t_contact_s: Stats,
     /// Largest true H_tf of each run, m.
@@ -712,6 +753,8 @@ pub struct Summary {
     pub seed: u64,
     /// The preset.
     pub preset: String,
+    /// The arena's turbulence was on (`--turbulence`).
+    pub turbulence: bool,
 }
 
 /// The distribution of one trial's runs.
@@ -729,11 +772,21 @@ pub fn summarize(trial: &Trial, runs: &[Run], seed: u64) -> Summary {
         off_platform: count(&|r| r.off_platform),
         t_land_s: Stats::of(runs.iter().filter_map(|r| r.t_land_s)),
         touchdown_speed_mps: Stats::of(runs.iter().filter_map(|r| r.touchdown_speed_mps)),
+        follower_descent_at_contact_mps: Stats::of(
+            runs.iter().filter_map(|r| r.follower_descent_at_contact_mps),
+        ),
+        carrier_climb_at_contact_mps: Stats::of(
+            runs.iter().filter_map(|r| r.carrier_climb_at_contact_mps),
+        ),
+        contacts_before_reference: count(&|r| {
+            r.outcome == Outcome::Landed && r.contact_before_reference
+        }),
         t_contact_s: Stats::of(runs.iter().filter_map(|r| r.t_contact_s)),
         max_h_tf_m: Stats::of(runs.iter().map(|r| r.max_h_tf_m)),
         contact_wait_s: Stats::of(runs.iter().filter_map(|r| r.contact_wait_s)),
         seed,
         preset: trial.preset.name.to_string(),
+        turbulence: trial.turbulence,
     }
 }
 
@@ -786,10 +839,35 @@ pub fn table(sums: &[Summary]) -> String {
             fmt3(&s.contact_wait_s, 2),
         ));
     }
+    out.push_str(&format!(
+        "\n{:<15} {:>4} {:>6} {:>18} {:>18}\n{:<15} {:>4} {:>6} {:>18} {:>18}\n",
+        "at the contact",
+        "ff",
+        "early",
+        "follower down m/s",
+        "carrier up m/s",
+        "",
+        "",
+        "",
+        "p50/p95/max",
+        "p50/p95/max"
+    ));
+    for s in sums {
+        out.push_str(&format!(
+            "{:<15} {:>4} {:>6} {:>18} {:>18}\n",
+            s.law,
+            if s.feed_forward { "on" } else { "off" },
+            s.contacts_before_reference,
+            fmt3(&s.follower_descent_at_contact_mps, 3),
+            fmt3(&s.carrier_climb_at_contact_mps, 3),
+        ));
+    }
     if let Some(s) = sums.first() {
         out.push_str(&format!(
-            "seed {}, preset {}; ff on = type_mask 2048, off = 2552; t/out = timeouts + runs that never reached Land\n",
-            s.seed, s.preset
+            "seed {}, preset {}, turbulence {}; ff on = type_mask 2048, off = 2552; t/out = timeouts + runs that never reached Land; early = first contact before the reference reached the deck; follower down, carrier up = true vertical speeds 0-10 ms before the first contact\n",
+            s.seed,
+            s.preset,
+            if s.turbulence { "on" } else { "off" }
         ));
     }
     out

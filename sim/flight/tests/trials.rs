@@ -51,6 +51,8 @@ fn the_json_has_every_figure_of_a_landing_distribution() {
         "touchdown_speed_mps",
         "max_h_tf_m",
         "contact_wait_s",
+        "follower_descent_at_contact_mps",
+        "carrier_climb_at_contact_mps",
     ] {
         for p in ["p50", "p95", "max"] {
             assert!(
@@ -75,6 +77,7 @@ fn the_command_line_parses_and_refuses_clearly() {
     assert_eq!(c.runs, 200);
     assert_eq!(c.preset.name, "default");
     assert_eq!(c.feed_forward, None);
+    assert!(c.turbulence);
     let c = Cli::try_parse_from([
         "perch-trials",
         "--law",
@@ -90,8 +93,11 @@ fn the_command_line_parses_and_refuses_clearly() {
         "--json",
         "--out",
         "x",
+        "--turbulence",
+        "off",
     ])
     .unwrap();
+    assert!(!c.turbulence);
     assert_eq!(c.laws(), [Law::BangZeroBang]);
     assert_eq!(c.feed_forward, Some(true));
     assert_eq!((c.runs, c.seed, c.json), (5, 9, true));
@@ -100,6 +106,7 @@ fn the_command_line_parses_and_refuses_clearly() {
     for (args, says) in [
         (vec!["--law", "fast"], "unknown Law `fast`"),
         (vec!["--feed-forward", "yes"], "expected on or off"),
+        (vec!["--turbulence", "some"], "expected on or off"),
         (vec!["--preset", "lab"], "expected one of default, paper"),
         (vec!["--runs", "0"], "--runs"),
         (vec!["--runs", "many"], "--runs"),
@@ -228,4 +235,37 @@ fn each_disturbance_alone() {
             );
         }
     }
+}
+
+/// The turbulence near the carrier moves the carrier under the follower at the contact; with
+/// it off (the rest drawn the same) the carrier is nearly still then, and the touchdown speed
+/// is the follower's descent plus the carrier's climb, on or off.
+#[test]
+fn the_touchdown_speed_is_the_follower_descent_plus_the_carrier_climb() {
+    let on = Trial::new(Law::JerkLimited, None, default_preset());
+    let off = on.with_turbulence(false);
+    let runs = run_trials(&[on, off], 12, 5, 2, false);
+    let (s_on, s_off) = (summarize(&on, &runs[0], 5), summarize(&off, &runs[1], 5));
+    assert!(s_on.turbulence && !s_off.turbulence);
+    for r in runs.iter().flatten() {
+        assert_eq!(r.outcome, Outcome::Landed, "run {}: {:?}", r.run, r.error);
+        let (v, f, c) = (
+            r.touchdown_speed_mps.unwrap(),
+            r.follower_descent_at_contact_mps.unwrap(),
+            r.carrier_climb_at_contact_mps.unwrap(),
+        );
+        // 0-10 ms apart: within what 10 ms of contact-free flight changes
+        assert!((v - (f + c)).abs() < 0.03, "run {}: {v} vs {f} + {c}", r.run);
+    }
+    let big = |s: &perch_flight::trials::Summary| {
+        let c = s.carrier_climb_at_contact_mps;
+        c.max.unwrap().max(-c.p50.unwrap())
+    };
+    assert!(big(&s_off) < 0.02, "a steady wake: {:?}", s_off.carrier_climb_at_contact_mps);
+    assert!(
+        big(&s_on) > big(&s_off),
+        "turbulence moves the carrier: {:?} vs {:?}",
+        s_on.carrier_climb_at_contact_mps,
+        s_off.carrier_climb_at_contact_mps
+    );
 }

@@ -10,7 +10,7 @@ fn main() -> ExitCode {
     let trials: Vec<Trial> = cli
         .laws()
         .iter()
-        .map(|&l| Trial::new(l, cli.feed_forward, cli.preset))
+        .map(|&l| Trial::new(l, cli.feed_forward, cli.preset).with_turbulence(cli.turbulence))
         .collect();
     let wall = std::time::Instant::now();
     let runs = run_trials(
