@@ -161,6 +161,34 @@ pub enum MocapFault {
     Frozen,
 }
 
+/// The delays of the stand-ins for Motive and the vehicles' link ([`Flight::latency`]); all 0
+/// by default (frames reach guidance as they are captured, commands the vehicles at their tick,
+/// vision [`VISION_LATENCY_NS`] after capture).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Latency {
+    /// Capture to the frame in guidance's and safety's hands (Motive's processing and the LAN),
+    /// ns; vision leaves the ground station that much later too.
+    pub mocap_ns: u64,
+    /// The ground station to the vehicles (the radio or Wi-Fi link), each command and vision
+    /// message, ns.
+    pub link_ns: u64,
+    /// A further delay drawn per message, uniform in 0..link_jitter_ns (messages stay in order,
+    /// as PX4 keeps only the newest), ns.
+    pub link_jitter_ns: u64,
+    /// The seed of the jitter's draws.
+    pub seed: u64,
+}
+
+impl Latency {
+    /// The link's delay of message `n`, ns.
+    fn link_delay_ns(&self, n: u64) -> u64 {
+        if self.link_jitter_ns == 0 {
+            return self.link_ns;
+        }
+        self.link_ns + crate::trials::run_seed(self.seed, n) % self.link_jitter_ns
+    }
+}
+
 /// One command that reached the vehicles, with the arena's truth when it did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sent {
@@ -187,6 +215,8 @@ pub struct Flight {
     pub link_cut: bool,
     /// Guidance is stopped: no tick, no setpoint.
     pub guidance_stopped: bool,
+    /// The delays of mocap and the link (none by default).
+    pub latency: Latency,
     /// What the last restarted guidance took over ([`Flight::restart_guidance`]).
     pub take_over: Option<TakeOver>,
     /// A restarted guidance decides at its first tick (it publishes nothing then).
@@ -206,6 +236,12 @@ pub struct Flight {
     last_pub: Option<MocapSample>,
     frame: Option<MocapFrame>,
     vision: VecDeque<(u64, MocapSample)>,
+    /// Captured samples on their way to guidance ([`Latency::mocap_ns`]).
+    frames_due: VecDeque<(u64, MocapSample)>,
+    /// Commands on their way to the vehicles ([`Latency::link_ns`]).
+    commands_due: VecDeque<(u64, Command)>,
+    /// Messages the link has carried (the jitter's draw index).
+    link_messages: u64,
     first_sp_ns: Option<u64>,
     next_arm_ns: u64,
     flying: bool,
@@ -266,6 +302,7 @@ impl Flight {
             mocap_fault: MocapFault::None,
             link_cut: false,
             guidance_stopped: false,
+            latency: Latency::default(),
             take_over: None,
             deciding: false,
             sent: 0,
@@ -278,6 +315,9 @@ impl Flight {
             last_pub: None,
             frame: None,
             vision: VecDeque::new(),
+            frames_due: VecDeque::new(),
+            commands_due: VecDeque::new(),
+            link_messages: 0,
             first_sp_ns: None,
             next_arm_ns: 0,
             flying: false,
@@ -404,12 +444,13 @@ impl Flight {
                 ..Default::default()
             }
         };
+        let received = s.sim_ns + self.latency.mocap_ns;
         let frame = MocapFrame {
             seq: self.seq,
             frame_number: s.frame_number as u64,
             capture_ns: s.sim_ns,
-            receive_ns: s.sim_ns,
-            publish_ns: s.sim_ns,
+            receive_ns: received,
+            publish_ns: received,
             bodies: [body(BODY_TARGET), body(BODY_FOLLOWER)],
         };
         if let Some(sup) = self.safety.as_mut() {
@@ -447,13 +488,33 @@ impl Flight {
         let end = self.arena.sim_ns() + PERIOD_NS;
         while self.arena.sim_ns() + self.arena.dt_ns() <= end {
             self.arena.step();
+            let now = self.arena.sim_ns();
             for raw in self.arena.take_frames() {
                 self.last_raw = Some(raw);
+                self.frames_due
+                    .push_back((raw.sim_ns + self.latency.mocap_ns, raw));
+            }
+            while let Some(&(due, raw)) = self.frames_due.front() {
+                if due > now {
+                    break;
+                }
+                self.frames_due.pop_front();
                 if let Some(s) = self.publish(raw) {
-                    self.vision.push_back((s.sim_ns + VISION_LATENCY_NS, s));
+                    self.link_messages += 1;
+                    let link = self.latency.link_delay_ns(self.link_messages);
+                    let at = (due + VISION_LATENCY_NS + link)
+                        .max(self.vision.back().map_or(0, |v| v.0));
+                    self.vision.push_back((at, s));
                 }
             }
             self.deliver_vision();
+            while let Some(&(due, c)) = self.commands_due.front() {
+                if due > now {
+                    break;
+                }
+                self.commands_due.pop_front();
+                self.deliver(&c);
+            }
         }
     }
 
@@ -582,7 +643,15 @@ impl Flight {
             None => sp.as_ref().map(perch_safety::passthrough),
         };
         if let Some(c) = command {
-            self.deliver(&c);
+            if self.latency == Latency::default() {
+                self.deliver(&c);
+            } else {
+                // in order: a message never overtakes the one before it
+                self.link_messages += 1;
+                let due = (now + self.latency.link_delay_ns(self.link_messages))
+                    .max(self.commands_due.back().map_or(0, |d| d.0));
+                self.commands_due.push_back((due, c));
+            }
             self.first_sp_ns.get_or_insert(now);
         }
         self.link_duties(now);

@@ -43,9 +43,11 @@
 //! - **Initial offset and velocity**: a push of 0.1-0.3 N horizontal for 0.3 s on the follower
 //!   in Ready, just before Land: a few cm and cm/s, within what Ready tolerates (a run that
 //!   leaves Ready waits until it is Ready again, then lands).
-//! - **Not drawn: latency.** [`Flight`]'s link has a fixed vision latency
-//!   ([`crate::VISION_LATENCY_NS`]) and no network model (the arena's `[arena.network]` is the
-//!   process's), so latency is not a disturbance here.
+//! - **Latency** ([`crate::Latency`]): Motive's capture to the frame at the ground station
+//!   2-8 ms (its processing at 100-240 Hz, the LAN), the ground station to the vehicles 1-10 ms
+//!   per message plus a jitter of 0 up to 0-5 ms (a radio or Wi-Fi link in a lab), on the
+//!   commands and on the vision alike; messages stay in order. Guidance's `setpoint_lead_ms`
+//!   (50 ms) is not retuned per draw: a lab does not know its latency that well either.
 //!
 //! Run `i` of seed `S` draws from its own seed ([`run_seed`]); the arena's own RNG is seeded
 //! from it too. The same run of every law sees the same disturbances (common random numbers), so
@@ -58,7 +60,7 @@
 //! tunes to reproduce Table 2: MPC_Z_P = 2.0 and an uncompensated contact offset (guidance's
 //! `gear_offset_m` 0.05 m short of the truth).
 
-use crate::{guidance_config, safety_config, Flight, FlightError, MocapFault};
+use crate::{guidance_config, safety_config, Flight, FlightError, Latency, MocapFault};
 use perch_arena::{ArenaConfig, ExternalForceError, BODY_FOLLOWER, BODY_TARGET};
 use perch_guidance::GuidanceConfig;
 use perch_ipc::{Law, Phase, SafetyState};
@@ -250,6 +252,12 @@ pub struct Disturbances {
     pub sway_direction_rad: f64,
     /// Mocap dropouts: (start s after t_0, frames).
     pub dropouts: Vec<(f64, u32)>,
+    /// Motive's capture to the frame at the ground station, ms.
+    pub mocap_latency_ms: f64,
+    /// The ground station to the vehicles, each message, ms.
+    pub link_latency_ms: f64,
+    /// The link's jitter: a further 0..this per message, ms.
+    pub link_jitter_ms: f64,
 }
 
 fn horizontal(rng: &mut ChaCha8Rng, lo: f64, hi: f64, vertical: f64) -> [f64; 3] {
@@ -293,6 +301,21 @@ impl Disturbances {
             sway_phase_rad: rng.random_range(0.0..std::f64::consts::TAU),
             sway_direction_rad: rng.random_range(0.0..std::f64::consts::TAU),
             dropouts,
+            // drawn last: the draws above stay those of the seed
+            mocap_latency_ms: rng.random_range(2.0..8.0),
+            link_latency_ms: rng.random_range(1.0..10.0),
+            link_jitter_ms: rng.random_range(0.0..5.0),
+        }
+    }
+
+    /// The delays of the run for [`Flight::latency`] (jitter drawn from `seed`).
+    pub fn latency(&self, seed: u64) -> Latency {
+        let ns = |ms: f64| (ms * 1e6).round() as u64;
+        Latency {
+            mocap_ns: ns(self.mocap_latency_ms),
+            link_ns: ns(self.link_latency_ms),
+            link_jitter_ns: ns(self.link_jitter_ms),
+            seed,
         }
     }
 
@@ -319,6 +342,9 @@ impl Disturbances {
             sway_phase_rad: 0.0,
             sway_direction_rad: 0.0,
             dropouts: Vec::new(),
+            mocap_latency_ms: 0.0,
+            link_latency_ms: 0.0,
+            link_jitter_ms: 0.0,
         }
     }
 
@@ -531,6 +557,7 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     let hover = gc.target_hover_ned;
     // the arena's own RNG on a stream of its own (the draw came from `seed`)
     let mut f = Flight::with_configs(arena, gc, seed ^ 0x5EED_A7EA, Some(&sc))?;
+    f.latency = d.latency(seed ^ 0x11A7_E5C7);
     f.to_ready(trial.law)?;
     // the initial offset and velocity: a push in Ready, then back to Ready if it left it
     if d.push.secs > 0.0 {

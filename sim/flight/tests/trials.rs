@@ -164,6 +164,9 @@ fn drawn_disturbances_stay_in_their_ranges() {
             assert!((1..=3).contains(n));
         }
         assert!(d.sway_amplitude_n < 0.4);
+        assert!((2.0..8.0).contains(&d.mocap_latency_ms));
+        assert!((1.0..10.0).contains(&d.link_latency_ms));
+        assert!((0.0..5.0).contains(&d.link_jitter_ms));
     }
 }
 
@@ -193,7 +196,7 @@ fn each_disturbance_alone() {
     let laws = [Law::BangBang, Law::JerkLimited];
     let n = 100u64;
     type Pick = fn(&mut Disturbances, &Disturbances);
-    let cases: [(&str, Pick); 7] = [
+    let cases: [(&str, Pick); 8] = [
         ("calm", |_, _| {}),
         ("all", |c, d| *c = d.clone()),
         ("gusts", |c, d| c.gusts = d.gusts.clone()),
@@ -213,6 +216,11 @@ fn each_disturbance_alone() {
             c.platform_height_error_m = d.platform_height_error_m;
         }),
         ("dropouts", |c, d| c.dropouts = d.dropouts.clone()),
+        ("latency", |c, d| {
+            c.mocap_latency_ms = d.mocap_latency_ms;
+            c.link_latency_ms = d.link_latency_ms;
+            c.link_jitter_ms = d.link_jitter_ms;
+        }),
     ];
     for law in laws {
         let t = Trial::new(law, None, default_preset());
