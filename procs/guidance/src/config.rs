@@ -84,6 +84,8 @@ pub struct GuidanceConfig {
     pub terminal: TerminalConfig,
     /// `[guidance.wake]`.
     pub wake: WakeConfig,
+    /// `[guidance.carrier]`: the carrier's path (a hover by default, as the paper).
+    pub carrier: crate::CarrierConfig,
     /// `[guidance.frame_lock]`: the loop locked in phase to the mocap frames.
     pub frame_lock: crate::FrameLockConfig,
     /// `[guidance.jerk_limited]`.
@@ -468,6 +470,7 @@ impl Default for GuidanceConfig {
             touchdown: TouchdownConfig::default(),
             terminal: TerminalConfig::default(),
             wake: WakeConfig::default(),
+            carrier: crate::CarrierConfig::default(),
             frame_lock: crate::FrameLockConfig::default(),
             jerk_limited: JerkLimitedConfig::default(),
             yaw_rad: 0.0,
@@ -548,6 +551,9 @@ impl GuidanceConfig {
         }
         if !self.yaw_rad.is_finite() {
             return bad("yaw_rad", self.yaw_rad.to_string(), "must be finite");
+        }
+        if let Some((key, value, why)) = self.carrier.invalid() {
+            return bad(key, value.to_string(), why);
         }
         let dec_why = "must be < 0 and finite (the follower's largest upward deceleration, \
                        paper eq. 5 and Table 1)";
@@ -901,6 +907,18 @@ mod tests {
         let c = GuidanceConfig::from_file(&f).expect("[guidance]");
         assert_eq!(c.period_ms, 10);
         assert_eq!(c.setpoint_every, 2);
+        // the carrier's section spells out the defaults: a hover
+        assert_eq!(c.carrier, crate::CarrierConfig::default());
+    }
+
+    #[test]
+    fn a_carrier_path_out_of_range_is_named() {
+        let c = parse("[guidance.carrier]\npath = \"circle\"\nspeed_mps = 0.5\n").expect("circle");
+        assert_eq!(c.carrier.path, crate::PathKind::Circle);
+        let e = parse("[guidance.carrier]\npath = \"square\"\n").expect_err("path");
+        assert!(e.to_string().contains("square"), "{e}");
+        let e = parse("[guidance.carrier]\npath = \"line\"\nspeed_mps = 3.0\n").expect_err("speed");
+        assert!(e.to_string().contains("carrier.speed_mps = 3"), "{e}");
     }
 
     #[test]

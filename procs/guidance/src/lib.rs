@@ -35,6 +35,19 @@
 //! law. With `autostart` (off by default; for plumbing tests and replays) a landing starts from the first frames with both
 //! bodies tracked, as before. Every touchdown logs a [`LandingReport`].
 //!
+//! ## A carrier in motion (`[guidance.carrier]`, beyond the paper)
+//! The paper's carrier hovers (eqs. 22-24) and it names the horizontal synchronisation as future
+//! work. With `path = "line"` or `"circle"` ([`CarrierConfig`]) the carrier sets off along its
+//! path once the pair is Ready, with the path's velocity and acceleration as feed-forward; the
+//! follower keeps station over it and lands on it, its N, E set-point the carrier's measured
+//! position predicted over the filter's lag, the frame's age and `predict_ms`, with the path's
+//! velocity and acceleration (and each vehicle's drag) fed forward and an integral on the
+//! measured offset along and across the path; the vertical law runs unchanged in the carrier's
+//! frame. A Land on a line waits for a leg long enough; a hold stops the carrier on its path;
+//! guidance's abort climbs up and back along it. The decisions are in `guidance/path.rs`.
+//! (A guidance that restarts mid-flight takes over a landing on a moving carrier as a new
+//! positioning: the path's clock is not in safety's verdict.)
+//!
 //! ## A guidance process that restarts mid-flight ([`Guidance::take_over`])
 //! A guidance that starts (`perch up` restarting it after a crash, `perch swap`) publishes
 //! nothing for up to `take_over_wait_ms` (300) while it learns safety's verdict, the vehicles'
@@ -119,6 +132,7 @@
 //! ```
 
 mod any_law;
+mod carrier;
 mod config;
 mod facts;
 mod frame_lock;
@@ -128,6 +142,7 @@ mod laws;
 mod run;
 
 pub use any_law::AnyLaw;
+pub use carrier::{CarrierConfig, PathKind, PathPoint};
 pub use config::{
     BangBangConfig, BangZeroBangConfig, GuidanceConfig, InvalidConfig, JerkLimitedConfig,
     LoadConfigError, PositioningConfig, ReferenceTarget, TerminalConfig, TouchdownConfig,

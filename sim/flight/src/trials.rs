@@ -62,7 +62,7 @@
 
 use crate::{guidance_config, safety_config, Flight, FlightError, Latency, MocapFault};
 use perch_arena::{ArenaConfig, ExternalForceError, BODY_FOLLOWER, BODY_TARGET};
-use perch_guidance::GuidanceConfig;
+use perch_guidance::{GuidanceConfig, PathKind};
 use perch_ipc::{Law, Phase, SafetyState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -160,6 +160,14 @@ pub fn parse_on_off(s: &str) -> Result<bool, String> {
     }
 }
 
+/// `--carrier-speed`: 0 to 2 m/s.
+pub fn parse_carrier_speed(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=2.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}`: expected a speed from 0 to 2 m/s")),
+    }
+}
+
 /// The command line of `perch-trials` (and of `perch trials`, which passes it through).
 #[derive(Debug, Clone, clap::Parser)]
 #[command(
@@ -198,6 +206,13 @@ pub struct Cli {
     /// `physics.turbulence`), everything else drawn as with on: what the turbulence alone costs.
     #[arg(long, value_parser = parse_on_off, default_value = "on", action = clap::ArgAction::Set)]
     pub turbulence: bool,
+    /// The carrier's path while the follower lands: hover, line or circle (guidance's
+    /// `[guidance.carrier]` defaults otherwise: an 8 m line heading north, a 1.5 m circle).
+    #[arg(long, default_value = "hover")]
+    pub carrier_path: PathKind,
+    /// The carrier's speed along its path, m/s (0 to 2).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_carrier_speed)]
+    pub carrier_speed: f64,
     /// Worker threads.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub threads: u32,
@@ -397,6 +412,8 @@ pub struct Trial {
     /// The arena's turbulence near the carrier (and the wake's unsteadiness on it) as drawn;
     /// false: off (`--turbulence off`).
     pub turbulence: bool,
+    /// The carrier's path and speed (`--carrier-path`, `--carrier-speed`).
+    pub carrier: (PathKind, f64),
 }
 
 impl Trial {
@@ -412,6 +429,15 @@ impl Trial {
             feed_forward: feed_forward.unwrap_or(default),
             preset,
             turbulence: true,
+            carrier: (PathKind::Hover, 0.0),
+        }
+    }
+
+    /// The same trial with the carrier on `path` at `speed_mps`.
+    pub fn with_carrier(self, path: PathKind, speed_mps: f64) -> Self {
+        Self {
+            carrier: (path, speed_mps),
+            ..self
         }
     }
 
@@ -447,6 +473,8 @@ impl Trial {
         g.jerk_limited.type_mask = mask;
         g.platform_height_m += d.platform_height_error_m;
         g.gear_offset_m = (g.gear_offset_m - self.preset.contact_offset_error_m).max(0.0);
+        g.carrier.path = self.carrier.0;
+        g.carrier.speed_mps = self.carrier.1;
         if !self.preset.compensations {
             g.wake.gain = 0.0;
             g.chase_gain = 0.0;
@@ -492,6 +520,8 @@ pub struct Run {
     pub follower_descent_at_contact_mps: Option<f64>,
     /// The carrier's true upward speed then (towards the follower), m/s.
     pub carrier_climb_at_contact_mps: Option<f64>,
+    /// The true horizontal distance of the follower from the carrier at the first contact, m.
+    pub h_tf_at_contact_m: Option<f64>,
     /// The first contact came before the reference reached the deck (the follower ahead of
     /// its reference: tracking, a gust, the carrier rising, a platform-height error).
     pub contact_before_reference: bool,
@@ -534,6 +564,7 @@ pub fn fly(trial: &Trial, run: u64, seed: u64, d: &Disturbances) -> Run {
         touchdown_speed_mps: None,
         follower_descent_at_contact_mps: None,
         carrier_climb_at_contact_mps: None,
+        h_tf_at_contact_m: None,
         contact_before_reference: false,
         t_contact_s: None,
         max_h_tf_m: 0.0,
@@ -569,6 +600,10 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
         }
     }
     f.land(trial.law)?;
+    // on a carrier's line the landing may wait for a straight leg: t_0 is its start
+    if f.g.phase() == Phase::Ready {
+        f.until_phase(Phase::Landing)?;
+    }
     let t0_ns = f.now_ns().saturating_sub(crate::PERIOD_NS);
     let end_ns = t0_ns + (LANDING_BUDGET_S * 1e9) as u64;
     let mut holds = 0u32;
@@ -589,6 +624,7 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
             truth_contact_t = Some(truth.touchdown_sim_ns.saturating_sub(t0_ns) as f64 * 1e-9);
             r.off_platform |= truth.off_platform != 0;
             at_contact = Some(before);
+            r.h_tf_at_contact_m = Some(f.true_h_tf());
             r.contact_before_reference = detected_ns.is_none() && f.g.landing_time_s().is_none();
         }
         before = [
@@ -768,6 +804,12 @@ pub struct Summary {
     pub follower_descent_at_contact_mps: Stats,
     /// The carrier's true upward speed then, m/s (negative: it was sinking away).
     pub carrier_climb_at_contact_mps: Stats,
+    /// The true H_tf at the first contact, m.
+    pub h_tf_at_contact_m: Stats,
+    /// The carrier's path (`hover`, `line`, `circle`).
+    pub carrier_path: String,
+    /// Its speed along the path, m/s (0 at a hover).
+    pub carrier_speed_mps: f64,
     /// Landings whose first contact came before the reference reached the deck.
     pub contacts_before_reference: u64,
     /// t_0 to the first true contact, s.
@@ -805,6 +847,13 @@ pub fn summarize(trial: &Trial, runs: &[Run], seed: u64) -> Summary {
         carrier_climb_at_contact_mps: Stats::of(
             runs.iter().filter_map(|r| r.carrier_climb_at_contact_mps),
         ),
+        h_tf_at_contact_m: Stats::of(runs.iter().filter_map(|r| r.h_tf_at_contact_m)),
+        carrier_path: trial.carrier.0.as_str().to_string(),
+        carrier_speed_mps: if trial.carrier.0 == PathKind::Hover {
+            0.0
+        } else {
+            trial.carrier.1
+        },
         contacts_before_reference: count(&|r| {
             r.outcome == Outcome::Landed && r.contact_before_reference
         }),
@@ -867,34 +916,43 @@ pub fn table(sums: &[Summary]) -> String {
         ));
     }
     out.push_str(&format!(
-        "\n{:<15} {:>4} {:>6} {:>18} {:>18}\n{:<15} {:>4} {:>6} {:>18} {:>18}\n",
+        "\n{:<15} {:>4} {:>6} {:>18} {:>18} {:>18}\n{:<15} {:>4} {:>6} {:>18} {:>18} {:>18}\n",
         "at the contact",
         "ff",
         "early",
         "follower down m/s",
         "carrier up m/s",
+        "H_tf m",
         "",
         "",
         "",
+        "p50/p95/max",
         "p50/p95/max",
         "p50/p95/max"
     ));
     for s in sums {
         out.push_str(&format!(
-            "{:<15} {:>4} {:>6} {:>18} {:>18}\n",
+            "{:<15} {:>4} {:>6} {:>18} {:>18} {:>18}\n",
             s.law,
             if s.feed_forward { "on" } else { "off" },
             s.contacts_before_reference,
             fmt3(&s.follower_descent_at_contact_mps, 3),
             fmt3(&s.carrier_climb_at_contact_mps, 3),
+            fmt3(&s.h_tf_at_contact_m, 3),
         ));
     }
     if let Some(s) = sums.first() {
         out.push_str(&format!(
-            "seed {}, preset {}, turbulence {}; ff on = type_mask 2048, off = 2552; t/out = timeouts + runs that never reached Land; early = first contact before the reference reached the deck; follower down, carrier up = true vertical speeds 0-10 ms before the first contact\n",
+            "seed {}, preset {}, turbulence {}, carrier {}{}; ff on = type_mask 2048, off = 2552; t/out = timeouts + runs that never reached Land; early = first contact before the reference reached the deck; follower down, carrier up = true vertical speeds 0-10 ms before the first contact\n",
             s.seed,
             s.preset,
-            if s.turbulence { "on" } else { "off" }
+            if s.turbulence { "on" } else { "off" },
+            s.carrier_path,
+            if s.carrier_speed_mps > 0.0 {
+                format!(" at {} m/s", s.carrier_speed_mps)
+            } else {
+                String::new()
+            }
         ));
     }
     out

@@ -7,6 +7,7 @@ use perch_flight::trials::{
     fly, run_seed, run_trials, summarize, to_json, Cli, Disturbances, Outcome, Preset, Trial,
     PRESETS,
 };
+use perch_guidance::PathKind;
 use perch_ipc::Law;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -43,6 +44,8 @@ fn the_json_has_every_figure_of_a_landing_distribution() {
     assert_eq!(v["runs"], 2);
     assert_eq!(v["seed"], 3);
     assert_eq!(v["preset"], "default");
+    assert_eq!(v["carrier_path"], "hover");
+    assert_eq!(v["carrier_speed_mps"], 0.0);
     for k in ["landed", "aborts", "holds", "off_platform"] {
         assert!(v[k].is_u64(), "{k}: {}", v[k]);
     }
@@ -53,6 +56,7 @@ fn the_json_has_every_figure_of_a_landing_distribution() {
         "contact_wait_s",
         "follower_descent_at_contact_mps",
         "carrier_climb_at_contact_mps",
+        "h_tf_at_contact_m",
     ] {
         for p in ["p50", "p95", "max"] {
             assert!(
@@ -95,9 +99,14 @@ fn the_command_line_parses_and_refuses_clearly() {
         "x",
         "--turbulence",
         "off",
+        "--carrier-path",
+        "line",
+        "--carrier-speed",
+        "1.5",
     ])
     .unwrap();
     assert!(!c.turbulence);
+    assert_eq!((c.carrier_path, c.carrier_speed), (PathKind::Line, 1.5));
     assert_eq!(c.laws(), [Law::BangZeroBang]);
     assert_eq!(c.feed_forward, Some(true));
     assert_eq!((c.runs, c.seed, c.json), (5, 9, true));
@@ -107,6 +116,8 @@ fn the_command_line_parses_and_refuses_clearly() {
         (vec!["--law", "fast"], "unknown Law `fast`"),
         (vec!["--feed-forward", "yes"], "expected on or off"),
         (vec!["--turbulence", "some"], "expected on or off"),
+        (vec!["--carrier-path", "square"], "expected hover, line or circle"),
+        (vec!["--carrier-speed", "3"], "from 0 to 2 m/s"),
         (vec!["--preset", "lab"], "expected one of default, paper"),
         (vec!["--runs", "0"], "--runs"),
         (vec!["--runs", "many"], "--runs"),
@@ -276,4 +287,15 @@ fn the_touchdown_speed_is_the_follower_descent_plus_the_carrier_climb() {
         s_on.carrier_climb_at_contact_mps,
         s_off.carrier_climb_at_contact_mps
     );
+}
+
+/// On a carrier flying a line the summary says so, and the landings land on it.
+#[test]
+fn a_carrier_on_a_line_is_in_the_json_and_is_landed_on() {
+    let t = Trial::new(Law::JerkLimited, None, default_preset()).with_carrier(PathKind::Line, 0.5);
+    let runs = run_trials(&[t], 4, 2, 2, false);
+    let s = summarize(&t, &runs[0], 2);
+    assert_eq!((s.carrier_path.as_str(), s.carrier_speed_mps), ("line", 0.5));
+    assert_eq!(s.landed, 4, "{:?}", runs[0]);
+    assert!(s.h_tf_at_contact_m.max.unwrap() < 0.17, "{:?}", s.h_tf_at_contact_m);
 }

@@ -141,6 +141,12 @@ impl Guidance {
     /// The carrier's filtered velocity, the chase's feed-forward (zero with
     /// `reference_target = "setpoint"`, where the target is taken to hover as eqs. 22-24).
     pub(super) fn target_velocity(&self) -> [f64; 3] {
+        // a carrier on its path: its path's horizontal velocity (known, not filtered), the
+        // measured vertical one
+        if let Some((vh, _)) = self.path_feed_forward() {
+            let vz = self.vel_filtered[BODY_TARGET].map_or(0.0, |v| v[2]);
+            return [vh[0], vh[1], vz.clamp(-CHASE_MAX_MPS, CHASE_MAX_MPS)];
+        }
         match self.cfg.reference_target {
             ReferenceTarget::Measured => {
                 let v = self.vel_filtered[BODY_TARGET].unwrap_or([0.0; 3]);
@@ -166,7 +172,22 @@ impl Guidance {
             self.target_estimate(),
             self.target_ne,
         ) {
-            (ReferenceTarget::Measured, Some(p), _) => [p[0], p[1]],
+            (ReferenceTarget::Measured, Some(p), _) => match self.path_feed_forward() {
+                // on its path: the measured (filtered) position carried forward by the path's
+                // velocity and acceleration over the filter's lag, the frame's age and the
+                // link (the filter's own estimate uses the lagging filtered velocity)
+                Some((v, a)) => {
+                    let f = self.target_filtered.unwrap_or(p);
+                    let t = self.prediction_s();
+                    let ta = self.frame_age_s + self.cfg.carrier.predict_ms as f64 * 1e-3;
+                    let s = self.sync_offset();
+                    [
+                        f[0] + v[0] * t + 0.5 * a[0] * ta * ta + s[0],
+                        f[1] + v[1] * t + 0.5 * a[1] * ta * ta + s[1],
+                    ]
+                }
+                None => [p[0], p[1]],
+            },
             (ReferenceTarget::Setpoint, _, Some(ne)) => ne,
             _ => [hover[0], hover[1]],
         }

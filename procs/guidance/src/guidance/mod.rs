@@ -15,6 +15,7 @@ use perch_ipc::{
 };
 
 mod measure;
+mod path;
 mod ramp;
 mod setpoint;
 mod take_over;
@@ -153,6 +154,15 @@ pub struct Guidance {
     holds: u32,
     report: Option<LandingReport>,
     counters: GuidanceCounters,
+    /// The carrier's path clock (`[guidance.carrier]`; None: at its hover point).
+    path: Option<path::PathClock>,
+    /// The newest frame's age at the tick (its capture to the tick's deadline), s.
+    frame_age_s: f64,
+    /// An abort with the carrier moving: the follower's set-point relative to the carrier's.
+    abort_rel: Option<Ramp>,
+    /// The synchronisation's integral: what the follower's N, E set-point adds to cancel its
+    /// steady lag behind the moving carrier, m.
+    sync: [f64; 2],
 }
 
 impl Guidance {
@@ -197,6 +207,10 @@ impl Guidance {
             holds: 0,
             report: None,
             counters: GuidanceCounters::default(),
+            path: None,
+            frame_age_s: 0.0,
+            abort_rel: None,
+            sync: [0.0; 2],
         }
     }
 
@@ -374,6 +388,9 @@ impl Guidance {
         match self.phase {
             Phase::Ready => {
                 let (z_r, dz_r) = self.measured_filtered().ok_or(LandRefused::NoFrame)?;
+                if !self.straight_enough(&l, z_r, dz_r, law, mask) {
+                    return Ok(()); // pending until the next leg of the carrier's line
+                }
                 self.begin_landing(l, mask, z_r, dz_r, tick);
                 Ok(())
             }
@@ -427,6 +444,7 @@ impl Guidance {
     }
 
     pub(super) fn enter_idle(&mut self) {
+        self.stop_path();
         self.phase = Phase::Idle;
         self.start_requested = false;
         self.pending_land = None;
@@ -442,6 +460,21 @@ impl Guidance {
         // the ramps start from the set-points being sent (continuity)
         let ramps = self.current_ramps();
         self.ramps = ramps;
+        // with the carrier moving, the follower's abort runs relative to it
+        self.abort_rel = match (self.path_running(), ramps) {
+            (true, Some(r)) => {
+                // relative to the base of Self::on_path
+                let c = self.carrier_point();
+                let (vh, ah) = self.path_feed_forward().unwrap_or(([0.0; 2], [0.0; 2]));
+                let f = r[BODY_FOLLOWER];
+                Some(Ramp {
+                    p: sub(f.p, c.p),
+                    v: sub(f.v, [vh[0], vh[1], 0.0]),
+                    a: sub(f.a, [ah[0], ah[1], 0.0]),
+                })
+            }
+            _ => None,
+        };
         self.phase = Phase::Abort;
         self.start_requested = false;
         self.pending_land = None;
@@ -461,7 +494,12 @@ impl Guidance {
         if let Some(f) = frame {
             self.accept(f);
         }
+        self.frame_age_s = self.frame.as_ref().map_or(0.0, |f| {
+            (tick.deadline_ns.saturating_sub(f.capture_ns) as f64 * 1e-9).min(0.2)
+        });
         let steps = 1 + tick.skipped;
+        self.advance_path(steps);
+        self.update_sync(steps);
         if self.safety == SafetyState::Abort
             && !matches!(self.phase, Phase::Idle | Phase::Landed | Phase::Abort)
         {
@@ -491,6 +529,9 @@ impl Guidance {
             Phase::Landed | Phase::Abort => {
                 if self.phase == Phase::Abort {
                     self.step_abort(steps);
+                } else if self.path_running() {
+                    // the carrier flies on with the follower on its deck
+                    self.ride_path();
                 }
                 self.maybe_position();
             }
@@ -513,7 +554,7 @@ impl Guidance {
                     tracing::info!("the follower is disarmed on the platform: landed");
                     let (mut p, _, _) = self.follower_landing(true);
                     p[2] -= self.cfg.touchdown.press_m;
-                    self.ramps = Some([Ramp::at(self.cfg.target_hover_ned), Ramp::at(p)]);
+                    self.ramps = Some([Ramp::at(self.carrier_point().p), Ramp::at(p)]);
                     self.phase = Phase::Landed;
                 }
             }
@@ -548,6 +589,31 @@ impl Guidance {
 
     pub(super) fn step_abort(&mut self, steps: u64) {
         let p = self.cfg.positioning;
+        if let (true, Some(mut rel)) = (self.path_running(), self.abort_rel) {
+            // up abort_separation_m and abort_back_m behind the carrier along its path, the
+            // carrier flying on: straight back and up relative to it, never across its path
+            let c = self.carrier_point();
+            let b = self.path_backward();
+            let back = self.cfg.carrier.abort_back_m;
+            let goal = [
+                back * b[0],
+                back * b[1],
+                self.ref_d() - c.p[2] - self.cfg.contact_offset() - self.cfg.abort_separation_m,
+            ];
+            for _ in 0..steps {
+                rel.step(
+                    goal,
+                    p.horizontal_speed,
+                    p.climb_speed,
+                    p.accel,
+                    self.dt,
+                    false,
+                );
+            }
+            self.abort_rel = Some(rel);
+            self.ramps = Some(self.on_path(rel));
+            return;
+        }
         let [n, e] = self.ref_ne();
         let goal = [
             n,
@@ -578,6 +644,10 @@ impl Guidance {
     }
 
     pub(super) fn step_positioning(&mut self, steps: u64, tick: u64) {
+        if self.phase == Phase::Ready && self.path_running() {
+            self.step_ready_on_path(tick);
+            return;
+        }
         let p = self.cfg.positioning;
         let held = self.held();
         let hover = self.cfg.target_hover_ned;
@@ -641,6 +711,7 @@ impl Guidance {
                 if self.settle_ticks as f64 * self.dt >= p.settle_s {
                     self.phase = Phase::Ready;
                     tracing::info!("ready: both vehicles settled for {} s", p.settle_s);
+                    self.start_path(tick);
                     if let Some((law, mask)) = self.pending_land.take() {
                         if let Err(e) = self.request_land_with(law, mask, tick) {
                             tracing::warn!("pending landing refused: {e}");

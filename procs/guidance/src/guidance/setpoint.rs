@@ -13,7 +13,15 @@ impl Guidance {
         match self.phase {
             Phase::Landing | Phase::Hold | Phase::Touchdown => {
                 let (p, v, a) = self.follower_landing(true);
-                Some([Ramp::at(self.cfg.target_hover_ned), Ramp { p, v, a }])
+                let c = self.carrier_point();
+                Some([
+                    Ramp {
+                        p: c.p,
+                        v: c.v,
+                        a: c.a,
+                    },
+                    Ramp { p, v, a },
+                ])
             }
             _ => self.ramps,
         }
@@ -30,6 +38,8 @@ impl Guidance {
     pub(super) fn follower_landing(&self, lead: bool) -> ([f64; 3], [f64; 3], [f64; 3]) {
         let [n, e] = self.ref_ne();
         let vt = self.target_velocity();
+        // the carrier's path's acceleration, N, E (0 at a hover)
+        let ah = self.path_feed_forward().map_or([0.0; 2], |(_, a)| a);
         let s = &self.state;
         let d = self.ref_d() - self.cfg.contact_offset();
         // the ground-effect feed-forward near the deck (0 unless configured)
@@ -42,11 +52,15 @@ impl Guidance {
         match (self.phase, self.terminal) {
             // the press, with the ground effect still fed forward: a contact detected a few
             // millimetres up (a platform-height error) must not float back up in the cushion
-            (Phase::Touchdown, _) => ([n, e, d + self.press_now], [0.0; 3], [0.0, 0.0, ge]),
+            // (on a moving carrier with its velocity: the follower rides the deck)
+            (Phase::Touchdown, _) => {
+                let v = self.path_feed_forward().map_or([0.0; 2], |(v, _)| v);
+                ([n, e, d + self.press_now], [v[0], v[1], 0.0], [ah[0], ah[1], ge])
+            }
             (_, Some(t)) => (
                 [n, e, d + t.depth],
                 [vt[0], vt[1], vt[2] + t.speed],
-                [0.0, 0.0, t.acc + ge],
+                [ah[0], ah[1], t.acc + ge],
             ),
             // (0.0 - x, not -x: a zero stays +0.0)
             _ => {
@@ -54,7 +68,7 @@ impl Guidance {
                 (
                     [n, e, d - s.z_r],
                     [vt[0], vt[1], vt[2] - s.dz_r],
-                    [0.0, 0.0, 0.0 - s.u + ge],
+                    [ah[0], ah[1], 0.0 - s.u + ge],
                 )
             }
         }
@@ -102,7 +116,8 @@ impl Guidance {
     /// 2048 (its velocity feed-forward is 0, so for a hovering carrier that is the position
     /// set-point of eqs. 22-24 plus the acceleration), `mask` otherwise.
     pub(super) fn carrier_mask(&self, mask: u16) -> u16 {
-        if self.cfg.wake.gain > 0.0 {
+        // a carrier on its path flies its feed-forward
+        if self.cfg.wake.gain > 0.0 || self.path_running() {
             MASK_FEED_FORWARD
         } else {
             mask
@@ -155,10 +170,13 @@ impl Guidance {
                     return sp;
                 }
                 let mask = self.mask;
-                // eqs. 22-24: the target holds its hover set-point
+                // eqs. 22-24: the target holds its hover set-point (or flies its path)
+                let c = self.carrier_point();
+                let wake = self.carrier_accel();
                 sp.vehicles[BODY_TARGET] = VehicleSetpoint {
-                    position: self.cfg.target_hover_ned,
-                    accel: self.carrier_accel(),
+                    position: c.p,
+                    velocity: c.v,
+                    accel: [c.a[0], c.a[1], c.a[2] + wake[2]],
                     type_mask: self.carrier_mask(mask),
                     ..common
                 };
@@ -169,9 +187,14 @@ impl Guidance {
                 if let (Phase::Landing, Some((fp, _))) =
                     (self.phase, self.measured_pos(BODY_FOLLOWER))
                 {
+                    // on a moving carrier against where the follower is when the set-point
+                    // acts (the frame's age and predict_ms on at the path's velocity), or the
+                    // lead would count the follower's own motion as an error
+                    let (vh, _) = self.path_feed_forward().unwrap_or(([0.0; 2], [0.0; 2]));
+                    let ahead = self.prediction_s() - self.cfg.target_filter_s;
                     let k = self.cfg.chase_gain;
-                    position[0] += k * (position[0] - fp[0]);
-                    position[1] += k * (position[1] - fp[1]);
+                    position[0] += k * (position[0] - (fp[0] + vh[0] * ahead));
+                    position[1] += k * (position[1] - (fp[1] + vh[1] * ahead));
                 }
                 sp.vehicles[BODY_FOLLOWER] = VehicleSetpoint {
                     position,

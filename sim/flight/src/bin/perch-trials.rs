@@ -10,7 +10,11 @@ fn main() -> ExitCode {
     let trials: Vec<Trial> = cli
         .laws()
         .iter()
-        .map(|&l| Trial::new(l, cli.feed_forward, cli.preset).with_turbulence(cli.turbulence))
+        .map(|&l| {
+            Trial::new(l, cli.feed_forward, cli.preset)
+                .with_turbulence(cli.turbulence)
+                .with_carrier(cli.carrier_path, cli.carrier_speed)
+        })
         .collect();
     let wall = std::time::Instant::now();
     let runs = run_trials(
