@@ -135,9 +135,14 @@ pub struct SafetyConfig {
     /// The margin kept inside the platform's tolerance, metres (default 0.03).
     #[serde(default = "default_platform_margin")]
     pub platform_margin_m: f64,
-    /// A follower whose measured gap z_c is below this (metres, default 0.01) is in contact:
+    /// A follower whose measured gap z_c is below this (metres, default 0.02) is in contact:
     /// the cone is not enforced (a hold would lift a follower resting on the deck off it, the
-    /// one thing worse than staying there); the geometry checks still apply.
+    /// one thing worse than staying there); the geometry checks still apply. 0.02: twice
+    /// guidance's contact tolerance, for a follower that rests on the deck but reads a few
+    /// millimetres above it (a platform height measured to 5 mm, the marker noise) or floats
+    /// in the deck's cushion while it is pressed down: with 0.01 such a follower was lifted
+    /// 0.15 m by a cone hold in 1 % of the jerk-limited landings of `perch trials`, and over a
+    /// moving carrier the carrier then rose into it off-centre.
     #[serde(default = "default_contact_band")]
     pub contact_band_m: f64,
 
@@ -164,7 +169,7 @@ fn default_platform_margin() -> f64 {
     0.03
 }
 fn default_contact_band() -> f64 {
-    0.01
+    0.02
 }
 fn default_cone_margin() -> f64 {
     0.02

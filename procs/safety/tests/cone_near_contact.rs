@@ -98,3 +98,15 @@ fn a_follower_resting_on_the_deck_is_never_held_by_the_cone() {
     let (_, r) = verdict(&platform(), 0.0, 0.40);
     assert!(r & reason::CONE != 0, "reasons {r:#x}");
 }
+
+#[test]
+fn a_follower_reading_a_centimetre_and_a_half_above_the_deck_is_in_contact() {
+    // a platform height taped 5 mm out, or the deck's cushion under the press: the gear reads
+    // 15 mm up, 0.16 m off-centre, still over the platform: pressed down, not lifted 0.15 m
+    let (s, r) = verdict(&platform(), 0.015, 0.16);
+    assert_eq!(r & reason::CONE, 0, "state {s:?}, reasons {r:#x}");
+    // beyond the band (3 cm up) the same offset is held
+    let (s, r) = verdict(&platform(), 0.03, 0.16);
+    assert_eq!(s, SafetyState::Hold, "reasons {r:#x}");
+    assert!(r & reason::CONE != 0);
+}

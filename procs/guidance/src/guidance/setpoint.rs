@@ -184,9 +184,11 @@ impl Guidance {
                 let (mut position, velocity, accel) = self.follower_landing(true);
                 // the chase's lead on the measured offset while landing
                 // (GuidanceConfig::chase_gain)
-                if let (Phase::Landing, Some((fp, _))) =
-                    (self.phase, self.measured_pos(BODY_FOLLOWER))
-                {
+                // (and on a moving carrier through the press too: a follower floating a few
+                // millimetres over a deck that moves drifts off it in a second)
+                let chase = self.phase == Phase::Landing
+                    || (self.phase == Phase::Touchdown && self.path_running());
+                if let (true, Some((fp, _))) = (chase, self.measured_pos(BODY_FOLLOWER)) {
                     // on a moving carrier against where the follower is when the set-point
                     // acts (the frame's age and predict_ms on at the path's velocity), or the
                     // lead would count the follower's own motion as an error
