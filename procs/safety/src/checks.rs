@@ -60,6 +60,8 @@ pub struct Limits {
     pub closing_filter_s: f64,
     /// A cone hold keeps at least this gap above contact, metres.
     pub cone_hold_gap_m: f64,
+    /// A moving carrier's braking in a hold, m/s² ([`SafetyConfig::target_brake_mps2`]).
+    pub target_brake_mps2: f64,
     /// The cone's floor near contact (H_b never below it), metres: the platform's tolerance
     /// less the margin (0 without a platform); see [`SafetyConfig::platform_half_m`].
     pub platform_h_b_m: f64,
@@ -117,6 +119,7 @@ impl Limits {
             touchdown_speed_mps: cfg.touchdown_speed_mps,
             closing_filter_s: cfg.closing_filter_s,
             cone_hold_gap_m: cfg.cone_hold_gap_m,
+            target_brake_mps2: cfg.target_brake_mps2,
             platform_h_b_m: cfg.platform_h_b(),
             contact_band_m: cfg.contact_band_m,
             platform_reach_m: if cfg.platform_half_m > 0.0 {

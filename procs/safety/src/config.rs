@@ -120,6 +120,14 @@ pub struct SafetyConfig {
     /// followed the carrier sinking under the downwash and touched down off the edge).
     #[serde(default = "default_cone_hold_gap")]
     pub cone_hold_gap_m: f64,
+    /// A hold or an abort of a carrier that was moving (its last approved set-point had a
+    /// horizontal velocity feed-forward, `[guidance.carrier]`) brakes it to rest along that
+    /// velocity at this deceleration, m/s² (default 1.0, guidance's `carrier.accel_mps2`), with
+    /// its velocity and acceleration fed forward, instead of a position step back to where it
+    /// was approved: a carrier stopped dead from 1 m/s overshoots its hold by a third of a metre
+    /// under the follower held over it.
+    #[serde(default = "default_target_brake")]
+    pub target_brake_mps2: f64,
     /// Half the side of the carrier's square landing platform, metres (default 0: no
     /// platform known, the cone of eqs. 27-29 alone). With `gear_half_m`, it sets the cone's
     /// floor near contact: H_b(z_r) = max(m z_r + q, platform_half_m - gear_half_m -
@@ -164,6 +172,9 @@ pub struct SafetyConfig {
 
 fn default_cone_hold_gap() -> f64 {
     0.15
+}
+fn default_target_brake() -> f64 {
+    1.0
 }
 fn default_platform_margin() -> f64 {
     0.03
@@ -274,6 +285,7 @@ impl Default for SafetyConfig {
             touchdown_speed_mps: default_touchdown_speed(),
             closing_filter_s: default_closing_filter(),
             cone_hold_gap_m: default_cone_hold_gap(),
+            target_brake_mps2: default_target_brake(),
             platform_half_m: 0.0,
             gear_half_m: 0.0,
             platform_margin_m: default_platform_margin(),
@@ -483,6 +495,13 @@ impl SafetyConfig {
             );
         }
         length("cone_hold_gap_m", self.cone_hold_gap_m)?;
+        within(
+            "target_brake_mps2",
+            self.target_brake_mps2,
+            0.0,
+            true,
+            MAX_ACCEL_MPS2,
+        )?;
         length("platform_half_m", self.platform_half_m)?;
         length("gear_half_m", self.gear_half_m)?;
         length("platform_margin_m", self.platform_margin_m)?;

@@ -110,8 +110,37 @@ struct Anchor {
     /// and the abort: guidance feeds the carrier forward against the follower's wake
     /// (`[guidance.wake]`, up to a quarter of g near contact), and the push does not stop
     /// when the landing does; dropped, the carrier sank at 2.4 m/s² under a follower held over
-    /// it. Bounded by `setpoint_accel_max` as every approved set-point.
+    /// it. Bounded by `setpoint_accel_max` as every approved set-point. Vertical only: the
+    /// horizontal part of a moving carrier's (its path's acceleration and drag) is replaced by
+    /// the braking of `target_velocity`.
     target_accel: Option<[f64; 3]>,
+    /// The target's last approved horizontal velocity feed-forward, when it was moving (over
+    /// 5 cm/s, type_mask 2048), and when the hold began (ns): the hold brakes it to rest along
+    /// it at `target_brake_mps2`.
+    target_velocity: Option<([f64; 3], u64)>,
+}
+
+/// A carrier slower than this (m/s) is held where it was approved, not braked.
+const MOVING_MPS: f64 = 0.05;
+
+/// Where a carrier moving at `v0` from `p0` is `t` s into a brake to rest at `b` m/s² along
+/// its velocity: position, velocity and acceleration.
+fn braked(p0: [f64; 3], v0: [f64; 3], b: f64, t: f64) -> ([f64; 3], [f64; 3], [f64; 3]) {
+    let speed = v0[0].hypot(v0[1]);
+    if speed <= 0.0 || b <= 0.0 {
+        return (p0, [0.0; 3], [0.0; 3]);
+    }
+    let u = [v0[0] / speed, v0[1] / speed];
+    let stop = speed / b;
+    let t = t.clamp(0.0, stop);
+    let s = speed * t - 0.5 * b * t * t;
+    let v = speed - b * t;
+    let a = if t < stop { -b } else { 0.0 };
+    (
+        [p0[0] + u[0] * s, p0[1] + u[1] * s, p0[2]],
+        [u[0] * v, u[1] * v, 0.0],
+        [u[0] * a, u[1] * a, 0.0],
+    )
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -464,8 +493,18 @@ impl Supervisor {
 
     /// Fills what the hold is anchored to: the target from the last approved setpoint (else
     /// mocap), z_r from the last plausible poses (else the approved setpoint).
-    fn fill_anchor(&mut self) {
+    fn fill_anchor(&mut self, now_ns: u64) {
         let a = self.approved;
+        if self.anchor.target.is_none() {
+            self.anchor.target_velocity = a
+                .map(|s| s.vehicles[BODY_TARGET])
+                .filter(|v| {
+                    v.type_mask == TYPE_MASK_FEED_FORWARD
+                        && v.is_finite()
+                        && v.velocity[0].hypot(v.velocity[1]) > MOVING_MPS
+                })
+                .map(|v| ([v.velocity[0], v.velocity[1], 0.0], now_ns));
+        }
         let good = self.good;
         if self.anchor.target.is_none() {
             self.anchor.target = a
@@ -483,9 +522,9 @@ impl Supervisor {
                 .filter(|v| {
                     v.type_mask == TYPE_MASK_FEED_FORWARD
                         && v.is_finite()
-                        && v.accel.iter().any(|&a| a != 0.0)
+                        && v.accel[2] != 0.0
                 })
-                .map(|v| v.accel);
+                .map(|v| [0.0, 0.0, v.accel[2]]);
         }
         if self.anchor.follower_yaw.is_none() {
             self.anchor.follower_yaw = a
@@ -515,7 +554,7 @@ impl Supervisor {
     /// measured target, straight above it (eqs. 25-26); without a tracked target the follower
     /// holds where it was last plausibly measured (else its last approved position).
     fn hold_command(&mut self, now_ns: u64, reasons: u32) -> Option<Command> {
-        self.fill_anchor();
+        self.fill_anchor(now_ns);
         if reasons & reason::CONE != 0 {
             // out of the cone: never hold lower than cone_hold_gap_m above contact
             let floor = self.limits.contact_z_r_m + self.limits.cone_hold_gap_m;
@@ -555,11 +594,21 @@ impl Supervisor {
         Some(c)
     }
 
-    /// The anchored acceleration feed-forward of the target, on a made command.
+    /// The anchored acceleration feed-forward of the target, on a made command; a carrier that
+    /// was moving brakes to rest along its velocity from where it was approved.
     fn keep_target_accel(&self, c: &mut Command) {
+        let now_ns = c.origin_ns;
+        let t = &mut c.vehicles[BODY_TARGET];
         if let Some(a) = self.anchor.target_accel {
-            let t = &mut c.vehicles[BODY_TARGET];
             t.accel = a;
+            t.type_mask = TYPE_MASK_FEED_FORWARD;
+        }
+        if let Some((v0, since)) = self.anchor.target_velocity {
+            let secs = now_ns.saturating_sub(since) as f64 * 1e-9;
+            let (p, v, a) = braked(t.position, v0, self.limits.target_brake_mps2, secs);
+            t.position = p;
+            t.velocity = v;
+            t.accel = [a[0], a[1], t.accel[2]];
             t.type_mask = TYPE_MASK_FEED_FORWARD;
         }
     }
@@ -568,7 +617,7 @@ impl Supervisor {
     /// target's last good position to `abort_separation_m` above it, never descending below
     /// where it was when the abort began.
     fn abort_command(&mut self, now_ns: u64) -> Option<Command> {
-        self.fill_anchor();
+        self.fill_anchor(now_ns);
         let (tpos, tyaw) = self.anchor.target?;
         let fyaw = self.anchor.follower_yaw?;
         let t = self.good[BODY_TARGET].map_or(tpos, |g| g.position);

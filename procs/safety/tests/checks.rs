@@ -694,6 +694,67 @@ fn a_hold_keeps_the_carriers_acceleration_feed_forward() {
 }
 
 #[test]
+fn a_hold_brakes_a_moving_carrier_along_its_velocity() {
+    // a carrier on its path ([guidance.carrier]) at 1 m/s north: the hold brakes it to rest
+    // at target_brake_mps2 (1 m/s²) along its velocity, with the feed-forward of that brake,
+    // and keeps only the vertical part of its acceleration (the wake's), not the path's
+    let now = T0;
+    let mut s = healthy(now);
+    let mut approved = setpoint(2, now, TGT, [1.0, 2.0, -2.25]);
+    let t = &mut approved.vehicles[BODY_TARGET];
+    t.velocity = [1.0, 0.0, 0.0];
+    t.accel = [0.25, 0.0, -0.5];
+    t.type_mask = 2048;
+    s.on_setpoint(approved, now);
+    assert_eq!(state(&s.evaluate(now)), SafetyState::Safe);
+    s.on_operator(&OperatorRequest {
+        id: 1,
+        publish_ns: now,
+        op: OperatorOp::Hold as u8,
+        ..Default::default()
+    })
+    .expect("a valid request");
+    let h0 = now + MS;
+    let at = |s: &mut Supervisor, secs: f64| {
+        let t = h0 + (secs * 1e9) as u64;
+        // (dithered by a micrometre: identical poses would read as a frozen tracker)
+        let k = 3 + (secs * 100.0) as u64;
+        let dither = [1.0 + k as f64 * 1e-6, 2.0, -2.25];
+        s.on_frame(frame(k, t - 5 * MS, TGT, dither), t);
+        let d = s.evaluate(t);
+        assert_eq!(state(&d), SafetyState::Hold);
+        d.command.expect("hold").vehicles[BODY_TARGET]
+    };
+    let c = at(&mut s, 0.0);
+    assert_eq!(c.position, TGT);
+    assert_eq!(c.velocity, [1.0, 0.0, 0.0]);
+    assert_eq!(c.accel, [-1.0, 0.0, -0.5]);
+    assert_eq!(c.type_mask, 2048);
+    let c = at(&mut s, 0.5);
+    assert!((c.position[0] - (TGT[0] + 0.375)).abs() < 1e-9, "{:?}", c.position);
+    assert!((c.velocity[0] - 0.5).abs() < 1e-9);
+    // at rest after v / b = 1 s, v² / 2b = 0.5 m on, the wake's part still fed forward
+    let c = at(&mut s, 2.0);
+    assert!((c.position[0] - (TGT[0] + 0.5)).abs() < 1e-9, "{:?}", c.position);
+    assert_eq!((c.position[1], c.position[2]), (TGT[1], TGT[2]));
+    assert_eq!(c.velocity, [0.0; 3]);
+    assert_eq!(c.accel, [0.0, 0.0, -0.5]);
+    // a carrier that hovered (no velocity) is held where it was approved, as before
+    let mut s = healthy(now);
+    s.on_setpoint(setpoint(2, now, TGT, [1.0, 2.0, -2.25]), now);
+    s.evaluate(now);
+    s.on_operator(&OperatorRequest {
+        id: 1,
+        publish_ns: now,
+        op: OperatorOp::Hold as u8,
+        ..Default::default()
+    })
+    .expect("a valid request");
+    let c = at(&mut s, 1.0);
+    assert_eq!((c.position, c.velocity), (TGT, [0.0; 3]));
+}
+
+#[test]
 fn hold_without_guidance_is_computed_from_mocap() {
     // guidance never spoke: the hold comes from the frames alone
     let now = T0;

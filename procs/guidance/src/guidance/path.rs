@@ -52,10 +52,11 @@ const PREDICT_MAX_S: f64 = 60.0;
 /// The path's clock: the path's own time `tau` runs at `rate` (0 to 1) of real time, so a
 /// hold stops the carrier on its path and it sets off again from rest where it stopped.
 ///
-/// A hold (safety's or the operator's) sets the rate to 0 at once: safety's own hold already
-/// holds the carrier at its last approved position, so the path waits there. Once safe, the
-/// rate grows back to 1 at `accel_mps2 / speed_mps` per second: the carrier accelerates along
-/// its path at its own acceleration (the velocity `rate v(tau)`, the acceleration
+/// A hold (safety's or the operator's) brings the rate down to 0 at `accel_mps2 / speed_mps`
+/// per second: the carrier brakes along its path at its own acceleration, as safety's own
+/// hold brakes it (`[safety] target_brake_mps2`, the same 1 m/s² by default), so the path waits
+/// where the carrier stopped. Once safe, the rate grows back to 1 at the same rate: the carrier
+/// sets off along its path (the velocity `rate v(tau)`, the acceleration
 /// `rate² a(tau) + rate' v(tau)`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct PathClock {
@@ -87,16 +88,15 @@ impl Guidance {
         let Some(clock) = self.path.as_mut() else {
             return;
         };
-        if held {
-            clock.rate = 0.0;
-            clock.rate_dot = 0.0;
-            return;
-        }
         let up = c.accel_mps2 / c.speed_mps.max(1e-3);
         let before = clock.rate;
-        clock.rate = (clock.rate + up * dt).min(1.0);
+        clock.rate = if held {
+            (clock.rate - up * dt).max(0.0)
+        } else {
+            (clock.rate + up * dt).min(1.0)
+        };
         clock.rate_dot = (clock.rate - before) / dt;
-        clock.tau += clock.rate * dt;
+        clock.tau += 0.5 * (before + clock.rate) * dt;
     }
 
     /// The path's point now with the clock's rate: position, velocity and acceleration.
