@@ -84,7 +84,7 @@ fn demo_lands_on_the_platform_with_every_law() {
                 .as_str()
                 .unwrap_or_else(|| panic!("no plots in {r}")),
         );
-        for name in ["cone.png", "reference.png", "relative.png", "absolute.png"] {
+        for name in ["cone.png", "reference.png", "relative.png", "absolute.png", "track.png"] {
             let png = std::fs::read(plots.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name} is not a PNG");
             let w = u32::from_be_bytes([png[16], png[17], png[18], png[19]]);

@@ -6,6 +6,7 @@
 //! | `reference.png` | Figs. 5, 8 | u, dz_r^o, z_r^o: the relative set-points, from the setpoints |
 //! | `relative.png` | Figs. 6, 9 | measured dz_r, z_r (mocap: z_r = D_t - D_f, dz_r = vD_t - vD_f) against dz_r^o, z_r^o |
 //! | `absolute.png` | Figs. 7, 10 | the follower's vertical velocity and position set-points vD_f^o, D_f^o (NED), with the measured ones |
+//! | `track.png` | - | the ground track of both vehicles (N against E, mocap), the landing's start and the touchdown marked: a carrier in motion (`[guidance.carrier]`) and the follower over it |
 //!
 //! Every panel has t [s] from the start of the landing (the first setpoint in phase `landing`;
 //! the first message when there is none), labelled axes with units and a legend; the setpoint
@@ -216,6 +217,24 @@ pub fn plot_with(
             height,
         });
     }
+    let track = out_dir.join("track.png");
+    match draw_track(&track, &format!("Ground track of both vehicles (mocap), {law}"), &data) {
+        Ok(true) => summary.figures.push(PlottedFigure {
+            path: track,
+            title: format!("Ground track of both vehicles (mocap), {law}"),
+            width: WIDTH,
+            height: TRACK_HEIGHT,
+        }),
+        Ok(false) => summary
+            .skipped
+            .push(("track.png".to_string(), "no mocap frames in the window".to_string())),
+        Err(cause) => {
+            return Err(PlotError::Draw {
+                figure: track,
+                cause,
+            })
+        }
+    }
     Ok(summary)
 }
 
@@ -266,6 +285,8 @@ struct Fr {
     dz_r: f64,
     d_f: f64,
     vd_f: f64,
+    /// N, E of the target and of the follower (NaN when either is not tracked).
+    ne: [[f64; 2]; 2],
 }
 
 #[derive(Debug, Clone)]
@@ -418,12 +439,19 @@ impl Data {
                     num(v, "/bodies/0/velocity/2"),
                     num(v, "/bodies/1/velocity/2"),
                 );
+                let ne = |b: usize| {
+                    [
+                        nan(num(v, &format!("/bodies/{b}/position/0"))),
+                        nan(num(v, &format!("/bodies/{b}/position/1"))),
+                    ]
+                };
                 Fr {
                     t: secs(m.log_ns),
                     z_r: nan(d_t - d_f + opts.z_r_offset_m),
                     dz_r: nan(vd_t - vd_f),
                     d_f: nan(d_f),
                     vd_f: nan(vd_f),
+                    ne: [ne(0), ne(1)],
                 }
             })
             .filter(|s| inside(s.t))
@@ -663,6 +691,99 @@ fn draw_figure(path: &Path, title: &str, panels: &[Panel], data: &Data) -> Resul
     }
     root.present().map_err(|e| e.to_string())?;
     Ok(())
+}
+
+/// Height of the ground track figure, pixels.
+const TRACK_HEIGHT: u32 = 800;
+
+/// The ground track (E across, N up, the same scale on both): the carrier and the follower
+/// from mocap over the window, a circle at the landing's start and a cross at the touchdown.
+/// False when there is nothing to draw.
+fn draw_track(path: &Path, title: &str, data: &Data) -> Result<bool, String> {
+    let pts = |b: usize| -> Vec<(f64, f64)> {
+        data.frames
+            .iter()
+            .filter(|f| f.ne[b].iter().all(|v| v.is_finite()))
+            .map(|f| (f.ne[b][1], f.ne[b][0]))
+            .collect()
+    };
+    let (carrier, follower) = (pts(0), pts(1));
+    if carrier.is_empty() && follower.is_empty() {
+        return Ok(false);
+    }
+    let all = carrier.iter().chain(&follower);
+    let (mut e0, mut e1, mut n0, mut n1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(e, n) in all {
+        (e0, e1, n0, n1) = (e0.min(e), e1.max(e), n0.min(n), n1.max(n));
+    }
+    // the same metres per pixel on both axes, with a margin, at least 1 m across
+    let plot_w = f64::from(WIDTH - 120);
+    let plot_h = f64::from(TRACK_HEIGHT - TITLE_HEIGHT - 80);
+    let span = ((e1 - e0) / plot_w).max((n1 - n0) / plot_h).max(1.0 / plot_h) * 1.1;
+    let (ec, nc) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
+    let (ex, ny) = (span * plot_w / 2.0, span * plot_h / 2.0);
+    let root = BitMapBackend::new(path, (WIDTH, TRACK_HEIGHT)).into_drawing_area();
+    let draw = || -> DrawResult {
+        root.fill(&WHITE)?;
+        let (top, body) = root.split_vertically(TITLE_HEIGHT);
+        top.draw(&Text::new(
+            title.to_string(),
+            (20, 14),
+            ("sans-serif", 22).into_font().style(FontStyle::Bold),
+        ))?;
+        let mut chart = ChartBuilder::on(&body)
+            .margin(12)
+            .margin_right(24)
+            .x_label_area_size(42)
+            .y_label_area_size(70)
+            .build_cartesian_2d((ec - ex)..(ec + ex), (nc - ny)..(nc + ny))?;
+        chart
+            .configure_mesh()
+            .x_desc("E [m]")
+            .y_desc("N [m]")
+            .x_label_formatter(&|v| format!("{:.1}", if v.abs() < 0.05 { 0.0 } else { *v }))
+            .y_label_formatter(&|v| format!("{:.1}", if v.abs() < 0.05 { 0.0 } else { *v }))
+            .draw()?;
+        for (pts, label, color) in [(&carrier, "carrier", BLUE), (&follower, "follower", RED)] {
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        }
+        // the landing's start (t = 0) and the touchdown (the first setpoint in touchdown)
+        let at = |t: f64| {
+            data.frames
+                .iter()
+                .find(|f| f.t >= t && f.ne[1].iter().all(|v| v.is_finite()))
+                .map(|f| (f.ne[1][1], f.ne[1][0]))
+        };
+        if let Some(p) = data.has_landing.then(|| at(0.0)).flatten() {
+            chart
+                .draw_series(std::iter::once(Circle::new(p, 6, BLACK.stroke_width(2))))?
+                .label("landing starts")
+                .legend(|(x, y)| Circle::new((x + 10, y), 5, BLACK.stroke_width(2)));
+        }
+        let touchdown = data
+            .setpoints
+            .iter()
+            .find(|s| s.phase == Phase::Touchdown as u8)
+            .and_then(|s| at(s.t));
+        if let Some(p) = touchdown {
+            chart
+                .draw_series(std::iter::once(Cross::new(p, 8, BLACK.stroke_width(3))))?
+                .label("touchdown")
+                .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(3)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| e.to_string())?;
+    Ok(true)
 }
 
 type DrawResult =

@@ -144,8 +144,12 @@ fn plots_of_a_synthetic_landing_exist_have_their_size_and_show_the_curves() {
         .collect();
     assert_eq!(
         names,
-        ["cone.png", "reference.png", "relative.png", "absolute.png"]
+        ["cone.png", "reference.png", "relative.png", "absolute.png", "track.png"]
     );
+    let track = image::open(&summary.figures[4].path)
+        .expect("a valid PNG")
+        .to_rgb8();
+    assert_eq!(track.dimensions(), (1200, 800));
     // the window: from 2 s before the landing start to 3 s after touchdown/landed
     assert!(
         (summary.window_s.0 + 2.0).abs() < 0.05,

@@ -28,6 +28,11 @@ pub struct DemoOptions {
     pub out: Option<PathBuf>,
     /// One JSON object per law on stdout instead of the table.
     pub json: bool,
+    /// The carrier's path (`[guidance.carrier] path`: hover, line, circle) for the demo's
+    /// copy of the launch file (None: the launch file's).
+    pub carrier_path: Option<String>,
+    /// Its speed, m/s (`[guidance.carrier] speed_mps`; None: the launch file's).
+    pub carrier_speed: Option<f64>,
 }
 
 /// `perch demo` could not run.
@@ -185,6 +190,22 @@ pub fn run(opts: &DemoOptions, shutdown: &Shutdown) -> Result<i32, DemoError> {
                     .get("bind")
                     .and_then(|b| b.as_str())
                     .map(|b| format!("ws://{b}"));
+            }
+        }
+        // the carrier's path (guidance checks the values when it starts)
+        if opts.carrier_path.is_some() || opts.carrier_speed.is_some() {
+            if let Some(toml::Value::Table(g)) = t.get_mut("guidance") {
+                let c = g
+                    .entry("carrier")
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                if let toml::Value::Table(c) = c {
+                    if let Some(p) = &opts.carrier_path {
+                        c.insert("path".into(), p.clone().into());
+                    }
+                    if let Some(v) = opts.carrier_speed {
+                        c.insert("speed_mps".into(), v.into());
+                    }
+                }
             }
         }
         if let Some(toml::Value::Table(r)) = t.get_mut("recorder") {

@@ -171,6 +171,13 @@ enum Cmd {
         /// Keep the launch file, logs and reports in this directory.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// The carrier's path while the follower lands (`[guidance.carrier] path` of the
+        /// demo's copy of the launch file): hover, line or circle.
+        #[arg(long, value_parser = ["hover", "line", "circle"])]
+        carrier_path: Option<String>,
+        /// Its speed along the path, m/s (0 to 2; `[guidance.carrier] speed_mps`).
+        #[arg(long, value_parser = parse_carrier_speed)]
+        carrier_speed: Option<f64>,
     },
     /// N seeded landings per law through the simulated arena, faster than real time, reported
     /// as distributions (runs the `perch-trials` binary beside this one; `perch trials --help`).
@@ -394,6 +401,8 @@ fn run(cli: Cli) -> Result<i32, CliError> {
             feed_forward,
             json,
             out,
+            carrier_path,
+            carrier_speed,
         } => {
             let laws =
                 perch_supervisor::demo_landings(law, *feed_forward).map_err(CliError::Args)?;
@@ -402,6 +411,8 @@ fn run(cli: Cli) -> Result<i32, CliError> {
                 laws,
                 out: out.clone(),
                 json: *json,
+                carrier_path: carrier_path.clone(),
+                carrier_speed: *carrier_speed,
             };
             perch_supervisor::demo(&opts, &shutdown)?
         }
@@ -433,5 +444,13 @@ fn main() -> ExitCode {
             eprintln!("perch: {e}");
             ExitCode::from(2)
         }
+    }
+}
+
+/// `--carrier-speed`: 0 to 2 m/s.
+fn parse_carrier_speed(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=2.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}`: expected a speed from 0 to 2 m/s")),
     }
 }

@@ -574,6 +574,8 @@ impl Guidance {
             return; // no frame yet to start from
         };
         self.ramps = Some(r);
+        // positioning flies the carrier back to its hover point: its path starts again at Ready
+        self.stop_path();
         self.start_requested = false;
         self.leg = Leg::Climb;
         let f = r[BODY_FOLLOWER].p;
