@@ -125,3 +125,60 @@ fn tail(s: &str, n: usize) -> String {
     let lines: Vec<&str> = s.lines().collect();
     lines[lines.len().saturating_sub(n)..].join("\n")
 }
+
+/// The processes land the follower on a carrier flying its line at 1 m/s
+/// (`perch demo --carrier-path line --carrier-speed 1.0`): landed, no abort, on the platform
+/// (the gear within the platform's tolerance), and the recording shows the carrier moving
+/// under the follower while it landed.
+#[test]
+fn demo_lands_on_a_carrier_flying_a_line() {
+    let out_dir = std::env::temp_dir().join(format!("perch-demo-line-{}", std::process::id()));
+    let out = Command::new(bin("perch"))
+        .args([
+            "demo",
+            "--law",
+            "jerk-limited",
+            "--carrier-path",
+            "line",
+            "--carrier-speed",
+            "1.0",
+            "--json",
+            "--log-level",
+            "warn",
+            "--out",
+        ])
+        .arg(&out_dir)
+        .arg("--config")
+        .arg(root().join("pipeline.toml"))
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run perch demo: {e}"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let log = std::fs::read_to_string(out_dir.join("up.log")).unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "perch demo failed ({}):\n{stderr}\nlog tail:\n{}",
+        out.status,
+        tail(&log, 40)
+    );
+    let r: Value = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find_map(|l| serde_json::from_str(l).ok())
+        .unwrap_or_else(|| panic!("no report:\n{stderr}"));
+    println!("{r}");
+    assert_eq!(r["landed"], true, "{r}");
+    assert_eq!(r["aborts"], 0, "{r}");
+    let h = r["max_h_tf_m"].as_f64().unwrap_or(f64::NAN);
+    assert!(h < 0.17, "H_tf up to {h} m: off the platform's tolerance: {r}");
+    // the carrier moved: its north position over the landing's frames spans metres
+    let rec = perch_mcap::read_recording(r["recording"].as_str().expect("a recording"))
+        .expect("the recording reads");
+    let north: Vec<f64> = rec
+        .messages("/mocap/frame")
+        .iter()
+        .filter_map(|m| m.value.pointer("/bodies/0/position/0").and_then(Value::as_f64))
+        .collect();
+    let span = north.iter().cloned().fold(f64::MIN, f64::max)
+        - north.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(span > 2.0, "the carrier moved {span} m north-south");
+    let _ = std::fs::remove_dir_all(&out_dir);
+}
