@@ -9,21 +9,7 @@ use std::process::Command;
 fn demo_lands_on_the_platform_with_every_law() {
     let law = if long() { "all" } else { "jerk-limited" };
     let out_dir = std::env::temp_dir().join(format!("perch-demo-test-{}", std::process::id()));
-    let out = Command::new(bin("perch"))
-        .args([
-            "demo",
-            "--law",
-            law,
-            "--json",
-            "--log-level",
-            "warn",
-            "--out",
-        ])
-        .arg(&out_dir)
-        .arg("--config")
-        .arg(root().join("pipeline.toml"))
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run perch demo: {e}"));
+    let out = demo(&["--law", law], &out_dir);
     let stderr = String::from_utf8_lossy(&out.stderr);
     eprintln!(
         "{}",
@@ -40,13 +26,7 @@ fn demo_lands_on_the_platform_with_every_law() {
     for r in &reports {
         println!("{r}");
     }
-    let log = std::fs::read_to_string(out_dir.join("up.log")).unwrap_or_default();
-    assert!(
-        out.status.success(),
-        "perch demo failed ({}):\n{stderr}\nlog tail:\n{}",
-        out.status,
-        tail(&log, 40)
-    );
+    succeeded(&out, &out_dir);
     // all: bang-bang and bang-zero-bang without and with feed-forward, then jerk-limited
     let expect = if law == "all" { 5 } else { 1 };
     assert_eq!(reports.len(), expect, "one report per law");
@@ -121,6 +101,31 @@ fn demo_lands_on_the_platform_with_every_law() {
     let _ = std::fs::remove_dir_all(&out_dir);
 }
 
+/// `perch demo ARGS --json --log-level warn --out OUT` on the repository's launch file.
+fn demo(args: &[&str], out_dir: &std::path::Path) -> std::process::Output {
+    Command::new(bin("perch"))
+        .arg("demo")
+        .args(args)
+        .args(["--json", "--log-level", "warn", "--out"])
+        .arg(out_dir)
+        .arg("--config")
+        .arg(root().join("pipeline.toml"))
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run perch demo: {e}"))
+}
+
+/// Panics with the demo's stderr and its pipeline log's tail unless it succeeded.
+fn succeeded(out: &std::process::Output, out_dir: &std::path::Path) {
+    let log = std::fs::read_to_string(out_dir.join("up.log")).unwrap_or_default();
+    assert!(
+        out.status.success(),
+        "perch demo failed ({}):\n{}\nlog tail:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr),
+        tail(&log, 40)
+    );
+}
+
 fn tail(s: &str, n: usize) -> String {
     let lines: Vec<&str> = s.lines().collect();
     lines[lines.len().saturating_sub(n)..].join("\n")
@@ -133,33 +138,19 @@ fn tail(s: &str, n: usize) -> String {
 #[test]
 fn demo_lands_on_a_carrier_flying_a_line() {
     let out_dir = std::env::temp_dir().join(format!("perch-demo-line-{}", std::process::id()));
-    let out = Command::new(bin("perch"))
-        .args([
-            "demo",
+    let out = demo(
+        &[
             "--law",
             "jerk-limited",
             "--carrier-path",
             "line",
             "--carrier-speed",
             "1.0",
-            "--json",
-            "--log-level",
-            "warn",
-            "--out",
-        ])
-        .arg(&out_dir)
-        .arg("--config")
-        .arg(root().join("pipeline.toml"))
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run perch demo: {e}"));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    let log = std::fs::read_to_string(out_dir.join("up.log")).unwrap_or_default();
-    assert!(
-        out.status.success(),
-        "perch demo failed ({}):\n{stderr}\nlog tail:\n{}",
-        out.status,
-        tail(&log, 40)
+        ],
+        &out_dir,
     );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    succeeded(&out, &out_dir);
     let r: Value = String::from_utf8_lossy(&out.stdout)
         .lines()
         .find_map(|l| serde_json::from_str(l).ok())

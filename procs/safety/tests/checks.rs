@@ -663,6 +663,17 @@ fn assert_held(v: &perch_ipc::VehicleSetpoint, pos: [f64; 3], yaw: f64) {
     assert_eq!(v.valid, 1);
 }
 
+/// The operator's Hold, at `now`.
+fn operator_hold(s: &mut Supervisor, now: u64) {
+    s.on_operator(&OperatorRequest {
+        id: 1,
+        publish_ns: now,
+        op: OperatorOp::Hold as u8,
+        ..Default::default()
+    })
+    .expect("a valid request");
+}
+
 #[test]
 fn a_hold_keeps_the_carriers_acceleration_feed_forward() {
     // guidance feeds the carrier forward against the follower's wake (2.4 m/s² up near
@@ -673,13 +684,7 @@ fn a_hold_keeps_the_carriers_acceleration_feed_forward() {
     approved.vehicles[BODY_TARGET].accel = [0.0, 0.0, -2.4];
     s.on_setpoint(approved, now);
     assert_eq!(state(&s.evaluate(now)), SafetyState::Safe);
-    s.on_operator(&OperatorRequest {
-        id: 1,
-        publish_ns: now,
-        op: OperatorOp::Hold as u8,
-        ..Default::default()
-    })
-    .expect("a valid request");
+    operator_hold(&mut s, now);
     let d = s.evaluate(now + MS);
     assert_eq!(state(&d), SafetyState::Hold);
     let c = d.command.expect("hold");
@@ -707,13 +712,7 @@ fn a_hold_brakes_a_moving_carrier_along_its_velocity() {
     t.type_mask = 2048;
     s.on_setpoint(approved, now);
     assert_eq!(state(&s.evaluate(now)), SafetyState::Safe);
-    s.on_operator(&OperatorRequest {
-        id: 1,
-        publish_ns: now,
-        op: OperatorOp::Hold as u8,
-        ..Default::default()
-    })
-    .expect("a valid request");
+    operator_hold(&mut s, now);
     let h0 = now + MS;
     let at = |s: &mut Supervisor, secs: f64| {
         let t = h0 + (secs * 1e9) as u64;
@@ -743,13 +742,7 @@ fn a_hold_brakes_a_moving_carrier_along_its_velocity() {
     let mut s = healthy(now);
     s.on_setpoint(setpoint(2, now, TGT, [1.0, 2.0, -2.25]), now);
     s.evaluate(now);
-    s.on_operator(&OperatorRequest {
-        id: 1,
-        publish_ns: now,
-        op: OperatorOp::Hold as u8,
-        ..Default::default()
-    })
-    .expect("a valid request");
+    operator_hold(&mut s, now);
     let c = at(&mut s, 1.0);
     assert_eq!((c.position, c.velocity), (TGT, [0.0; 3]));
 }

@@ -26,6 +26,16 @@ fn carrier_speed(f: &Flight) -> f64 {
     v[0].hypot(v[1])
 }
 
+/// Ready, Land, and an operator Abort `secs` into the landing.
+fn abort_after(f: &mut Flight, secs: f64) {
+    f.to_ready(Law::JerkLimited).unwrap();
+    f.op(OperatorOp::Land, Law::JerkLimited).unwrap();
+    f.until("the landing starts", |f| f.g.phase() == Phase::Landing)
+        .unwrap();
+    f.for_s(secs, |_| {});
+    f.op(OperatorOp::Abort, Law::JerkLimited).unwrap();
+}
+
 /// Lands and returns (H_tf at the first true contact, the truth's off-platform flag).
 fn land(f: &mut Flight) -> (f64, bool) {
     f.until("touchdown or abort", |f| {
@@ -102,12 +112,7 @@ fn a_hold_stops_the_carrier_on_its_path_and_it_sets_off_again() {
 #[test]
 fn an_abort_on_the_moving_carrier_climbs_up_and_back_along_its_path() {
     let mut f = flight_gated(PathKind::Line, 1.0, false);
-    f.to_ready(Law::JerkLimited).unwrap();
-    f.op(OperatorOp::Land, Law::JerkLimited).unwrap();
-    f.until("the landing starts", |f| f.g.phase() == Phase::Landing)
-        .unwrap();
-    f.for_s(1.5, |_| {});
-    f.op(OperatorOp::Abort, Law::JerkLimited).unwrap();
+    abort_after(&mut f, 1.5);
     let mut max_across: f64 = 0.0;
     let mut min_z_r = f64::INFINITY;
     // the most behind the carrier along its direction of motion
@@ -139,12 +144,7 @@ fn an_abort_on_the_moving_carrier_climbs_up_and_back_along_its_path() {
 #[test]
 fn safetys_abort_stops_the_carrier_and_climbs_the_follower_straight_up() {
     let mut f = flight(PathKind::Line, 1.0);
-    f.to_ready(Law::JerkLimited).unwrap();
-    f.op(OperatorOp::Land, Law::JerkLimited).unwrap();
-    f.until("the landing starts", |f| f.g.phase() == Phase::Landing)
-        .unwrap();
-    f.for_s(1.5, |_| {});
-    f.op(OperatorOp::Abort, Law::JerkLimited).unwrap();
+    abort_after(&mut f, 1.5);
     let mut max_across: f64 = 0.0;
     let mut min_z_r = f64::INFINITY;
     f.for_s(5.0, |f| {

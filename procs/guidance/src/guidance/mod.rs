@@ -21,7 +21,7 @@ mod setpoint;
 mod take_over;
 
 use measure::{window_rate, PLAUSIBLE_SPEED_MPS};
-use ramp::{norm, step_terminal, sub, Leg, Ramp, Terminal};
+use ramp::{norm, step_at, step_terminal, sub, Leg, Ramp, Terminal};
 pub use take_over::{NoTakeOver, TakeOver};
 
 /// MAV_LANDED_STATE_ON_GROUND.
@@ -603,14 +603,7 @@ impl Guidance {
                 self.ref_d() - c.p[2] - self.cfg.contact_offset() - self.cfg.abort_separation_m,
             ];
             for _ in 0..steps {
-                rel.step(
-                    goal,
-                    p.horizontal_speed,
-                    p.climb_speed,
-                    p.accel,
-                    self.dt,
-                    false,
-                );
+                step_at(&mut rel, goal, &p, self.dt, false);
             }
             self.abort_rel = Some(rel);
             self.ramps = Some(self.on_path(rel));
@@ -625,22 +618,8 @@ impl Guidance {
         let hover = self.cfg.target_hover_ned;
         if let Some(r) = self.ramps.as_mut() {
             for _ in 0..steps {
-                r[BODY_TARGET].step(
-                    hover,
-                    p.horizontal_speed,
-                    p.climb_speed,
-                    p.accel,
-                    self.dt,
-                    false,
-                );
-                r[BODY_FOLLOWER].step(
-                    goal,
-                    p.horizontal_speed,
-                    p.climb_speed,
-                    p.accel,
-                    self.dt,
-                    false,
-                );
+                step_at(&mut r[BODY_TARGET], hover, &p, self.dt, false);
+                step_at(&mut r[BODY_FOLLOWER], goal, &p, self.dt, false);
             }
         }
     }
@@ -662,22 +641,8 @@ impl Guidance {
                 Leg::Climb => self.climb_goal,
                 Leg::Across => across,
             };
-            r[BODY_TARGET].step(
-                hover,
-                p.horizontal_speed,
-                p.climb_speed,
-                p.accel,
-                self.dt,
-                held,
-            );
-            r[BODY_FOLLOWER].step(
-                goal,
-                p.horizontal_speed,
-                p.climb_speed,
-                p.accel,
-                self.dt,
-                held,
-            );
+            step_at(&mut r[BODY_TARGET], hover, &p, self.dt, held);
+            step_at(&mut r[BODY_FOLLOWER], goal, &p, self.dt, held);
         }
         self.ramps = Some(r);
         let f_meas = self.measured_pos(BODY_FOLLOWER);

@@ -82,6 +82,17 @@ impl Ramp {
     }
 }
 
+/// One step of a positioning ramp towards `goal` at positioning's limits ([`Ramp::step`]).
+pub(super) fn step_at(
+    r: &mut Ramp,
+    goal: [f64; 3],
+    p: &crate::PositioningConfig,
+    dt: f64,
+    held: bool,
+) {
+    r.step(goal, p.horizontal_speed, p.climb_speed, p.accel, dt, held);
+}
+
 /// Where the follower's positioning stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Leg {
