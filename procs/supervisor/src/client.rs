@@ -2,6 +2,7 @@
 
 use perch_common::{alive_nodes, now_ns, Inlet, PerchNode};
 use perch_ipc::*;
+pub use perch_operator::wait_latest;
 use serde_json::{json, Value};
 use std::fmt::Debug;
 use std::time::Duration;
@@ -34,21 +35,16 @@ pub enum ClientError {
     Usage(String),
 }
 
-/// Waits up to `timeout` for a sample (history gives the last one at once when it exists).
-pub fn wait_latest<T: Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static>(
-    inlet: &mut Inlet<T>,
-    timeout: Duration,
-) -> Option<T> {
-    let until = now_ns() + timeout.as_nanos() as u64;
-    loop {
-        if let Some(v) = inlet.latest() {
-            return Some(v);
+impl From<perch_operator::OperatorError> for ClientError {
+    /// A request the pipeline did not take is refused, with why.
+    fn from(e: perch_operator::OperatorError) -> Self {
+        use perch_operator::OperatorError as E;
+        match e {
+            E::Node(e) => e.into(),
+            E::Open(e) => e.into(),
+            E::Publish(e) => e.into(),
+            E::NotTaken(why) => ClientError::Refused(why),
         }
-        let now = now_ns();
-        if now >= until {
-            return None;
-        }
-        inlet.wait_event(Duration::from_nanos((until - now).min(50_000_000)));
     }
 }
 

@@ -57,6 +57,12 @@ pub enum DemoError {
     Client(#[from] ClientError),
 }
 
+impl From<perch_operator::OperatorError> for DemoError {
+    fn from(e: perch_operator::OperatorError) -> Self {
+        DemoError::Client(e.into())
+    }
+}
+
 /// The demo's landings for `--law L|all` and `--feed-forward`: with `all` and no
 /// feed-forward given, bang-bang and bang-zero-bang each position-only (2552, as the paper
 /// flew) then with feed-forward (2048), and jerk-limited with the launch file's (2048).

@@ -111,11 +111,11 @@ pub fn run(ns: &str, spec: FaultSpec) -> Result<i32, ClientError> {
     // next tick, 5 ms): a sample whose publisher is gone never reaches a subscriber that had
     // not yet connected
     let acked = |t: &perch_ipc::ArenaTruth| (t.fault_ack == perch_ipc::ack(f.id)).then_some(());
-    if crate::operator::wait_for(&mut truth, crate::operator::ACK_WAIT, acked).is_none() {
+    if perch_operator::wait_for(&mut truth, perch_operator::ACK_WAIT, acked).is_none() {
         eprintln!(
             "perch: fault {}: the arena did not acknowledge it within {} s",
             spec.kind,
-            crate::operator::ACK_WAIT.as_secs_f64()
+            perch_operator::ACK_WAIT.as_secs_f64()
         );
         return Ok(1);
     }

@@ -1,9 +1,11 @@
 //! The operator's commands (`start`, `land`, `abort`, `hold`, `resume`, `stop`), the landing
 //! report computed from the pipeline's topics, and `perch demo`, the main job.
 
-use crate::client::{wait_latest, ClientError};
-use perch_common::{now_ns, Inlet, PerchNode};
+use crate::client::ClientError;
+use perch_common::PerchNode;
 use perch_ipc::*;
+use perch_operator::OperatorError;
+pub use perch_operator::{Operator, Recording, Watch};
 use serde_json::{json, Value};
 use std::time::Duration;
 
@@ -13,141 +15,6 @@ pub fn paper_row(law: Law) -> Option<(f64, f64)> {
         Law::BangBang => Some((6.1, -0.49)),
         Law::BangZeroBang => Some((7.5, -0.088)),
         Law::JerkLimited => None,
-    }
-}
-
-/// The operator's publisher. Keep it for as long as requests may still be read: a sample
-/// whose publisher is gone may never reach a subscriber that had not read it yet.
-#[derive(Debug)]
-pub struct Operator {
-    out: perch_common::Outlet<OperatorRequest>,
-}
-
-impl Operator {
-    /// Opens the operator service.
-    pub fn new(node: &PerchNode) -> Result<Self, ClientError> {
-        Ok(Self {
-            out: node.outlet::<OperatorRequest>(Topic::Operator)?,
-        })
-    }
-    /// Publishes one request; returns its id.
-    pub fn send(&mut self, op: OperatorOp, law: Law) -> Result<u64, ClientError> {
-        self.send_with(op, law, FeedForward::Default)
-    }
-    /// Publishes one request with the set-points' feed-forward of a Land; returns its id.
-    pub fn send_with(
-        &mut self,
-        op: OperatorOp,
-        law: Law,
-        ff: FeedForward,
-    ) -> Result<u64, ClientError> {
-        let id = now_ns();
-        self.out.publish(|_, now| OperatorRequest {
-            id,
-            publish_ns: now,
-            op: op as u8,
-            law: law as u8,
-            feed_forward: ff as u8,
-            _pad: [0; 5],
-        })?;
-        Ok(id)
-    }
-}
-
-/// Everything a landing report is computed from, as it streams.
-#[derive(Debug)]
-pub struct Watch {
-    frames: Inlet<MocapFrame>,
-    setpoints: Inlet<Setpoint>,
-    verdicts: Inlet<Verdict>,
-    commands: Inlet<Command>,
-    truth: Inlet<ArenaTruth>,
-    /// The newest setpoint seen.
-    pub last_setpoint: Option<Setpoint>,
-    /// The newest vehicle status seen.
-    pub vehicles: Option<VehicleStatus>,
-    vehicles_in: Inlet<VehicleStatus>,
-    rec: Recording,
-}
-
-/// The samples of one landing.
-#[derive(Debug, Default, Clone)]
-pub struct Recording {
-    /// Frames (receive order).
-    pub frames: Vec<MocapFrame>,
-    /// Setpoints.
-    pub setpoints: Vec<Setpoint>,
-    /// Verdicts.
-    pub verdicts: Vec<Verdict>,
-    /// Commands.
-    pub commands: Vec<Command>,
-    /// Ground truth (arena only).
-    pub truth: Vec<ArenaTruth>,
-}
-
-impl Watch {
-    /// Subscribes to every topic a report needs (buffered: every sample is kept).
-    pub fn new(node: &PerchNode) -> Result<Self, ClientError> {
-        Ok(Self {
-            frames: node.inlet_buffered(Topic::Frame, 256)?,
-            setpoints: node.inlet_buffered(Topic::Setpoint, 256)?,
-            verdicts: node.inlet_buffered(Topic::Verdict, 256)?,
-            commands: node.inlet_buffered(Topic::Command, 256)?,
-            truth: node.inlet_buffered(Topic::Truth, 256)?,
-            vehicles_in: node.inlet(Topic::Vehicles)?,
-            last_setpoint: None,
-            vehicles: None,
-            rec: Recording::default(),
-        })
-    }
-    /// Drains every subscriber; records when `record` is true.
-    pub fn poll(&mut self, record: bool) {
-        while let Some(s) = self.setpoints.next() {
-            self.last_setpoint = Some(s);
-            if record {
-                self.rec.setpoints.push(s);
-            }
-        }
-        macro_rules! drain {
-            ($i:ident, $v:ident) => {
-                while let Some(x) = self.$i.next() {
-                    if record {
-                        self.rec.$v.push(x);
-                    }
-                }
-            };
-        }
-        drain!(frames, frames);
-        drain!(verdicts, verdicts);
-        drain!(commands, commands);
-        drain!(truth, truth);
-        self.vehicles = self.vehicles_in.latest().or(self.vehicles);
-    }
-    /// The current phase (from the newest setpoint).
-    pub fn phase(&self) -> Option<Phase> {
-        self.last_setpoint
-            .and_then(|s| Phase::try_from(s.phase).ok())
-    }
-    /// Polls every 5 ms until `done` or `timeout`; returns true when `done` held.
-    pub fn wait(
-        &mut self,
-        timeout: Duration,
-        record: bool,
-        mut done: impl FnMut(&Watch) -> bool,
-    ) -> bool {
-        let until = now_ns() + timeout.as_nanos() as u64;
-        while now_ns() < until {
-            self.poll(record);
-            if done(self) {
-                return true;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        false
-    }
-    /// Takes the recording so far, leaving it empty.
-    pub fn take(&mut self) -> Recording {
-        std::mem::take(&mut self.rec)
     }
 }
 
@@ -341,214 +208,23 @@ pub fn print_reports(reports: &[Value]) {
     }
 }
 
-/// How long `perch start|abort|hold|resume|stop` (and `perch fault`) wait for each process's
-/// acknowledgement of the request.
-pub const ACK_WAIT: Duration = Duration::from_secs(2);
-
-/// The first sample of `inlet` (the buffered ones, then those that come) for which `pick`
-/// says something, within `timeout`.
-pub(crate) fn wait_for<T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static, R>(
-    inlet: &mut Inlet<T>,
-    timeout: Duration,
-    mut pick: impl FnMut(&T) -> Option<R>,
-) -> Option<(T, R)> {
-    let until = now_ns() + timeout.as_nanos() as u64;
-    loop {
-        while let Some(v) = inlet.next() {
-            if let Some(r) = pick(&v) {
-                return Some((v, r));
-            }
-        }
-        let now = now_ns();
-        if now >= until {
-            return None;
-        }
-        inlet.wait_event(Duration::from_nanos((until - now).min(50_000_000)));
-    }
-}
-
-/// What safety's verdict shows once it applied `op` (None: nothing to see).
-fn safety_shows(op: OperatorOp) -> Option<(fn(&Verdict) -> bool, &'static str)> {
-    match op {
-        OperatorOp::Hold => Some((
-            |v| v.reasons & reason::OPERATOR_HOLD != 0,
-            "holding for the operator",
-        )),
-        OperatorOp::Resume => Some((
-            |v| v.reasons & reason::OPERATOR_HOLD == 0,
-            "no operator hold",
-        )),
-        OperatorOp::Abort => Some((|v| v.state == SafetyState::Abort as u8, "abort latched")),
-        _ => None,
-    }
-}
-
-fn phase_of(s: &Setpoint) -> &'static str {
-    Phase::try_from(s.phase).map_or("?", |p| p.as_str())
-}
-
-fn state_of(v: &Verdict) -> &'static str {
-    SafetyState::try_from(v.state).map_or("?", |s| s.as_str())
-}
-
-/// Safety's verdict does not show a request that guidance took.
-#[derive(Debug, thiserror::Error)]
-#[error("{line}, but its verdict does not show it ({what}): reasons {reasons}")]
-struct NotShown {
-    /// What the request did so far.
-    line: String,
-    /// What the verdict should show.
-    what: &'static str,
-    /// The verdict's reasons.
-    reasons: String,
-}
-
-/// A request that was not taken: said on stderr, exit code 1.
-/// `line` with what safety's verdict shows of `op` added, or why the verdict does not show it.
-fn with_safety_shows(op: OperatorOp, verdict: &Verdict, line: String) -> Result<String, NotShown> {
-    match safety_shows(op) {
-        Some((shows, what)) if !shows(verdict) => Err(NotShown {
-            line,
-            what,
-            reasons: reason::names(verdict.reasons).join(","),
-        }),
-        Some((_, what)) => Ok(format!("{line}, {what}")),
-        None => Ok(line),
-    }
-}
-
-fn not_taken(msg: String) -> Result<i32, ClientError> {
-    eprintln!("perch: {msg}");
-    Ok(1)
-}
-
 /// `perch start|abort|hold|resume|stop`: one request, acknowledged by every process that acts
-/// on it. Guidance names in every setpoint the last request it handled and whether it took it
-/// (`Setpoint::operator_ack`), safety in every verdict the last one it applied
-/// (`Verdict::operator_ack`), the link (for a start or a stop, which start and end the
-/// flights) in its vehicle status. The command waits for each, up to [`ACK_WAIT`] each, keeping its
-/// publisher the while (a request whose publisher is gone never reaches a subscriber that
-/// had not yet connected), and checks that safety's verdict shows a hold, resume or abort.
-/// Exit 0 when every one took it; 1, with a line on stderr that says which did not (refused in
-/// phase X, or no answer, or no guidance at all), when not.
+/// on it ([`perch_operator::request`]). Exit 0 with its line on stdout when every one took it;
+/// 1, with a line on stderr that says which did not (refused in phase X, or no answer, or no
+/// guidance at all), when not.
 pub fn simple(ns: &str, op: OperatorOp) -> Result<i32, ClientError> {
     let node = PerchNode::new(&format!("op-{}", std::process::id()), ns)?;
-    let mut sp: Inlet<Setpoint> = node.inlet_buffered(Topic::Setpoint, 64)?;
-    let mut verdicts: Inlet<Verdict> = node.inlet_buffered(Topic::Verdict, 64)?;
-    let mut status: Inlet<VehicleStatus> = node.inlet_buffered(Topic::Vehicles, 16)?;
-    let Some(before) = wait_latest(&mut sp, Duration::from_millis(1500)) else {
-        if matches!(op, OperatorOp::Abort | OperatorOp::Hold) {
-            // safety latches an abort or a hold alone: guidance being down is when it matters
-            return safety_alone(&node, &mut verdicts, ns, op);
+    match perch_operator::request(&node, op) {
+        Ok(line) => {
+            println!("{line}");
+            Ok(0)
         }
-        return not_taken(format!(
-            "no guidance is publishing setpoints in namespace `{ns}`"
-        ));
-    };
-    let mut operator = Operator::new(&node)?;
-    let id = operator.send(op, Law::BangZeroBang)?;
-    let secs = ACK_WAIT.as_secs_f64();
-    // guidance and safety acknowledge the requests they handle one per setpoint and verdict,
-    // in order: with several commands at once, each sees its own
-    let guidance = wait_for(&mut sp, ACK_WAIT, |s| s.acknowledges(id));
-    let safety = wait_for(&mut verdicts, ACK_WAIT, |v| {
-        (v.operator_ack == ack(id)).then_some(())
-    });
-    let Some((after, outcome)) = guidance else {
-        return not_taken(format!(
-            "{op}: guidance did not acknowledge the request within {secs} s (phase `{}`): is \
-             it running, and of this build?",
-            sp.latest().map_or(phase_of(&before), |s| phase_of(&s))
-        ));
-    };
-    let Some((verdict, ())) = safety else {
-        return not_taken(format!(
-            "{op}: guidance {outcome} it (phase `{}`), but safety did not acknowledge it \
-             within {secs} s: is safety running, and of this build?",
-            phase_of(&after)
-        ));
-    };
-    if outcome == RequestOutcome::Refused {
-        return not_taken(format!(
-            "{op}: refused by guidance in phase `{}` (its log says why); safety: {}",
-            phase_of(&after),
-            state_of(&verdict)
-        ));
-    }
-    let mut line = format!(
-        "{op}: accepted by guidance (phase {} -> {}); safety: {}",
-        phase_of(&before),
-        phase_of(&after),
-        state_of(&verdict)
-    );
-    match with_safety_shows(op, &verdict, line) {
-        Ok(l) => line = l,
-        Err(msg) => {
-            // a verdict shows every request applied before it: another command's, applied
-            // after ours in the same turn (a resume after our hold), is acknowledged next
-            let mine = ack(id);
-            let Some((later, ())) = wait_for(&mut verdicts, ACK_WAIT, |v| {
-                (v.operator_ack != mine).then_some(())
-            }) else {
-                return not_taken(msg.to_string());
-            };
-            line = format!(
-                "{op}: accepted by guidance (phase {} -> {}); safety applied it, then a later \
-                 request; safety: {}",
-                phase_of(&before),
-                phase_of(&after),
-                state_of(&later)
-            );
+        Err(OperatorError::NotTaken(msg)) => {
+            eprintln!("perch: {msg}");
+            Ok(1)
         }
+        Err(e) => Err(e.into()),
     }
-    if matches!(op, OperatorOp::Start | OperatorOp::Stop) {
-        // the link starts (arm, OFFBOARD) and stops (land, disarm) the flights
-        let acked = |v: &VehicleStatus| (v.operator_ack == ack(id)).then_some(());
-        let Some((v, ())) = wait_for(&mut status, ACK_WAIT, acked) else {
-            return not_taken(format!(
-                "{line}; but the link did not acknowledge it within {secs} s: is it running, \
-                 and of this build?"
-            ));
-        };
-        let flight =
-            |k: usize| FlightState::try_from(v.vehicles[k].flight).map_or("?", |f| f.as_str());
-        line += &format!("; link: target {}, follower {}", flight(0), flight(1));
-    }
-    println!("{line}");
-    Ok(0)
-}
-
-/// `perch abort|hold` with no guidance publishing: the request goes to safety alone, which
-/// latches it (its verdict acknowledges it and shows the abort or the operator hold).
-fn safety_alone(
-    node: &PerchNode,
-    verdicts: &mut Inlet<Verdict>,
-    ns: &str,
-    op: OperatorOp,
-) -> Result<i32, ClientError> {
-    let mut operator = Operator::new(node)?;
-    let id = operator.send(op, Law::BangZeroBang)?;
-    let secs = ACK_WAIT.as_secs_f64();
-    // safety acknowledges the requests it applies one per verdict, in order
-    let mine = ack(id);
-    let Some((verdict, ())) = wait_for(verdicts, ACK_WAIT, |v| {
-        (v.operator_ack == mine).then_some(())
-    }) else {
-        return not_taken(format!(
-            "{op}: no guidance is publishing setpoints in namespace `{ns}`, and safety did not \
-             acknowledge the request within {secs} s: is safety running?"
-        ));
-    };
-    let mut line = format!(
-        "{op}: guidance is down (no setpoints in namespace `{ns}`); latched by safety: {}",
-        state_of(&verdict)
-    );
-    match with_safety_shows(op, &verdict, line) {
-        Ok(l) => line = l,
-        Err(msg) => return not_taken(msg.to_string()),
-    }
-    println!("{line}");
-    Ok(0)
 }
 
 /// `perch land`: starts a landing from `ready`; with `wait`, blocks until it ends and prints
@@ -561,39 +237,24 @@ pub fn land(
     as_json: bool,
 ) -> Result<i32, ClientError> {
     let node = PerchNode::new(&format!("land-{}", std::process::id()), ns)?;
+    if !wait {
+        println!("{}", perch_operator::land(&node, law, ff)?);
+        return Ok(0);
+    }
     let mut watch = Watch::new(&node)?;
-    watch.wait(Duration::from_millis(1500), false, |w| {
-        w.last_setpoint.is_some()
-    });
-    let phase = watch.phase().ok_or_else(|| {
-        ClientError::Refused(format!(
-            "no guidance is publishing setpoints in namespace `{ns}`"
-        ))
-    })?;
-    if phase != Phase::Ready {
-        return Err(ClientError::Refused(format!(
-            "the vehicles are not ready (phase `{phase}`): start a flight with `perch start` and wait for `ready`"
-        )));
-    }
+    perch_operator::await_ready(&mut watch, ns)?;
     let mut operator = Operator::new(&node)?;
-    let report = land_once(&mut operator, &mut watch, law, ff, wait)?;
-    match report {
-        None => {
-            println!("land ({law}): started");
-            Ok(0)
-        }
-        Some(r) => {
-            if as_json {
-                println!("{r}");
-            } else {
-                print_reports(std::slice::from_ref(&r));
-            }
-            Ok(if r["landed"] == true { 0 } else { 1 })
-        }
+    let r = land_once(&mut operator, &mut watch, law, ff, true)?.unwrap_or(Value::Null);
+    if as_json {
+        println!("{r}");
+    } else {
+        print_reports(std::slice::from_ref(&r));
     }
+    Ok(if r["landed"] == true { 0 } else { 1 })
 }
 
-/// Sends Land and, with `wait`, records until touchdown (or abort) and a second after.
+/// Sends Land ([`perch_operator::start_landing`]) and, with `wait`, records until touchdown
+/// (or abort) and a second after.
 pub fn land_once(
     operator: &mut Operator,
     watch: &mut Watch,
@@ -601,17 +262,7 @@ pub fn land_once(
     ff: FeedForward,
     wait: bool,
 ) -> Result<Option<Value>, ClientError> {
-    watch.poll(false);
-    let _ = watch.take();
-    operator.send_with(OperatorOp::Land, law, ff)?;
-    if !watch.wait(Duration::from_secs(2), true, |w| {
-        w.phase() == Some(Phase::Landing)
-    }) {
-        return Err(ClientError::Refused(format!(
-            "guidance did not start the landing (phase `{}`)",
-            watch.phase().map_or("?", |p| p.as_str())
-        )));
-    }
+    perch_operator::start_landing(operator, watch, law, ff)?;
     if !wait {
         return Ok(None);
     }
