@@ -34,6 +34,14 @@ pub struct ViewConfig {
     pub follower_size_m: [f64; 3],
     /// The process's nice value (0-19): the view yields the CPU to every pipeline process.
     pub nice: i32,
+    /// Serve the operator's actions as Foxglove services (`/perch/start`, `/perch/land`,
+    /// `/perch/hold`, `/perch/resume`, `/perch/abort`, `/perch/stop`). Off by default: the
+    /// view only reads, and no client can command the vehicles.
+    pub operator: bool,
+    /// With `operator`, allow a bind that is not loopback: whoever reaches the port can then
+    /// start, land and abort the vehicles. Off by default, so that a bind to the network
+    /// never serves the operator's actions unless both keys say so.
+    pub operator_remote: bool,
     /// The scene's geometry: not a key, read from `[safety]`, `[guidance]` and the two sizes.
     #[serde(skip)]
     pub geometry: Geometry,
@@ -54,6 +62,8 @@ impl Default for ViewConfig {
             target_size_m: g.target_size_m,
             follower_size_m: g.follower_size_m,
             nice: 10,
+            operator: false,
+            operator_remote: false,
             geometry: g,
         }
     }
@@ -94,10 +104,19 @@ impl ViewConfig {
             key,
             why,
         };
-        if cfg.addr().is_none() {
+        let Some(addr) = cfg.addr() else {
             return Err(bad(
                 "bind",
                 "must be IP:PORT (e.g. \"127.0.0.1:8765\"; 0.0.0.0 for every interface)",
+            )
+            .into());
+        };
+        if cfg.operator && !addr.ip().is_loopback() && !cfg.operator_remote {
+            return Err(bad(
+                "operator",
+                "= true on a bind that is not loopback also needs `operator_remote = true`: \
+                 whoever reaches the port could start, land and abort the vehicles (keep the \
+                 loopback bind and forward the port over SSH instead)",
             )
             .into());
         }
@@ -158,6 +177,45 @@ mod tests {
         let c = load("").unwrap();
         assert_eq!(c.addr().unwrap().to_string(), "127.0.0.1:8765");
         assert!(c.enabled);
+        assert!(
+            !c.operator && !c.operator_remote,
+            "no operator actions by default"
+        );
+    }
+
+    #[test]
+    fn operator_actions_on_the_network_need_both_keys() {
+        let c = load("[view]\noperator = true\n").unwrap();
+        assert!(c.operator);
+        let c = load("[view]\nbind = \"[::1]:8765\"\noperator = true\n").unwrap();
+        assert!(c.operator, "IPv6 loopback is loopback");
+        for bind in ["0.0.0.0:8765", "192.168.1.20:8765", "[::]:8765"] {
+            let e = load(&format!("[view]\nbind = \"{bind}\"\noperator = true\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("pipeline.toml")
+                    && e.contains("`operator`")
+                    && e.contains("`operator_remote = true`")
+                    && e.contains("not loopback"),
+                "{e}"
+            );
+            let text =
+                format!("[view]\nbind = \"{bind}\"\noperator = true\noperator_remote = true\n");
+            assert!(load(&text).unwrap().operator_remote);
+            // the network alone serves nothing but the view
+            assert!(
+                !load(&format!("[view]\nbind = \"{bind}\"\n"))
+                    .unwrap()
+                    .operator
+            );
+        }
+        let e = load("[view]\noperator = \"yes\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("operator"), "{e}");
+        let e = load("[view]\noperators = true\n").unwrap_err().to_string();
+        assert!(e.contains("operators"), "{e}");
     }
 
     #[test]

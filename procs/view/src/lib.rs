@@ -54,6 +54,7 @@
 
 mod config;
 pub mod logging;
+pub mod operator;
 mod process;
 
 pub use config::{InvalidValue, LoadError, ViewConfig};

@@ -3,7 +3,8 @@
 //! The SDK logs an error for every message a client sends that it cannot parse (and answers
 //! that client with an error status): one line per message, so a broken or hostile client
 //! could fill the log. Those events are taken out of the log, counted ([`client_rejections`])
-//! and reported by the process at most once per [`REPORT_EVERY_NS`] with the latest reason.
+//! and reported by the process at most once per [`REPORT_EVERY_NS`] with the latest reason;
+//! so are the bad requests to the operator services ([`count_rejection`]).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
@@ -23,6 +24,17 @@ static LATEST: Mutex<String> = Mutex::new(String::new());
 pub fn client_rejections() -> (u64, String) {
     let latest = LATEST.lock().map(|s| s.clone()).unwrap_or_default();
     (REJECTED.load(Ordering::Relaxed), latest)
+}
+
+/// Counts one client message rejected here (a bad request to an operator service), as the
+/// server's own complaints are: `reason` is reported with the next [`RejectionReport`].
+pub fn count_rejection(reason: &str) {
+    REJECTED.fetch_add(1, Ordering::Relaxed);
+    if let Ok(mut l) = LATEST.lock() {
+        // a client's bytes can be long: keep the start
+        l.clear();
+        l.extend(reason.chars().take(200));
+    }
 }
 
 /// The SDK's per-message complaint about a client (an unparsable or unexpected message).
@@ -48,14 +60,9 @@ struct Counter;
 impl<S: Subscriber> Layer<S> for Counter {
     fn on_event(&self, event: &Event<'_>, _ctx: Context<'_, S>) {
         if is_client_complaint(event.metadata()) {
-            REJECTED.fetch_add(1, Ordering::Relaxed);
             let mut m = Message(String::new());
             event.record(&mut m);
-            if let Ok(mut l) = LATEST.lock() {
-                // a client's bytes can be long: keep the start
-                l.clear();
-                l.extend(m.0.chars().take(200));
-            }
+            count_rejection(&m.0);
         }
     }
 }

@@ -16,7 +16,8 @@ use std::process::ExitCode;
     after_help = "Example:\n  perch-view --config pipeline.toml\n  \
                   PERCH_NS=lab perch-view --config pipeline.toml --log-level debug\n\n\
                   Reads the [view] section of the launch file (enabled, bind, backlog, buffer, \
-                  poll_ms, scene_hz, path_hz, path_s, target_size_m, follower_size_m, nice) and \
+                  poll_ms, scene_hz, path_hz, path_s, target_size_m, follower_size_m, nice, operator, \
+                  operator_remote) and \
                   the cone from [safety]; PERCH_NS overrides the pipeline's namespace."
 )]
 struct Args {

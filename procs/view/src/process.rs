@@ -1,6 +1,7 @@
 //! The view process: the pipeline's services polled into the Foxglove WebSocket server.
 
 use crate::logging::RejectionReport;
+use crate::operator::{self, OperatorCounts};
 use crate::ViewConfig;
 use foxglove::{PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
 use iceoryx2::prelude::*;
@@ -14,6 +15,7 @@ use perch_ipc::{
     ArenaFault, ArenaTruth, Command, LogLine, MocapFrame, OpenError, OperatorRequest, ProcessStats,
     Setpoint, SupervisorStatus, Topic, VehicleStatus, Verdict,
 };
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -167,7 +169,11 @@ impl Drop for Server {
     }
 }
 
-fn serve(cfg: &ViewConfig, ctx: &Arc<foxglove::Context>) -> Result<Server, RunError> {
+fn serve(
+    cfg: &ViewConfig,
+    ctx: &Arc<foxglove::Context>,
+    services: Vec<foxglove::websocket::service::Service>,
+) -> Result<Server, RunError> {
     let addr = cfg.bind.clone();
     let fail = |cause: String| RunError::Serve {
         addr: addr.clone(),
@@ -188,6 +194,7 @@ fn serve(cfg: &ViewConfig, ctx: &Arc<foxglove::Context>) -> Result<Server, RunEr
         .bind(sock.ip().to_string(), sock.port())
         .context(ctx)
         .message_backlog_size(cfg.backlog)
+        .services(services)
         .tokio_runtime(runtime.handle())
         .start_blocking()
         .map_err(|e| fail(e.to_string()))?;
@@ -240,10 +247,24 @@ pub fn run(cfg: &ViewConfig, ns: &str, shutdown: &Shutdown) -> Result<ViewTotals
         .map(|w| raw_channel(&ctx, w.topic(), w.schema_name(), w.schema()))
         .collect::<Result<_, _>>()?;
     let mut stats = StatsOutlet::new(&node, "view")?;
-    let server = serve(cfg, &ctx)?;
+    let counts = Arc::new(OperatorCounts::default());
+    let services = if cfg.operator {
+        operator::services(ns, &counts)
+    } else {
+        Vec::new()
+    };
+    let n_services = services.len();
+    let server = serve(cfg, &ctx, services)?;
     let url = format!("ws://{}", cfg.bind);
-    tracing::info!(ns, %url, channels = sources.len() + well_known.len(),
+    tracing::info!(ns, %url, channels = sources.len() + well_known.len(), services = n_services,
         "serving the Foxglove WebSocket protocol (Foxglove: Open connection, Foxglove WebSocket, {url})");
+    if cfg.operator {
+        tracing::info!(
+            remote = cfg.operator_remote,
+            "[view] operator = true: the operator's actions are Foxglove services ({})",
+            operator::SERVICES.map(|(_, name)| name).join(", ")
+        );
+    }
     println!("view {url}");
 
     let ws = waitset()?;
@@ -287,6 +308,9 @@ pub fn run(cfg: &ViewConfig, ns: &str, shutdown: &Shutdown) -> Result<ViewTotals
                 ("gaps", totals.gaps),
                 ("sent", totals.sent),
                 ("client-rejected", totals.rejected),
+                ("operator-calls", counts.calls.load(Ordering::Relaxed)),
+                ("operator-taken", counts.taken.load(Ordering::Relaxed)),
+                ("operator-refused", counts.refused.load(Ordering::Relaxed)),
             ],
         );
     }
