@@ -23,10 +23,28 @@
 //!   loses the oldest (the SDK drops them and says so in its log, at most every 30 s).
 //! - The process runs at nice 10 (`[view] nice`), its server on one worker thread.
 //!
+//! ## Operator actions (`[view] operator = true`)
+//! Off by default: the view only reads. With `operator = true` the server also advertises
+//! Foxglove services ([`operator::SERVICES`]): `/perch/start`, `/perch/land`, `/perch/hold`,
+//! `/perch/resume`, `/perch/abort` and `/perch/stop`, JSON requests with JSON schemas (`{}`;
+//! a land's `{"law": "jerk-limited"}`, with an optional `"feed_forward"`). Each call goes
+//! through [`perch_operator`], the code of `perch start|land|...`: the response is
+//! `{"message": LINE}` with the line the command prints, and a request the pipeline does not
+//! take is an error response with the command's reason. The calls are answered on the
+//! server's blocking pool, at most [`operator::MAX_CALLS`] at once (each holds its own node,
+//! subscribers and listeners for the seconds it waits, as a `perch` command does), never on
+//! the poll loop, which goes on reading its buffers while a call waits. A bind that is not loopback also needs
+//! `operator_remote = true`, or the configuration is refused: the protocol has no
+//! authentication, and whoever reaches the port could land and abort the vehicles. In
+//! Foxglove, the *Service Call* panel calls them (`docs/foxglove-layout.json` has Land and
+//! Abort).
+//!
 //! ## Bad input
 //! A client message the server cannot parse is answered with an error status by the SDK, and
 //! counted here (`client-rejected` in `view/stats`); the log gets one line per 10 s with the
-//! count and the latest reason ([`logging`]), never one per message, and never a panic.
+//! count and the latest reason ([`logging`]), never one per message, and never a panic. A
+//! bad request to an operator service (not JSON, an unknown law or key) is answered with an
+//! error response saying why and counted the same way.
 //!
 //! ## The SDK
 //! [`foxglove`] 0.30 is the official Foxglove SDK for Rust, maintained by Foxglove
