@@ -30,32 +30,33 @@ async def next_text(ws, timeout):
     return raw
 
 
-async def run(args):
-    ws = await connect(args.url, args.connect_timeout)
-    assert ws.subprotocol == SUBPROTOCOL, ws.subprotocol
+async def hello(ws, wanted):
+    """The server info and the advertised services by name: until every wanted service is
+    seen, or a quiet second after the server info."""
     info = None
     services = {}
-    status = []
-    wanted = {c.split("=", 1)[0] for c in args.call}
     t0 = time.monotonic()
-    # the server info first; then the advertisements, until every wanted service is seen or
-    # a quiet second passes
     while time.monotonic() - t0 < 10:
         raw = await next_text(ws, 1.0)
-        if raw is None:
-            if info is not None:
-                break
-            continue
+        if raw is None and info is not None:
+            break
         if not isinstance(raw, str):
             continue
         m = json.loads(raw)
         if m.get("op") == "serverInfo":
             info = m
         elif m.get("op") == "advertiseServices":
-            for s in m["services"]:
-                services[s["name"]] = s
+            services.update((s["name"], s) for s in m["services"])
         if info and wanted <= set(services):
             break
+    return info, services
+
+
+async def run(args):
+    ws = await connect(args.url, args.connect_timeout)
+    assert ws.subprotocol == SUBPROTOCOL, ws.subprotocol
+    info, services = await hello(ws, {c.split("=", 1)[0] for c in args.call})
+    status = []
     call_id = 1
     for c in args.call:
         name, payload = c.split("=", 1)

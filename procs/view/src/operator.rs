@@ -154,25 +154,13 @@ fn handle(
     }
     let r = answer(ns, n, call);
     counts.in_flight.fetch_sub(1, Ordering::AcqRel);
+    let (count, said) = match &r {
+        Ok(line) => (&counts.taken, line.clone()),
+        Err(why) => (&counts.refused, format!("not taken: {why}")),
+    };
+    count.fetch_add(1, Ordering::Relaxed);
     let client = req.client_id();
-    match &r {
-        Ok(line) => {
-            counts.taken.fetch_add(1, Ordering::Relaxed);
-            tracing::info!(
-                service = name,
-                ?client,
-                "operator request from Foxglove: {line}"
-            );
-        }
-        Err(why) => {
-            counts.refused.fetch_add(1, Ordering::Relaxed);
-            tracing::info!(
-                service = name,
-                ?client,
-                "operator request from Foxglove not taken: {why}"
-            );
-        }
-    }
+    tracing::info!(service = name, ?client, "operator request from Foxglove: {said}");
     r.map(|message| {
         serde_json::json!({ "message": message })
             .to_string()
