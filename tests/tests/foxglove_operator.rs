@@ -58,9 +58,9 @@ fn refused(r: &Value) -> String {
     r["message"].as_str().unwrap_or_default().to_string()
 }
 
-/// The view's stats, a second or more after `after_ns`.
+/// The view's stats, published after this call.
 fn view_stats(node: &PerchNode) -> ProcessStats {
-    let mut stats: Inlet<ProcessStats> = node.inlet(Topic::Stats("view")).expect("view stats");
+    let stats: Inlet<ProcessStats> = node.inlet(Topic::Stats("view")).expect("view stats");
     let now = perch_common::now_ns();
     let mut last = None;
     wait_until(Duration::from_secs(5), "view stats after the calls", || {
@@ -199,7 +199,12 @@ fn foxglove_service_calls_start_a_flight_and_land_it_with_the_jerk_limited_law()
 
     // the bad requests were counted, the calls too, and the view runs on
     let s = view_stats(&node);
-    println!("view stats: {:?}", s.counters());
+    let counters: Vec<(&str, u64)> = s
+        .counters()
+        .iter()
+        .map(|c| (c.name.as_str(), c.value))
+        .collect();
+    println!("view stats: {counters:?}");
     assert!(
         s.counter("client-rejected").unwrap_or(0) >= 3,
         "{:?}",

@@ -160,7 +160,11 @@ fn handle(
     };
     count.fetch_add(1, Ordering::Relaxed);
     let client = req.client_id();
-    tracing::info!(service = name, ?client, "operator request from Foxglove: {said}");
+    tracing::info!(
+        service = name,
+        ?client,
+        "operator request from Foxglove: {said}"
+    );
     r.map(|message| {
         serde_json::json!({ "message": message })
             .to_string()
