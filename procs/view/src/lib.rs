@@ -31,7 +31,7 @@
 //! through [`perch_operator`], the code of `perch start|land|...`: the response is
 //! `{"message": LINE}` with the line the command prints, and a request the pipeline does not
 //! take is an error response with the command's reason. The calls are answered on the
-//! server's blocking pool, at most [`operator::MAX_CALLS`] at once (each holds its own node,
+//! server's blocking pool, at most [`operator::MAX_CALLS`] at once and an abort beside them (each holds its own node,
 //! subscribers and listeners for the seconds it waits, as a `perch` command does), never on
 //! the poll loop, which goes on reading its buffers while a call waits. A bind that is not loopback also needs
 //! `operator_remote = true`, or the configuration is refused: the protocol has no

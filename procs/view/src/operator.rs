@@ -3,9 +3,9 @@
 //! `/perch/stop`, each through [`perch_operator`], the CLI's own path.
 //!
 //! A call is answered on a thread of the server's blocking pool, never on the server's worker
-//! nor the poll loop; at most [`MAX_CALLS`] are answered at once (each opens its own node and
-//! subscribers for the few seconds it waits, as a `perch` command does), and a call beyond
-//! that is refused at once.
+//! nor the poll loop; at most [`MAX_CALLS`] are answered at once, and an abort beside them
+//! (each opens its own node and subscribers for the few seconds it waits, as a `perch`
+//! command does); a call beyond that is refused at once.
 
 use foxglove::websocket::service::{Request, Service, ServiceSchema};
 use foxglove::Schema;
@@ -16,7 +16,7 @@ use serde::Deserialize;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 
-/// Calls answered at once at the most.
+/// Calls answered at once at the most, an abort's place beside them not counted.
 pub const MAX_CALLS: usize = 2;
 
 /// The operations served, with their service names.
@@ -39,6 +39,26 @@ pub struct OperatorCounts {
     /// Calls refused: not taken by the pipeline, or too many at once.
     pub refused: AtomicU64,
     in_flight: AtomicUsize,
+}
+
+impl OperatorCounts {
+    /// A place among the calls answered at once, or None when [`MAX_CALLS`] are (for an
+    /// abort, one more).
+    fn place(&self, op: OperatorOp) -> Option<Place<'_>> {
+        let limit = MAX_CALLS + usize::from(op == OperatorOp::Abort);
+        let taken = self.in_flight.fetch_add(1, Ordering::AcqRel);
+        let place = Place(&self.in_flight);
+        (taken < limit).then_some(place)
+    }
+}
+
+/// A call's place, given back when dropped.
+struct Place<'a>(&'a AtomicUsize);
+
+impl Drop for Place<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
 }
 
 /// A `/perch/land` request.
@@ -145,15 +165,14 @@ fn handle(
         msg
     })?;
     let n = counts.calls.fetch_add(1, Ordering::Relaxed) + 1;
-    if counts.in_flight.fetch_add(1, Ordering::AcqRel) >= MAX_CALLS {
-        counts.in_flight.fetch_sub(1, Ordering::AcqRel);
+    let Some(place) = counts.place(op) else {
         counts.refused.fetch_add(1, Ordering::Relaxed);
         return Err(format!(
             "{op}: {MAX_CALLS} operator requests are being answered already: try again"
         ));
-    }
+    };
     let r = answer(ns, n, call);
-    counts.in_flight.fetch_sub(1, Ordering::AcqRel);
+    drop(place);
     let (count, said) = match &r {
         Ok(line) => (&counts.taken, line.clone()),
         Err(why) => (&counts.refused, format!("not taken: {why}")),
@@ -234,6 +253,26 @@ mod tests {
         let e = parse(OperatorOp::Hold, br#"{"law": "bang-bang"}"#).unwrap_err();
         assert!(e.contains("unknown field `law`"), "{e}");
         assert!(parse(OperatorOp::Resume, b"").is_err());
+    }
+
+    #[test]
+    fn two_calls_at_once_and_an_abort_beside_them() {
+        let c = OperatorCounts::default();
+        let (a, b) = (c.place(OperatorOp::Start), c.place(OperatorOp::Land));
+        assert!(a.is_some() && b.is_some());
+        assert!(c.place(OperatorOp::Hold).is_none(), "a third is refused");
+        let abort = c.place(OperatorOp::Abort);
+        assert!(abort.is_some(), "an abort has its own place");
+        assert!(c.place(OperatorOp::Abort).is_none());
+        drop(a);
+        assert!(
+            c.place(OperatorOp::Hold).is_none(),
+            "two in flight: b and the abort"
+        );
+        drop(abort);
+        assert!(c.place(OperatorOp::Hold).is_some(), "a place given back");
+        drop(b);
+        assert_eq!(c.in_flight.load(Ordering::Relaxed), 0);
     }
 
     #[test]
