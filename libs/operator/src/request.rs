@@ -5,8 +5,11 @@ use perch_common::{Inlet, PerchNode};
 use perch_ipc::*;
 use std::time::Duration;
 
+/// A test of a verdict, and what it shows when it holds.
+type Shows = (fn(&Verdict) -> bool, &'static str);
+
 /// What safety's verdict shows once it applied `op` (None: nothing to see).
-fn safety_shows(op: OperatorOp) -> Option<(fn(&Verdict) -> bool, &'static str)> {
+fn safety_shows(op: OperatorOp) -> Option<Shows> {
     match op {
         OperatorOp::Hold => Some((
             |v| v.reasons & reason::OPERATOR_HOLD != 0,
