@@ -43,9 +43,11 @@
 //! - **Initial offset and velocity**: a push of 0.1-0.3 N horizontal for 0.3 s on the follower
 //!   in Ready, just before Land: a few cm and cm/s, within what Ready tolerates (a run that
 //!   leaves Ready waits until it is Ready again, then lands).
-//! - **Not drawn: latency.** [`Flight`]'s link has a fixed vision latency
-//!   ([`crate::VISION_LATENCY_NS`]) and no network model (the arena's `[arena.network]` is the
-//!   process's), so latency is not a disturbance here.
+//! - **Latency** ([`crate::Latency`]): Motive's capture to the frame at the ground station
+//!   2-8 ms (its processing at 100-240 Hz, the LAN), the ground station to the vehicles 1-10 ms
+//!   per message plus a jitter of 0 up to 0-5 ms (a radio or Wi-Fi link in a lab), on the
+//!   commands and on the vision alike; messages stay in order. Guidance's `setpoint_lead_ms`
+//!   (50 ms) is not retuned per draw: a lab does not know its latency that well either.
 //!
 //! Run `i` of seed `S` draws from its own seed ([`run_seed`]); the arena's own RNG is seeded
 //! from it too. The same run of every law sees the same disturbances (common random numbers), so
@@ -58,9 +60,9 @@
 //! tunes to reproduce Table 2: MPC_Z_P = 2.0 and an uncompensated contact offset (guidance's
 //! `gear_offset_m` 0.05 m short of the truth).
 
-use crate::{guidance_config, safety_config, Flight, FlightError, MocapFault};
+use crate::{guidance_config, safety_config, Flight, FlightError, Latency, MocapFault};
 use perch_arena::{ArenaConfig, ExternalForceError, BODY_FOLLOWER, BODY_TARGET};
-use perch_guidance::GuidanceConfig;
+use perch_guidance::{GuidanceConfig, PathKind};
 use perch_ipc::{Law, Phase, SafetyState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -158,6 +160,14 @@ pub fn parse_on_off(s: &str) -> Result<bool, String> {
     }
 }
 
+/// `--carrier-speed`: 0 to 2 m/s.
+pub fn parse_carrier_speed(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=2.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}`: expected a speed from 0 to 2 m/s")),
+    }
+}
+
 /// The command line of `perch-trials` (and of `perch trials`, which passes it through).
 #[derive(Debug, Clone, clap::Parser)]
 #[command(
@@ -192,6 +202,17 @@ pub struct Cli {
     /// noise), no gusts, sway, dropouts, push or platform-height error: the baseline.
     #[arg(long)]
     pub calm: bool,
+    /// off: no turbulence near the carrier and a steady wake on it (the arena's
+    /// `physics.turbulence`), everything else drawn as with on: what the turbulence alone costs.
+    #[arg(long, value_parser = parse_on_off, default_value = "on", action = clap::ArgAction::Set)]
+    pub turbulence: bool,
+    /// The carrier's path while the follower lands: hover, line or circle (guidance's
+    /// `[guidance.carrier]` defaults otherwise: an 8 m line heading north, a 1.5 m circle).
+    #[arg(long, default_value = "hover")]
+    pub carrier_path: PathKind,
+    /// The carrier's speed along its path, m/s (0 to 2).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_carrier_speed)]
+    pub carrier_speed: f64,
     /// Worker threads.
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=64))]
     pub threads: u32,
@@ -246,6 +267,12 @@ pub struct Disturbances {
     pub sway_direction_rad: f64,
     /// Mocap dropouts: (start s after t_0, frames).
     pub dropouts: Vec<(f64, u32)>,
+    /// Motive's capture to the frame at the ground station, ms.
+    pub mocap_latency_ms: f64,
+    /// The ground station to the vehicles, each message, ms.
+    pub link_latency_ms: f64,
+    /// The link's jitter: a further 0..this per message, ms.
+    pub link_jitter_ms: f64,
 }
 
 fn horizontal(rng: &mut ChaCha8Rng, lo: f64, hi: f64, vertical: f64) -> [f64; 3] {
@@ -289,6 +316,21 @@ impl Disturbances {
             sway_phase_rad: rng.random_range(0.0..std::f64::consts::TAU),
             sway_direction_rad: rng.random_range(0.0..std::f64::consts::TAU),
             dropouts,
+            // drawn last: the draws above stay those of the seed
+            mocap_latency_ms: rng.random_range(2.0..8.0),
+            link_latency_ms: rng.random_range(1.0..10.0),
+            link_jitter_ms: rng.random_range(0.0..5.0),
+        }
+    }
+
+    /// The delays of the run for [`Flight::latency`] (jitter drawn from `seed`).
+    pub fn latency(&self, seed: u64) -> Latency {
+        let ns = |ms: f64| (ms * 1e6).round() as u64;
+        Latency {
+            mocap_ns: ns(self.mocap_latency_ms),
+            link_ns: ns(self.link_latency_ms),
+            link_jitter_ns: ns(self.link_jitter_ms),
+            seed,
         }
     }
 
@@ -315,6 +357,9 @@ impl Disturbances {
             sway_phase_rad: 0.0,
             sway_direction_rad: 0.0,
             dropouts: Vec::new(),
+            mocap_latency_ms: 0.0,
+            link_latency_ms: 0.0,
+            link_jitter_ms: 0.0,
         }
     }
 
@@ -364,6 +409,11 @@ pub struct Trial {
     pub feed_forward: bool,
     /// The preset.
     pub preset: &'static Preset,
+    /// The arena's turbulence near the carrier (and the wake's unsteadiness on it) as drawn;
+    /// false: off (`--turbulence off`).
+    pub turbulence: bool,
+    /// The carrier's path and speed (`--carrier-path`, `--carrier-speed`).
+    pub carrier: (PathKind, f64),
 }
 
 impl Trial {
@@ -378,7 +428,22 @@ impl Trial {
             law,
             feed_forward: feed_forward.unwrap_or(default),
             preset,
+            turbulence: true,
+            carrier: (PathKind::Hover, 0.0),
         }
+    }
+
+    /// The same trial with the carrier on `path` at `speed_mps`.
+    pub fn with_carrier(self, path: PathKind, speed_mps: f64) -> Self {
+        Self {
+            carrier: (path, speed_mps),
+            ..self
+        }
+    }
+
+    /// The same trial with the turbulence on or off.
+    pub fn with_turbulence(self, turbulence: bool) -> Self {
+        Self { turbulence, ..self }
     }
 
     /// The arena of a run: the shipped arena, the preset's PX4 gain, the draw's turbulence and
@@ -388,7 +453,7 @@ impl Trial {
         if let Some(kp) = self.preset.mpc_z_p {
             a.px4.MPC_Z_P = kp;
         }
-        a.physics.turbulence = d.turbulence_sigma > 0.0;
+        a.physics.turbulence = self.turbulence && d.turbulence_sigma > 0.0;
         a.physics.turbulence_sigma = d.turbulence_sigma;
         a.mocap.position_sigma_m = d.position_sigma_m;
         a.mocap.attitude_sigma_rad = d.attitude_sigma_rad;
@@ -408,6 +473,8 @@ impl Trial {
         g.jerk_limited.type_mask = mask;
         g.platform_height_m += d.platform_height_error_m;
         g.gear_offset_m = (g.gear_offset_m - self.preset.contact_offset_error_m).max(0.0);
+        g.carrier.path = self.carrier.0;
+        g.carrier.speed_mps = self.carrier.1;
         if !self.preset.compensations {
             g.wake.gain = 0.0;
             g.chase_gain = 0.0;
@@ -448,6 +515,16 @@ pub struct Run {
     pub t_land_s: Option<f64>,
     /// |dz_r| at the first true contact, m/s.
     pub touchdown_speed_mps: Option<f64>,
+    /// The follower's true downward speed at the last tick before the first contact (0-10 ms
+    /// before it), m/s: with the carrier's, what the touchdown speed is made of.
+    pub follower_descent_at_contact_mps: Option<f64>,
+    /// The carrier's true upward speed then (towards the follower), m/s.
+    pub carrier_climb_at_contact_mps: Option<f64>,
+    /// The true horizontal distance of the follower from the carrier at the first contact, m.
+    pub h_tf_at_contact_m: Option<f64>,
+    /// The first contact came before the reference reached the deck (the follower ahead of
+    /// its reference: tracking, a gust, the carrier rising, a platform-height error).
+    pub contact_before_reference: bool,
     /// t_0 to the first true contact (the arena's), s: what a stopwatch on the vehicles reads,
     /// where t_l is guidance's detection of it.
     pub t_contact_s: Option<f64>,
@@ -485,6 +562,10 @@ pub fn fly(trial: &Trial, run: u64, seed: u64, d: &Disturbances) -> Run {
         off_platform: false,
         t_land_s: None,
         touchdown_speed_mps: None,
+        follower_descent_at_contact_mps: None,
+        carrier_climb_at_contact_mps: None,
+        h_tf_at_contact_m: None,
+        contact_before_reference: false,
         t_contact_s: None,
         max_h_tf_m: 0.0,
         contact_wait_s: None,
@@ -507,6 +588,7 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     let hover = gc.target_hover_ned;
     // the arena's own RNG on a stream of its own (the draw came from `seed`)
     let mut f = Flight::with_configs(arena, gc, seed ^ 0x5EED_A7EA, Some(&sc))?;
+    f.latency = d.latency(seed ^ 0x11A7_E5C7);
     f.to_ready(trial.law)?;
     // the initial offset and velocity: a push in Ready, then back to Ready if it left it
     if d.push.secs > 0.0 {
@@ -518,6 +600,10 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
         }
     }
     f.land(trial.law)?;
+    // on a carrier's line the landing may wait for a straight leg: t_0 is its start
+    if f.g.phase() == Phase::Ready {
+        f.until_phase(Phase::Landing)?;
+    }
     let t0_ns = f.now_ns().saturating_sub(crate::PERIOD_NS);
     let end_ns = t0_ns + (LANDING_BUDGET_S * 1e9) as u64;
     let mut holds = 0u32;
@@ -525,6 +611,9 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     let mut truth_contact: Option<f64> = None;
     let mut truth_contact_t: Option<f64> = None;
     let mut detected_ns: Option<u64> = None;
+    // the vertical velocities (NED, down +) of [carrier, follower] at the previous tick
+    let mut before = [0.0f64; 2];
+    let mut at_contact: Option<[f64; 2]> = None;
     r.outcome = Outcome::Timeout;
     loop {
         let now = f.now_ns();
@@ -534,7 +623,14 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
             truth_contact = Some(truth.touchdown_dz_r.abs());
             truth_contact_t = Some(truth.touchdown_sim_ns.saturating_sub(t0_ns) as f64 * 1e-9);
             r.off_platform |= truth.off_platform != 0;
+            at_contact = Some(before);
+            r.h_tf_at_contact_m = Some(f.true_h_tf());
+            r.contact_before_reference = detected_ns.is_none() && f.g.landing_time_s().is_none();
         }
+        before = [
+            truth.bodies[BODY_TARGET].velocity[2],
+            truth.bodies[BODY_FOLLOWER].velocity[2],
+        ];
         if detected_ns.is_none() {
             r.max_h_tf_m = r.max_h_tf_m.max(f.true_h_tf());
             let c = truth.bodies[BODY_TARGET].position;
@@ -594,6 +690,8 @@ fn fly_into(trial: &Trial, seed: u64, d: &Disturbances, r: &mut Run) -> Result<(
     if r.outcome == Outcome::Landed {
         r.touchdown_speed_mps = truth_contact;
         r.t_contact_s = truth_contact_t;
+        r.carrier_climb_at_contact_mps = at_contact.map(|v| 0.0 - v[0]);
+        r.follower_descent_at_contact_mps = at_contact.map(|v| v[1]);
     }
     Ok(())
 }
@@ -702,6 +800,18 @@ pub struct Summary {
     pub t_land_s: Stats,
     /// |dz_r(t_l)| at the first true contact, m/s.
     pub touchdown_speed_mps: Stats,
+    /// The follower's true downward speed just before the first contact, m/s.
+    pub follower_descent_at_contact_mps: Stats,
+    /// The carrier's true upward speed then, m/s (negative: it was sinking away).
+    pub carrier_climb_at_contact_mps: Stats,
+    /// The true H_tf at the first contact, m.
+    pub h_tf_at_contact_m: Stats,
+    /// The carrier's path (`hover`, `line`, `circle`).
+    pub carrier_path: String,
+    /// Its speed along the path, m/s (0 at a hover).
+    pub carrier_speed_mps: f64,
+    /// Landings whose first contact came before the reference reached the deck.
+    pub contacts_before_reference: u64,
     /// t_0 to the first true contact, s.
     pub t_contact_s: Stats,
     /// Largest true H_tf of each run, m.
@@ -712,6 +822,8 @@ pub struct Summary {
     pub seed: u64,
     /// The preset.
     pub preset: String,
+    /// The arena's turbulence was on (`--turbulence`).
+    pub turbulence: bool,
 }
 
 /// The distribution of one trial's runs.
@@ -729,11 +841,28 @@ pub fn summarize(trial: &Trial, runs: &[Run], seed: u64) -> Summary {
         off_platform: count(&|r| r.off_platform),
         t_land_s: Stats::of(runs.iter().filter_map(|r| r.t_land_s)),
         touchdown_speed_mps: Stats::of(runs.iter().filter_map(|r| r.touchdown_speed_mps)),
+        follower_descent_at_contact_mps: Stats::of(
+            runs.iter().filter_map(|r| r.follower_descent_at_contact_mps),
+        ),
+        carrier_climb_at_contact_mps: Stats::of(
+            runs.iter().filter_map(|r| r.carrier_climb_at_contact_mps),
+        ),
+        h_tf_at_contact_m: Stats::of(runs.iter().filter_map(|r| r.h_tf_at_contact_m)),
+        carrier_path: trial.carrier.0.as_str().to_string(),
+        carrier_speed_mps: if trial.carrier.0 == PathKind::Hover {
+            0.0
+        } else {
+            trial.carrier.1
+        },
+        contacts_before_reference: count(&|r| {
+            r.outcome == Outcome::Landed && r.contact_before_reference
+        }),
         t_contact_s: Stats::of(runs.iter().filter_map(|r| r.t_contact_s)),
         max_h_tf_m: Stats::of(runs.iter().map(|r| r.max_h_tf_m)),
         contact_wait_s: Stats::of(runs.iter().filter_map(|r| r.contact_wait_s)),
         seed,
         preset: trial.preset.name.to_string(),
+        turbulence: trial.turbulence,
     }
 }
 
@@ -786,10 +915,44 @@ pub fn table(sums: &[Summary]) -> String {
             fmt3(&s.contact_wait_s, 2),
         ));
     }
+    out.push_str(&format!(
+        "\n{:<15} {:>4} {:>6} {:>18} {:>18} {:>18}\n{:<15} {:>4} {:>6} {:>18} {:>18} {:>18}\n",
+        "at the contact",
+        "ff",
+        "early",
+        "follower down m/s",
+        "carrier up m/s",
+        "H_tf m",
+        "",
+        "",
+        "",
+        "p50/p95/max",
+        "p50/p95/max",
+        "p50/p95/max"
+    ));
+    for s in sums {
+        out.push_str(&format!(
+            "{:<15} {:>4} {:>6} {:>18} {:>18} {:>18}\n",
+            s.law,
+            if s.feed_forward { "on" } else { "off" },
+            s.contacts_before_reference,
+            fmt3(&s.follower_descent_at_contact_mps, 3),
+            fmt3(&s.carrier_climb_at_contact_mps, 3),
+            fmt3(&s.h_tf_at_contact_m, 3),
+        ));
+    }
     if let Some(s) = sums.first() {
         out.push_str(&format!(
-            "seed {}, preset {}; ff on = type_mask 2048, off = 2552; t/out = timeouts + runs that never reached Land\n",
-            s.seed, s.preset
+            "seed {}, preset {}, turbulence {}, carrier {}{}; ff on = type_mask 2048, off = 2552; t/out = timeouts + runs that never reached Land; early = first contact before the reference reached the deck; follower down, carrier up = true vertical speeds 0-10 ms before the first contact\n",
+            s.seed,
+            s.preset,
+            if s.turbulence { "on" } else { "off" },
+            s.carrier_path,
+            if s.carrier_speed_mps > 0.0 {
+                format!(" at {} m/s", s.carrier_speed_mps)
+            } else {
+                String::new()
+            }
         ));
     }
     out

@@ -7,6 +7,7 @@ use perch_flight::trials::{
     fly, run_seed, run_trials, summarize, to_json, Cli, Disturbances, Outcome, Preset, Trial,
     PRESETS,
 };
+use perch_guidance::PathKind;
 use perch_ipc::Law;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -43,6 +44,8 @@ fn the_json_has_every_figure_of_a_landing_distribution() {
     assert_eq!(v["runs"], 2);
     assert_eq!(v["seed"], 3);
     assert_eq!(v["preset"], "default");
+    assert_eq!(v["carrier_path"], "hover");
+    assert_eq!(v["carrier_speed_mps"], 0.0);
     for k in ["landed", "aborts", "holds", "off_platform"] {
         assert!(v[k].is_u64(), "{k}: {}", v[k]);
     }
@@ -51,6 +54,9 @@ fn the_json_has_every_figure_of_a_landing_distribution() {
         "touchdown_speed_mps",
         "max_h_tf_m",
         "contact_wait_s",
+        "follower_descent_at_contact_mps",
+        "carrier_climb_at_contact_mps",
+        "h_tf_at_contact_m",
     ] {
         for p in ["p50", "p95", "max"] {
             assert!(
@@ -75,6 +81,7 @@ fn the_command_line_parses_and_refuses_clearly() {
     assert_eq!(c.runs, 200);
     assert_eq!(c.preset.name, "default");
     assert_eq!(c.feed_forward, None);
+    assert!(c.turbulence);
     let c = Cli::try_parse_from([
         "perch-trials",
         "--law",
@@ -90,8 +97,16 @@ fn the_command_line_parses_and_refuses_clearly() {
         "--json",
         "--out",
         "x",
+        "--turbulence",
+        "off",
+        "--carrier-path",
+        "line",
+        "--carrier-speed",
+        "1.5",
     ])
     .unwrap();
+    assert!(!c.turbulence);
+    assert_eq!((c.carrier_path, c.carrier_speed), (PathKind::Line, 1.5));
     assert_eq!(c.laws(), [Law::BangZeroBang]);
     assert_eq!(c.feed_forward, Some(true));
     assert_eq!((c.runs, c.seed, c.json), (5, 9, true));
@@ -100,6 +115,9 @@ fn the_command_line_parses_and_refuses_clearly() {
     for (args, says) in [
         (vec!["--law", "fast"], "unknown Law `fast`"),
         (vec!["--feed-forward", "yes"], "expected on or off"),
+        (vec!["--turbulence", "some"], "expected on or off"),
+        (vec!["--carrier-path", "square"], "expected hover, line or circle"),
+        (vec!["--carrier-speed", "3"], "from 0 to 2 m/s"),
         (vec!["--preset", "lab"], "expected one of default, paper"),
         (vec!["--runs", "0"], "--runs"),
         (vec!["--runs", "many"], "--runs"),
@@ -157,6 +175,9 @@ fn drawn_disturbances_stay_in_their_ranges() {
             assert!((1..=3).contains(n));
         }
         assert!(d.sway_amplitude_n < 0.4);
+        assert!((2.0..8.0).contains(&d.mocap_latency_ms));
+        assert!((1.0..10.0).contains(&d.link_latency_ms));
+        assert!((0.0..5.0).contains(&d.link_jitter_ms));
     }
 }
 
@@ -186,7 +207,7 @@ fn each_disturbance_alone() {
     let laws = [Law::BangBang, Law::JerkLimited];
     let n = 100u64;
     type Pick = fn(&mut Disturbances, &Disturbances);
-    let cases: [(&str, Pick); 7] = [
+    let cases: [(&str, Pick); 8] = [
         ("calm", |_, _| {}),
         ("all", |c, d| *c = d.clone()),
         ("gusts", |c, d| c.gusts = d.gusts.clone()),
@@ -206,6 +227,11 @@ fn each_disturbance_alone() {
             c.platform_height_error_m = d.platform_height_error_m;
         }),
         ("dropouts", |c, d| c.dropouts = d.dropouts.clone()),
+        ("latency", |c, d| {
+            c.mocap_latency_ms = d.mocap_latency_ms;
+            c.link_latency_ms = d.link_latency_ms;
+            c.link_jitter_ms = d.link_jitter_ms;
+        }),
     ];
     for law in laws {
         let t = Trial::new(law, None, default_preset());
@@ -228,4 +254,48 @@ fn each_disturbance_alone() {
             );
         }
     }
+}
+
+/// The turbulence near the carrier moves the carrier under the follower at the contact; with
+/// it off (the rest drawn the same) the carrier is nearly still then, and the touchdown speed
+/// is the follower's descent plus the carrier's climb, on or off.
+#[test]
+fn the_touchdown_speed_is_the_follower_descent_plus_the_carrier_climb() {
+    let on = Trial::new(Law::JerkLimited, None, default_preset());
+    let off = on.with_turbulence(false);
+    let runs = run_trials(&[on, off], 12, 5, 2, false);
+    let (s_on, s_off) = (summarize(&on, &runs[0], 5), summarize(&off, &runs[1], 5));
+    assert!(s_on.turbulence && !s_off.turbulence);
+    for r in runs.iter().flatten() {
+        assert_eq!(r.outcome, Outcome::Landed, "run {}: {:?}", r.run, r.error);
+        let (v, f, c) = (
+            r.touchdown_speed_mps.unwrap(),
+            r.follower_descent_at_contact_mps.unwrap(),
+            r.carrier_climb_at_contact_mps.unwrap(),
+        );
+        // 0-10 ms apart: within what 10 ms of contact-free flight changes
+        assert!((v - (f + c)).abs() < 0.03, "run {}: {v} vs {f} + {c}", r.run);
+    }
+    let big = |s: &perch_flight::trials::Summary| {
+        let c = s.carrier_climb_at_contact_mps;
+        c.max.unwrap().max(-c.p50.unwrap())
+    };
+    assert!(big(&s_off) < 0.02, "a steady wake: {:?}", s_off.carrier_climb_at_contact_mps);
+    assert!(
+        big(&s_on) > big(&s_off),
+        "turbulence moves the carrier: {:?} vs {:?}",
+        s_on.carrier_climb_at_contact_mps,
+        s_off.carrier_climb_at_contact_mps
+    );
+}
+
+/// On a carrier flying a line the summary says so, and the landings land on it.
+#[test]
+fn a_carrier_on_a_line_is_in_the_json_and_is_landed_on() {
+    let t = Trial::new(Law::JerkLimited, None, default_preset()).with_carrier(PathKind::Line, 0.5);
+    let runs = run_trials(&[t], 4, 2, 2, false);
+    let s = summarize(&t, &runs[0], 2);
+    assert_eq!((s.carrier_path.as_str(), s.carrier_speed_mps), ("line", 0.5));
+    assert_eq!(s.landed, 4, "{:?}", runs[0]);
+    assert!(s.h_tf_at_contact_m.max.unwrap() < 0.17, "{:?}", s.h_tf_at_contact_m);
 }
