@@ -50,7 +50,10 @@ pub struct MocapFrame {
     pub frame_number: u64,
     /// Estimated mid-exposure time of the cameras, CLOCK_MONOTONIC ns.
     pub capture_ns: u64,
-    /// When the datagram was received by mocap, CLOCK_MONOTONIC ns.
+    /// When the datagram was received by mocap, CLOCK_MONOTONIC ns: for a live source the
+    /// kernel's receive stamp of the NatNet datagram (`SO_TIMESTAMPNS`, carried onto
+    /// CLOCK_MONOTONIC), so it does not include mocap's own wake-up; the time of the read when
+    /// the socket gave no stamp; for a replay, when the frame was due.
     pub receive_ns: u64,
     /// When this sample was published, CLOCK_MONOTONIC ns.
     pub publish_ns: u64,

@@ -5,7 +5,7 @@
 //! ([`StatsOutlet`]), the iceoryx2 publish+notify / subscribe pairs every process uses ([`Outlet`],
 //! [`Inlet`], and [`Reader`] for a process that reads on its own clock), opt-in real-time
 //! settings ([`RtConfig`]), shutdown on Ctrl-C or SIGTERM ([`Shutdown`]), the launch file's
-//! sections ([`PipelineFile`]), the flags every process takes ([`ProcessArgs`]), the
+//! sections ([`PipelineFile`]), UDP datagrams with the kernel's receive time ([`recv_stamped`]), the flags every process takes ([`ProcessArgs`]), the
 //! iceoryx2 failures a process's run shares ([`IpcError`]) and logging ([`init_logging`]).
 //!
 //! ```
@@ -33,6 +33,7 @@ mod rt;
 mod shutdown;
 mod splitmix;
 mod stats;
+mod udp;
 
 pub use args::*;
 pub use clock::*;
@@ -46,3 +47,4 @@ pub use rt::*;
 pub use shutdown::*;
 pub use splitmix::*;
 pub use stats::*;
+pub use udp::*;

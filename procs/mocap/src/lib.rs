@@ -74,6 +74,14 @@
 //!   receive jitter, and two frames received back to back after a stall (a loaded host) gave
 //!   tens of m/s over a dt of microseconds (tests/udp_loopback.rs saw 27-55 m/s for a body
 //!   moving at 0.03 m/s).
+//! - **Receive time** (`receive_ns` of each frame): the kernel's stamp of the datagram
+//!   (`SO_TIMESTAMPNS` on the data and command sockets, [`perch_common::recv_stamped`], carried
+//!   from CLOCK_REALTIME onto CLOCK_MONOTONIC at the read), not the time mocap woke up to read
+//!   it: a frame that waited in the socket while mocap was preempted shows its true age
+//!   downstream (the capture time below, the echo's arrival, safety's staleness, `perch
+//!   bench`'s `motion_to_setpoint`). The cost per datagram is a control message's parse and
+//!   three vDSO clock reads; a socket that refuses the option gives the time of the read. So
+//!   the `decode` figure (receive -> publish) includes mocap's wake-up.
 //! - **Capture time** ([`TimeSource`], `time_source`): with `time_source = "echo"` (the
 //!   default) and an echo clock offset known, capture = the frame's mid-exposure ticks on
 //!   Motive's clock + the offset ([`capture_ns_echo`], [`ClockSync`]); otherwise (no command

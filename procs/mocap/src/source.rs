@@ -1,6 +1,8 @@
 //! Where datagrams come from: a live UDP socket or a recorded capture. Both hand out the same
 //! thing (a datagram and its receive time on CLOCK_MONOTONIC), so the rest of the pipeline
-//! cannot tell them apart. Neither blocks for more than [`POLL`], so the caller can check for
+//! cannot tell them apart. A live datagram's receive time is the kernel's (`SO_TIMESTAMPNS`
+//! on both sockets, [`perch_common::recv_stamped`]): when the datagram reached the socket, not
+//! when mocap woke up to read it. Neither blocks for more than [`POLL`], so the caller can check for
 //! a shutdown between calls.
 
 use crate::capture::{Capture, CaptureError, CaptureStats};
@@ -8,7 +10,7 @@ pub use crate::config::ServerPin;
 pub use crate::pace::POLL;
 use crate::pace::{Due, Event, Pace, Schedule};
 use crate::recording::{RecordingError, RecordingSource};
-use perch_common::now_ns;
+use perch_common::{enable_receive_stamps, now_ns, recv_stamped};
 use perch_natnet::{
     self as natnet, message_id, Message, NatNetVersion, ServerInfo, ServerStream, Session,
     SessionConfig, Update, NATNET_COMMAND_PORT, NATNET_DATA_PORT,
@@ -109,6 +111,11 @@ impl Drop for CommandClient {
     }
 }
 
+/// The sender of a datagram, the unspecified address when the OS named none.
+fn unknown_or(from: Option<SocketAddr>) -> SocketAddr {
+    from.unwrap_or(SocketAddr::from((Ipv4Addr::UNSPECIFIED, 0)))
+}
+
 fn would_block(e: &std::io::Error) -> bool {
     matches!(
         e.kind(),
@@ -203,6 +210,8 @@ impl LiveSource {
             .map_err(err("set the command socket non-blocking for"))?;
         let s2 = socket2::SockRef::from(&socket);
         let _ = s2.set_recv_buffer_size(1 << 20);
+        // unicast frames arrive here: their kernel receive time, as on the data socket
+        let _ = enable_receive_stamps(&socket);
         if let Some(d) = &self.socket {
             d.set_nonblocking(true)
                 .map_err(err("set the data socket non-blocking for"))?;
@@ -249,6 +258,11 @@ impl LiveSource {
         }
     }
 
+    /// [`Self::believed`] of a sender `recvmsg` may not name (never believed then).
+    fn believed_opt(&self, from: Option<SocketAddr>) -> bool {
+        from.is_some_and(|f| self.believed(f))
+    }
+
     fn is_command_server(&self, from: SocketAddr) -> bool {
         self.command
             .as_ref()
@@ -286,20 +300,16 @@ impl LiveSource {
             let Some(socket) = &self.socket else {
                 return Event::End;
             };
-            return match socket.recv_from(&mut self.buf) {
-                Ok((n, from)) if !self.believed(from) => {
-                    let _ = n;
+            return match recv_stamped(socket, &mut self.buf, 0) {
+                Ok(d) if !self.believed_opt(d.from) => {
                     let expected = self.expected();
-                    self.foreign.note(from, &expected, "data");
+                    self.foreign.note(unknown_or(d.from), &expected, "data");
                     Event::Idle
                 }
-                Ok((n, _from)) => {
-                    let receive_ns = now_ns();
-                    Event::Datagram {
-                        bytes: &self.buf[..n],
-                        receive_ns,
-                    }
-                }
+                Ok(d) => Event::Datagram {
+                    bytes: &self.buf[..d.len],
+                    receive_ns: d.receive_ns(),
+                },
                 Err(e) if would_block(&e) => Event::Idle,
                 Err(e) => {
                     self.count_error(&e);
@@ -360,21 +370,21 @@ impl LiveSource {
             }
             // the data socket first (frames), then the command socket
             if let Some(d) = &self.socket {
-                match d.recv_from(&mut self.buf) {
-                    Ok((_, from)) if !self.believed(from) => {
+                match recv_stamped(d, &mut self.buf, 0) {
+                    Ok(d) if !self.believed_opt(d.from) => {
                         let expected = self.expected();
-                        self.foreign.note(from, &expected, "data");
+                        self.foreign.note(unknown_or(d.from), &expected, "data");
                         continue;
                     }
-                    Ok((n, _)) => return Some((n, now_ns())),
+                    Ok(d) => return Some((d.len, d.receive_ns())),
                     Err(e) if would_block(&e) => {}
                     Err(e) => self.count_error(&e),
                 }
             }
             let c = self.command.as_mut()?;
-            match c.socket.recv_from(&mut self.buf) {
-                Ok((n, from)) => {
-                    let receive_ns = now_ns();
+            match recv_stamped(&c.socket, &mut self.buf, 0) {
+                Ok(d) => {
+                    let (n, from, receive_ns) = (d.len, unknown_or(d.from), d.receive_ns());
                     let server = c.session.config().server;
                     // frames may come from the server's data port (the arena's, Motive's
                     // 1511): pinned, exactly that address; unpinned, the server's host
@@ -500,6 +510,9 @@ fn bind_data(
     socket
         .set_read_timeout(Some(POLL))
         .map_err(err("set the receive timeout on", listen.to_string()))?;
+    // each frame's receive time is the kernel's (when it queued the datagram), not mocap's
+    // wake-up: best effort, without it the time of the read is taken
+    let _ = enable_receive_stamps(&socket);
     Ok(socket.into())
 }
 

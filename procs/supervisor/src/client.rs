@@ -74,6 +74,37 @@ pub fn stats_json(s: &ProcessStats) -> Value {
     })
 }
 
+/// The frame lock of guidance's stats (`[guidance.frame_lock]`: its `frame-lock`,
+/// `frame-lock-error-us` and `frames-late` counters), `None` from a guidance without one.
+fn frame_lock(s: &ProcessStats) -> Option<(&'static str, u64, u64)> {
+    let state = match s.counter("frame-lock")? {
+        2 => "locked",
+        1 => "locking",
+        _ => "free-running",
+    };
+    Some((
+        state,
+        s.counter("frame-lock-error-us").unwrap_or(0),
+        s.counter("frames-late").unwrap_or(0),
+    ))
+}
+
+/// [`frame_lock`] as JSON: `{state, phase_error_us, late_frames}` (nulls without one).
+pub fn frame_lock_json(s: &ProcessStats) -> Value {
+    let l = frame_lock(s);
+    json!({"state": l.map(|l| l.0), "phase_error_us": l.map(|l| l.1), "late_frames": l.map(|l| l.2)})
+}
+
+/// A [`frame_lock_json`] as the line `perch top` and `perch status` print, `None` without one.
+pub fn frame_lock_line(j: &Value) -> Option<String> {
+    Some(format!(
+        "frame lock {}  phase error {} us  late frames {}",
+        j["state"].as_str()?,
+        j["phase_error_us"],
+        j["late_frames"]
+    ))
+}
+
 fn verdict_json(v: &Verdict) -> Value {
     let state = SafetyState::try_from(v.state)
         .map(|s| s.as_str())
@@ -164,6 +195,10 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
                 .collect()
         })
         .unwrap_or_default();
+    let guidance = stats
+        .iter()
+        .filter_map(|(_, s)| s.as_ref())
+        .find(|s| s.process.as_str() == "guidance");
     let phase = setpoint.map(|s| Phase::try_from(s.phase).map(|p| p.as_str()).unwrap_or("?"));
     let law = setpoint.map(|s| Law::try_from(s.law).map(|p| p.as_str()).unwrap_or("?"));
     let out = json!({
@@ -172,6 +207,7 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
         "processes": procs,
         "stats": stats.iter().filter_map(|(_, s)| s.as_ref().map(stats_json)).collect::<Vec<_>>(),
         "phase": phase, "law": law,
+        "frame_lock": guidance.map(frame_lock_json),
         "safety": verdict.as_ref().map(verdict_json),
         "vehicles": vehicles.as_ref().map(vehicles_json),
     });
@@ -229,6 +265,9 @@ fn print_status(v: &Value) {
                 s["cpu_percent"].as_f64().unwrap_or(0.0),
             );
         }
+    }
+    if let Some(l) = frame_lock_line(&v["frame_lock"]) {
+        println!("{l}");
     }
     println!("phase {} law {}", v["phase"], v["law"]);
     match v["safety"].as_object() {

@@ -79,7 +79,7 @@ enum Cmd {
     /// Measure the machine's bare timer and iceoryx2 hop, then the pipeline, then the bare hop
     /// again (half as long, 2-10 s), in one run.
     #[command(
-        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json\n  perch bench --seconds 20 --load cpu\n  \
+        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json\n  perch bench --seconds 20 --load cpu\n  perch bench --seconds 20 --pairs 4\n  \
                       perch bench --view --view-client '.venv/bin/python tests/py/foxglove_client.py --url {url} --duration 60'"
     )]
     Bench {
@@ -100,6 +100,10 @@ enum Cmd {
         /// the loopback to an unrelated port.
         #[arg(long, value_enum)]
         load: Option<perch_supervisor::Load>,
+        /// Landing pairs side by side: each its own isolated pipeline (namespace, UDP ports,
+        /// NatNet sender, vehicle endpoints) on this station.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
+        pairs: u16,
     },
     /// Start a flight: the link arms both vehicles in OFFBOARD, guidance takes off and positions.
     #[command(after_help = "Example:\n  perch start && perch land --law jerk-limited --wait")]
@@ -354,11 +358,19 @@ fn run(cli: Cli) -> Result<i32, CliError> {
             view,
             view_client,
             load,
+            pairs,
         } => {
             let v = view.then(|| perch_supervisor::BenchView {
                 client: view_client.clone(),
             });
-            let r = perch_supervisor::bench(&cli.config, *seconds, v.as_ref(), *load, &shutdown)?;
+            let r = perch_supervisor::bench(
+                &cli.config,
+                *seconds,
+                usize::from(*pairs),
+                v.as_ref(),
+                *load,
+                &shutdown,
+            )?;
             // the table always (on stderr with --json, so stdout stays one JSON object)
             perch_supervisor::print_bench_table(&r, *json);
             if *json {

@@ -117,17 +117,9 @@ pub fn run(ns: &str, shutdown: &Shutdown, frames: u64) -> Result<i32, ClientErro
             .flatten()
             .find(|s| s.process.as_str() == "guidance")
         {
-            if let Some(l) = g.counter("frame-lock") {
-                o.push_str(&format!(
-                    "frame lock {}  phase error {} us  late frames {}\n",
-                    match l {
-                        2 => "locked",
-                        1 => "locking",
-                        _ => "free-running",
-                    },
-                    g.counter("frame-lock-error-us").unwrap_or(0),
-                    g.counter("frames-late").unwrap_or(0)
-                ));
+            if let Some(l) = crate::client::frame_lock_line(&crate::client::frame_lock_json(g)) {
+                o.push_str(&l);
+                o.push('\n');
             }
         }
         if let Some(s) = s_sp {
