@@ -944,9 +944,20 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         ra["setpoint_hops_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
         ra["vision_latency_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
     );
+    let stages = &r["motion_to_setpoint"]["stages"];
+    let stage: Vec<String> = motion::STAGES
+        .iter()
+        .map(|n| {
+            let p = |q: &str| stages[n][q].as_f64().unwrap_or(f64::NAN);
+            format!("{n} {:.1} / {:.1}", p("p50_us"), p("p99_us"))
+        })
+        .collect();
     println!(
-        "motion->setpoint p50 / hop p50: {:.2} (the camera's datagram at mocap to the set-point's at the vehicle, against one bare hop)",
+        "motion->setpoint p50 / hop p50: {:.2} (the NatNet datagram at mocap to the set-point's at the vehicle, against one bare hop); its stages p50 / p99 us: {}; {} of {} set-points from the frame a period before (their tick ran before its frame came)",
         ra["motion_to_setpoint_p50_over_hop"].as_f64().unwrap_or(f64::NAN),
+        stage.join(", "),
+        r["motion_to_setpoint"]["from_old_frame"],
+        r["motion_to_setpoint"]["count"],
     );
     let drift = ra["hop_p50_after_over_before"].as_f64().unwrap_or(f64::NAN);
     println!(

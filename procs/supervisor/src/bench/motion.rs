@@ -54,7 +54,8 @@ pub struct Published {
     frames: Vec<FrameSeen>,
     frame_by_capture_us: HashMap<u64, usize>,
     frame_by_seq: HashMap<u64, usize>,
-    setpoint_frame: HashMap<u64, u64>,
+    /// Each setpoint's frame `seq` and publish time.
+    setpoint_frame: HashMap<u64, (u64, u64)>,
     commands: Vec<CommandSeen>,
 }
 
@@ -75,7 +76,8 @@ impl Published {
     /// A `guidance/setpoint` sample.
     pub fn setpoint(&mut self, s: &Setpoint) {
         if s.frame_seq != 0 {
-            self.setpoint_frame.insert(s.seq, s.frame_seq);
+            self.setpoint_frame
+                .insert(s.seq, (s.frame_seq, s.publish_ns));
         }
     }
 
@@ -91,9 +93,10 @@ impl Published {
         });
     }
 
-    fn frame_of_setpoint(&self, setpoint_seq: u64) -> Option<&FrameSeen> {
-        let f = self.setpoint_frame.get(&setpoint_seq)?;
-        self.frames.get(*self.frame_by_seq.get(f)?)
+    /// A setpoint's frame and the setpoint's publish time.
+    fn frame_of_setpoint(&self, setpoint_seq: u64) -> Option<(&FrameSeen, u64)> {
+        let (f, publish_ns) = self.setpoint_frame.get(&setpoint_seq)?;
+        Some((self.frames.get(*self.frame_by_seq.get(f)?)?, *publish_ns))
     }
 }
 
@@ -113,14 +116,34 @@ impl Window {
     }
 }
 
-/// A path's figures: datagram times less frame receive times, the misses, and the datagrams
-/// whose frame the bench did not read (its readers fell behind).
+/// A path's figures: datagram times less frame receive times, the misses, the datagrams
+/// whose frame the bench did not read (its readers fell behind), and for the set-point where
+/// the time went ([`STAGES`]) and how many came from a frame a period old.
 #[derive(Debug)]
 pub struct Motion {
     /// The latencies and the misses.
     pub figures: Figures,
     /// Matched datagrams whose frame or setpoint was not among those read.
     pub unresolved: u64,
+    /// The set-point's path stage by stage (empty for vision).
+    pub stages: Vec<Figures>,
+    /// Set-points published [`OLD_FRAME_NS`] or more after their frame: their tick ran before
+    /// the next frame came (at its deadline, the frame late) and used the frame before.
+    pub from_old_frame: u64,
+}
+
+/// The stages of `motion_to_setpoint`: mocap (the datagram's kernel receive -> the frame
+/// published), guidance (frame published -> the setpoint computed from it published: the wait
+/// for the tick and the tick), safety (setpoint -> command published), the link (command
+/// published -> the datagram's kernel receive at the vehicle).
+pub const STAGES: [&str; 4] = ["mocap", "guidance", "safety", "link"];
+
+/// Half a frame period: a setpoint this long after its frame was computed from the frame
+/// before the one due at its tick.
+pub const OLD_FRAME_NS: u64 = 5_000_000;
+
+fn us(f: &Figures, q: f64) -> f64 {
+    f.quantile(q) as f64 / 1e3
 }
 
 impl Motion {
@@ -128,15 +151,32 @@ impl Motion {
         Self {
             figures: Figures::new(name, 0),
             unresolved: 0,
+            stages: Vec::new(),
+            from_old_frame: 0,
         }
     }
 
-    /// `{count, p50_us, p99_us, p999_us, max_us, missed, unresolved}`.
+    /// `{count, p50_us, p99_us, p999_us, max_us, missed, unresolved}`, and `stages` (each
+    /// stage's p50 and p99, us) and `from_old_frame` when measured.
     pub fn json(&self) -> Value {
         let f = &self.figures;
-        let us = |q: f64| f.quantile(q) as f64 / 1e3;
-        json!({"count": f.count(), "missed": f.missed(), "unresolved": self.unresolved,
-            "p50_us": us(0.5), "p99_us": us(0.99), "p999_us": us(0.999), "max_us": us(1.0)})
+        let mut j = json!({"count": f.count(), "missed": f.missed(), "unresolved": self.unresolved,
+            "p50_us": us(f, 0.5), "p99_us": us(f, 0.99), "p999_us": us(f, 0.999), "max_us": us(f, 1.0)});
+        if !self.stages.is_empty() {
+            j["stages"] = STAGES
+                .iter()
+                .zip(&self.stages)
+                .map(|(n, s)| {
+                    (
+                        n.to_string(),
+                        json!({"p50_us": us(s, 0.5), "p99_us": us(s, 0.99)}),
+                    )
+                })
+                .collect::<serde_json::Map<_, _>>()
+                .into();
+            j["from_old_frame"] = json!(self.from_old_frame);
+        }
+        j
     }
 }
 
@@ -144,6 +184,7 @@ impl Motion {
 /// `index[k]` that vehicle's index in the commands (`[[link.vehicle]]`'s name).
 pub fn motion_to_setpoint(p: &Published, taps: &[&[Tapped]], index: &[usize], w: Window) -> Motion {
     let mut m = Motion::new("motion-to-setpoint");
+    m.stages = STAGES.iter().map(|n| Figures::new(n, 0)).collect();
     for (tapped, &v) in taps.iter().zip(index) {
         // this vehicle's commands, in publish order, and the datagram each got
         let cmds: Vec<(&CommandSeen, [f32; 3])> = p
@@ -174,7 +215,16 @@ pub fn motion_to_setpoint(p: &Published, taps: &[&[Tapped]], index: &[usize], w:
             }
             match (g, p.frame_of_setpoint(c.setpoint_seq)) {
                 (None, _) => m.figures.miss(1),
-                (Some(t), Some(f)) if f.receive_ns <= *t => m.figures.record(t - f.receive_ns),
+                (Some(t), Some((f, sp_ns))) if f.receive_ns <= *t => {
+                    m.figures.record(t - f.receive_ns);
+                    let marks = [f.receive_ns, f.publish_ns, sp_ns, c.publish_ns, *t];
+                    for (s, w) in m.stages.iter_mut().zip(marks.windows(2)) {
+                        s.record(w[1].saturating_sub(w[0]));
+                    }
+                    if sp_ns.saturating_sub(f.publish_ns) >= OLD_FRAME_NS {
+                        m.from_old_frame += 1;
+                    }
+                }
                 (Some(_), _) => m.unresolved += 1,
             }
         }
@@ -281,6 +331,7 @@ mod tests {
                 let s = Setpoint {
                     seq: k / 2 + 1,
                     frame_seq: f.seq,
+                    publish_ns: f.receive_ns + 200_000,
                     ..Default::default()
                 };
                 p.setpoint(&s);
@@ -323,9 +374,37 @@ mod tests {
             m.figures.quantile(0.5)
         );
         assert!(m.figures.quantile(1.0).abs_diff(380_000) < 400);
+        // mocap 50 us (receive -> publish), guidance 150 us, safety 100 us, the link 80 us
+        let p50 = |k: usize| m.stages[k].quantile(0.5);
+        for (k, want) in [50_000, 150_000, 100_000, 80_000].into_iter().enumerate() {
+            assert!(p50(k).abs_diff(want) < 200, "stage {k}: {}", p50(k));
+        }
+        assert_eq!(
+            m.json()["stages"]["link"]["p50_us"]
+                .as_f64()
+                .map(f64::round),
+            Some(80.0)
+        );
+        assert_eq!(m.from_old_frame, 0);
         // the same datagrams at the other vehicle: both counted
         let m = motion_to_setpoint(&p, &[&tapped, &tapped], &[0, 1], window());
         assert_eq!((m.figures.count(), m.figures.missed()), (38, 2));
+    }
+
+    #[test]
+    fn a_set_point_from_the_frame_before_is_counted() {
+        let mut p = pipeline(4);
+        // setpoint 2 (frame 3) published 10 ms after its frame: its tick ran before frame 4
+        let f = p.frames[2];
+        p.setpoint_frame.insert(2, (f.seq, f.publish_ns + 10 * MS));
+        let c = p.commands[1].publish_ns;
+        let tapped = [
+            sp(p.commands[0].publish_ns + 80_000, -1.5),
+            sp(c + 80_000, -1.5),
+        ];
+        let m = motion_to_setpoint(&p, &[&tapped], &[0], window());
+        assert_eq!((m.figures.count(), m.from_old_frame), (2, 1));
+        assert_eq!(m.json()["from_old_frame"], 1);
     }
 
     #[test]
@@ -373,7 +452,7 @@ mod tests {
             "only the command at or after the window's start"
         );
         // a setpoint whose frame the bench never read
-        p.setpoint_frame.insert(2, 999);
+        p.setpoint_frame.insert(2, (999, 0));
         let m = motion_to_setpoint(&p, &[&[sp(c + 70_000, -1.5)]], &[0], window());
         assert_eq!((m.figures.count(), m.unresolved), (0, 1));
     }
