@@ -65,6 +65,8 @@ pub fn run(
     let mut frame_age = Figures::new("frame-age", period_ns);
     let mut lock = FrameLock::new(&cfg.frame_lock, period_ns);
     let mut last_frame_seq = 0u64;
+    // mocap's publish time of the frame the ticks use (0: none yet)
+    let mut used_frame_publish_ns = 0u64;
     let mut g = Guidance::new(cfg);
     let started_ns = now_ns();
     let mut last_request = 0u64;
@@ -188,7 +190,12 @@ pub fn run(
                 new_frame = true;
                 lock.on_frame(f.publish_ns);
             }
-            let age = t0.saturating_sub(f.publish_ns);
+            used_frame_publish_ns = f.publish_ns;
+        }
+        // the age of the frame this tick uses: the new one, or the last one when none came (a
+        // tick that ran before its frame uses the frame a period older, and counts as such)
+        if used_frame_publish_ns != 0 {
+            let age = t0.saturating_sub(used_frame_publish_ns);
             frame_age.record(age);
             if age >= period_ns {
                 frame_age.miss(1);
