@@ -91,6 +91,25 @@ pub fn perch_bench(seconds: u32, extra: &[&str]) -> Value {
     r
 }
 
+/// The bench's end-to-end figure `key` (`motion_to_setpoint`, `motion_to_vision`) of one pair's
+/// report `r`: printed, present with samples, and sane (p50 under 20 ms, quantiles ordered):
+/// generous bounds only, the machine is shared.
+pub fn assert_motion(r: &Value, key: &str) {
+    let m = &r[key];
+    println!("{key}: {m}");
+    let us = |k: &str| m[k].as_f64().unwrap_or(f64::NAN);
+    assert!(m["count"].as_u64().unwrap_or(0) > 0, "no {key}: {m}");
+    assert!(m["missed"].as_u64().is_some(), "{key} without missed: {m}");
+    assert!(
+        us("p50_us") > 0.0 && us("p50_us") < 20_000.0,
+        "{key} p50: {m}"
+    );
+    assert!(
+        us("p50_us") <= us("p99_us") && us("p99_us") <= us("max_us"),
+        "{m}"
+    );
+}
+
 /// True when the long campaigns should run (`./perch test --long`, as CI does).
 pub fn long() -> bool {
     std::env::var("PERCH_LONG").is_ok_and(|v| v == "1")

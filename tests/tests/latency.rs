@@ -3,7 +3,7 @@
 //! sanity bounds are asserted: this machine is shared, so tight wall-clock bounds would be noise.
 //! `./perch test --long` (CI) runs it for 60 s instead of 10 s.
 
-use perch_tests::{long, perch_bench};
+use perch_tests::{assert_motion, long, perch_bench};
 use serde_json::Value;
 
 fn f(v: &Value) -> f64 {
@@ -107,6 +107,20 @@ fn bench_pipeline_against_the_bare_baseline() {
         f(&mh["p50_us"]) < 5_000.0,
         "mocap hop p50 {} us",
         mh["p50_us"]
+    );
+    // from the NatNet datagram at mocap to the MAVLink datagrams at the vehicles: every
+    // set-point and vision datagram paired with its frame, the ratio to the bare hop printed
+    assert_motion(&r, "motion_to_setpoint");
+    assert_motion(&r, "motion_to_vision");
+    let m = &r["motion_to_setpoint"];
+    let matched = m["count"].as_u64().unwrap_or(0) + m["missed"].as_u64().unwrap_or(0);
+    assert!(
+        matched as f64 > 0.8 * 2.0 * 50.0 * seconds as f64,
+        "{matched} set-points of both vehicles accounted for in {seconds} s: {m}"
+    );
+    println!(
+        "motion_to_setpoint p50 / bare hop p50: {:.2}",
+        f(&r["ratios"]["motion_to_setpoint_p50_over_hop"])
     );
     for c in r["cpu"].as_array().into_iter().flatten() {
         let pct = f(&c["cpu_percent"]);

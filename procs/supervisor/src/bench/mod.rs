@@ -730,6 +730,14 @@ fn pair_report(r: &PairRun) -> Value {
         r.end[i].as_ref()
     };
     let find = |proc_: &str, name: &str| stats(proc_)?.find_loop(name).copied();
+    // safety's own hold commands over the window (its counter runs from its start)
+    let safety = perch_ipc::STATS_PROCESSES
+        .iter()
+        .position(|p| *p == "safety");
+    let holds_at = |s: &[Option<ProcessStats>]| s.get(safety?)?.as_ref()?.counter("holds");
+    let safety_holds = holds_at(r.end)
+        .zip(holds_at(r.cpu0))
+        .map(|(b, a)| b.saturating_sub(a));
     let wake = find("guidance", "wake");
     let frame_age = find("guidance", "frame-age");
     let sp_lat = find("link", "setpoint-latency");
@@ -823,20 +831,25 @@ fn pair_report(r: &PairRun) -> Value {
         // the pair's processes and its NatNet sender, percent of one core
         "cpu_percent_pair": pair_cpu,
         "processes_died": r.died,
+        // commands safety made itself (holds: a set-point late past its deadline, ...) in the window
+        "safety_holds": safety_holds,
     })
 }
 
 /// The table of `--pairs N`: one row per pair.
 fn print_pairs(out: &mut String, pairs: &[Value]) {
     let us = |f: &Value, k: &str| f[k].as_f64().unwrap_or(f64::NAN);
+    let n = |v: &Value| v.as_u64().unwrap_or(0);
     out.push_str(&format!(
-        "{:<5} {:>9} {:>17} {:>17} {:>22} {:>10} {:>7}\n",
+        "{:<5} {:>7} {:>6} {:>17} {:>19} {:>25} {:>8} {:>10} {:>7}\n",
         "pair",
         "missed",
+        "holds",
         "setpoint p50/p99",
         "frame age p50/p99",
         "motion->setpoint p50/p99",
         "m->s missed",
+        "old frame",
         "cpu%"
     ));
     for (k, p) in pairs.iter().enumerate() {
@@ -844,7 +857,7 @@ fn print_pairs(out: &mut String, pairs: &[Value]) {
             .as_array()
             .into_iter()
             .flatten()
-            .filter_map(|v| v["missed_setpoints"].as_u64())
+            .map(|v| n(&v["missed_setpoints"]))
             .sum();
         let (sp, age, m) = (
             &p["setpoint_latency"],
@@ -852,16 +865,15 @@ fn print_pairs(out: &mut String, pairs: &[Value]) {
             &p["motion_to_setpoint"],
         );
         out.push_str(&format!(
-            "{:<5} {:>9} {:>8.1}/{:<8.1} {:>8.1}/{:<8.1} {:>11.1}/{:<10.1} {:>10} {:>7.2}\n",
+            "{:<5} {:>7} {:>6} {:>17} {:>19} {:>25} {:>11} {:>10} {:>7.2}\n",
             k,
             missed,
-            us(sp, "p50_us"),
-            us(sp, "p99_us"),
-            us(age, "p50_us"),
-            us(age, "p99_us"),
-            us(m, "p50_us"),
-            us(m, "p99_us"),
-            m["missed"],
+            n(&p["safety_holds"]),
+            format!("{:.1}/{:.1}", us(sp, "p50_us"), us(sp, "p99_us")),
+            format!("{:.1}/{:.1}", us(age, "p50_us"), us(age, "p99_us")),
+            format!("{:.1}/{:.1}", us(m, "p50_us"), us(m, "p99_us")),
+            n(&m["missed"]),
+            format!("{}/{}", n(&m["from_old_frame"]), n(&m["count"])),
             p["cpu_percent_pair"].as_f64().unwrap_or(f64::NAN),
         ));
     }
@@ -914,8 +926,8 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         println!(
             "{:<28} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
             name,
-            f["count"],
-            f["missed"],
+            f["count"].as_u64().unwrap_or(0),
+            f["missed"].as_u64().unwrap_or(0),
             f["p50_us"].as_f64().unwrap_or(f64::NAN),
             f["p99_us"].as_f64().unwrap_or(f64::NAN),
             f["p999_us"].as_f64().unwrap_or(f64::NAN),
@@ -927,8 +939,8 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         println!(
             "{:<28} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
             format!("setpoint interval veh {}", v["vehicle"]),
-            f["count"],
-            v["missed_setpoints"],
+            f["count"].as_u64().unwrap_or(0),
+            v["missed_setpoints"].as_u64().unwrap_or(0),
             f["p50_us"].as_f64().unwrap_or(f64::NAN),
             f["p99_us"].as_f64().unwrap_or(f64::NAN),
             f["p999_us"].as_f64().unwrap_or(f64::NAN),
