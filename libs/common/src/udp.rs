@@ -62,8 +62,9 @@ fn clock(id: libc::clockid_t) -> u64 {
 
 /// A CLOCK_REALTIME time of the recent past (a kernel stamp) on CLOCK_MONOTONIC: now on the
 /// monotonic clock less how long ago it was on the realtime one. Only the clocks' drift since the
-/// stamp (ppm of microseconds) enters; a stamp more than a second old or in the future (the
-/// realtime clock was stepped) is taken as now.
+/// stamp (ppm of microseconds) enters. A step of the realtime clock between the stamp and this
+/// call (a VM's clock being set) is not seen; a stamp that it puts more than a second back or
+/// in the future is taken as now.
 pub fn realtime_to_monotonic(real_ns: u64) -> u64 {
     let m0 = now_ns();
     let real = clock(libc::CLOCK_REALTIME);
@@ -218,21 +219,29 @@ mod tests {
             recv_stamped(&rx, &mut buf, libc::MSG_DONTWAIT).is_err(),
             "nothing queued"
         );
-        let before = now_ns();
-        tx.send_to(b"frame", rx.local_addr().unwrap()).unwrap();
+        // stamped in the send (loopback), not at the read 20 ms later (the clocks are read at
+        // different instants: a few microseconds either side). A VM's realtime clock may be
+        // stepped between the send and the read, and the stamp is then taken as the read: so
+        // one of three tries must show the send
+        let mut stamped_at_send = 0;
+        for _ in 0..3 {
+            let before = now_ns();
+            tx.send_to(b"frame", rx.local_addr().unwrap()).unwrap();
+            let sent = now_ns();
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            let got = recv_stamped(&rx, &mut buf, 0).unwrap();
+            let read = now_ns();
+            assert_eq!(&buf[..got.len], b"frame");
+            assert_eq!(got.from, Some(tx.local_addr().unwrap()));
+            let k = got.kernel_ns.expect("a stamp");
+            assert!(k + 50_000 >= before && k <= read, "{before} {k} {read}");
+            assert_eq!(got.receive_ns(), k);
+            if k <= sent + 50_000 {
+                stamped_at_send += 1;
+            }
+        }
+        assert!(stamped_at_send > 0, "the stamps were all the reads'");
         let sent = now_ns();
-        std::thread::sleep(std::time::Duration::from_millis(20));
-        let got = recv_stamped(&rx, &mut buf, 0).unwrap();
-        assert_eq!(&buf[..got.len], b"frame");
-        assert_eq!(got.from, Some(tx.local_addr().unwrap()));
-        let k = got.kernel_ns.expect("a stamp");
-        // stamped in the send (loopback), not at the read 20 ms later; the clocks are read at
-        // different instants, so allow a few microseconds either side
-        assert!(
-            k + 50_000 >= before && k <= sent + 50_000,
-            "{before} {k} {sent}"
-        );
-        assert_eq!(got.receive_ns(), k);
         // without the option: no stamp, the receive time is the read
         let plain = UdpSocket::bind("127.0.0.1:0").unwrap();
         tx.send_to(b"x", plain.local_addr().unwrap()).unwrap();
