@@ -836,6 +836,21 @@ fn pair_report(r: &PairRun) -> Value {
     })
 }
 
+/// One row of the jitter table: the figures `f` (`figures_json`'s) under `name`, with `missed`.
+fn figure_row(name: &str, f: &Value, missed: &Value) -> String {
+    let us = |k: &str| f[k].as_f64().unwrap_or(f64::NAN);
+    format!(
+        "{:<28} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+        name,
+        f["count"].as_u64().unwrap_or(0),
+        missed.as_u64().unwrap_or(0),
+        us("p50_us"),
+        us("p99_us"),
+        us("p999_us"),
+        us("max_us")
+    )
+}
+
 /// The table of `--pairs N`: one row per pair.
 fn print_pairs(out: &mut String, pairs: &[Value]) {
     let us = |f: &Value, k: &str| f[k].as_f64().unwrap_or(f64::NAN);
@@ -923,28 +938,13 @@ pub fn print_table(r: &Value, to_stderr: bool) {
             println!("{name:<28} (not measured)");
             continue;
         }
-        println!(
-            "{:<28} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
-            name,
-            f["count"].as_u64().unwrap_or(0),
-            f["missed"].as_u64().unwrap_or(0),
-            f["p50_us"].as_f64().unwrap_or(f64::NAN),
-            f["p99_us"].as_f64().unwrap_or(f64::NAN),
-            f["p999_us"].as_f64().unwrap_or(f64::NAN),
-            f["max_us"].as_f64().unwrap_or(f64::NAN)
-        );
+        println!("{}", figure_row(name, f, &f["missed"]));
     }
     for v in r["vehicles"].as_array().into_iter().flatten() {
-        let f = &v["interval"];
+        let name = format!("setpoint interval veh {}", v["vehicle"]);
         println!(
-            "{:<28} {:>8} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
-            format!("setpoint interval veh {}", v["vehicle"]),
-            f["count"].as_u64().unwrap_or(0),
-            v["missed_setpoints"].as_u64().unwrap_or(0),
-            f["p50_us"].as_f64().unwrap_or(f64::NAN),
-            f["p99_us"].as_f64().unwrap_or(f64::NAN),
-            f["p999_us"].as_f64().unwrap_or(f64::NAN),
-            f["max_us"].as_f64().unwrap_or(f64::NAN)
+            "{}",
+            figure_row(&name, &v["interval"], &v["missed_setpoints"])
         );
     }
     let ra = &r["ratios"];
