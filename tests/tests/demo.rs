@@ -64,7 +64,13 @@ fn demo_lands_on_the_platform_with_every_law() {
                 .as_str()
                 .unwrap_or_else(|| panic!("no plots in {r}")),
         );
-        for name in ["cone.png", "reference.png", "relative.png", "absolute.png", "track.png"] {
+        for name in [
+            "cone.png",
+            "reference.png",
+            "relative.png",
+            "absolute.png",
+            "track.png",
+        ] {
             let png = std::fs::read(plots.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name} is not a PNG");
             let w = u32::from_be_bytes([png[16], png[17], png[18], png[19]]);
@@ -159,14 +165,21 @@ fn demo_lands_on_a_carrier_flying_a_line() {
     assert_eq!(r["landed"], true, "{r}");
     assert_eq!(r["aborts"], 0, "{r}");
     let h = r["max_h_tf_m"].as_f64().unwrap_or(f64::NAN);
-    assert!(h < 0.17, "H_tf up to {h} m: off the platform's tolerance: {r}");
+    assert!(
+        h < 0.17,
+        "H_tf up to {h} m: off the platform's tolerance: {r}"
+    );
     // the carrier moved: its north position over the landing's frames spans metres
     let rec = perch_mcap::read_recording(r["recording"].as_str().expect("a recording"))
         .expect("the recording reads");
     let north: Vec<f64> = rec
         .messages("/mocap/frame")
         .iter()
-        .filter_map(|m| m.value.pointer("/bodies/0/position/0").and_then(Value::as_f64))
+        .filter_map(|m| {
+            m.value
+                .pointer("/bodies/0/position/0")
+                .and_then(Value::as_f64)
+        })
         .collect();
     let span = north.iter().cloned().fold(f64::MIN, f64::max)
         - north.iter().cloned().fold(f64::MAX, f64::min);

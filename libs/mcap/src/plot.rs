@@ -218,16 +218,21 @@ pub fn plot_with(
         });
     }
     let track = out_dir.join("track.png");
-    match draw_track(&track, &format!("Ground track of both vehicles (mocap), {law}"), &data) {
+    match draw_track(
+        &track,
+        &format!("Ground track of both vehicles (mocap), {law}"),
+        &data,
+    ) {
         Ok(true) => summary.figures.push(PlottedFigure {
             path: track,
             title: format!("Ground track of both vehicles (mocap), {law}"),
             width: WIDTH,
             height: TRACK_HEIGHT,
         }),
-        Ok(false) => summary
-            .skipped
-            .push(("track.png".to_string(), "no mocap frames in the window".to_string())),
+        Ok(false) => summary.skipped.push((
+            "track.png".to_string(),
+            "no mocap frames in the window".to_string(),
+        )),
         Err(cause) => {
             return Err(PlotError::Draw {
                 figure: track,
@@ -719,7 +724,10 @@ fn draw_track(path: &Path, title: &str, data: &Data) -> Result<bool, String> {
     // the same metres per pixel on both axes, with a margin, at least 1 m across
     let plot_w = f64::from(WIDTH - 120);
     let plot_h = f64::from(TRACK_HEIGHT - TITLE_HEIGHT - 80);
-    let span = ((e1 - e0) / plot_w).max((n1 - n0) / plot_h).max(1.0 / plot_h) * 1.1;
+    let span = ((e1 - e0) / plot_w)
+        .max((n1 - n0) / plot_h)
+        .max(1.0 / plot_h)
+        * 1.1;
     let (ec, nc) = ((e0 + e1) / 2.0, (n0 + n1) / 2.0);
     let (ex, ny) = (span * plot_w / 2.0, span * plot_h / 2.0);
     let root = BitMapBackend::new(path, (WIDTH, TRACK_HEIGHT)).into_drawing_area();

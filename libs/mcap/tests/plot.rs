@@ -144,7 +144,13 @@ fn plots_of_a_synthetic_landing_exist_have_their_size_and_show_the_curves() {
         .collect();
     assert_eq!(
         names,
-        ["cone.png", "reference.png", "relative.png", "absolute.png", "track.png"]
+        [
+            "cone.png",
+            "reference.png",
+            "relative.png",
+            "absolute.png",
+            "track.png"
+        ]
     );
     let track = image::open(&summary.figures[4].path)
         .expect("a valid PNG")

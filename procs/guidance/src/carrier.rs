@@ -288,7 +288,11 @@ impl CarrierConfig {
             return Some(("carrier.speed_mps", self.speed_mps, "must be 0 to 2 m/s"));
         }
         if !within(self.accel_mps2, 0.1, 3.0) {
-            return Some(("carrier.accel_mps2", self.accel_mps2, "must be 0.1 to 3 m/s²"));
+            return Some((
+                "carrier.accel_mps2",
+                self.accel_mps2,
+                "must be 0.1 to 3 m/s²",
+            ));
         }
         if !within(self.length_m, 1.0, 12.0) {
             return Some(("carrier.length_m", self.length_m, "must be 1 to 12 m"));
@@ -322,7 +326,11 @@ impl CarrierConfig {
             ));
         }
         if !within(self.abort_back_m, 0.0, 5.0) {
-            return Some(("carrier.abort_back_m", self.abort_back_m, "must be 0 to 5 m"));
+            return Some((
+                "carrier.abort_back_m",
+                self.abort_back_m,
+                "must be 0 to 5 m",
+            ));
         }
         if !within(self.sync_gain, 0.0, 5.0) {
             return Some(("carrier.sync_gain", self.sync_gain, "must be 0 to 5 1/s"));
@@ -364,7 +372,11 @@ mod tests {
             let (a, m, b) = (c.at(HOVER, t - h), c.at(HOVER, t), c.at(HOVER, t + h));
             for k in 0..3 {
                 let dv = (b.p[k] - a.p[k]) / (2.0 * h);
-                assert!((dv - m.v[k]).abs() < 1e-3, "t {t} axis {k}: {dv} vs {}", m.v[k]);
+                assert!(
+                    (dv - m.v[k]).abs() < 1e-3,
+                    "t {t} axis {k}: {dv} vs {}",
+                    m.v[k]
+                );
             }
             t += 0.0137;
         }
@@ -489,6 +501,9 @@ mod tests {
             assert_eq!(c.invalid().map(|i| i.0), Some(key), "{c:?}");
         }
         assert_eq!(CarrierConfig::default().invalid(), None);
-        assert!("square".parse::<PathKind>().unwrap_err().contains("hover, line or circle"));
+        assert!("square"
+            .parse::<PathKind>()
+            .unwrap_err()
+            .contains("hover, line or circle"));
     }
 }

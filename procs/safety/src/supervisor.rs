@@ -520,9 +520,7 @@ impl Supervisor {
             self.anchor.target_accel = a
                 .map(|s| s.vehicles[BODY_TARGET])
                 .filter(|v| {
-                    v.type_mask == TYPE_MASK_FEED_FORWARD
-                        && v.is_finite()
-                        && v.accel[2] != 0.0
+                    v.type_mask == TYPE_MASK_FEED_FORWARD && v.is_finite() && v.accel[2] != 0.0
                 })
                 .map(|v| [0.0, 0.0, v.accel[2]]);
         }

@@ -730,11 +730,19 @@ fn a_hold_brakes_a_moving_carrier_along_its_velocity() {
     assert_eq!(c.accel, [-1.0, 0.0, -0.5]);
     assert_eq!(c.type_mask, 2048);
     let c = at(&mut s, 0.5);
-    assert!((c.position[0] - (TGT[0] + 0.375)).abs() < 1e-9, "{:?}", c.position);
+    assert!(
+        (c.position[0] - (TGT[0] + 0.375)).abs() < 1e-9,
+        "{:?}",
+        c.position
+    );
     assert!((c.velocity[0] - 0.5).abs() < 1e-9);
     // at rest after v / b = 1 s, v² / 2b = 0.5 m on, the wake's part still fed forward
     let c = at(&mut s, 2.0);
-    assert!((c.position[0] - (TGT[0] + 0.5)).abs() < 1e-9, "{:?}", c.position);
+    assert!(
+        (c.position[0] - (TGT[0] + 0.5)).abs() < 1e-9,
+        "{:?}",
+        c.position
+    );
     assert_eq!((c.position[1], c.position[2]), (TGT[1], TGT[2]));
     assert_eq!(c.velocity, [0.0; 3]);
     assert_eq!(c.accel, [0.0, 0.0, -0.5]);

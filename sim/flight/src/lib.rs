@@ -502,8 +502,8 @@ impl Flight {
                 if let Some(s) = self.publish(raw) {
                     self.link_messages += 1;
                     let link = self.latency.link_delay_ns(self.link_messages);
-                    let at = (due + VISION_LATENCY_NS + link)
-                        .max(self.vision.back().map_or(0, |v| v.0));
+                    let at =
+                        (due + VISION_LATENCY_NS + link).max(self.vision.back().map_or(0, |v| v.0));
                     self.vision.push_back((at, s));
                 }
             }

@@ -842,7 +842,8 @@ pub fn summarize(trial: &Trial, runs: &[Run], seed: u64) -> Summary {
         t_land_s: Stats::of(runs.iter().filter_map(|r| r.t_land_s)),
         touchdown_speed_mps: Stats::of(runs.iter().filter_map(|r| r.touchdown_speed_mps)),
         follower_descent_at_contact_mps: Stats::of(
-            runs.iter().filter_map(|r| r.follower_descent_at_contact_mps),
+            runs.iter()
+                .filter_map(|r| r.follower_descent_at_contact_mps),
         ),
         carrier_climb_at_contact_mps: Stats::of(
             runs.iter().filter_map(|r| r.carrier_climb_at_contact_mps),

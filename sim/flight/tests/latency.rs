@@ -39,7 +39,10 @@ fn commands_reach_the_vehicles_after_the_link_delay_and_in_order() {
     assert!(sent.len() > 50, "{} commands", sent.len());
     let mut delays = Vec::new();
     for w in sent.windows(2) {
-        assert!(w[0].t_ns <= w[1].t_ns, "a command overtook the one before it");
+        assert!(
+            w[0].t_ns <= w[1].t_ns,
+            "a command overtook the one before it"
+        );
     }
     // origin: the guidance tick of the setpoint (safety repeats a 50 Hz setpoint on the tick
     // after it, so the first command of each origin left at that tick)

@@ -57,11 +57,19 @@ fn a_landing_on_a_line_waits_for_a_straight_leg_and_lands_on_the_platform() {
     f.to_ready(Law::JerkLimited).unwrap();
     // ready: the carrier sets off from rest at the hover point
     f.for_s(2.0, |_| {});
-    assert!(carrier_speed(&f) > 0.8, "the carrier flies: {}", carrier_speed(&f));
+    assert!(
+        carrier_speed(&f) > 0.8,
+        "the carrier flies: {}",
+        carrier_speed(&f)
+    );
     // 2 s into the first leg (4 m at 1 m/s: braking from 4 s) the landing cannot fit: it waits
     f.op(OperatorOp::Land, Law::JerkLimited).unwrap();
     f.for_s(1.0, |_| {});
-    assert_eq!(f.g.phase(), Phase::Ready, "the landing waits for the next leg");
+    assert_eq!(
+        f.g.phase(),
+        Phase::Ready,
+        "the landing waits for the next leg"
+    );
     f.until("the landing starts", |f| f.g.phase() == Phase::Landing)
         .unwrap();
     // it started at the reversal, the whole return leg ahead (the line runs 4 m either side
@@ -85,7 +93,11 @@ fn a_landing_on_a_circle_lands_on_the_platform() {
     f.for_s(3.0, |_| {});
     f.op(OperatorOp::Land, Law::JerkLimited).unwrap();
     f.for_s(0.05, |_| {});
-    assert_eq!(f.g.phase(), Phase::Landing, "a circle has no reversal to wait for");
+    assert_eq!(
+        f.g.phase(),
+        Phase::Landing,
+        "a circle has no reversal to wait for"
+    );
     let (h, off) = land(&mut f);
     assert!(!off && h < 0.12, "H_tf at contact {h}, off {off}");
 }
@@ -131,10 +143,16 @@ fn an_abort_on_the_moving_carrier_climbs_up_and_back_along_its_path() {
     });
     assert_eq!(f.g.phase(), Phase::Abort);
     assert!(fastest > 0.8, "the carrier flies on: {fastest} m/s at most");
-    assert!(max_across < 0.15, "never across the path: {max_across} m east-west");
+    assert!(
+        max_across < 0.15,
+        "never across the path: {max_across} m east-west"
+    );
     // (guidance's abort brakes the descent at the ramps' 0.5 m/s², as over a hovering carrier)
     assert!(min_z_r > 0.05, "never down to the deck: z_r {min_z_r}");
-    assert!(behind < -0.5, "behind the carrier along its path: {behind} m");
+    assert!(
+        behind < -0.5,
+        "behind the carrier along its path: {behind} m"
+    );
     f.for_s(1.5, |_| {});
     assert!(f.true_z_r() > 1.0, "up: z_r {}", f.true_z_r());
 }
@@ -149,11 +167,16 @@ fn safetys_abort_stops_the_carrier_and_climbs_the_follower_straight_up() {
     let mut min_z_r = f64::INFINITY;
     f.for_s(5.0, |f| {
         let b = f.arena.truth().bodies;
-        max_across = max_across.max((b[BODY_FOLLOWER].position[1] - b[BODY_TARGET].position[1]).abs());
+        max_across =
+            max_across.max((b[BODY_FOLLOWER].position[1] - b[BODY_TARGET].position[1]).abs());
         min_z_r = min_z_r.min(f.true_z_r());
     });
     assert!(max_across < 0.15, "never across the path: {max_across} m");
     assert!(min_z_r > 0.3, "never down to the deck: z_r {min_z_r}");
-    assert!(carrier_speed(&f) < 0.15, "the carrier stopped: {}", carrier_speed(&f));
+    assert!(
+        carrier_speed(&f) < 0.15,
+        "the carrier stopped: {}",
+        carrier_speed(&f)
+    );
     assert!(f.true_z_r() > 1.0, "up: z_r {}", f.true_z_r());
 }

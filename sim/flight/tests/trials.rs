@@ -116,7 +116,10 @@ fn the_command_line_parses_and_refuses_clearly() {
         (vec!["--law", "fast"], "unknown Law `fast`"),
         (vec!["--feed-forward", "yes"], "expected on or off"),
         (vec!["--turbulence", "some"], "expected on or off"),
-        (vec!["--carrier-path", "square"], "expected hover, line or circle"),
+        (
+            vec!["--carrier-path", "square"],
+            "expected hover, line or circle",
+        ),
         (vec!["--carrier-speed", "3"], "from 0 to 2 m/s"),
         (vec!["--preset", "lab"], "expected one of default, paper"),
         (vec!["--runs", "0"], "--runs"),
@@ -274,13 +277,21 @@ fn the_touchdown_speed_is_the_follower_descent_plus_the_carrier_climb() {
             r.carrier_climb_at_contact_mps.unwrap(),
         );
         // 0-10 ms apart: within what 10 ms of contact-free flight changes
-        assert!((v - (f + c)).abs() < 0.03, "run {}: {v} vs {f} + {c}", r.run);
+        assert!(
+            (v - (f + c)).abs() < 0.03,
+            "run {}: {v} vs {f} + {c}",
+            r.run
+        );
     }
     let big = |s: &perch_flight::trials::Summary| {
         let c = s.carrier_climb_at_contact_mps;
         c.max.unwrap().max(-c.p50.unwrap())
     };
-    assert!(big(&s_off) < 0.02, "a steady wake: {:?}", s_off.carrier_climb_at_contact_mps);
+    assert!(
+        big(&s_off) < 0.02,
+        "a steady wake: {:?}",
+        s_off.carrier_climb_at_contact_mps
+    );
     assert!(
         big(&s_on) > big(&s_off),
         "turbulence moves the carrier: {:?} vs {:?}",
@@ -295,7 +306,14 @@ fn a_carrier_on_a_line_is_in_the_json_and_is_landed_on() {
     let t = Trial::new(Law::JerkLimited, None, default_preset()).with_carrier(PathKind::Line, 0.5);
     let runs = run_trials(&[t], 4, 2, 2, false);
     let s = summarize(&t, &runs[0], 2);
-    assert_eq!((s.carrier_path.as_str(), s.carrier_speed_mps), ("line", 0.5));
+    assert_eq!(
+        (s.carrier_path.as_str(), s.carrier_speed_mps),
+        ("line", 0.5)
+    );
     assert_eq!(s.landed, 4, "{:?}", runs[0]);
-    assert!(s.h_tf_at_contact_m.max.unwrap() < 0.17, "{:?}", s.h_tf_at_contact_m);
+    assert!(
+        s.h_tf_at_contact_m.max.unwrap() < 0.17,
+        "{:?}",
+        s.h_tf_at_contact_m
+    );
 }

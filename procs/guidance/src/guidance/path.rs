@@ -254,10 +254,7 @@ impl Guidance {
         self.path_running().then(|| {
             let p = self.path_sample();
             let k = self.cfg.carrier.follower_drag_per_s;
-            (
-                [p.v[0], p.v[1]],
-                [p.a[0] + k * p.v[0], p.a[1] + k * p.v[1]],
-            )
+            ([p.v[0], p.v[1]], [p.a[0] + k * p.v[0], p.a[1] + k * p.v[1]])
         })
     }
 
@@ -320,7 +317,8 @@ impl Guidance {
         // through a reversal (the carrier braking and re-accelerating) the follower lags by its
         // own response: judged on the straight only
         let pt = self.path_sample();
-        let turning = pt.a[0].hypot(pt.a[1]) > SYNC_STEADY_MPS2 && self.cfg.carrier.path == crate::PathKind::Line;
+        let turning = pt.a[0].hypot(pt.a[1]) > SYNC_STEADY_MPS2
+            && self.cfg.carrier.path == crate::PathKind::Line;
         if !settled && !turning {
             self.settle_ticks += 1;
             // a moment's excursion (a gust) is not a lost station: 1 s of it is
@@ -375,7 +373,8 @@ impl Guidance {
         if left.is_infinite() {
             return true;
         }
-        let need = Self::predicted_landing_s(law, z_r, dz_r, self.dt) + self.cfg.carrier.straight_margin_s;
+        let need =
+            Self::predicted_landing_s(law, z_r, dz_r, self.dt) + self.cfg.carrier.straight_margin_s;
         if left >= need {
             self.pending_land = None;
             return true;

@@ -55,7 +55,11 @@ impl Guidance {
             // (on a moving carrier with its velocity: the follower rides the deck)
             (Phase::Touchdown, _) => {
                 let v = self.path_feed_forward().map_or([0.0; 2], |(v, _)| v);
-                ([n, e, d + self.press_now], [v[0], v[1], 0.0], [ah[0], ah[1], ge])
+                (
+                    [n, e, d + self.press_now],
+                    [v[0], v[1], 0.0],
+                    [ah[0], ah[1], ge],
+                )
             }
             (_, Some(t)) => (
                 [n, e, d + t.depth],
