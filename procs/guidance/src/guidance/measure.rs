@@ -179,7 +179,7 @@ impl Guidance {
                 Some((v, a)) => {
                     let f = self.target_filtered.unwrap_or(p);
                     let t = self.prediction_s();
-                    let ta = self.frame_age_s + self.cfg.carrier.predict_ms as f64 * 1e-3;
+                    let ta = self.ahead_s();
                     let s = self.sync_offset();
                     [
                         f[0] + v[0] * t + 0.5 * a[0] * ta * ta + s[0],

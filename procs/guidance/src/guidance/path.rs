@@ -261,7 +261,13 @@ impl Guidance {
     /// How far ahead the carrier's measured position is predicted, s: the filter's lag, the
     /// frame's age at the tick and `predict_ms`.
     pub(super) fn prediction_s(&self) -> f64 {
-        self.cfg.target_filter_s + self.frame_age_s + self.cfg.carrier.predict_ms as f64 * 1e-3
+        self.cfg.target_filter_s + self.ahead_s()
+    }
+
+    /// How far ahead of the frame a set-point acts, s: the frame's age at the tick and
+    /// `predict_ms` (the link and PX4).
+    pub(super) fn ahead_s(&self) -> f64 {
+        self.frame_age_s + self.cfg.carrier.predict_ms as f64 * 1e-3
     }
 
     /// Landed on the moving carrier: the carrier on its path, the follower's set-point on its

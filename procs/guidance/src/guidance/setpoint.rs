@@ -197,7 +197,7 @@ impl Guidance {
                     // acts (the frame's age and predict_ms on at the path's velocity), or the
                     // lead would count the follower's own motion as an error
                     let (vh, _) = self.path_feed_forward().unwrap_or(([0.0; 2], [0.0; 2]));
-                    let ahead = self.prediction_s() - self.cfg.target_filter_s;
+                    let ahead = self.ahead_s();
                     let k = self.cfg.chase_gain;
                     position[0] += k * (position[0] - (fp[0] + vh[0] * ahead));
                     position[1] += k * (position[1] - (fp[1] + vh[1] * ahead));
