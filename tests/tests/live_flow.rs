@@ -1,6 +1,7 @@
 //! The README's live flow, exactly as a user types it, against the shipped pipeline.toml (only
 //! its namespace and ports isolated): `perch up`, `perch start`, wait for phase `ready`,
-//! `perch land --law jerk-limited --wait`, `perch stop`, `perch down`. The landing must land.
+//! `perch land --law jerk-limited --wait`, `perch stop`, `perch down`. The landing must land,
+//! and `perch status` shows guidance's loop locked to the frames.
 
 use perch_common::{Inlet, PerchNode};
 use perch_ipc::{Phase, Setpoint, Topic};
@@ -29,6 +30,32 @@ fn the_readme_live_flow_lands_with_the_shipped_launch_file() {
     wait_until(Duration::from_secs(90), "phase ready", || {
         phase() == Some(Phase::Ready)
     });
+    // guidance's loop locked to the arena's frames, as `perch status` says (text and JSON)
+    let mut status = String::new();
+    wait_until(
+        Duration::from_secs(20),
+        "perch status: frame lock locked",
+        || {
+            let (code, out) = up.perch(&["status", "--json"]);
+            let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap_or_default();
+            status = out;
+            code == 0 && v["frame_lock"]["state"] == "locked"
+        },
+    );
+    println!("perch status --json: {status}");
+    let (code, out) = up.perch(&["status"]);
+    assert_eq!(code, 0, "status: {out}");
+    let line = out
+        .lines()
+        .find(|l| l.contains("frame lock"))
+        .unwrap_or_else(|| panic!("no frame-lock line in perch status:\n{out}"));
+    println!("perch status: {line}");
+    assert!(
+        ["locked", "locking", "free-running"]
+            .iter()
+            .any(|s| line.contains(&format!("frame lock {s} "))),
+        "{line}"
+    );
     let (code, out) = up.perch(&["land", "--law", "jerk-limited", "--wait", "--json"]);
     println!("perch land -> {code}: {out}");
     assert_eq!(code, 0, "land: {out}\n{}", up.log());

@@ -122,6 +122,16 @@ impl PeriodicTimer {
         early: impl FnOnce(u64),
         mut ready: impl FnMut() -> bool,
     ) -> Tick {
+        self.wait_then_blocking(early, |deadline| {
+            spin_until(|| (ready() || now_ns() >= deadline).then_some(()), deadline);
+        })
+    }
+    /// Like [`wait_then_until`](Self::wait_then_until), but the lead's wait to the deadline is
+    /// `block(deadline_ns)`, which returns when the tick may start: when its input arrived
+    /// (the tick starts there), at the deadline at the latest. A blocking wait (an event's
+    /// socket) instead of the spin leaves the CPU to the input's producer. `block` runs only in
+    /// the spin lead; with none the timer sleeps to the deadline.
+    pub fn wait_then_blocking(&mut self, early: impl FnOnce(u64), block: impl FnOnce(u64)) -> Tick {
         let mut skipped = 0;
         let now = now_ns();
         let deadline = self.next_deadline_ns();
@@ -134,7 +144,7 @@ impl PeriodicTimer {
         if self.spin_lead_ns > 0 {
             sleep_until_ns(deadline - self.spin_lead_ns);
             early(self.next);
-            spin_until(|| (ready() || now_ns() >= deadline).then_some(()), deadline);
+            block(deadline);
         } else {
             sleep_until_ns(deadline);
             early(self.next);

@@ -282,6 +282,42 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
     pub fn wait_event(&self, timeout: std::time::Duration) -> bool {
         matches!(self.listener.timed_wait(|_| {}, timeout), Ok(n) if n > 0)
     }
+    /// Blocks until `ready()` holds or CLOCK_MONOTONIC passes `deadline_ns`, woken by the
+    /// topic's notifications; true if `ready()` held. The wait is a `ppoll` on the listener's
+    /// socket with a nanosecond timeout (the listener's own timed wait sets `SO_RCVTIMEO`,
+    /// which the kernel rounds up to its tick, milliseconds), so the deadline is kept to the
+    /// timer's precision. Call [`drain_events`](Self::drain_events) first if older
+    /// notifications must not end the wait early.
+    pub fn wait_until(&self, deadline_ns: u64, ready: impl Fn() -> bool) -> bool {
+        // SAFETY: the descriptor belongs to the listener, which outlives this call; it is
+        // only polled, never closed or read here
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        loop {
+            if ready() {
+                return true;
+            }
+            let now = crate::now_ns();
+            if now >= deadline_ns {
+                return false;
+            }
+            let left = deadline_ns - now;
+            let ts = libc::timespec {
+                tv_sec: (left / 1_000_000_000) as libc::time_t,
+                tv_nsec: (left % 1_000_000_000) as libc::c_long,
+            };
+            let mut pfd = libc::pollfd {
+                fd,
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            // SAFETY: one valid pollfd and a valid timespec, no signal mask
+            let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+            if r > 0 {
+                self.drain_events();
+            }
+            // 0: the deadline passed; < 0: a signal (EINTR); the loop checks both
+        }
+    }
 }
 
 /// A WaitSet with iceoryx2's signal handling off.

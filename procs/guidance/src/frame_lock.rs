@@ -25,8 +25,11 @@ use serde::Deserialize;
 pub struct FrameLockConfig {
     /// Lock the grid to the frames (default true; false: free-running).
     pub enabled: bool,
-    /// Each tick starts this long after the frame it uses is expected, us (default 300: the
-    /// frame's arrival jitter on this machine, p99, is 100-250 us).
+    /// Each tick's deadline is this long after the frame it uses is expected, us (default
+    /// 2000). A locked tick starts when its frame arrives, so the margin is not the frame's
+    /// age: it is how late a frame may come and still be used. On a busy 2-core host frames
+    /// come up to 1-2 ms after their expected time; with 300 us about 1.5 % of the ticks ran
+    /// on the frame before, with 2000 none in the same bench.
     pub margin_us: u64,
     /// The grid moves at most this much per tick, us (default 20: from the worst phase, half a
     /// period, locked in 2.5 s).
@@ -40,18 +43,35 @@ pub struct FrameLockConfig {
     pub locked_within_us: u64,
     /// No frame for this long: free-running, ms (default 50).
     pub lost_after_ms: u64,
+    /// How a locked tick waits for its frame in the `2 margin_us` before its deadline
+    /// (default "event").
+    pub wait: FrameWait,
+}
+
+/// How a locked tick waits for its frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrameWait {
+    /// Blocked on the frame's event (mocap notifies after each publish): the CPU stays free
+    /// for mocap and the kernel's delivery of the NatNet datagram; the wake-up costs an event
+    /// hop (tens of microseconds).
+    Event,
+    /// Spin-polling the frame's service: the frame is seen within microseconds, but the spin
+    /// holds a core for up to `2 margin_us` a tick.
+    Spin,
 }
 
 impl Default for FrameLockConfig {
     fn default() -> Self {
         Self {
             enabled: true,
-            margin_us: 300,
+            margin_us: 2000,
             max_slew_us: 20,
             gain: 0.1,
             lock_after_frames: 20,
             locked_within_us: 150,
             lost_after_ms: 50,
+            wait: FrameWait::Event,
         }
     }
 }

@@ -1,11 +1,11 @@
 //! The 100 Hz loop of the process: the only part of the crate that does I/O.
 
 use crate::config::GuidanceConfig;
-use crate::frame_lock::{FrameLock, LockState};
+use crate::frame_lock::{FrameLock, FrameWait, LockState};
 use crate::guidance::{Guidance, TakeOver};
 use crate::laws::Law;
 use perch_common::{
-    now_ns, Figures, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
+    now_ns, spin_until, Figures, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
 };
 use perch_ipc::{
     FeedForward, Law as WireLaw, MocapFrame, OperatorOp, OperatorRequest, RequestOutcome, Setpoint,
@@ -47,9 +47,11 @@ pub fn run(
 ) -> Result<RunSummary, RunError> {
     cfg.rt.apply(PROCESS);
     let node = PerchNode::new(PROCESS, ns)?;
-    // Readers, not inlets: guidance runs on its timer and never waits for an input, so it
-    // takes no notifications (no event-socket reads in a tick, none sent to it).
-    let frames = node.reader::<MocapFrame>(Topic::Frame)?;
+    // Readers, not inlets: guidance runs on its timer and never waits for these inputs, so
+    // it takes no notifications from them (no event-socket reads in a tick, none sent to
+    // it). The frames are the exception: a locked tick blocks on their event for its frame.
+    let frames = node.inlet::<MocapFrame>(Topic::Frame)?;
+    let wait_on_event = cfg.frame_lock.wait == FrameWait::Event;
     let verdicts = node.reader::<Verdict>(Topic::Verdict)?;
     let vehicles = node.reader::<VehicleStatus>(Topic::Vehicles)?;
     let operator = node.reader_buffered::<OperatorRequest>(Topic::Operator, 16)?;
@@ -114,8 +116,10 @@ pub fn run(
         // a frame that came before the tick's window is taken at the wake, so that only a
         // fresh one starts the tick early (a stale one would start every tick before its frame)
         let mut early_frame = None;
-        let tick = timer.wait_then_until(
+        let tick = timer.wait_then_blocking(
             |index| {
+                // the notifications of the frames taken here must not end the wait
+                frames.drain_events();
                 early_frame = frames.latest();
                 if index.is_multiple_of(cfg.setpoint_every) {
                     // the setpoint's sample too, so the loan's cost is off the path (a failed
@@ -170,7 +174,14 @@ pub fn run(
                     });
                 }
             },
-            || locked && frames.has_samples(),
+            |deadline| {
+                if locked && wait_on_event {
+                    frames.wait_until(deadline, || frames.has_samples());
+                } else {
+                    let ready = || locked && frames.has_samples();
+                    spin_until(|| (ready() || now_ns() >= deadline).then_some(()), deadline);
+                }
+            },
         );
         let t0 = now_ns();
         wake.record(tick.lateness_ns);

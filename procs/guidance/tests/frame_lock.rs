@@ -79,7 +79,8 @@ fn from_the_worst_phase_it_locks_the_ticks_the_margin_after_their_frames() {
         largest <= (cfg.max_slew_us * 1000) as i64,
         "a slew of {largest} ns"
     );
-    // the last 5 s: every tick used a frame the margin (300 us) old, give or take the jitter
+    // the last 5 s: every tick used a frame the margin old, give or take the jitter
+    let margin = cfg.margin_us * 1000;
     let mut tail: Vec<u64> = ages[500..].iter().map(|a| a.expect("frames")).collect();
     let med = p50(&mut tail);
     let worst = *tail.iter().max().unwrap_or(&0);
@@ -88,8 +89,11 @@ fn from_the_worst_phase_it_locks_the_ticks_the_margin_after_their_frames() {
         med / 1000,
         worst / 1000
     );
-    assert!(med > 200_000 && med < 400_000, "p50 {med} ns");
-    assert!(worst < 1_000_000, "max {worst} ns");
+    assert!(
+        med.abs_diff(margin) < 100_000,
+        "p50 {med} ns, margin {margin} ns"
+    );
+    assert!(worst < margin + 700_000, "max {worst} ns");
     // free-running the same frames are 5 ms old
     let off = FrameLockConfig {
         enabled: false,
@@ -126,7 +130,11 @@ fn a_clock_rate_offset_is_taken_up_and_the_lock_holds() {
     assert_eq!(lock.state(), LockState::Locked);
     let mut tail: Vec<u64> = ages[1500..].iter().map(|a| a.expect("frames")).collect();
     let med = p50(&mut tail);
-    assert!(med > 150_000 && med < 450_000, "p50 {med} ns");
+    let margin = cfg.margin_us * 1000;
+    assert!(
+        med.abs_diff(margin) < 150_000,
+        "p50 {med} ns, margin {margin} ns"
+    );
 }
 
 #[test]
@@ -151,7 +159,8 @@ fn dropped_frames_are_counted_and_never_hold_a_tick() {
         .map(|a| a.expect("frames"))
         .max()
         .unwrap_or(0);
-    assert!(oldest > P && oldest < P + 1_000_000, "{oldest} ns");
+    let margin = cfg.margin_us * 1000;
+    assert!(oldest > P && oldest < P + margin + 700_000, "{oldest} ns");
 }
 
 #[test]

@@ -161,7 +161,8 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
 
     // the tick grid: consecutive setpoints are two periods apart (a multiple after a stall), as
     // their tick indices say; the frame lock moves the grid by at most its slew (20 us a tick),
-    // and a locked tick starts when its frame arrives, up to two margins (0.6 ms) early
+    // and a locked tick starts when its frame arrives, up to two margins early
+    let early_ns = 2 * perch_guidance::FrameLockConfig::default().margin_us as i64 * 1000;
     let mut near = 0;
     let mut pairs = 0;
     for w in got.windows(2) {
@@ -174,7 +175,7 @@ fn the_process_publishes_setpoints_at_50_hz_on_the_tick_grid() {
         assert!(k >= 2 && k % 2 == 0, "ticks {} -> {}", w[0].tick, w[1].tick);
         let off = d - (k * 10_000_000) as i64;
         assert!(
-            off.abs() < 1_000_000,
+            off.abs() < early_ns + 100_000,
             "tick_ns spacing {d} ns over {k} ticks"
         );
         near += (off.abs() < 100_000) as usize;
