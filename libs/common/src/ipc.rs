@@ -312,10 +312,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Inlet<T> {
             };
             // SAFETY: one valid pollfd and a valid timespec, no signal mask
             let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-            if r > 0 {
+            // woken: the input is checked first, the notifications drained only if it is
+            // not there (the caller drains before its next wait); 0: the deadline passed;
+            // < 0: a signal (EINTR); the loop checks all three
+            if r > 0 && !ready() {
                 self.drain_events();
             }
-            // 0: the deadline passed; < 0: a signal (EINTR); the loop checks both
         }
     }
 }

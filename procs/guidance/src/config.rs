@@ -656,6 +656,13 @@ impl GuidanceConfig {
                 return bad(key, v.to_string(), "must be at most a fraction of the period (margin half, slew a tenth, lock band a quarter; lost_after_ms 10 s)");
             }
         }
+        if fl.spin_us > fl.margin_us {
+            return bad(
+                "frame_lock.spin_us",
+                fl.spin_us.to_string(),
+                "must be at most margin_us (the spin is a window around the frame's expected arrival, inside the tick's wait)",
+            );
+        }
         if !(fl.gain.is_finite() && fl.gain > 0.0 && fl.gain <= 1.0) {
             return bad("frame_lock.gain", fl.gain.to_string(), "must be in (0, 1]");
         }

@@ -9,6 +9,7 @@
 //! and a small integral term (the integral takes up the rate difference of the two clocks).
 //!
 //! Once locked, a tick wakes `2 margin_us` before its deadline and starts as soon as its frame
+//! (seen by a spin-poll within `spin_us` of its expected arrival, by its event outside that)
 //! arrives (at the deadline at the latest), so the frame it uses is microseconds old, not the
 //! margin. Only the deadlines move: the tick indices, and so the integration's exact dt, go on
 //! as they were. A late or missing frame never delays a tick (the tick runs with the last frame, and it
@@ -43,22 +44,17 @@ pub struct FrameLockConfig {
     pub locked_within_us: u64,
     /// No frame for this long: free-running, ms (default 50).
     pub lost_after_ms: u64,
-    /// How a locked tick waits for its frame in the `2 margin_us` before its deadline
-    /// (default "event").
-    pub wait: FrameWait,
-}
-
-/// How a locked tick waits for its frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum FrameWait {
-    /// Blocked on the frame's event (mocap notifies after each publish): the CPU stays free
-    /// for mocap and the kernel's delivery of the NatNet datagram; the wake-up costs an event
-    /// hop (tens of microseconds).
-    Event,
-    /// Spin-polling the frame's service: the frame is seen within microseconds, but the spin
-    /// holds a core for up to `2 margin_us` a tick.
-    Spin,
+    /// How a locked tick waits for its frame, us (default 0): it spin-polls the frame's
+    /// service from `spin_us` before the frame's expected arrival to `spin_us` after it (where
+    /// nearly every frame comes, so it is seen within microseconds), and outside that window
+    /// waits blocked on the frame's event (mocap notifies after each publish; the wake-up
+    /// costs an event hop, tens of microseconds) so that a late frame is still caught up to
+    /// the deadline without holding a core. 0: only the event. Measured here (`perch
+    /// bench`, 20 s, two runs each): 250 us took the frame's age p50 from about 70 us to
+    /// 2 us and motion->setpoint p50 from about 200 to 145 us for 2 % of a core, but the
+    /// spin sits where the kernel delivers the frame and more frames came too late for their
+    /// tick (58 and 4 set-points from the frame before, against 0 and 18).
+    pub spin_us: u64,
 }
 
 impl Default for FrameLockConfig {
@@ -71,7 +67,7 @@ impl Default for FrameLockConfig {
             lock_after_frames: 20,
             locked_within_us: 150,
             lost_after_ms: 50,
-            wait: FrameWait::Event,
+            spin_us: 0,
         }
     }
 }

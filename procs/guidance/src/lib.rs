@@ -149,7 +149,7 @@ pub use config::{
     WakeConfig, SECTION,
 };
 pub use facts::{facts, FactsOutlet, FACTS_PERIOD_NS};
-pub use frame_lock::{FrameLock, FrameLockConfig, FrameWait, LockState};
+pub use frame_lock::{FrameLock, FrameLockConfig, LockState};
 pub use guidance::{Guidance, GuidanceCounters, LandRefused, LandingReport, NoTakeOver, TakeOver};
 pub use jerk::{integrate, velocity_change, JerkLimited, JerkLimits, Phase as JerkPhase, Profile};
 pub use laws::{

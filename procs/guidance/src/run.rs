@@ -1,11 +1,12 @@
 //! The 100 Hz loop of the process: the only part of the crate that does I/O.
 
 use crate::config::GuidanceConfig;
-use crate::frame_lock::{FrameLock, FrameWait, LockState};
+use crate::frame_lock::{FrameLock, LockState};
 use crate::guidance::{Guidance, TakeOver};
 use crate::laws::Law;
 use perch_common::{
-    now_ns, spin_until, Figures, PerchNode, PeriodicTimer, PublishError, Shutdown, StatsOutlet,
+    now_ns, sleep_until_ns, spin_until, Figures, PerchNode, PeriodicTimer, PublishError, Shutdown,
+    StatsOutlet,
 };
 use perch_ipc::{
     FeedForward, Law as WireLaw, MocapFrame, OperatorOp, OperatorRequest, RequestOutcome, Setpoint,
@@ -51,7 +52,9 @@ pub fn run(
     // it takes no notifications from them (no event-socket reads in a tick, none sent to
     // it). The frames are the exception: a locked tick blocks on their event for its frame.
     let frames = node.inlet::<MocapFrame>(Topic::Frame)?;
-    let wait_on_event = cfg.frame_lock.wait == FrameWait::Event;
+    let margin_ns = cfg.frame_lock.margin_us * 1000;
+    let spin_ns = cfg.frame_lock.spin_us * 1000;
+    let poll_lead_ns = cfg.rt.poll_lead_us * 1000;
     let verdicts = node.reader::<Verdict>(Topic::Verdict)?;
     let vehicles = node.reader::<VehicleStatus>(Topic::Vehicles)?;
     let operator = node.reader_buffered::<OperatorRequest>(Topic::Operator, 16)?;
@@ -175,11 +178,23 @@ pub fn run(
                 }
             },
             |deadline| {
-                if locked && wait_on_event {
-                    frames.wait_until(deadline, || frames.has_samples());
-                } else {
-                    let ready = || locked && frames.has_samples();
-                    spin_until(|| (ready() || now_ns() >= deadline).then_some(()), deadline);
+                if !locked {
+                    // free-running or locking: the tick starts at its deadline, woken
+                    // `poll_lead_us` before it to spin to it
+                    sleep_until_ns(deadline.saturating_sub(poll_lead_ns));
+                    spin_until(|| None::<()>, deadline);
+                    return;
+                }
+                // locked: the event until the frame's window, the spin through it, the event
+                // again up to the deadline
+                let ready = || frames.has_samples();
+                let expected = deadline.saturating_sub(margin_ns);
+                if frames.wait_until(expected.saturating_sub(spin_ns), ready) {
+                    return;
+                }
+                let spin_to = (expected + spin_ns).min(deadline);
+                if spin_until(|| ready().then_some(()), spin_to).is_none() {
+                    frames.wait_until(deadline, ready);
                 }
             },
         );

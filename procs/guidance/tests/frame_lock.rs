@@ -191,6 +191,7 @@ fn the_config_bounds_the_lock() {
         ("frame_lock.max_slew_us", |c| {
             c.frame_lock.max_slew_us = 5000
         }),
+        ("frame_lock.spin_us", |c| c.frame_lock.spin_us = 2001),
         ("frame_lock.gain", |c| c.frame_lock.gain = f64::NAN),
         ("frame_lock.gain", |c| c.frame_lock.gain = 0.0),
         ("frame_lock.lock_after_frames", |c| {
