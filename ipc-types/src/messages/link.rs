@@ -3,7 +3,7 @@
 
 use super::VEHICLES;
 use iceoryx2::prelude::ZeroCopySend;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 wire_enum!(
     /// Where the link's offboard protocol stands with one vehicle.
@@ -30,7 +30,7 @@ wire_enum!(
 );
 
 /// One vehicle as the link sees it.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct VehicleState {
     /// When the last HEARTBEAT arrived, CLOCK_MONOTONIC ns (0: never).
@@ -64,7 +64,7 @@ pub struct VehicleState {
 }
 
 /// `perch/v1/<ns>/link/vehicles`: both vehicles' status.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.VehicleStatus")]
 #[repr(C)]
 pub struct VehicleStatus {

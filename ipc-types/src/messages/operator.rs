@@ -2,7 +2,7 @@
 //! (`operator/request`), aged by the receiver's clock.
 
 use iceoryx2::prelude::ZeroCopySend;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 wire_enum!(
     /// What an [`OperatorRequest`] asks.
@@ -24,7 +24,7 @@ wire_enum!(
 );
 
 /// `perch/v1/<ns>/operator/request`: land, abort, hold, resume from the operator.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.OperatorRequest")]
 #[repr(C)]
 pub struct OperatorRequest {

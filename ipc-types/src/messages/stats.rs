@@ -3,10 +3,10 @@
 
 use super::Name;
 use iceoryx2::prelude::ZeroCopySend;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Figures of one loop or latency path, from a histogram kept since the process started.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct LoopFigures {
     /// What is measured, e.g. `wake`, `setpoint-latency`.
@@ -28,7 +28,7 @@ pub struct LoopFigures {
 }
 
 /// A named counter (malformed datagrams, rejections, holds, ...).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct Counter {
     /// What is counted.
@@ -44,7 +44,7 @@ pub const STATS_LOOPS: usize = 6;
 pub const STATS_COUNTERS: usize = 24;
 
 /// `perch/v1/<ns>/<process>/stats`: a process's figures at 1 Hz.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.ProcessStats")]
 #[repr(C)]
 pub struct ProcessStats {

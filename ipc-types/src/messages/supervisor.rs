@@ -4,13 +4,13 @@
 
 use super::Name;
 use iceoryx2::prelude::ZeroCopySend;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The number of processes the supervisor's status can carry.
 pub const MAX_PROCESSES: usize = 12;
 
 /// One supervised process.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 pub struct ProcessEntry {
     /// Its name in the launch file.
@@ -32,7 +32,7 @@ pub struct ProcessEntry {
 }
 
 /// `perch/v1/<ns>/supervisor/status`: what `perch up` runs, at 1 Hz and on every change.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.SupervisorStatus")]
 #[repr(C)]
 pub struct SupervisorStatus {
@@ -135,7 +135,7 @@ impl SupervisorControl {
 }
 
 /// `perch/v1/<ns>/bench/hop`: the payload of the bare one-hop baseline of `perch bench`.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("perch.v1.BenchHop")]
 #[repr(C)]
 pub struct BenchHop {
