@@ -33,6 +33,9 @@ pub enum ClientError {
     /// A bad argument.
     #[error("{0}")]
     Usage(String),
+    /// A command across hosts (`--remote`) failed.
+    #[error("{0}")]
+    Remote(String),
 }
 
 impl From<perch_operator::OperatorError> for ClientError {
@@ -113,8 +116,7 @@ fn verdict_json(v: &Verdict) -> Value {
     })
 }
 
-fn vehicles_json(v: &VehicleStatus) -> Value {
-    let now = now_ns();
+fn vehicles_json(v: &VehicleStatus, now: u64) -> Value {
     let names = ["target", "follower"];
     Value::Array(
         v.vehicles
@@ -130,6 +132,64 @@ fn vehicles_json(v: &VehicleStatus) -> Value {
             })
             .collect(),
     )
+}
+
+/// What `perch status` read from the pipeline (its own services, or a bridge's keys).
+#[derive(Debug, Clone, Default)]
+pub struct StatusSamples {
+    /// The supervisor's newest status.
+    pub supervisor: Option<SupervisorStatus>,
+    /// The newest stats of each process heard from.
+    pub stats: Vec<ProcessStats>,
+    /// Safety's newest verdict.
+    pub verdict: Option<Verdict>,
+    /// The link's newest vehicle status.
+    pub vehicles: Option<VehicleStatus>,
+    /// Guidance's newest setpoint.
+    pub setpoint: Option<Setpoint>,
+}
+
+/// The JSON of `perch status` from what was read; `now` is the pipeline host's
+/// CLOCK_MONOTONIC (ages and uptimes are differences on it), `node_alive` whether a process's
+/// iceoryx2 node is alive (None: not known from here).
+pub fn status_json(
+    ns: &str,
+    seen: &StatusSamples,
+    now: u64,
+    node_alive: impl Fn(&str) -> Option<bool>,
+) -> Value {
+    let procs: Vec<Value> = seen
+        .supervisor
+        .map(|s| {
+            s.processes()
+                .iter()
+                .map(|p| {
+                    json!({
+                        "name": p.name.as_str(), "pid": p.pid, "running": p.running != 0, "failed": p.failed != 0, "restarts": p.restarts,
+                        "last_exit": p.last_exit, "node_alive": node_alive(p.name.as_str()),
+                        "uptime_s": if p.running != 0 { json!(now.saturating_sub(p.started_ns) as f64 / 1e9) } else { Value::Null },
+                    })
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let guidance = seen.stats.iter().find(|s| s.process.as_str() == "guidance");
+    let phase = seen
+        .setpoint
+        .map(|s| Phase::try_from(s.phase).map(|p| p.as_str()).unwrap_or("?"));
+    let law = seen
+        .setpoint
+        .map(|s| Law::try_from(s.law).map(|p| p.as_str()).unwrap_or("?"));
+    json!({
+        "namespace": ns,
+        "supervisor": seen.supervisor.map(|s| json!({"pid": s.pid})),
+        "processes": procs,
+        "stats": seen.stats.iter().map(stats_json).collect::<Vec<_>>(),
+        "phase": phase, "law": law,
+        "frame_lock": guidance.map(frame_lock_json),
+        "safety": seen.verdict.as_ref().map(verdict_json),
+        "vehicles": seen.vehicles.as_ref().map(|v| vehicles_json(v, now)),
+    })
 }
 
 /// `perch status`: every process, its loops, the safety state and the vehicles.
@@ -176,37 +236,15 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
     }
     let nodes = alive_nodes();
     let prefix = format!("perch-{ns}-");
-    let node_alive = |name: &str| nodes.iter().any(|(n, _)| n == &format!("{prefix}{name}"));
-    let procs: Vec<Value> = sup_status
-        .map(|s| {
-            s.processes()
-                .iter()
-                .map(|p| {
-                    json!({
-                        "name": p.name.as_str(), "pid": p.pid, "running": p.running != 0, "failed": p.failed != 0, "restarts": p.restarts,
-                        "last_exit": p.last_exit, "node_alive": node_alive(p.name.as_str()),
-                        "uptime_s": if p.running != 0 { json!(now_ns().saturating_sub(p.started_ns) as f64 / 1e9) } else { Value::Null },
-                    })
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    let guidance = stats
-        .iter()
-        .filter_map(|(_, s)| s.as_ref())
-        .find(|s| s.process.as_str() == "guidance");
-    let phase = setpoint.map(|s| Phase::try_from(s.phase).map(|p| p.as_str()).unwrap_or("?"));
-    let law = setpoint.map(|s| Law::try_from(s.law).map(|p| p.as_str()).unwrap_or("?"));
-    let out = json!({
-        "namespace": ns,
-        "supervisor": sup_status.map(|s| json!({"pid": s.pid})),
-        "processes": procs,
-        "stats": stats.iter().filter_map(|(_, s)| s.as_ref().map(stats_json)).collect::<Vec<_>>(),
-        "phase": phase, "law": law,
-        "frame_lock": guidance.map(frame_lock_json),
-        "safety": verdict.as_ref().map(verdict_json),
-        "vehicles": vehicles.as_ref().map(vehicles_json),
-    });
+    let node_alive = |name: &str| Some(nodes.iter().any(|(n, _)| n == &format!("{prefix}{name}")));
+    let seen = StatusSamples {
+        supervisor: sup_status,
+        stats: stats.iter().filter_map(|(_, s)| *s).collect(),
+        verdict,
+        vehicles,
+        setpoint,
+    };
+    let out = status_json(ns, &seen, now_ns(), node_alive);
     if as_json {
         println!("{out}");
     } else {
@@ -219,7 +257,8 @@ pub fn status(ns: &str, as_json: bool) -> Result<i32, ClientError> {
     Ok(0)
 }
 
-fn print_status(v: &Value) {
+/// Prints a [`status_json`] as the tables of `perch status`.
+pub fn print_status(v: &Value) {
     println!("namespace {}", v["namespace"].as_str().unwrap_or("?"));
     println!(
         "{:<12} {:>8} {:>8} {:>8} {:>6} {:>9}",

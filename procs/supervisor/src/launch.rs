@@ -16,6 +16,7 @@ pub const KNOWN_SECTIONS: &[&str] = &[
     "arena",
     "recorder",
     "view",
+    "bridge",
     "demo",
     "preflight",
     "process",
@@ -253,6 +254,16 @@ pub fn isolate(
     t.entry("view")
         .or_insert_with(|| toml::Value::Table(Default::default()));
     set(&mut t, "view", "bind", format!("127.0.0.1:{view}").into());
+    // the bridge's Zenoh endpoint, when it has a section
+    if t.contains_key("bridge") {
+        let bridge = free_tcp_port()?;
+        set(
+            &mut t,
+            "bridge",
+            "listen",
+            toml::Value::Array(vec![format!("tcp/127.0.0.1:{bridge}").into()]),
+        );
+    }
     set(
         &mut t,
         "mocap",

@@ -32,13 +32,17 @@ mod launch;
 mod load;
 mod operator;
 mod preflight;
+mod remote;
 mod top;
 mod up;
 
 pub use bench::{
     hop_sender, mavlink2_ids, print_table as print_bench_table, run as bench, BenchError, BenchView,
 };
-pub use client::{control, echo, stats_json, status, wait_latest, ClientError, ECHO_TOPICS};
+pub use client::{
+    control, echo, print_status, stats_json, status, status_json, wait_latest, ClientError,
+    StatusSamples, ECHO_TOPICS,
+};
 pub use demo::{demo_landings, run as demo, DemoError, DemoOptions};
 pub use fault::{parse_body, parse_force, run as fault, spec_of as fault_spec, Injector};
 pub use launch::{
@@ -54,6 +58,9 @@ pub use preflight::{
     check_param, evaluate, mocap_expected, observe, probe_server, render as render_preflight,
     run as preflight, Expected, FactError, Item, MocapExpected, ObserveError, Observed,
     PreflightConfig, PreflightConfigError, PreflightError, ProbeError, ServerSeen, Status,
+};
+pub use remote::{
+    echo as echo_remote, operator as operator_remote, status as status_remote, Remote, RemoteError,
 };
 pub use top::run as top;
 pub use up::{run as up, UpError, STOP_GRACE};

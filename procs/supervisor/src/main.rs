@@ -13,7 +13,7 @@ use std::process::ExitCode;
     about = "perch: ground station for the air-to-air landing of multirotors"
 )]
 #[command(
-    after_help = "Examples:\n  perch up                      run pipeline.toml in the foreground\n  perch status --json           what runs, its loop figures, safety, vehicles\n  perch echo setpoint --count 5 --json\n  perch swap guidance -- perch-guidance --config other.toml\n  perch restart safety\n  perch bench --seconds 30"
+    after_help = "Examples:\n  perch up                      run pipeline.toml in the foreground\n  perch status --json           what runs, its loop figures, safety, vehicles\n  perch echo setpoint --count 5 --json\n  perch swap guidance -- perch-guidance --config other.toml\n  perch restart safety\n  perch bench --seconds 30\n  perch status --remote tcp/192.168.1.10:7447   another host, through its perch-bridge"
 )]
 struct Cli {
     /// The launch file.
@@ -25,6 +25,13 @@ struct Cli {
     /// Log level (RUST_LOG wins when set): error, warn, info, debug, trace.
     #[arg(long, global = true)]
     log_level: Option<String>,
+    /// A station's perch-bridge, tcp/HOST:PORT: status, echo and the operator's commands
+    /// read and ask it over Zenoh instead of this machine's services.
+    #[arg(long, global = true, value_name = "ENDPOINT")]
+    remote: Option<String>,
+    /// With --remote: a file whose first `user:password` line authenticates to the bridge.
+    #[arg(long, global = true, value_name = "FILE", requires = "remote")]
+    credentials: Option<PathBuf>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -35,7 +42,9 @@ enum Cmd {
     #[command(after_help = "Example:\n  perch up\n  perch up --config lab.toml --log-level debug")]
     Up,
     /// Show every process, its loop figures, the safety state and the vehicles.
-    #[command(after_help = "Example:\n  perch status\n  perch status --json | jq .safety")]
+    #[command(
+        after_help = "Example:\n  perch status\n  perch status --json | jq .safety\n  perch status --remote tcp/192.168.1.10:7447 --credentials ops.users"
+    )]
     Status {
         /// One JSON object instead of tables.
         #[arg(long)]
@@ -339,6 +348,9 @@ fn run(cli: Cli) -> Result<i32, CliError> {
         return Ok(trials(args)?);
     }
     let shutdown = Shutdown::install();
+    if let Some(endpoint) = &cli.remote {
+        return remote(&cli, endpoint, &shutdown);
+    }
     let code = match &cli.cmd {
         Cmd::Up => {
             let mut launch = perch_supervisor::LaunchFile::load(&cli.config)?;
@@ -445,6 +457,43 @@ fn run(cli: Cli) -> Result<i32, CliError> {
         Cmd::HopSender { seconds } => perch_supervisor::hop_sender(&namespace(&cli)?, *seconds)?,
     };
     Ok(code)
+}
+
+/// The commands that go to a station's bridge with `--remote`.
+fn remote(cli: &Cli, endpoint: &str, shutdown: &Shutdown) -> Result<i32, CliError> {
+    use perch_ipc::{FeedForward, Law, OperatorOp as Op};
+    let r = perch_supervisor::Remote {
+        endpoint: endpoint.to_string(),
+        credentials: cli.credentials.clone(),
+    };
+    let ns = namespace(cli)?;
+    let op = |op: Op| {
+        perch_supervisor::operator_remote(&r, &ns, op, Law::BangZeroBang, FeedForward::Default)
+    };
+    Ok(match &cli.cmd {
+        Cmd::Status { json } => perch_supervisor::status_remote(&r, &ns, *json)?,
+        Cmd::Echo { topic, count, json } => {
+            perch_supervisor::echo_remote(&r, &ns, topic, *count, *json, shutdown)?
+        }
+        Cmd::Start => op(Op::Start)?,
+        Cmd::Abort => op(Op::Abort)?,
+        Cmd::Hold => op(Op::Hold)?,
+        Cmd::Resume => op(Op::Resume)?,
+        Cmd::Stop => op(Op::Stop)?,
+        Cmd::Land {
+            law,
+            feed_forward,
+            wait: false,
+            json: false,
+        } => perch_supervisor::operator_remote(&r, &ns, Op::Land, *law, *feed_forward)?,
+        _ => {
+            return Err(CliError::Args(
+                "--remote works with status, echo, start, land (without --wait and --json), \
+                 hold, resume, abort and stop"
+                    .into(),
+            ))
+        }
+    })
 }
 
 fn main() -> ExitCode {

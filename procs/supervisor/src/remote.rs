@@ -1,0 +1,382 @@
+//! The commands across hosts (`--remote tcp/HOST:PORT`): `perch status`, `perch echo` and the
+//! operator's commands against a station's `perch-bridge`, over a Zenoh client session.
+//! They read the bridged keys (see `perch-remote`) and print what the local commands print.
+
+use crate::client::{print_status, stats_json, status_json, ClientError, StatusSamples};
+use perch_ipc::*;
+use perch_remote::{Bridged, Credentials, RemoteAnswer, RemoteRequest, SessionSpec};
+use serde_json::{json, Value};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// Where a remote command goes: the bridge's endpoint and the credentials to present.
+#[derive(Debug, Clone)]
+pub struct Remote {
+    /// `tcp/HOST:PORT` of the station's bridge.
+    pub endpoint: String,
+    /// A file of `user:password` lines (the first is presented).
+    pub credentials: Option<PathBuf>,
+}
+
+/// A remote command failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RemoteError {
+    /// The credentials file.
+    #[error(transparent)]
+    Credentials(#[from] perch_remote::CredentialsError),
+    /// The session (the endpoint, Zenoh's refusal, the credentials refused).
+    #[error(transparent)]
+    Session(#[from] perch_remote::SessionError),
+    /// A subscriber or query could not be made.
+    #[error("cannot {what} `{key}` at {endpoint}: {cause}")]
+    Zenoh {
+        /// What was attempted.
+        what: &'static str,
+        /// The key.
+        key: String,
+        /// The endpoint.
+        endpoint: String,
+        /// Zenoh's reason.
+        cause: String,
+    },
+    /// Nothing came from the bridge.
+    #[error("nothing from namespace `{ns}` at {endpoint} within {secs} s: is perch-bridge running there with this namespace, and does it bridge `{what}`?")]
+    Silent {
+        /// The namespace.
+        ns: String,
+        /// The endpoint.
+        endpoint: String,
+        /// The wait.
+        secs: f64,
+        /// What was awaited.
+        what: String,
+    },
+}
+
+impl Remote {
+    fn open(&self) -> Result<zenoh::Session, RemoteError> {
+        let credentials = match &self.credentials {
+            Some(f) => Some(Credentials::load(f)?),
+            None => None,
+        };
+        Ok(SessionSpec::client(&self.endpoint, credentials).open()?)
+    }
+
+    fn zenoh_err(&self, what: &'static str, key: &str, e: impl std::fmt::Display) -> RemoteError {
+        RemoteError::Zenoh {
+            what,
+            key: key.to_string(),
+            endpoint: self.endpoint.clone(),
+            cause: e.to_string(),
+        }
+    }
+}
+
+/// Samples that could not be decoded: counted, the first few said on stderr.
+#[derive(Debug, Default)]
+struct Undecodable {
+    count: u64,
+}
+
+impl Undecodable {
+    fn note(&mut self, key: &str, e: &dyn std::fmt::Display) {
+        self.count += 1;
+        if self.count <= 3 || self.count.is_power_of_two() {
+            eprintln!(
+                "perch: a sample on `{key}` was skipped ({} so far): {e}",
+                self.count
+            );
+        }
+    }
+}
+
+/// Decodes a sample as `T`, or notes why not.
+fn take<T: Bridged>(s: &zenoh::sample::Sample, bad: &mut Undecodable) -> Option<T> {
+    match perch_remote::decode_sample::<T>(s) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            bad.note(s.key_expr().as_str(), &e);
+            None
+        }
+    }
+}
+
+/// `perch status --remote`: the status the station's `perch status` prints, from the bridged
+/// supervisor status, stats, verdict, vehicles and setpoint. Ages and uptimes are on the
+/// station's clock (the newest `publish_ns` heard); whether a node is alive is not known
+/// from here (`-`).
+pub fn status(remote: &Remote, ns: &str, as_json: bool) -> Result<i32, ClientError> {
+    let session = remote.open()?;
+    let prefix = format!("perch/{CONTRACT}/{ns}/");
+    let all = format!("{prefix}**");
+    let sub = session
+        .declare_subscriber(all.clone())
+        .wait()
+        .map_err(|e| remote.zenoh_err("subscribe to", &all, e))?;
+    let mut seen = StatusSamples::default();
+    let mut station_now = 0u64;
+    let mut bad = Undecodable::default();
+    let t0 = Instant::now();
+    // the supervisor publishes at 1 Hz and Zenoh keeps no history: a period and the session's set-up
+    let sup_wait = Duration::from_millis(2500);
+    // stats come at 1 Hz: after the supervisor's status, one more period for the rest
+    let mut until = t0 + sup_wait;
+    let mut have_sup = false;
+    loop {
+        let now = Instant::now();
+        if now >= until {
+            break;
+        }
+        let complete = have_sup && {
+            let running: Vec<&str> = seen
+                .supervisor
+                .iter()
+                .flat_map(|s| s.processes().iter())
+                .filter(|p| p.running != 0)
+                .map(|p| p.name.as_str())
+                .filter(|n| STATS_PROCESSES.contains(n))
+                .collect();
+            running
+                .iter()
+                .all(|r| seen.stats.iter().any(|s| s.process.as_str() == *r))
+                && seen.verdict.is_some()
+                && seen.vehicles.is_some()
+        };
+        if complete {
+            break;
+        }
+        let Ok(Some(s)) = sub.recv_timeout(until - now) else {
+            continue;
+        };
+        let key = s.key_expr().as_str();
+        let Some(tail) = key.strip_prefix(&prefix) else {
+            continue;
+        };
+        if tail == "supervisor/status" {
+            if let Some(m) = take::<SupervisorStatus>(&s, &mut bad) {
+                station_now = station_now.max(m.publish_ns);
+                seen.supervisor = Some(m);
+                if !have_sup {
+                    have_sup = true;
+                    until = Instant::now() + Duration::from_millis(1100);
+                }
+            }
+        } else if tail == "safety/verdict" {
+            seen.verdict = take::<Verdict>(&s, &mut bad).or(seen.verdict);
+        } else if tail == "link/vehicles" {
+            if let Some(m) = take::<VehicleStatus>(&s, &mut bad) {
+                station_now = station_now.max(m.publish_ns);
+                seen.vehicles = Some(m);
+            }
+        } else if tail == "guidance/setpoint" {
+            seen.setpoint = take::<Setpoint>(&s, &mut bad).or(seen.setpoint);
+        } else if tail.ends_with("/stats") {
+            if let Some(m) = take::<ProcessStats>(&s, &mut bad) {
+                station_now = station_now.max(m.publish_ns);
+                let p = m.process.as_str();
+                if STATS_PROCESSES.contains(&p) {
+                    seen.stats.retain(|o| o.process.as_str() != p);
+                    seen.stats.push(m);
+                }
+            }
+        }
+    }
+    // in pipeline order, as the local status prints them
+    seen.stats.sort_by_key(|s| {
+        STATS_PROCESSES
+            .iter()
+            .position(|p| *p == s.process.as_str())
+    });
+    let mut out = status_json(ns, &seen, station_now, |_| None);
+    out["remote"] = json!(remote.endpoint);
+    if as_json {
+        println!("{out}");
+    } else {
+        println!("remote {}", remote.endpoint);
+        print_status(&out);
+    }
+    if seen.supervisor.is_none() {
+        eprintln!(
+            "perch: {}",
+            RemoteError::Silent {
+                ns: ns.into(),
+                endpoint: remote.endpoint.clone(),
+                secs: sup_wait.as_secs_f64(),
+                what: "supervisor".into(),
+            }
+        );
+        return Ok(3);
+    }
+    Ok(0)
+}
+
+/// How a sample of an echo topic prints (None: undecodable, noted).
+type Print = Box<dyn Fn(&zenoh::sample::Sample, &mut Undecodable, bool) -> Option<String>>;
+
+fn printer<T: Bridged>(
+    to_json: fn(&T) -> Value,
+) -> impl Fn(&zenoh::sample::Sample, &mut Undecodable, bool) -> Option<String> {
+    move |s, bad, as_json| {
+        let m = take::<T>(s, bad)?;
+        Some(if as_json {
+            to_json(&m).to_string()
+        } else {
+            format!("{m:?}")
+        })
+    }
+}
+
+fn plain<T: Bridged>(m: &T) -> Value {
+    serde_json::to_value(m).unwrap_or(Value::Null)
+}
+
+fn verdict_with_names(m: &Verdict) -> Value {
+    let mut v = plain(m);
+    v["reason_names"] = json!(reason::names(m.reasons));
+    v
+}
+
+/// `perch echo TOPIC --remote`: every bridged message of a topic, one a line, as the local
+/// `perch echo` prints them.
+pub fn echo(
+    remote: &Remote,
+    ns: &str,
+    topic: &str,
+    count: Option<u64>,
+    as_json: bool,
+    shutdown: &perch_common::Shutdown,
+) -> Result<i32, ClientError> {
+    let (t, print): (Topic, Print) = match topic {
+        "frame" => (Topic::Frame, Box::new(printer::<MocapFrame>(plain))),
+        "setpoint" => (Topic::Setpoint, Box::new(printer::<Setpoint>(plain))),
+        "verdict" => (
+            Topic::Verdict,
+            Box::new(printer::<Verdict>(verdict_with_names)),
+        ),
+        "command" => (Topic::Command, Box::new(printer::<Command>(plain))),
+        "vehicles" => (Topic::Vehicles, Box::new(printer::<VehicleStatus>(plain))),
+        "supervisor" => (
+            Topic::SupervisorStatus,
+            Box::new(printer::<SupervisorStatus>(plain)),
+        ),
+        "truth" => (Topic::Truth, Box::new(printer::<ArenaTruth>(plain))),
+        t => {
+            let of = |kind: &str, name: &str| {
+                perch_remote::bridged_topics(kind)
+                    .unwrap_or_default()
+                    .into_iter()
+                    .find(|x| matches!(x, Topic::Stats(p) | Topic::Log(p) if *p == name))
+            };
+            let found = t
+                .split_once(':')
+                .and_then(|(kind, name)| Some((kind, of(kind, name)?)));
+            match found {
+                Some(("stats", x)) => (x, Box::new(printer::<ProcessStats>(stats_json))),
+                Some(("log", x)) => (x, Box::new(printer::<LogLine>(plain))),
+                _ => {
+                    return Err(ClientError::Usage(format!(
+                        "unknown topic `{t}` for --remote: expected one of frame, setpoint, \
+                         verdict, command, vehicles, supervisor, truth, stats:<process>, \
+                         log:<process>"
+                    )))
+                }
+            }
+        }
+    };
+    let session = remote.open()?;
+    let key = perch_remote::key(ns, t);
+    let sub = session
+        .declare_subscriber(key.clone())
+        .wait()
+        .map_err(|e| remote.zenoh_err("subscribe to", &key, e))?;
+    let mut printed = 0u64;
+    let mut bad = Undecodable::default();
+    let mut last = Instant::now();
+    let silent = Duration::from_secs(5);
+    while !shutdown.requested() && count.is_none_or(|c| printed < c) {
+        match sub.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(s)) => {
+                last = Instant::now();
+                if let Some(line) = print(&s, &mut bad, as_json) {
+                    println!("{line}");
+                    printed += 1;
+                }
+            }
+            _ => {
+                if printed == 0 && last.elapsed() > silent {
+                    eprintln!(
+                        "perch: {}",
+                        RemoteError::Silent {
+                            ns: ns.into(),
+                            endpoint: remote.endpoint.clone(),
+                            secs: silent.as_secs_f64(),
+                            what: topic.into(),
+                        }
+                    );
+                    return Ok(3);
+                }
+            }
+        }
+    }
+    Ok(0)
+}
+
+/// How long a remote operator request may take: the CLI's own waits for every
+/// acknowledgement, and a land's wait for `ready`, with the network's margin.
+const REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// `perch abort|hold|resume|start|stop|land --remote`: the request as a query to the
+/// station's bridge; prints its answer (the line the local command prints) and exits 0 when
+/// the pipeline took it, 1 when it was refused (by the bridge's `operator = false`, or by
+/// the pipeline).
+pub fn operator(
+    remote: &Remote,
+    ns: &str,
+    op: OperatorOp,
+    law: Law,
+    ff: FeedForward,
+) -> Result<i32, ClientError> {
+    let session = remote.open()?;
+    let key = perch_remote::operator_key(ns);
+    let replies = session
+        .get(key.clone())
+        .payload(RemoteRequest::new(op, law, ff).to_json())
+        .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+        .timeout(REQUEST_TIMEOUT)
+        .wait()
+        .map_err(|e| remote.zenoh_err("query", &key, e))?;
+    let Ok(reply) = replies.recv() else {
+        return Err(RemoteError::Silent {
+            ns: ns.into(),
+            endpoint: remote.endpoint.clone(),
+            secs: REQUEST_TIMEOUT.as_secs_f64(),
+            what: "operator".into(),
+        }
+        .into());
+    };
+    let (ok, bytes) = match reply.result() {
+        Ok(s) => (true, s.payload().to_bytes().into_owned()),
+        Err(e) => (false, e.payload().to_bytes().into_owned()),
+    };
+    let answer: RemoteAnswer = serde_json::from_slice(&bytes).unwrap_or(RemoteAnswer {
+        taken: false,
+        message: format!(
+            "the bridge's answer is not readable: {}",
+            String::from_utf8_lossy(&bytes)
+        ),
+    });
+    if ok && answer.taken {
+        println!("{}", answer.message);
+        Ok(0)
+    } else {
+        eprintln!("perch: {}", answer.message);
+        Ok(1)
+    }
+}
+
+impl From<RemoteError> for ClientError {
+    fn from(e: RemoteError) -> Self {
+        ClientError::Remote(e.to_string())
+    }
+}

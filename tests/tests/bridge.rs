@@ -1,0 +1,352 @@
+//! The bridge across hosts: the pipeline under `perch up` in the simulated arena with
+//! `perch-bridge` on, read from a second Zenoh session as a laptop would: live frames with
+//! plausible content on `perch/v1/<ns>/mocap/frame`, `perch status --remote` printing the
+//! station's status, remote operator requests refused and counted with `operator = false`
+//! (the pipeline never sees them), and with credentials: an unauthenticated session refused
+//! at the handshake, an authenticated start taken.
+
+use perch_common::{Inlet, PerchNode};
+use perch_ipc::{MocapFrame, Phase, ProcessStats, SafetyState, Setpoint, Topic, Verdict};
+use perch_remote::{Credentials, SessionSpec};
+use perch_tests::{bin, wait_until, Pipeline};
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// The launch file with the bridge's [[process]] entry and `bridge` keys set.
+fn with_bridge(text: &mut String, keys: &[(&str, toml::Value)]) {
+    let mut t: toml::Table = text.parse().unwrap_or_else(|e| panic!("{e}"));
+    if let Some(toml::Value::Array(procs)) = t.get_mut("process") {
+        let mut b = toml::Table::new();
+        b.insert("name".into(), "bridge".into());
+        b.insert(
+            "cmd".into(),
+            toml::Value::Array(vec![
+                "perch-bridge".into(),
+                "--config".into(),
+                "{config}".into(),
+            ]),
+        );
+        b.insert("restart".into(), "always".into());
+        procs.push(toml::Value::Table(b));
+    }
+    if let Some(toml::Value::Table(b)) = t.get_mut("bridge") {
+        b.insert(
+            "topics".into(),
+            toml::Value::Array(
+                [
+                    "frame",
+                    "setpoint",
+                    "verdict",
+                    "vehicles",
+                    "supervisor",
+                    "stats",
+                ]
+                .map(toml::Value::from)
+                .to_vec(),
+            ),
+        );
+        for (k, v) in keys {
+            b.insert((*k).into(), v.clone());
+        }
+    }
+    *text = toml::to_string(&t).unwrap_or_default();
+}
+
+/// The bridge's endpoint in the isolated launch file (`write_isolated` gave it a free port).
+fn endpoint(config: &Path) -> String {
+    let t: toml::Table = std::fs::read_to_string(config)
+        .unwrap_or_default()
+        .parse()
+        .unwrap_or_else(|e| panic!("{e}"));
+    t["bridge"]["listen"][0]
+        .as_str()
+        .unwrap_or_else(|| panic!("no [bridge] listen in {}", config.display()))
+        .to_string()
+}
+
+/// `perch --ns NS --config CFG ARGS...`: (exit code, stdout, stderr).
+fn perch(up: &Pipeline, args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(bin("perch"))
+        .args(["--ns", &up.ns, "--config"])
+        .arg(&up.config)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run perch: {e}"));
+    let r = (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    );
+    println!("perch {} -> {}\n{}{}", args.join(" "), r.0, r.1, r.2);
+    r
+}
+
+/// The bridge's newest value of a counter, polled until `cond` holds (panics after 10 s).
+fn bridge_counter(stats: &Inlet<ProcessStats>, name: &str, cond: impl Fn(u64) -> bool) -> u64 {
+    let mut last = None;
+    wait_until(
+        Duration::from_secs(10),
+        &format!("bridge/stats {name}"),
+        || {
+            if let Some(s) = stats.latest() {
+                last = s.counter(name);
+            }
+            last.is_some_and(&cond)
+        },
+    );
+    last.unwrap_or(0)
+}
+
+#[test]
+fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
+    let up = Pipeline::up_with("bridge", |t| with_bridge(t, &[]));
+    let ep = endpoint(&up.config);
+    let node = PerchNode::new("bridge-test", &up.ns).expect("node");
+    let stats: Inlet<ProcessStats> = node.inlet(Topic::Stats("bridge")).expect("stats inlet");
+    let verdicts: Inlet<Verdict> = node.inlet(Topic::Verdict).expect("verdict inlet");
+
+    // the laptop: a Zenoh client of the bridge's endpoint
+    let session = SessionSpec::client(&ep, None)
+        .open()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let key = perch_remote::key(&up.ns, Topic::Frame);
+    let sub = session.declare_subscriber(&key).wait().expect("subscriber");
+    let mut frames: Vec<MocapFrame> = Vec::new();
+    let t0 = Instant::now();
+    let mut first_at = None;
+    while frames.len() < 100 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "{} frames on {key} within 15 s\n{}",
+            frames.len(),
+            up.log()
+        );
+        if let Ok(Some(s)) = sub.recv_timeout(Duration::from_millis(200)) {
+            let f: MocapFrame =
+                perch_remote::decode_sample(&s).unwrap_or_else(|e| panic!("{key}: {e}"));
+            first_at.get_or_insert_with(Instant::now);
+            frames.push(f);
+        }
+    }
+    // a subscriber that is no longer read fills its channel, and then holds the session's
+    // receiving thread (Zenoh's default handler waits): undeclare it
+    drop(sub);
+    let secs = first_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
+    let rate = (frames.len() - 1) as f64 / secs.max(1e-3);
+    println!("{} frames in {secs:.2} s: {rate:.1} Hz", frames.len());
+    // the arena streams 100 Hz; a laptop on loopback sees (nearly) all of them
+    assert!((60.0..=140.0).contains(&rate), "frame rate {rate:.1} Hz");
+    for w in frames.windows(2) {
+        assert!(w[1].seq > w[0].seq, "seq {} then {}", w[0].seq, w[1].seq);
+        assert!(w[1].frame_number > w[0].frame_number);
+    }
+    let gaps: u64 = frames.windows(2).map(|w| w[1].seq - w[0].seq - 1).sum();
+    assert!(gaps <= 5, "{gaps} frames missing out of {}", frames.len());
+    let last = frames[frames.len() - 1];
+    for (i, b) in last.bodies.iter().enumerate() {
+        assert!(b.is_valid() && b.is_finite(), "body {i}: {b:?}");
+        // the arena's vehicles stand in it: inside a 10 m box, at most 5 m up
+        assert!(
+            b.position[0].abs() < 10.0 && b.position[1].abs() < 10.0,
+            "body {i}: {b:?}"
+        );
+        assert!(
+            (-5.0..=0.5).contains(&b.position[2]),
+            "body {i} at D {}",
+            b.position[2]
+        );
+        let q = b.quat_wxyz;
+        let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+        assert!((norm - 1.0).abs() < 1e-3, "body {i} quaternion norm {norm}");
+    }
+    // the two vehicles are where the arena put them: 2 m apart east
+    let east = last.bodies[1].position[1] - last.bodies[0].position[1];
+    assert!(
+        (east - 2.0).abs() < 0.2,
+        "follower {east} m east of the target"
+    );
+
+    // perch status --remote: the station's status, read through the bridge
+    let (code, out, _) = perch(&up, &["--remote", &ep, "status", "--json"]);
+    assert_eq!(code, 0, "perch status --remote exited {code}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(v["remote"], ep.as_str());
+    let procs = v["processes"].as_array().cloned().unwrap_or_default();
+    for name in ["arena", "mocap", "guidance", "safety", "link", "bridge"] {
+        assert!(
+            procs
+                .iter()
+                .any(|p| p["name"] == name && p["running"] == true),
+            "{name} not running in {v}"
+        );
+    }
+    let with_stats: Vec<&str> = v["stats"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|s| s["process"].as_str())
+        .collect();
+    assert_eq!(with_stats, ["mocap", "guidance", "safety", "link"], "{v}");
+    assert!(v["safety"]["state"].is_string(), "{v}");
+    assert!(v["phase"].is_string(), "{v}");
+    let (code, out, _) = perch(&up, &["--remote", &ep, "status"]);
+    assert_eq!(code, 0);
+    assert!(
+        out.starts_with(&format!("remote {ep}\nnamespace {}", up.ns)) && out.contains("guidance"),
+        "{out}"
+    );
+    let (code, out, _) = perch(
+        &up,
+        &["--remote", &ep, "echo", "verdict", "--count", "3", "--json"],
+    );
+    assert_eq!(code, 0);
+    assert_eq!(out.lines().count(), 3, "{out}");
+    for l in out.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
+        assert!(v["reason_names"].is_array(), "{l}");
+    }
+
+    // an abort from the laptop: refused by the bridge, counted, never seen by safety
+    let refused_before = bridge_counter(&stats, "operator-refused", |_| true);
+    let (code, _, err) = perch(&up, &["--remote", &ep, "abort"]);
+    assert_eq!(code, 1, "a refused abort exits 1");
+    assert!(err.contains("operator = false"), "{err}");
+    bridge_counter(&stats, "operator-refused", |n| n >= refused_before + 1);
+    let v = verdicts.latest().or_else(|| {
+        std::thread::sleep(Duration::from_millis(100));
+        verdicts.latest()
+    });
+    assert!(
+        v.is_some_and(|v| v.state != SafetyState::Abort as u8),
+        "safety aborted on a refused request: {v:?}"
+    );
+    // a wildcard request (every station at once) is rejected and counted, and so is junk
+    let rejected_before = bridge_counter(&stats, "operator-rejected", |_| true);
+    let replies = session
+        .get("perch/v1/*/operator")
+        .payload("{\"op\": \"abort\"}")
+        .timeout(Duration::from_secs(5))
+        .wait()
+        .expect("query");
+    let reply = replies.recv().expect("a reply to the wildcard request");
+    let e = reply
+        .result()
+        .expect_err("a wildcard request must be refused");
+    let why = String::from_utf8_lossy(&e.payload().to_bytes()).into_owned();
+    assert!(why.contains("no wildcards"), "{why}");
+    bridge_counter(&stats, "operator-rejected", |n| n >= rejected_before + 1);
+    // the bridge's own figures: every frame it read went out, nothing dropped
+    let s = stats.latest().or_else(|| {
+        wait_until(Duration::from_secs(3), "bridge stats", || {
+            stats.has_samples()
+        });
+        stats.latest()
+    });
+    let s = s.expect("bridge stats");
+    println!("bridge stats: {:?}", s.counters());
+    assert_eq!(s.counter("queue-dropped"), Some(0));
+    assert_eq!(s.counter("encode-errors"), Some(0));
+    assert!(s.counter("published").unwrap_or(0) >= 100);
+    let put = s.find_loop("queue-to-put").expect("queue-to-put figures");
+    println!(
+        "read-to-put: p50 {} us, p99 {} us, max {} us over {} samples",
+        put.p50_ns / 1000,
+        put.p99_ns / 1000,
+        put.max_ns / 1000,
+        put.count
+    );
+}
+
+#[test]
+fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_is_taken() {
+    let users = std::env::temp_dir().join(format!("perch-bridge-users-{}", std::process::id()));
+    std::fs::write(&users, "ops:correct-horse-battery\n").expect("users file");
+    let wrong = users.with_extension("wrong");
+    std::fs::write(&wrong, "ops:tr0ub4dor\n").expect("wrong users file");
+    let users_s = users.to_string_lossy().to_string();
+    let up = Pipeline::up_with("bridgeauth", |t| {
+        with_bridge(
+            t,
+            &[
+                ("operator", true.into()),
+                ("credentials", users_s.as_str().into()),
+            ],
+        )
+    });
+    let ep = endpoint(&up.config);
+    let node = PerchNode::new("bridge-auth-test", &up.ns).expect("node");
+    let verdicts: Inlet<Verdict> = node.inlet(Topic::Verdict).expect("verdict inlet");
+    let setpoints: Inlet<Setpoint> = node.inlet(Topic::Setpoint).expect("setpoint inlet");
+
+    // no credentials, or the wrong password: refused at the handshake
+    let e = SessionSpec::client(&ep, None)
+        .open()
+        .map(|_| ())
+        .unwrap_err();
+    println!("without credentials: {e}");
+    let bad = Credentials::load(&wrong).expect("wrong credentials file");
+    let e = SessionSpec::client(&ep, Some(bad))
+        .open()
+        .map(|_| ())
+        .unwrap_err();
+    println!("with a wrong password: {e}");
+    let (code, _, err) = perch(&up, &["--remote", &ep, "status"]);
+    assert_ne!(code, 0, "an unauthenticated status must fail");
+    assert!(err.contains("cannot open the Zenoh session"), "{err}");
+    let (code, _, _) = perch(&up, &["--remote", &ep, "abort"]);
+    assert_ne!(code, 0, "an unauthenticated abort must fail");
+    wait_until(Duration::from_secs(2), "a verdict", || {
+        verdicts.has_samples()
+    });
+    assert!(
+        verdicts
+            .latest()
+            .is_some_and(|v| v.state != SafetyState::Abort as u8),
+        "an unauthenticated abort reached safety"
+    );
+
+    // the operator's credentials: status, and a start taken by guidance, safety and the link
+    let (code, out, _) = perch(
+        &up,
+        &[
+            "--remote",
+            &ep,
+            "--credentials",
+            &users_s,
+            "status",
+            "--json",
+        ],
+    );
+    assert_eq!(code, 0, "authenticated status");
+    assert!(out.contains("\"guidance\""), "{out}");
+    let (code, out, err) = perch(&up, &["--remote", &ep, "--credentials", &users_s, "start"]);
+    assert_eq!(code, 0, "authenticated start: {err}");
+    // the line of the local `perch start`: guidance took it, and the link's flights left idle
+    assert!(
+        out.starts_with("start: accepted by guidance (phase idle -> "),
+        "{out}"
+    );
+    let link = out.split("; link: ").nth(1).unwrap_or_default();
+    assert!(
+        link.starts_with("target ") && !link.contains("idle"),
+        "{out}"
+    );
+    // the vehicles arm and take off (the link's offboard protocol), then guidance positions
+    let mut phase = None;
+    wait_until(
+        Duration::from_secs(30),
+        "phase positioning or ready",
+        || {
+            if let Some(s) = setpoints.latest() {
+                phase = Phase::try_from(s.phase).ok();
+            }
+            matches!(phase, Some(Phase::Positioning | Phase::Ready))
+        },
+    );
+    let stats: Inlet<ProcessStats> = node.inlet(Topic::Stats("bridge")).expect("stats inlet");
+    bridge_counter(&stats, "operator-taken", |n| n == 1);
+    let _ = std::fs::remove_file(&users);
+    let _ = std::fs::remove_file(&wrong);
+}
