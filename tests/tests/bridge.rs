@@ -3,9 +3,9 @@
 //! plausible content on `perch/v1/<ns>/mocap/frame`, `perch status --remote` printing the
 //! station's status, remote operator requests refused and counted with `operator = false`
 //! (the pipeline never sees them), and with credentials: an unauthenticated session refused
-//! at the handshake, an authenticated start taken.
+//! at the handshake, an authenticated start and land taken.
 
-use perch_common::{Inlet, PerchNode};
+use perch_common::{now_ns, Inlet, PerchNode};
 use perch_ipc::{MocapFrame, Phase, ProcessStats, SafetyState, Setpoint, Topic, Verdict};
 use perch_remote::{Credentials, SessionSpec};
 use perch_tests::{bin, wait_until, Pipeline};
@@ -116,6 +116,7 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
     let mut frames: Vec<MocapFrame> = Vec::new();
     let t0 = Instant::now();
     let mut first_at = None;
+    let mut lag_us: Vec<u64> = Vec::new();
     while frames.len() < 100 {
         assert!(
             t0.elapsed() < Duration::from_secs(15),
@@ -126,6 +127,8 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
         if let Ok(Some(s)) = sub.recv_timeout(Duration::from_millis(200)) {
             let f: MocapFrame =
                 perch_remote::decode_sample(&s).unwrap_or_else(|e| panic!("{key}: {e}"));
+            // one host, one CLOCK_MONOTONIC: mocap's publish to this session's receipt
+            lag_us.push(now_ns().saturating_sub(f.publish_ns) / 1000);
             first_at.get_or_insert_with(Instant::now);
             frames.push(f);
         }
@@ -136,6 +139,15 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
     let secs = first_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
     let rate = (frames.len() - 1) as f64 / secs.max(1e-3);
     println!("{} frames in {secs:.2} s: {rate:.1} Hz", frames.len());
+    lag_us.sort_unstable();
+    let q = |p: f64| lag_us[((lag_us.len() - 1) as f64 * p) as usize];
+    println!(
+        "mocap publish -> Zenoh session receipt: p50 {} us, p90 {} us, max {} us over {} frames",
+        q(0.5),
+        q(0.9),
+        q(1.0),
+        lag_us.len()
+    );
     // the arena streams 100 Hz; a laptop on loopback sees (nearly) all of them
     assert!((60.0..=140.0).contains(&rate), "frame rate {rate:.1} Hz");
     for w in frames.windows(2) {
@@ -208,6 +220,47 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
         assert!(v["reason_names"].is_array(), "{l}");
     }
 
+    // without credentials any session may publish on the keys: a laptop's echo skips what
+    // does not decode, says so, and goes on
+    let echo = Command::new(bin("perch"))
+        .args([
+            "--ns", &up.ns, "--remote", &ep, "echo", "frame", "--count", "60", "--json",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("perch echo --remote");
+    let junk = session.declare_publisher(&key).wait().expect("publisher");
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_millis(1500) {
+        junk.put(b"not cbor".to_vec()).wait().expect("put");
+        let cbor_but_a_verdict = perch_remote::encode(&Verdict::default()).expect("encode");
+        junk.put(cbor_but_a_verdict)
+            .encoding(perch_remote::encoding_of::<MocapFrame>())
+            .wait()
+            .expect("put");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    drop(junk);
+    let out = echo.wait_with_output().expect("perch echo --remote");
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    println!("echo frame --remote with junk: {:?}\n{stderr}", out.status);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert_eq!(stdout.lines().count(), 60, "{stdout}");
+    for l in stdout.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
+        assert!(v["frame_number"].as_u64().is_some_and(|n| n > 0), "{l}");
+    }
+    assert!(
+        stderr.contains("was skipped")
+            && stderr.contains("application/cbor;perch.v1.MocapFrame")
+            && stderr.contains("not a CBOR perch.v1.MocapFrame"),
+        "{stderr}"
+    );
+
     // an abort from the laptop: refused by the bridge, counted, never seen by safety
     let refused_before = bridge_counter(&stats, "operator-refused", |_| true);
     let (code, _, err) = perch(&up, &["--remote", &ep, "abort"]);
@@ -245,7 +298,17 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
         stats.latest()
     });
     let s = s.expect("bridge stats");
-    println!("bridge stats: {:?}", s.counters());
+    let named: Vec<String> = s
+        .counters()
+        .iter()
+        .map(|c| format!("{}={}", c.name.as_str(), c.value))
+        .collect();
+    let life = s.publish_ns.saturating_sub(s.started_ns).max(1);
+    println!(
+        "bridge stats: {}; cpu {:.2} %",
+        named.join(" "),
+        100.0 * s.cpu_ns as f64 / life as f64
+    );
     assert_eq!(s.counter("queue-dropped"), Some(0));
     assert_eq!(s.counter("encode-errors"), Some(0));
     assert!(s.counter("published").unwrap_or(0) >= 100);
@@ -260,7 +323,7 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
 }
 
 #[test]
-fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_is_taken() {
+fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_are_taken() {
     let users = std::env::temp_dir().join(format!("perch-bridge-users-{}", std::process::id()));
     std::fs::write(&users, "ops:correct-horse-battery\n").expect("users file");
     let wrong = users.with_extension("wrong");
@@ -345,8 +408,41 @@ fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_is_taken(
             matches!(phase, Some(Phase::Positioning | Phase::Ready))
         },
     );
+    // once ready, a landing from the laptop, with its law
+    wait_until(Duration::from_secs(60), "phase ready", || {
+        if let Some(s) = setpoints.latest() {
+            phase = Phase::try_from(s.phase).ok();
+        }
+        phase == Some(Phase::Ready)
+    });
+    let (code, out, err) = perch(
+        &up,
+        &[
+            "--remote",
+            &ep,
+            "--credentials",
+            &users_s,
+            "land",
+            "--law",
+            "jerk-limited",
+        ],
+    );
+    assert_eq!(code, 0, "authenticated land: {err}");
+    assert_eq!(out.trim(), "land (jerk-limited): started");
+    let mut law = None;
+    wait_until(
+        Duration::from_secs(5),
+        "phase landing, jerk-limited",
+        || {
+            if let Some(s) = setpoints.latest() {
+                phase = Phase::try_from(s.phase).ok();
+                law = perch_ipc::Law::try_from(s.law).ok();
+            }
+            phase != Some(Phase::Ready) && law == Some(perch_ipc::Law::JerkLimited)
+        },
+    );
     let stats: Inlet<ProcessStats> = node.inlet(Topic::Stats("bridge")).expect("stats inlet");
-    bridge_counter(&stats, "operator-taken", |n| n == 1);
+    bridge_counter(&stats, "operator-taken", |n| n == 2);
     let _ = std::fs::remove_file(&users);
     let _ = std::fs::remove_file(&wrong);
 }

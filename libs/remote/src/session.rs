@@ -137,7 +137,7 @@ pub enum SessionError {
     },
     /// The session could not be opened (nothing listens at the endpoint, the port is taken,
     /// the credentials were refused).
-    #[error("cannot open the Zenoh session ({what}): {cause}")]
+    #[error("cannot open the Zenoh session ({what}): {cause} (a client: does a bridge listen there, and take these credentials or none? a listener: is the port free?)")]
     Open {
         /// The endpoints.
         what: String,

@@ -498,7 +498,12 @@ fn remote(cli: &Cli, endpoint: &str, shutdown: &Shutdown) -> Result<i32, CliErro
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging(cli.log_level.as_deref());
+    // across hosts Zenoh's own info lines (its session id, each connection) are noise
+    let level = match (&cli.log_level, &cli.remote) {
+        (None, Some(_)) => Some("info,zenoh=warn,zenoh_transport=warn"),
+        (l, _) => l.as_deref(),
+    };
+    init_logging(level);
     match run(cli) {
         Ok(code) => ExitCode::from(code.clamp(0, 255) as u8),
         Err(e) => {
