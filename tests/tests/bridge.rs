@@ -446,3 +446,142 @@ fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_
     let _ = std::fs::remove_file(&users);
     let _ = std::fs::remove_file(&wrong);
 }
+
+/// A network namespace joined to this one by a veth pair: another host, as far as TCP goes.
+struct OtherHost {
+    netns: String,
+    veth: String,
+    /// This side's address (the station's), and the other side's.
+    station: String,
+    laptop: String,
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("ip {}: {e}", args.join(" ")))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+impl OtherHost {
+    fn new() -> Result<Self, String> {
+        let id = std::process::id();
+        let net = 1 + id % 250;
+        let h = OtherHost {
+            netns: format!("perchb{id}"),
+            veth: format!("pb{id}a"),
+            station: format!("10.231.{net}.1"),
+            laptop: format!("10.231.{net}.2"),
+        };
+        let peer = format!("pb{id}b");
+        ip(&["netns", "add", &h.netns])?;
+        ip(&[
+            "link", "add", &h.veth, "type", "veth", "peer", "name", &peer,
+        ])?;
+        ip(&["link", "set", &peer, "netns", &h.netns])?;
+        ip(&["addr", "add", &format!("{}/30", h.station), "dev", &h.veth])?;
+        ip(&["link", "set", &h.veth, "up"])?;
+        let ns = ["netns", "exec", h.netns.as_str(), "ip"];
+        let inside = |rest: &[&str]| ip(&[&ns[..], rest].concat());
+        inside(&["addr", "add", &format!("{}/30", h.laptop), "dev", &peer])?;
+        inside(&["link", "set", &peer, "up"])?;
+        inside(&["link", "set", "lo", "up"])?;
+        Ok(h)
+    }
+
+    /// `perch ARGS...` run on the other host: (exit code, stdout, stderr).
+    fn perch(&self, up: &Pipeline, args: &[&str]) -> (i32, String, String) {
+        let out = Command::new("ip")
+            .args(["netns", "exec", &self.netns])
+            .arg(bin("perch"))
+            .args(["--ns", &up.ns, "--config"])
+            .arg(&up.config)
+            .args(args)
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run perch in {}: {e}", self.netns));
+        let r = (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        );
+        println!(
+            "[{}] perch {} -> {}\n{}{}",
+            self.laptop,
+            args.join(" "),
+            r.0,
+            r.1,
+            r.2
+        );
+        r
+    }
+}
+
+impl Drop for OtherHost {
+    fn drop(&mut self) {
+        let _ = ip(&["link", "del", &self.veth]);
+        let _ = ip(&["netns", "del", &self.netns]);
+    }
+}
+
+#[test]
+#[ignore = "needs root and iproute2 (a network namespace as the second host): cargo test --release -p perch-tests --test bridge -- --ignored"]
+fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() {
+    let host = OtherHost::new().unwrap_or_else(|e| panic!("cannot make the second host: {e}"));
+    let port = perch_supervisor::free_tcp_port().expect("a free port");
+    let listen = format!("tcp/{}:{port}", host.station);
+    let up = Pipeline::up_with("bridgens", |t| {
+        with_bridge(
+            t,
+            &[("listen", toml::Value::Array(vec![listen.as_str().into()]))],
+        )
+    });
+    assert_eq!(endpoint(&up.config), listen);
+    // the laptop's own loopback is not the station
+    let (code, _, err) = host.perch(
+        &up,
+        &["--remote", &format!("tcp/127.0.0.1:{port}"), "status"],
+    );
+    assert_ne!(code, 0);
+    assert!(err.contains("cannot open the Zenoh session"), "{err}");
+    // the station's address is
+    let (code, out, _) = host.perch(&up, &["--remote", &listen, "status", "--json"]);
+    assert_eq!(code, 0);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(v["namespace"], up.ns.as_str());
+    assert!(
+        v["processes"].as_array().is_some_and(|p| p
+            .iter()
+            .any(|p| p["name"] == "bridge" && p["running"] == true)),
+        "{v}"
+    );
+    let t0 = Instant::now();
+    let (code, out, _) = host.perch(
+        &up,
+        &[
+            "--remote", &listen, "echo", "frame", "--count", "200", "--json",
+        ],
+    );
+    let secs = t0.elapsed().as_secs_f64();
+    assert_eq!(code, 0);
+    let frames: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    assert_eq!(frames.len(), 200);
+    let seqs: Vec<u64> = frames.iter().filter_map(|f| f["seq"].as_u64()).collect();
+    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "{seqs:?}");
+    let missing = seqs[199] - seqs[0] + 1 - 200;
+    println!(
+        "200 frames across the veth in {secs:.2} s (with the session's set-up), {missing} missing"
+    );
+    assert!(missing <= 5, "{missing} frames missing");
+}
