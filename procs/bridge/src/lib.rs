@@ -57,4 +57,5 @@ mod process;
 pub mod queue;
 
 pub use config::{BridgeConfig, InvalidValue, LoadError};
+pub use operator::{OperatorTotals, ServeError};
 pub use process::{run, BridgeTotals, RunError};

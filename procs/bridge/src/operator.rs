@@ -6,7 +6,6 @@
 //! [`PENDING`] requests; a request beyond them is refused at once): it never waits for the
 //! pipeline, so Zenoh's own threads are never held.
 
-use crate::process::{BridgeTotals, RunError};
 use perch_common::{now_ns, LogRateLimit, PerchNode};
 use perch_ipc::{FeedForward, Law, OperatorOp};
 use perch_remote::{RemoteAnswer, RemoteRequest};
@@ -41,13 +40,44 @@ impl Default for OperatorCounts {
     }
 }
 
+/// The remote operator requests counted so far.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct OperatorTotals {
+    /// Queries received on the operator key.
+    pub received: u64,
+    /// Requests every process took.
+    pub taken: u64,
+    /// Requests refused: by `operator = false`, for too many waiting, or by the pipeline.
+    pub refused: u64,
+    /// Queries rejected unread: a wildcard key, or a payload that is not a request.
+    pub rejected: u64,
+}
+
+/// Serving remote operator requests could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// The queryable could not be declared.
+    #[error("cannot declare the Zenoh queryable `{key}`: {cause}")]
+    Declare {
+        /// Its key.
+        key: String,
+        /// Zenoh's reason.
+        cause: String,
+    },
+    /// The operator thread could not be started.
+    #[error("cannot start the operator thread: {0}")]
+    Thread(std::io::Error),
+}
+
 impl OperatorCounts {
-    /// Copies the counts into `t`.
-    pub fn fill(&self, t: &mut BridgeTotals) {
-        t.operator_received = self.received.load(Ordering::Relaxed);
-        t.operator_taken = self.taken.load(Ordering::Relaxed);
-        t.operator_refused = self.refused.load(Ordering::Relaxed);
-        t.operator_rejected = self.rejected.load(Ordering::Relaxed);
+    /// The counts so far.
+    pub fn totals(&self) -> OperatorTotals {
+        OperatorTotals {
+            received: self.received.load(Ordering::Relaxed),
+            taken: self.taken.load(Ordering::Relaxed),
+            refused: self.refused.load(Ordering::Relaxed),
+            rejected: self.rejected.load(Ordering::Relaxed),
+        }
     }
 
     /// Logs `what`, at most one line a second (the lines held back are counted in the next).
@@ -207,7 +237,7 @@ pub fn serve(
     ns: &str,
     enabled: bool,
     counts: Arc<OperatorCounts>,
-) -> Result<RemoteOperator, RunError> {
+) -> Result<RemoteOperator, ServeError> {
     let key = perch_remote::operator_key(ns);
     let (tx, rx) = sync_channel::<Pending>(PENDING);
     let worker = if enabled {
@@ -216,7 +246,7 @@ pub fn serve(
             std::thread::Builder::new()
                 .name("bridge-operator".into())
                 .spawn(move || work(ns, rx, c))
-                .map_err(|e| RunError::Thread("operator", e))?,
+                .map_err(ServeError::Thread)?,
         )
     } else {
         None
@@ -226,8 +256,7 @@ pub fn serve(
         .declare_queryable(key.clone())
         .callback(move |q| on_query(q, &k, enabled, &counts, &tx))
         .wait()
-        .map_err(|e| RunError::Declare {
-            what: "queryable",
+        .map_err(|e| ServeError::Declare {
             key,
             cause: e.to_string(),
         })?;

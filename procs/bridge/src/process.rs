@@ -1,7 +1,7 @@
 //! The bridge process: the services polled, encoded and queued on the main thread; Zenoh's
 //! puts on the publisher thread; remote operator requests on the operator thread.
 
-use crate::operator::{self, OperatorCounts};
+use crate::operator::{self, OperatorCounts, OperatorTotals};
 use crate::queue::{DropOldest, Outgoing};
 use crate::BridgeConfig;
 use iceoryx2::prelude::*;
@@ -39,9 +39,12 @@ pub enum RunError {
         /// Zenoh's reason.
         cause: String,
     },
-    /// A thread could not be started.
-    #[error("cannot start the {0} thread: {1}")]
-    Thread(&'static str, std::io::Error),
+    /// The publisher thread could not be started.
+    #[error("cannot start the publisher thread: {0}")]
+    Thread(std::io::Error),
+    /// Remote operator requests could not be served.
+    #[error(transparent)]
+    Operator(#[from] operator::ServeError),
 }
 perch_common::wraps_ipc_error!(RunError::Ipc);
 
@@ -60,15 +63,8 @@ pub struct BridgeTotals {
     pub published: u64,
     /// Puts Zenoh refused.
     pub publish_errors: u64,
-    /// Remote operator requests received, taken, refused (by the bridge's config or the
-    /// pipeline) and rejected (unreadable, wrong key).
-    pub operator_received: u64,
-    /// See `operator_received`.
-    pub operator_taken: u64,
-    /// See `operator_received`.
-    pub operator_refused: u64,
-    /// See `operator_received`.
-    pub operator_rejected: u64,
+    /// Remote operator requests received, taken, refused and rejected.
+    pub operator: OperatorTotals,
 }
 
 /// What the publisher thread counts.
@@ -256,7 +252,7 @@ pub fn run(cfg: &BridgeConfig, ns: &str, shutdown: &Shutdown) -> Result<BridgeTo
         std::thread::Builder::new()
             .name("bridge-zenoh-put".into())
             .spawn(move || publish_loop(q, publishers, c, l))
-            .map_err(|e| RunError::Thread("publisher", e))?
+            .map_err(RunError::Thread)?
     };
     let ops = Arc::new(OperatorCounts::default());
     let remote_ops = operator::serve(&session, ns, cfg.operator, ops.clone())?;
@@ -286,7 +282,7 @@ pub fn run(cfg: &BridgeConfig, ns: &str, shutdown: &Shutdown) -> Result<BridgeTo
         totals.dropped = queue.dropped();
         totals.published = counts.published.load(Ordering::Relaxed);
         totals.publish_errors = counts.errors.load(Ordering::Relaxed);
-        ops.fill(&mut totals);
+        totals.operator = ops.totals();
         let now = now_ns();
         if now >= next_stats_ns {
             next_stats_ns = now + 1_000_000_000;
@@ -300,10 +296,10 @@ pub fn run(cfg: &BridgeConfig, ns: &str, shutdown: &Shutdown) -> Result<BridgeTo
                     ("queue-dropped", totals.dropped),
                     ("published", totals.published),
                     ("publish-errors", totals.publish_errors),
-                    ("operator-received", totals.operator_received),
-                    ("operator-taken", totals.operator_taken),
-                    ("operator-refused", totals.operator_refused),
-                    ("operator-rejected", totals.operator_rejected),
+                    ("operator-received", totals.operator.received),
+                    ("operator-taken", totals.operator.taken),
+                    ("operator-refused", totals.operator.refused),
+                    ("operator-rejected", totals.operator.rejected),
                 ],
             );
             tracing::debug!(?totals, queued = queue.len(), "bridge figures");
@@ -313,7 +309,7 @@ pub fn run(cfg: &BridgeConfig, ns: &str, shutdown: &Shutdown) -> Result<BridgeTo
     let _ = publisher.join();
     drop(remote_ops);
     let _ = session.close().wait();
-    ops.fill(&mut totals);
+    totals.operator = ops.totals();
     totals.published = counts.published.load(Ordering::Relaxed);
     tracing::info!(?totals, "bridge stopped");
     Ok(totals)

@@ -3,7 +3,6 @@
 //! rejected and counted, each answered with why (no pipeline needed: nothing is forwarded).
 
 use perch_bridge::operator::{serve, OperatorCounts};
-use perch_bridge::BridgeTotals;
 use perch_remote::{Mode, RemoteAnswer, SessionSpec};
 use std::sync::Arc;
 use std::time::Duration;
@@ -65,16 +64,13 @@ fn requests_are_refused_and_junk_and_wildcards_rejected_each_counted() {
     assert!(!ok && !a.taken);
     assert!(a.message.contains("no wildcards"), "{}", a.message);
 
-    let mut t = BridgeTotals::default();
-    counts.fill(&mut t);
+    // a request with operator = false but junk in it: refused first (nothing is read)
+    let (ok, a) = ask(&laptop, &key, b"junk");
+    assert!(!ok && a.message.contains("operator = false"));
+    let t = counts.totals();
     assert_eq!(
-        (
-            t.operator_received,
-            t.operator_refused,
-            t.operator_rejected,
-            t.operator_taken
-        ),
-        (2, 1, 1, 0),
+        (t.received, t.refused, t.rejected, t.taken),
+        (3, 2, 1, 0),
         "{t:?}"
     );
 }
