@@ -266,7 +266,7 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
     let (code, _, err) = perch(&up, &["--remote", &ep, "abort"]);
     assert_eq!(code, 1, "a refused abort exits 1");
     assert!(err.contains("operator = false"), "{err}");
-    bridge_counter(&stats, "operator-refused", |n| n >= refused_before + 1);
+    bridge_counter(&stats, "operator-refused", |n| n > refused_before);
     let v = verdicts.latest().or_else(|| {
         std::thread::sleep(Duration::from_millis(100));
         verdicts.latest()
@@ -289,7 +289,7 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
         .expect_err("a wildcard request must be refused");
     let why = String::from_utf8_lossy(&e.payload().to_bytes()).into_owned();
     assert!(why.contains("no wildcards"), "{why}");
-    bridge_counter(&stats, "operator-rejected", |n| n >= rejected_before + 1);
+    bridge_counter(&stats, "operator-rejected", |n| n > rejected_before);
     // the bridge's own figures: every frame it read went out, nothing dropped
     let s = stats.latest().or_else(|| {
         wait_until(Duration::from_secs(3), "bridge stats", || {
@@ -347,13 +347,13 @@ fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_
     let e = SessionSpec::client(&ep, None)
         .open()
         .map(|_| ())
-        .unwrap_err();
+        .expect_err("a session without credentials must be refused");
     println!("without credentials: {e}");
     let bad = Credentials::load(&wrong).expect("wrong credentials file");
     let e = SessionSpec::client(&ep, Some(bad))
         .open()
         .map(|_| ())
-        .unwrap_err();
+        .expect_err("a session with a wrong password must be refused");
     println!("with a wrong password: {e}");
     let (code, _, err) = perch(&up, &["--remote", &ep, "status"]);
     assert_ne!(code, 0, "an unauthenticated status must fail");

@@ -147,7 +147,7 @@ mod tests {
         let g: MocapFrame = decode(MocapFrame::SCHEMA, &b).unwrap();
         assert_eq!(g.seq, 42);
         assert!(g.bodies[0].position[0].is_nan());
-        assert_eq!(g.bodies[0].position[2], f64::INFINITY);
+        assert!(g.bodies[0].position[2].is_infinite() && g.bodies[0].position[2] > 0.0);
         assert!(b.len() < 1500, "a frame is {} bytes", b.len());
 
         let mut s = ProcessStats {
