@@ -275,6 +275,17 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
         v.is_some_and(|v| v.state != SafetyState::Abort as u8),
         "safety aborted on a refused request: {v:?}"
     );
+    // another namespace: no bridge at the endpoint serves it, and the laptop is told so at once
+    let out = Command::new(bin("perch"))
+        .args(["--ns", "elsewhere", "--remote", &ep, "abort"])
+        .output()
+        .expect("perch abort --ns elsewhere");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_ne!(out.status.code(), Some(0));
+    assert!(
+        err.contains("no bridge there serves this namespace"),
+        "{err}"
+    );
     // a wildcard request (every station at once) is rejected and counted, and so is junk
     let rejected_before = bridge_counter(&stats, "operator-rejected", |_| true);
     let replies = session

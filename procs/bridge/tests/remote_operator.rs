@@ -67,6 +67,17 @@ fn requests_are_refused_and_junk_and_wildcards_rejected_each_counted() {
     // a request with operator = false but junk in it: refused first (nothing is read)
     let (ok, a) = ask(&laptop, &key, b"junk");
     assert!(!ok && a.message.contains("operator = false"));
+    // another namespace's key: no queryable of this bridge matches, so it is never asked
+    // (and counts nothing); the query ends with no reply, before its timeout
+    let t0 = std::time::Instant::now();
+    let replies = laptop
+        .get("perch/v1/other/operator")
+        .payload(br#"{"op": "abort"}"#.to_vec())
+        .timeout(Duration::from_secs(3))
+        .wait()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(replies.recv().is_err(), "a reply from another namespace");
+    println!("a query nobody answers ends in {:?}", t0.elapsed());
     let t = counts.totals();
     assert_eq!(
         (t.received, t.refused, t.rejected, t.taken),

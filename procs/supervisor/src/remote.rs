@@ -40,6 +40,18 @@ pub enum RemoteError {
         /// Zenoh's reason.
         cause: String,
     },
+    /// No bridge answered an operator request (none serves this namespace, or it timed out).
+    #[error("no answer to the {op} request for namespace `{ns}` at {endpoint}: no bridge there serves this namespace (is --ns the station's?), or it did not answer within {secs} s")]
+    NoAnswer {
+        /// The request.
+        op: OperatorOp,
+        /// The namespace.
+        ns: String,
+        /// The endpoint.
+        endpoint: String,
+        /// The query's timeout.
+        secs: f64,
+    },
     /// Nothing came from the bridge.
     #[error("nothing from namespace `{ns}` at {endpoint} within {secs} s: is perch-bridge running there with this namespace, and does it bridge `{what}`?")]
     Silent {
@@ -347,11 +359,11 @@ pub fn operator(
         .wait()
         .map_err(|e| remote.zenoh_err("query", &key, e))?;
     let Ok(reply) = replies.recv() else {
-        return Err(RemoteError::Silent {
+        return Err(RemoteError::NoAnswer {
+            op,
             ns: ns.into(),
             endpoint: remote.endpoint.clone(),
             secs: REQUEST_TIMEOUT.as_secs_f64(),
-            what: "operator".into(),
         }
         .into());
     };
