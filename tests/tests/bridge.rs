@@ -323,6 +323,13 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
     assert_eq!(s.counter("queue-dropped"), Some(0));
     assert_eq!(s.counter("encode-errors"), Some(0));
     assert!(s.counter("published").unwrap_or(0) >= 100);
+    // and the station's own `perch echo stats:bridge` shows them
+    let (code, out, _) = perch(&up, &["echo", "stats:bridge", "--count", "1", "--json"]);
+    assert_eq!(code, 0);
+    let v: serde_json::Value =
+        serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(v["process"], "bridge");
+    assert!(v["counters"]["queue-dropped"].is_u64(), "{v}");
     let put = s.find_loop("queue-to-put").expect("queue-to-put figures");
     println!(
         "read-to-put: p50 {} us, p99 {} us, max {} us over {} samples",

@@ -341,6 +341,7 @@ pub const ECHO_TOPICS: &[&str] = &[
     "stats:link",
     "stats:recorder",
     "stats:view",
+    "stats:bridge",
     "log:arena",
     "log:mocap",
     "log:guidance",
@@ -351,7 +352,7 @@ pub const ECHO_TOPICS: &[&str] = &[
 ];
 
 /// Processes beside the pipeline's four that publish stats (`perch echo stats:NAME`).
-const OTHER_STATS: &[&str] = &["recorder", "view"];
+const OTHER_STATS: &[&str] = &["recorder", "view", "bridge"];
 
 /// `perch echo TOPIC`: prints every message of a service, one a line.
 pub fn echo(
