@@ -181,8 +181,17 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
     );
 
     // perch status --remote: the station's status, read through the bridge
+    let t = Instant::now();
     let (code, out, _) = perch(&up, &["--remote", &ep, "status", "--json"]);
+    let remote_s = t.elapsed().as_secs_f64();
     assert_eq!(code, 0, "perch status --remote exited {code}");
+    let t = Instant::now();
+    let (code, _, _) = perch(&up, &["status", "--json"]);
+    println!(
+        "perch status: {remote_s:.2} s with --remote, {:.2} s on the station",
+        t.elapsed().as_secs_f64()
+    );
+    assert_eq!(code, 0);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
     assert_eq!(v["remote"], ep.as_str());
     let procs = v["processes"].as_array().cloned().unwrap_or_default();

@@ -498,9 +498,10 @@ fn remote(cli: &Cli, endpoint: &str, shutdown: &Shutdown) -> Result<i32, CliErro
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // across hosts Zenoh's own info lines (its session id, each connection) are noise
+    // across hosts Zenoh's own lines (its session id, each try to connect) repeat what the
+    // command says when it fails
     let level = match (&cli.log_level, &cli.remote) {
-        (None, Some(_)) => Some("info,zenoh=warn,zenoh_transport=warn"),
+        (None, Some(_)) => Some("info,zenoh=error,zenoh_transport=error"),
         (l, _) => l.as_deref(),
     };
     init_logging(level);
