@@ -66,6 +66,22 @@ fn endpoint(config: &Path) -> String {
         .to_string()
 }
 
+/// A session to the bridge at `ep` once it listens (polled, 10 s at most).
+fn session_to(ep: &str, credentials: Option<&Path>) -> zenoh::Session {
+    let t0 = Instant::now();
+    loop {
+        let c = credentials.map(|f| Credentials::load(f).unwrap_or_else(|e| panic!("{e}")));
+        match SessionSpec::client(ep, c).open() {
+            Ok(s) => return s,
+            Err(e) => assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "the bridge does not take a session at {ep}: {e}"
+            ),
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 /// `perch --ns NS --config CFG ARGS...`: (exit code, stdout, stderr).
 fn perch(up: &Pipeline, args: &[&str]) -> (i32, String, String) {
     let out = Command::new(bin("perch"))
@@ -108,9 +124,7 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
     let verdicts: Inlet<Verdict> = node.inlet(Topic::Verdict).expect("verdict inlet");
 
     // the laptop: a Zenoh client of the bridge's endpoint
-    let session = SessionSpec::client(&ep, None)
-        .open()
-        .unwrap_or_else(|e| panic!("{e}"));
+    let session = session_to(&ep, None);
     let key = perch_remote::key(&up.ns, Topic::Frame);
     let sub = session.declare_subscriber(&key).wait().expect("subscriber");
     let mut frames: Vec<MocapFrame> = Vec::new();
@@ -370,7 +384,9 @@ fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_
     let verdicts: Inlet<Verdict> = node.inlet(Topic::Verdict).expect("verdict inlet");
     let setpoints: Inlet<Setpoint> = node.inlet(Topic::Setpoint).expect("setpoint inlet");
 
-    // no credentials, or the wrong password: refused at the handshake
+    // the bridge takes the operator's session (so it listens), then: no credentials, or the
+    // wrong password, refused at the handshake
+    drop(session_to(&ep, Some(&users)));
     let e = SessionSpec::client(&ep, None)
         .open()
         .map(|_| ())
@@ -572,14 +588,7 @@ fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() 
         )
     });
     assert_eq!(endpoint(&up.config), listen);
-    // the laptop's own loopback is not the station
-    let (code, _, err) = host.perch(
-        &up,
-        &["--remote", &format!("tcp/127.0.0.1:{port}"), "status"],
-    );
-    assert_ne!(code, 0);
-    assert!(err.contains("cannot open the Zenoh session"), "{err}");
-    // the station's address is
+    // the station's address: its status
     let (code, out, _) = host.perch(&up, &["--remote", &listen, "status", "--json"]);
     assert_eq!(code, 0);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
@@ -590,6 +599,13 @@ fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() 
             .any(|p| p["name"] == "bridge" && p["running"] == true)),
         "{v}"
     );
+    // the laptop's own loopback is not the station
+    let (code, _, err) = host.perch(
+        &up,
+        &["--remote", &format!("tcp/127.0.0.1:{port}"), "status"],
+    );
+    assert_ne!(code, 0);
+    assert!(err.contains("cannot open the Zenoh session"), "{err}");
     let t0 = Instant::now();
     let (code, out, _) = host.perch(
         &up,

@@ -222,13 +222,15 @@ pub fn run(cfg: &BridgeConfig, ns: &str, shutdown: &Shutdown) -> Result<BridgeTo
             );
         }
     }
+    // the session first: once the bridge's node is alive (what `perch up` waits for), its
+    // endpoints listen
+    let session = cfg.session.open()?;
     let node = PerchNode::new("bridge", ns)?;
     let mut sources = Vec::new();
     for (i, t) in cfg.topics.iter().enumerate() {
         sources.push(open_source(&node, *t, i, cfg.buffer)?);
     }
     let mut stats = StatsOutlet::new(&node, "bridge")?;
-    let session = cfg.session.open()?;
     let mut publishers = Vec::new();
     for t in &cfg.topics {
         let key = perch_remote::key(ns, *t);
