@@ -28,7 +28,9 @@
 //!   then accepts only Zenoh sessions that present one of them (Zenoh's user/password
 //!   authentication, an HMAC challenge at the transport's handshake); any other session is
 //!   refused before it can read or ask anything. Without it, anyone who reaches the
-//!   endpoint reads the services, so the default listens on loopback only.
+//!   endpoint reads the services, so the default listens on loopback only. The traffic is
+//!   not encrypted (no TLS in this build): the password never crosses the network, the
+//!   samples and requests do.
 //!
 //! Queries on a key as the request-response of operator requests rather than a request
 //! topic and an acknowledgement topic: a reply goes back to the one who asked, and the
