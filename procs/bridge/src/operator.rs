@@ -4,7 +4,8 @@
 //!
 //! The Zenoh callback only reads and checks the query and hands it on (a bounded channel of
 //! [`PENDING`] requests; a request beyond them is refused at once): it never waits for the
-//! pipeline, so Zenoh's own threads are never held.
+//! pipeline, so Zenoh's own threads are never held. An abort has a lane and a thread of its
+//! own: it never waits behind a start or a land that is waiting for its acknowledgements.
 
 use perch_common::{now_ns, LogRateLimit, PerchNode};
 use perch_ipc::{FeedForward, Law, OperatorOp};
@@ -116,6 +117,12 @@ fn answer(query: &Query, taken: bool, message: String) {
     }
 }
 
+/// The two lanes to the operator threads: aborts, and every other request.
+struct Lanes {
+    abort: SyncSender<Pending>,
+    other: SyncSender<Pending>,
+}
+
 /// A request that passed the checks, for the operator thread.
 struct Pending {
     query: Query,
@@ -125,13 +132,7 @@ struct Pending {
 }
 
 /// What the callback makes of a query: refused, rejected, or handed on.
-fn on_query(
-    query: Query,
-    key: &str,
-    enabled: bool,
-    counts: &OperatorCounts,
-    tx: &SyncSender<Pending>,
-) {
+fn on_query(query: Query, key: &str, enabled: bool, counts: &OperatorCounts, lanes: &Lanes) {
     counts.received.fetch_add(1, Ordering::Relaxed);
     if query.key_expr().as_str() != key {
         // a wildcard (`perch/v1/*/operator`) would reach every station at once
@@ -162,7 +163,12 @@ fn on_query(
             return answer(&query, false, why);
         }
     };
-    match tx.try_send(Pending { query, op, law, ff }) {
+    let lane = if op == OperatorOp::Abort {
+        &lanes.abort
+    } else {
+        &lanes.other
+    };
+    match lane.try_send(Pending { query, op, law, ff }) {
         Ok(()) => {}
         Err(TrySendError::Full(p) | TrySendError::Disconnected(p)) => {
             counts.refused.fetch_add(1, Ordering::Relaxed);
@@ -173,9 +179,10 @@ fn on_query(
     }
 }
 
-/// The operator thread: each request through the CLI's path, answered with its line.
-fn work(ns: String, rx: Receiver<Pending>, counts: Arc<OperatorCounts>) {
-    let node = match PerchNode::new("bridge-operator", &ns) {
+/// An operator thread (its node named `name`): each request through the CLI's path,
+/// answered with its line.
+fn work(ns: String, name: &str, rx: Receiver<Pending>, counts: Arc<OperatorCounts>) {
+    let node = match PerchNode::new(name, &ns) {
         Ok(n) => n,
         Err(e) => {
             tracing::error!("remote operator requests cannot be forwarded: {e}");
@@ -211,11 +218,11 @@ fn work(ns: String, rx: Receiver<Pending>, counts: Arc<OperatorCounts>) {
     }
 }
 
-/// The queryable and the operator thread; dropping it undeclares the one and ends the other.
+/// The queryable and the operator threads; dropping it undeclares the one and ends the others.
 #[derive(Debug)]
 pub struct RemoteOperator {
     queryable: Option<zenoh::query::Queryable<()>>,
-    worker: Option<std::thread::JoinHandle<()>>,
+    workers: Vec<std::thread::JoinHandle<()>>,
 }
 
 impl Drop for RemoteOperator {
@@ -224,14 +231,14 @@ impl Drop for RemoteOperator {
         if let Some(q) = self.queryable.take() {
             let _ = q.undeclare().wait();
         }
-        if let Some(w) = self.worker.take() {
+        for w in self.workers.drain(..) {
             let _ = w.join();
         }
     }
 }
 
 /// Declares the queryable `perch/v1/<ns>/operator` (refusing every request unless
-/// `enabled`) and starts the operator thread.
+/// `enabled`) and starts the operator threads (aborts, the rest).
 pub fn serve(
     session: &zenoh::Session,
     ns: &str,
@@ -239,22 +246,28 @@ pub fn serve(
     counts: Arc<OperatorCounts>,
 ) -> Result<RemoteOperator, ServeError> {
     let key = perch_remote::operator_key(ns);
-    let (tx, rx) = sync_channel::<Pending>(PENDING);
-    let worker = if enabled {
-        let (ns, c) = (ns.to_string(), counts.clone());
-        Some(
-            std::thread::Builder::new()
-                .name("bridge-operator".into())
-                .spawn(move || work(ns, rx, c))
-                .map_err(ServeError::Thread)?,
-        )
-    } else {
-        None
+    let (abort_tx, abort_rx) = sync_channel::<Pending>(PENDING);
+    let (other_tx, other_rx) = sync_channel::<Pending>(PENDING);
+    let mut workers = Vec::new();
+    if enabled {
+        for (name, rx) in [("bridge-abort", abort_rx), ("bridge-operator", other_rx)] {
+            let (ns, c) = (ns.to_string(), counts.clone());
+            workers.push(
+                std::thread::Builder::new()
+                    .name(name.into())
+                    .spawn(move || work(ns, name, rx, c))
+                    .map_err(ServeError::Thread)?,
+            );
+        }
+    }
+    let lanes = Lanes {
+        abort: abort_tx,
+        other: other_tx,
     };
     let k = key.clone();
     let queryable = session
         .declare_queryable(key.clone())
-        .callback(move |q| on_query(q, &k, enabled, &counts, &tx))
+        .callback(move |q| on_query(q, &k, enabled, &counts, &lanes))
         .wait()
         .map_err(|e| ServeError::Declare {
             key,
@@ -262,6 +275,6 @@ pub fn serve(
         })?;
     Ok(RemoteOperator {
         queryable: Some(queryable),
-        worker,
+        workers,
     })
 }
