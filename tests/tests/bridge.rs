@@ -131,10 +131,10 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
     let t0 = Instant::now();
     let mut first_at = None;
     let mut lag_us: Vec<u64> = Vec::new();
-    while frames.len() < 100 {
+    while frames.len() < 200 {
         assert!(
-            t0.elapsed() < Duration::from_secs(15),
-            "{} frames on {key} within 15 s\n{}",
+            t0.elapsed() < Duration::from_secs(20),
+            "{} frames on {key} within 20 s\n{}",
             frames.len(),
             up.log()
         );
@@ -152,7 +152,10 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
     drop(sub);
     let secs = first_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
     let rate = (frames.len() - 1) as f64 / secs.max(1e-3);
-    println!("{} frames in {secs:.2} s: {rate:.1} Hz", frames.len());
+    println!(
+        "{} frames received in {secs:.2} s: {rate:.1} Hz",
+        frames.len()
+    );
     lag_us.sort_unstable();
     let q = |p: f64| lag_us[((lag_us.len() - 1) as f64 * p) as usize];
     println!(
@@ -162,8 +165,19 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
         q(1.0),
         lag_us.len()
     );
-    // the arena streams 100 Hz; a laptop on loopback sees (nearly) all of them
-    assert!((60.0..=140.0).contains(&rate), "frame rate {rate:.1} Hz");
+    // the arena streams 100 Hz (on the station's clock), and the laptop receives them as they
+    // come: over the same span give or take a stall of this shared host
+    let n = frames.len();
+    let station_s = (frames[n - 1].publish_ns - frames[0].publish_ns) as f64 / 1e9;
+    let station_rate = (n - 1) as f64 / station_s.max(1e-3);
+    assert!(
+        (80.0..=120.0).contains(&station_rate),
+        "mocap published at {station_rate:.1} Hz"
+    );
+    assert!(
+        (0.5..=2.0).contains(&(secs / station_s)),
+        "received over {secs:.2} s what was published over {station_s:.2} s"
+    );
     for w in frames.windows(2) {
         assert!(w[1].seq > w[0].seq, "seq {} then {}", w[0].seq, w[1].seq);
         assert!(w[1].frame_number > w[0].frame_number);

@@ -15,6 +15,9 @@
 //!   safely (a bridge that falls behind loses samples, counted on their sequence numbers as
 //!   `gaps`, and costs the publishers nothing); Zenoh's publishers drop rather than block on
 //!   a congested link (`CongestionControl::Drop`). The process runs at nice 10.
+//! - **The newest of each.** A query on a bridged key is answered with its newest sample
+//!   ([`latest`]), as an iceoryx2 subscriber that joins late gets the service's history:
+//!   `perch status --remote` reads the current values at once.
 //! - **Operator requests in.** A remote request is a Zenoh query on
 //!   `perch/v1/<namespace>/operator` with a JSON payload (`{"op": "abort"}`, `{"op": "land",
 //!   "law": "jerk-limited"}`); the reply is the acknowledgement, `{"taken": bool, "message":
@@ -54,6 +57,7 @@
 //! ```
 
 mod config;
+pub mod latest;
 pub mod operator;
 mod process;
 pub mod queue;

@@ -1,6 +1,7 @@
 //! The bridge process: the services polled, encoded and queued on the main thread; Zenoh's
 //! puts on the publisher thread; remote operator requests on the operator thread.
 
+use crate::latest::{self, Latest};
 use crate::operator::{self, OperatorCounts, OperatorTotals};
 use crate::queue::{DropOldest, Outgoing};
 use crate::BridgeConfig;
@@ -42,6 +43,9 @@ pub enum RunError {
     /// The publisher thread could not be started.
     #[error("cannot start the publisher thread: {0}")]
     Thread(std::io::Error),
+    /// A latest-sample queryable could not be declared.
+    #[error(transparent)]
+    Latest(#[from] latest::DeclareError),
     /// Remote operator requests could not be served.
     #[error(transparent)]
     Operator(#[from] operator::ServeError),
@@ -178,6 +182,7 @@ fn open_source(
 fn publish_loop(
     queue: Arc<DropOldest>,
     publishers: Vec<zenoh::pubsub::Publisher<'static>>,
+    latest: Arc<Latest>,
     counts: Arc<PublishCounts>,
     latency: Arc<Mutex<Figures>>,
 ) {
@@ -192,7 +197,9 @@ fn publish_loop(
         let Some(p) = publishers.get(item.topic) else {
             continue;
         };
-        match p.put(item.bytes).wait() {
+        let bytes = zenoh::bytes::ZBytes::from(item.bytes);
+        latest.set(item.topic, bytes.clone());
+        match p.put(bytes).wait() {
             Ok(()) => {
                 counts.published.fetch_add(1, Ordering::Relaxed);
                 let dt = now_ns().saturating_sub(item.read_ns);
@@ -246,14 +253,26 @@ pub fn run(cfg: &BridgeConfig, ns: &str, shutdown: &Shutdown) -> Result<BridgeTo
             })?;
         publishers.push(p);
     }
+    let keys: Vec<(String, zenoh::bytes::Encoding)> = cfg
+        .topics
+        .iter()
+        .map(|t| (perch_remote::key(ns, *t), encoding(*t)))
+        .collect();
+    let latest = Arc::new(Latest::new(keys.len()));
+    let _latest_queryables = latest::serve(&session, &keys, &latest)?;
     let queue = Arc::new(DropOldest::new(cfg.queue));
     let counts = Arc::new(PublishCounts::default());
     let latency = Arc::new(Mutex::new(Figures::new("queue-to-put", 0)));
     let publisher = {
-        let (q, c, l) = (queue.clone(), counts.clone(), latency.clone());
+        let (q, c, l, n) = (
+            queue.clone(),
+            counts.clone(),
+            latency.clone(),
+            latest.clone(),
+        );
         std::thread::Builder::new()
             .name("bridge-zenoh-put".into())
-            .spawn(move || publish_loop(q, publishers, c, l))
+            .spawn(move || publish_loop(q, publishers, n, c, l))
             .map_err(RunError::Thread)?
     };
     let ops = Arc::new(OperatorCounts::default());

@@ -1,7 +1,7 @@
 //! The whole bridge in this process (`run`), as a Zenoh client of a router-like peer that a
 //! laptop also reaches: its own stats (`bridge/stats`, published every second) travel through
 //! the iceoryx2 service, its subscriber, the queue and the publisher thread to the peer, and
-//! decode there; a stop request ends it with its totals.
+//! decode there; a query on the key gets the newest; a stop request ends it with its totals.
 
 use perch_common::{PipelineFile, Shutdown};
 use perch_ipc::ProcessStats;
@@ -64,6 +64,22 @@ fn a_client_bridge_publishes_through_the_peer_it_connects_to() {
         got[1].counter("published").unwrap_or(0) >= 1,
         "{:?}",
         got[1].counters()
+    );
+    // a query on the key is answered with the newest sample (a late joiner's history)
+    let replies = peer
+        .get(&key)
+        .timeout(Duration::from_secs(3))
+        .wait()
+        .expect("query");
+    let reply = replies.recv().expect("a reply with the newest stats");
+    let sample = reply.result().expect("a sample, not an error");
+    let newest: ProcessStats =
+        perch_remote::decode_sample(sample).unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        newest.seq >= got[1].seq,
+        "{} after {}",
+        newest.seq,
+        got[1].seq
     );
     stop.request();
     let totals = bridge

@@ -122,69 +122,39 @@ pub fn status(remote: &Remote, ns: &str, as_json: bool) -> Result<i32, ClientErr
     let session = remote.open()?;
     let prefix = format!("perch/{CONTRACT}/{ns}/");
     let all = format!("{prefix}**");
+    // a callback that never waits: Zenoh's own channel, unread while the queries below are
+    // answered, would hold the session's receiving thread once full (frames come at 100 Hz)
+    let (tx, rx) = std::sync::mpsc::sync_channel::<zenoh::sample::Sample>(4096);
     let sub = session
         .declare_subscriber(all.clone())
+        .callback(move |s| {
+            let _ = tx.try_send(s);
+        })
         .wait()
         .map_err(|e| remote.zenoh_err("subscribe to", &all, e))?;
     let mut seen = StatusSamples::default();
     let mut station_now = 0u64;
     let mut bad = Undecodable::default();
-    let t0 = Instant::now();
-    // the supervisor publishes at 1 Hz and Zenoh keeps no history: a period and the session's set-up
-    let sup_wait = Duration::from_millis(2500);
-    // stats come at 1 Hz: after the supervisor's status, one more period for the rest
-    let mut until = t0 + sup_wait;
-    let mut have_sup = false;
-    loop {
-        let now = Instant::now();
-        if now >= until {
-            break;
-        }
-        let complete = have_sup && {
-            let running: Vec<&str> = seen
-                .supervisor
-                .iter()
-                .flat_map(|s| s.processes().iter())
-                .filter(|p| p.running != 0)
-                .map(|p| p.name.as_str())
-                .filter(|n| STATS_PROCESSES.contains(n))
-                .collect();
-            running
-                .iter()
-                .all(|r| seen.stats.iter().any(|s| s.process.as_str() == *r))
-                && seen.verdict.is_some()
-                && seen.vehicles.is_some()
-        };
-        if complete {
-            break;
-        }
-        let Ok(Some(s)) = sub.recv_timeout(until - now) else {
-            continue;
-        };
-        let key = s.key_expr().as_str();
-        let Some(tail) = key.strip_prefix(&prefix) else {
-            continue;
+    let mut absorb = |s: &zenoh::sample::Sample, seen: &mut StatusSamples| {
+        let Some(tail) = s.key_expr().as_str().strip_prefix(&prefix) else {
+            return;
         };
         if tail == "supervisor/status" {
-            if let Some(m) = take::<SupervisorStatus>(&s, &mut bad) {
+            if let Some(m) = take::<SupervisorStatus>(s, &mut bad) {
                 station_now = station_now.max(m.publish_ns);
                 seen.supervisor = Some(m);
-                if !have_sup {
-                    have_sup = true;
-                    until = Instant::now() + Duration::from_millis(1100);
-                }
             }
         } else if tail == "safety/verdict" {
-            seen.verdict = take::<Verdict>(&s, &mut bad).or(seen.verdict);
+            seen.verdict = take::<Verdict>(s, &mut bad).or(seen.verdict);
         } else if tail == "link/vehicles" {
-            if let Some(m) = take::<VehicleStatus>(&s, &mut bad) {
+            if let Some(m) = take::<VehicleStatus>(s, &mut bad) {
                 station_now = station_now.max(m.publish_ns);
                 seen.vehicles = Some(m);
             }
         } else if tail == "guidance/setpoint" {
-            seen.setpoint = take::<Setpoint>(&s, &mut bad).or(seen.setpoint);
+            seen.setpoint = take::<Setpoint>(s, &mut bad).or(seen.setpoint);
         } else if tail.ends_with("/stats") {
-            if let Some(m) = take::<ProcessStats>(&s, &mut bad) {
+            if let Some(m) = take::<ProcessStats>(s, &mut bad) {
                 station_now = station_now.max(m.publish_ns);
                 let p = m.process.as_str();
                 if STATS_PROCESSES.contains(&p) {
@@ -193,7 +163,65 @@ pub fn status(remote: &Remote, ns: &str, as_json: bool) -> Result<i32, ClientErr
                 }
             }
         }
+    };
+    let complete = |seen: &StatusSamples| {
+        seen.supervisor.is_some_and(|sup| {
+            sup.processes()
+                .iter()
+                .filter(|p| p.running != 0 && STATS_PROCESSES.contains(&p.name.as_str()))
+                .all(|r| seen.stats.iter().any(|s| s.process == r.name))
+        }) && seen.verdict.is_some()
+            && seen.vehicles.is_some()
+    };
+    // the bridge answers each key with its newest sample: ask them all at once
+    let mut keys: Vec<Topic> = vec![
+        Topic::SupervisorStatus,
+        Topic::Verdict,
+        Topic::Vehicles,
+        Topic::Setpoint,
+    ];
+    keys.extend(STATS_PROCESSES.iter().map(|p| Topic::Stats(p)));
+    let asked: Vec<_> = keys
+        .iter()
+        .filter_map(|t| {
+            session
+                .get(perch_remote::key(ns, *t))
+                .timeout(Duration::from_secs(1))
+                .wait()
+                .ok()
+        })
+        .collect();
+    for replies in asked {
+        while let Ok(r) = replies.recv() {
+            if let Ok(s) = r.result() {
+                absorb(s, &mut seen);
+            }
+        }
     }
+    // what is still missing comes live: the supervisor publishes at 1 Hz, stats too; after
+    // the supervisor's status, one more period for the rest
+    let t0 = Instant::now();
+    let sup_wait = Duration::from_millis(2500);
+    let mut until = if seen.supervisor.is_some() {
+        t0 + Duration::from_millis(1100)
+    } else {
+        t0 + sup_wait
+    };
+    while !complete(&seen) {
+        let now = Instant::now();
+        if now >= until {
+            break;
+        }
+        let Ok(s) = rx.recv_timeout(until - now) else {
+            continue;
+        };
+        let had_sup = seen.supervisor.is_some();
+        absorb(&s, &mut seen);
+        if !had_sup && seen.supervisor.is_some() {
+            until = Instant::now() + Duration::from_millis(1100);
+        }
+    }
+    drop(sub);
     // in pipeline order, as the local status prints them
     seen.stats.sort_by_key(|s| {
         STATS_PROCESSES
