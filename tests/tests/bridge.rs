@@ -141,14 +141,14 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
         if let Ok(Some(s)) = sub.recv_timeout(Duration::from_millis(200)) {
             let f: MocapFrame =
                 perch_remote::decode_sample(&s).unwrap_or_else(|e| panic!("{key}: {e}"));
-            // one host, one CLOCK_MONOTONIC: mocap's publish to this session's receipt
+            // one host, one CLOCK_MONOTONIC: mocap's publish to this client's receipt
             lag_us.push(now_ns().saturating_sub(f.publish_ns) / 1000);
             first_at.get_or_insert_with(Instant::now);
             frames.push(f);
         }
     }
-    // a subscriber that is no longer read fills its channel, and then holds the session's
-    // receiving thread (Zenoh's default handler waits): undeclare it
+    // a subscriber that is no longer read fills its channel, and then holds the Zenoh
+    // client's receiving thread (Zenoh's default handler waits): undeclare it
     drop(sub);
     let secs = first_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
     let rate = (frames.len() - 1) as f64 / secs.max(1e-3);
@@ -638,7 +638,7 @@ fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() 
     assert!(seqs.windows(2).all(|w| w[1] > w[0]), "{seqs:?}");
     let missing = seqs[199] - seqs[0] + 1 - 200;
     println!(
-        "200 frames across the veth in {secs:.2} s (with the session's set-up), {missing} missing"
+        "200 frames across the veth in {secs:.2} s (with the Zenoh connection's set-up), {missing} missing"
     );
     assert!(missing <= 5, "{missing} frames missing");
 }

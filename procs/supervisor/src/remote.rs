@@ -123,7 +123,7 @@ pub fn status(remote: &Remote, ns: &str, as_json: bool) -> Result<i32, ClientErr
     let prefix = format!("perch/{CONTRACT}/{ns}/");
     let all = format!("{prefix}**");
     // a callback that never waits: Zenoh's own channel, unread while the queries below are
-    // answered, would hold the session's receiving thread once full (frames come at 100 Hz)
+    // answered, would hold the Zenoh client's receiving thread once full (frames come at 100 Hz)
     let (tx, rx) = std::sync::mpsc::sync_channel::<zenoh::sample::Sample>(4096);
     let sub = session
         .declare_subscriber(all.clone())
