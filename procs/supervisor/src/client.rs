@@ -354,6 +354,18 @@ pub const ECHO_TOPICS: &[&str] = &[
 /// Processes beside the pipeline's four that publish stats (`perch echo stats:NAME`).
 const OTHER_STATS: &[&str] = &["recorder", "view", "bridge"];
 
+/// A message as `perch echo --json` prints it (local or `--remote`).
+pub(crate) fn message_json<T: serde::Serialize>(m: &T) -> Value {
+    serde_json::to_value(m).unwrap_or(Value::Null)
+}
+
+/// A verdict as `perch echo verdict --json` prints it: with its reasons' names.
+pub(crate) fn verdict_echo_json(m: &Verdict) -> Value {
+    let mut v = message_json(m);
+    v["reason_names"] = json!(reason::names(m.reasons));
+    v
+}
+
 /// `perch echo TOPIC`: prints every message of a service, one a line.
 pub fn echo(
     ns: &str,
@@ -385,31 +397,24 @@ pub fn echo(
         }};
     }
     match topic {
-        "frame" => run!(MocapFrame, Topic::Frame, |m: &MocapFrame| {
-            serde_json::to_value(m).unwrap_or(Value::Null)
-        }),
-        "setpoint" => run!(Setpoint, Topic::Setpoint, |m: &Setpoint| {
-            serde_json::to_value(m).unwrap_or(Value::Null)
-        }),
-        "verdict" => run!(Verdict, Topic::Verdict, |m: &Verdict| {
-            let mut v = serde_json::to_value(m).unwrap_or(Value::Null);
-            v["reason_names"] = json!(reason::names(m.reasons));
-            v
-        }),
-        "command" => run!(Command, Topic::Command, |m: &Command| serde_json::to_value(
-            m
-        )
-        .unwrap_or(Value::Null)),
-        "vehicles" => run!(VehicleStatus, Topic::Vehicles, |m: &VehicleStatus| {
-            serde_json::to_value(m).unwrap_or(Value::Null)
-        }),
-        "operator" => run!(OperatorRequest, Topic::Operator, |m: &OperatorRequest| {
-            serde_json::to_value(m).unwrap_or(Value::Null)
-        }),
+        "frame" => run!(MocapFrame, Topic::Frame, message_json::<MocapFrame>),
+        "setpoint" => run!(Setpoint, Topic::Setpoint, message_json::<Setpoint>),
+        "verdict" => run!(Verdict, Topic::Verdict, verdict_echo_json),
+        "command" => run!(Command, Topic::Command, message_json::<Command>),
+        "vehicles" => run!(
+            VehicleStatus,
+            Topic::Vehicles,
+            message_json::<VehicleStatus>
+        ),
+        "operator" => run!(
+            OperatorRequest,
+            Topic::Operator,
+            message_json::<OperatorRequest>
+        ),
         "supervisor" => run!(
             SupervisorStatus,
             Topic::SupervisorStatus,
-            |m: &SupervisorStatus| serde_json::to_value(m).unwrap_or(Value::Null)
+            message_json::<SupervisorStatus>
         ),
         t if t.starts_with("stats:") => {
             let p = STATS_PROCESSES
@@ -435,9 +440,7 @@ pub fn echo(
                         LOG_PROCESSES.join(", ")
                     ))
                 })?;
-            run!(LogLine, Topic::Log(p), |m: &LogLine| {
-                serde_json::to_value(m).unwrap_or(Value::Null)
-            })
+            run!(LogLine, Topic::Log(p), message_json::<LogLine>)
         }
         other => {
             return Err(ClientError::Usage(format!(

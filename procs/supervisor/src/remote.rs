@@ -2,7 +2,10 @@
 //! operator's commands against a station's `perch-bridge`, over a Zenoh client session.
 //! They read the bridged keys (see `perch-remote`) and print what the local commands print.
 
-use crate::client::{print_status, stats_json, status_json, ClientError, StatusSamples};
+use crate::client::{
+    message_json, print_status, stats_json, status_json, verdict_echo_json, ClientError,
+    StatusSamples,
+};
 use perch_ipc::*;
 use perch_remote::{Bridged, Credentials, RemoteAnswer, RemoteRequest, SessionSpec};
 use serde_json::{json, Value};
@@ -267,16 +270,6 @@ fn printer<T: Bridged>(
     }
 }
 
-fn plain<T: Bridged>(m: &T) -> Value {
-    serde_json::to_value(m).unwrap_or(Value::Null)
-}
-
-fn verdict_with_names(m: &Verdict) -> Value {
-    let mut v = plain(m);
-    v["reason_names"] = json!(reason::names(m.reasons));
-    v
-}
-
 /// `perch echo TOPIC --remote`: every bridged message of a topic, one a line, as the local
 /// `perch echo` prints them.
 pub fn echo(
@@ -288,19 +281,36 @@ pub fn echo(
     shutdown: &perch_common::Shutdown,
 ) -> Result<i32, ClientError> {
     let (t, print): (Topic, Print) = match topic {
-        "frame" => (Topic::Frame, Box::new(printer::<MocapFrame>(plain))),
-        "setpoint" => (Topic::Setpoint, Box::new(printer::<Setpoint>(plain))),
+        "frame" => (
+            Topic::Frame,
+            Box::new(printer::<MocapFrame>(message_json::<MocapFrame>)),
+        ),
+        "setpoint" => (
+            Topic::Setpoint,
+            Box::new(printer::<Setpoint>(message_json::<Setpoint>)),
+        ),
         "verdict" => (
             Topic::Verdict,
-            Box::new(printer::<Verdict>(verdict_with_names)),
+            Box::new(printer::<Verdict>(verdict_echo_json)),
         ),
-        "command" => (Topic::Command, Box::new(printer::<Command>(plain))),
-        "vehicles" => (Topic::Vehicles, Box::new(printer::<VehicleStatus>(plain))),
+        "command" => (
+            Topic::Command,
+            Box::new(printer::<Command>(message_json::<Command>)),
+        ),
+        "vehicles" => (
+            Topic::Vehicles,
+            Box::new(printer::<VehicleStatus>(message_json::<VehicleStatus>)),
+        ),
         "supervisor" => (
             Topic::SupervisorStatus,
-            Box::new(printer::<SupervisorStatus>(plain)),
+            Box::new(printer::<SupervisorStatus>(
+                message_json::<SupervisorStatus>,
+            )),
         ),
-        "truth" => (Topic::Truth, Box::new(printer::<ArenaTruth>(plain))),
+        "truth" => (
+            Topic::Truth,
+            Box::new(printer::<ArenaTruth>(message_json::<ArenaTruth>)),
+        ),
         t => {
             let of = |kind: &str, name: &str| {
                 perch_remote::bridged_topics(kind)
@@ -313,7 +323,7 @@ pub fn echo(
                 .and_then(|(kind, name)| Some((kind, of(kind, name)?)));
             match found {
                 Some(("stats", x)) => (x, Box::new(printer::<ProcessStats>(stats_json))),
-                Some(("log", x)) => (x, Box::new(printer::<LogLine>(plain))),
+                Some(("log", x)) => (x, Box::new(printer::<LogLine>(message_json::<LogLine>))),
                 _ => {
                     return Err(ClientError::Usage(format!(
                         "unknown topic `{t}` for --remote: expected one of frame, setpoint, \
