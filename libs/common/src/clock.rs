@@ -111,26 +111,15 @@ impl PeriodicTimer {
     /// to the tick's output. With no spin lead, `early` runs after the wake-up. Should `early`
     /// outlast the lead, the tick is late by the difference and says so in `lateness_ns`.
     pub fn wait_then(&mut self, early: impl FnOnce(u64)) -> Tick {
-        self.wait_then_until(early, || false)
-    }
-    /// Like [`wait_then`](Self::wait_then), but the spin to the deadline ends as soon as
-    /// `ready()` is true: a tick that waits for an input starts when it arrives, and at its
-    /// deadline at the latest (a disciplined loop's frame, [`Tick::lateness_ns`] 0 when early).
-    /// `ready` is polled only in the spin lead.
-    pub fn wait_then_until(
-        &mut self,
-        early: impl FnOnce(u64),
-        mut ready: impl FnMut() -> bool,
-    ) -> Tick {
         self.wait_then_blocking(early, |deadline| {
-            spin_until(|| (ready() || now_ns() >= deadline).then_some(()), deadline);
+            spin_until(|| None::<()>, deadline);
         })
     }
-    /// Like [`wait_then_until`](Self::wait_then_until), but the lead's wait to the deadline is
+    /// Like [`wait_then`](Self::wait_then), but the lead's wait to the deadline is
     /// `block(deadline_ns)`, which returns when the tick may start: when its input arrived
-    /// (the tick starts there), at the deadline at the latest. A blocking wait (an event's
-    /// socket) instead of the spin leaves the CPU to the input's producer. `block` runs only in
-    /// the spin lead; with none the timer sleeps to the deadline.
+    /// (the tick starts there, [`Tick::lateness_ns`] 0), at the deadline at the latest. A
+    /// blocking wait (an event's socket) instead of a spin leaves the CPU to the input's
+    /// producer. `block` runs only in the spin lead; with none the timer sleeps to the deadline.
     pub fn wait_then_blocking(&mut self, early: impl FnOnce(u64), block: impl FnOnce(u64)) -> Tick {
         let mut skipped = 0;
         let now = now_ns();
