@@ -84,6 +84,8 @@ pub struct GuidanceConfig {
     pub terminal: TerminalConfig,
     /// `[guidance.wake]`.
     pub wake: WakeConfig,
+    /// `[guidance.damping]`.
+    pub damping: DampingConfig,
     /// `[guidance.carrier]`: the carrier's path (a hover by default, as the paper).
     pub carrier: crate::CarrierConfig,
     /// `[guidance.frame_lock]`: the loop locked in phase to the mocap frames.
@@ -235,6 +237,15 @@ pub struct TerminalConfig {
     /// with position-only set-points the terminal set-point leads the follower by
     /// `closing_speed_mps / px4_z_p`.
     pub px4_z_p: f64,
+    /// With position-only set-points, the follower's PX4 vertical velocity gain
+    /// MPC_Z_VEL_P_ACC, 1/s (default 0: off; PX4's default is 4): the ground-effect
+    /// feed-forward is then flown as a position offset, the modelled lift over
+    /// `px4_z_vel_p_acc * px4_z_p` below the terminal set-point and the press (what PX4's
+    /// cascade turns into that downward acceleration). It shortens the wait in the cushion
+    /// and lands harder: in `perch trials` bang-zero-bang's contact wait p95 went from 1.38 to
+    /// 0.98 s and its touchdown speed p50 from 0.080 to 0.146 m/s (bang-bang's from 0.12 to
+    /// 0.19), which is why the shipped file leaves it off.
+    pub px4_z_vel_p_acc: f64,
     /// No contact within this long of the terminal set-point reaching the deck: abort, s
     /// (default 3.0).
     pub contact_timeout_s: f64,
@@ -282,10 +293,50 @@ impl Default for TerminalConfig {
             closing_accel_mps2: 0.5,
             max_depth_m: 0.4,
             px4_z_p: 1.0,
+            px4_z_vel_p_acc: 0.0,
             contact_timeout_s: 3.0,
             ground_effect_rotor_radius_m: 0.0,
             ground_effect_rotor_above_gear_m: 0.05,
             ground_effect_gain: 0.7,
+        }
+    }
+}
+
+/// `[guidance.damping]`: vertical velocity damping fed forward as acceleration, on both
+/// vehicles, while the follower lands with feed-forward (type_mask 2048).
+///
+/// Near the platform both vehicles are shaken vertically by the follower's wake: its
+/// turbulence on the follower and its unsteadiness on the platform, forces correlated over a
+/// few tenths of a second. PX4's vertical velocity loop (MPC_Z_VEL_P_ACC, 4 /s by default)
+/// rejects them only in proportion to its gain, so the relative speed at the first contact
+/// scatters by some 0.05 m/s around the closing speed. Guidance adds to each vehicle's
+/// acceleration feed-forward `-k (v_z - v_z^o)`, its measured vertical velocity (low-pass
+/// filtered with `filter_s`) against its set-point's, which raises the vertical loop's gain by
+/// `k` for those seconds. The measured velocity is mocap's (noise 0.3 mm per frame is ~0.04 m/s
+/// raw at 100 Hz; ~0.01 m/s after a 30 ms filter) and reaches PX4 through the set-point's age
+/// and the link: gains above PX4's own did no better in `perch trials`. The follower's is
+/// applied over a hovering carrier only: over a carrier on its path (`[guidance.carrier]`) it
+/// raised the cone's holds at 1 m/s along a line from 12 to 25 of 200 landings, the carrier's
+/// alone lowered them. Off with `k = 0` (the default, and the paper's set-up).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DampingConfig {
+    /// The follower's added vertical velocity gain while it lands, 1/s (default 0: off).
+    pub follower_per_s: f64,
+    /// The carrier's added vertical velocity gain while the follower lands on it, 1/s
+    /// (default 0: off).
+    pub carrier_per_s: f64,
+    /// The time constant of the filter on the measured vertical velocities it acts on, s
+    /// (default 0.03).
+    pub filter_s: f64,
+}
+
+impl Default for DampingConfig {
+    fn default() -> Self {
+        Self {
+            follower_per_s: 0.0,
+            carrier_per_s: 0.0,
+            filter_s: 0.03,
         }
     }
 }
@@ -470,6 +521,7 @@ impl Default for GuidanceConfig {
             touchdown: TouchdownConfig::default(),
             terminal: TerminalConfig::default(),
             wake: WakeConfig::default(),
+            damping: DampingConfig::default(),
             carrier: crate::CarrierConfig::default(),
             frame_lock: crate::FrameLockConfig::default(),
             jerk_limited: JerkLimitedConfig::default(),
@@ -696,6 +748,7 @@ impl GuidanceConfig {
             ("platform_height_m", self.platform_height_m),
             ("gear_offset_m", self.gear_offset_m),
             ("terminal.capture_height_m", self.terminal.capture_height_m),
+            ("terminal.px4_z_vel_p_acc", self.terminal.px4_z_vel_p_acc),
             (
                 "terminal.ground_effect_rotor_radius_m",
                 self.terminal.ground_effect_rotor_radius_m,
@@ -709,6 +762,9 @@ impl GuidanceConfig {
                 self.terminal.ground_effect_gain,
             ),
             ("wake.gain", self.wake.gain),
+            ("damping.follower_per_s", self.damping.follower_per_s),
+            ("damping.carrier_per_s", self.damping.carrier_per_s),
+            ("damping.filter_s", self.damping.filter_s),
             ("wake.rotor_above_gear_m", self.wake.rotor_above_gear_m),
             ("wake.spread_deg", self.wake.spread_deg),
             ("wake.platform_half_m", self.wake.platform_half_m),
@@ -776,6 +832,24 @@ impl GuidanceConfig {
                 self.wake.gain,
                 1.5,
                 "must be at most 1.5 (more would lift the carrier into the follower)",
+            ),
+            (
+                "damping.follower_per_s",
+                self.damping.follower_per_s,
+                8.0,
+                "must be at most 8 /s (twice PX4's own vertical velocity gain, reached through the set-point's age and the link)",
+            ),
+            (
+                "damping.carrier_per_s",
+                self.damping.carrier_per_s,
+                8.0,
+                "must be at most 8 /s (twice PX4's own vertical velocity gain, reached through the set-point's age and the link)",
+            ),
+            (
+                "damping.filter_s",
+                self.damping.filter_s,
+                1.0,
+                "must be at most 1 s",
             ),
             (
                 "wake.spread_deg",

@@ -144,9 +144,9 @@ mod run;
 pub use any_law::AnyLaw;
 pub use carrier::{CarrierConfig, PathKind, PathPoint};
 pub use config::{
-    BangBangConfig, BangZeroBangConfig, GuidanceConfig, InvalidConfig, JerkLimitedConfig,
-    LoadConfigError, PositioningConfig, ReferenceTarget, TerminalConfig, TouchdownConfig,
-    WakeConfig, SECTION,
+    BangBangConfig, BangZeroBangConfig, DampingConfig, GuidanceConfig, InvalidConfig,
+    JerkLimitedConfig, LoadConfigError, PositioningConfig, ReferenceTarget, TerminalConfig,
+    TouchdownConfig, WakeConfig, SECTION,
 };
 pub use facts::{facts, FactsOutlet, FACTS_PERIOD_NS};
 pub use frame_lock::{FrameLock, FrameLockConfig, LockState};

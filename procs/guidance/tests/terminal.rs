@@ -323,7 +323,7 @@ fn the_wake_feed_forward_lifts_the_carrier_by_the_modelled_push_and_grows_near_t
 }
 
 #[test]
-fn the_config_refuses_a_wake_or_chase_out_of_range() {
+fn the_config_refuses_a_wake_chase_or_damping_out_of_range() {
     for (what, set) in [
         (
             "wake.gain",
@@ -334,6 +334,12 @@ fn the_config_refuses_a_wake_or_chase_out_of_range() {
         ("wake.spread_deg", |c| c.wake.spread_deg = 60.0),
         ("chase_gain", |c| c.chase_gain = -1.0),
         ("chase_gain", |c| c.chase_gain = 3.0),
+        ("damping.follower_per_s", |c| c.damping.follower_per_s = 9.0),
+        ("damping.carrier_per_s", |c| c.damping.carrier_per_s = -1.0),
+        ("damping.filter_s", |c| c.damping.filter_s = f64::NAN),
+        ("terminal.px4_z_vel_p_acc", |c| {
+            c.terminal.px4_z_vel_p_acc = -1.0
+        }),
     ] {
         let mut c = cfg(WireLaw::JerkLimited);
         set(&mut c);
@@ -369,5 +375,93 @@ fn while_landing_the_chase_leads_the_carrier_by_the_measured_offset() {
     assert_eq!(
         last.expect("a setpoint").vehicles[BODY_FOLLOWER].position[0],
         0.0
+    );
+}
+
+/// The last set-points of two guidances, one with `[guidance.damping]` on and one without,
+/// fed the same frames: the follower descending at `rate` (1 m above contact, then the
+/// reference's landing) and the carrier rising at `carrier_up`.
+fn damped_and_not(mask: u16, rate: f64, carrier_up: f64) -> [Setpoint; 2] {
+    let mut flying = perch_ipc::VehicleStatus::default();
+    for v in &mut flying.vehicles {
+        v.armed = 1;
+        v.flight = perch_ipc::FlightState::Flying as u8;
+    }
+    let out = [4.0, 0.0].map(|k| {
+        let mut c = cfg(WireLaw::JerkLimited);
+        c.type_mask = mask;
+        c.jerk_limited.type_mask = mask;
+        c.wake.gain = 1.0;
+        c.damping.follower_per_s = k;
+        c.damping.carrier_per_s = k;
+        let mut g = Guidance::new(&c);
+        g.on_vehicles(&flying);
+        let mut last = None;
+        for k in 0..60 {
+            let mut f = frame(k, 1.0, rate);
+            f.bodies[perch_ipc::BODY_TARGET].velocity[2] = -carrier_up;
+            if let Some(sp) = g.tick(Some(&f), &tick(k)) {
+                last = Some(sp);
+            }
+        }
+        assert_eq!(g.phase(), Phase::Landing);
+        last.expect("set-points")
+    });
+    out
+}
+
+#[test]
+fn with_feed_forward_the_damping_opposes_each_vehicle_s_vertical_velocity_error() {
+    // the follower descends at 1 m/s, faster than its set-point (the law's vmax is 0.8 m/s),
+    // the carrier rises at 0.05 m/s
+    let [on, off] = damped_and_not(2048, 1.0, 0.05);
+    let (f_on, f_off) = (on.vehicles[BODY_FOLLOWER], off.vehicles[BODY_FOLLOWER]);
+    assert_eq!(
+        f_on.velocity, f_off.velocity,
+        "the damping is acceleration only"
+    );
+    let want = -4.0 * (1.0 - f_on.velocity[2]);
+    let got = f_on.accel[2] - f_off.accel[2];
+    // the filter (20 ms) has converged over 0.6 s of steady frames
+    assert!(
+        (got - want).abs() < 1e-3,
+        "follower {got} m/s², want {want}"
+    );
+    assert!(
+        got < 0.0,
+        "a follower descending too fast is lifted (NED up)"
+    );
+    let t = perch_ipc::BODY_TARGET;
+    let carrier = on.vehicles[t].accel[2] - off.vehicles[t].accel[2];
+    assert!(
+        (carrier - 4.0 * 0.05).abs() < 1e-3,
+        "a rising carrier is pushed down: {carrier} m/s²"
+    );
+    // position only: PX4 ignores the acceleration, and guidance sends none of it
+    let [on, off] = damped_and_not(2552, 0.3, 0.05);
+    assert_eq!(on.vehicles[BODY_FOLLOWER], off.vehicles[BODY_FOLLOWER]);
+}
+
+#[test]
+fn position_only_flies_the_ground_effect_as_an_offset_below_the_terminal_set_point() {
+    let depth = |radius: f64| {
+        let mut c = cfg(WireLaw::BangZeroBang);
+        c.type_mask = 2552;
+        c.terminal.ground_effect_rotor_radius_m = radius;
+        c.terminal.px4_z_vel_p_acc = 4.0;
+        let mut r = Run::new(&c);
+        fly_to_reference_touchdown(&mut r, 0.3);
+        r.step(0.02, 0.0);
+        r.step(0.02, 0.0);
+        (r.follower().position[2] - D_T, c.terminal)
+    };
+    let (plain, _) = depth(0.0);
+    let (with, t) = depth(0.0635);
+    let want = t.ground_effect_ff(0.02) / (t.px4_z_vel_p_acc * t.px4_z_p);
+    assert!(want > 0.05, "ANT-R's cushion 2 cm above the deck: {want} m");
+    assert!(
+        ((with - plain) - want).abs() < 1e-9,
+        "offset {} m, want {want} m",
+        with - plain
     );
 }

@@ -525,6 +525,8 @@ struct RawSim {
     target_body_name: String,
     #[serde(default = "default_follower_name")]
     follower_body_name: String,
+    #[serde(default)]
+    rt: RtConfig,
 }
 
 fn default_target_name() -> String {
@@ -587,6 +589,10 @@ pub struct SimConfig {
     pub data_port: u16,
     /// The rigid-body names MODELDEF gives, `[target, follower]`.
     pub body_names: [String; 2],
+    /// The sender's real-time settings (`rt = { ... }`): Motive streams from its own PC, so a
+    /// stand-in sharing the station's cores under a CPU hog runs at SCHED_FIFO, or its
+    /// datagrams leave late and the bench measures the hog, not the pipeline.
+    pub rt: RtConfig,
 }
 
 impl SimConfig {
@@ -666,6 +672,7 @@ impl SimConfig {
             command_listen,
             data_port: raw.data_port,
             body_names: [raw.target_body_name, raw.follower_body_name],
+            rt: raw.rt,
             dest,
             rate_hz: raw.rate_hz,
             clock_hz: raw.clock_hz,

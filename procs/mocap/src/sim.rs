@@ -379,6 +379,7 @@ mod tests {
             command_listen: None,
             data_port: 0,
             body_names: ["target".into(), "follower".into()],
+            rt: Default::default(),
         }
     }
 

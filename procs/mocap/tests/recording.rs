@@ -48,6 +48,7 @@ fn record(dir: &Path) -> (PathBuf, Vec<MocapFrame>) {
         command_listen: None,
         data_port: 0,
         body_names: ["target".into(), "follower".into()],
+        rt: Default::default(),
     };
     let mut p = Processor::new(
         NatNetVersion::V3_0,

@@ -43,6 +43,7 @@ fn scene_cfg(dest: SocketAddr) -> SimConfig {
         command_listen: None,
         data_port: 0,
         body_names: ["target".into(), "follower".into()],
+        rt: Default::default(),
     }
 }
 

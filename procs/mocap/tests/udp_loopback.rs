@@ -41,6 +41,7 @@ fn sim_config(dest: SocketAddr) -> SimConfig {
         command_listen: None,
         data_port: 0,
         body_names: ["target".into(), "follower".into()],
+        rt: Default::default(),
     }
 }
 

@@ -96,6 +96,9 @@ pub fn guidance_config(contact_z_r: f64) -> GuidanceConfig {
     };
     c.chase_gain = 1.0;
     c.setpoint_lead_ms = 50;
+    c.damping.follower_per_s = 4.0;
+    c.damping.carrier_per_s = 4.0;
+    c.damping.filter_s = 0.02;
     c
 }
 

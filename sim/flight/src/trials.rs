@@ -96,8 +96,9 @@ pub struct Preset {
     /// Every law flies position-only set-points (2552) unless `--feed-forward on`.
     pub position_only: bool,
     /// Guidance's compensations beyond the paper: the carrier's feed-forward against the
-    /// follower's wake (`[guidance.wake]`), the chase's lead (`chase_gain`) and the set-point's
-    /// lead (`setpoint_lead_ms`).
+    /// follower's wake (`[guidance.wake]`), the chase's lead (`chase_gain`), the set-point's
+    /// lead (`setpoint_lead_ms`), the vertical damping (`[guidance.damping]`) and the
+    /// ground-effect feed-forward (`[guidance.terminal]`).
     pub compensations: bool,
 }
 
@@ -113,7 +114,7 @@ pub const PRESETS: &[Preset] = &[
     },
     Preset {
         name: "paper",
-        about: "Table 1's limits, position-only set-points (2552), MPC_Z_P 2.0, contact offset 0.05 m uncompensated, no wake feed-forward, no chase or set-point lead",
+        about: "Table 1's limits, position-only set-points (2552), MPC_Z_P 2.0, contact offset 0.05 m uncompensated, no wake or ground-effect feed-forward, no chase or set-point lead, no damping",
         mpc_z_p: Some(2.0),
         contact_offset_error_m: 0.05,
         position_only: true,
@@ -479,6 +480,11 @@ impl Trial {
             g.wake.gain = 0.0;
             g.chase_gain = 0.0;
             g.setpoint_lead_ms = 0;
+            g.damping.follower_per_s = 0.0;
+            g.damping.carrier_per_s = 0.0;
+            // no ground-effect compensation in the paper's set-up (with position only it is
+            // the terminal set-point's offset; with feed-forward, acceleration)
+            g.terminal.ground_effect_rotor_radius_m = 0.0;
         }
         g
     }

@@ -84,6 +84,7 @@ fn the_launch_file_values_do_not_autostart() {
     assert_eq!(g.jerk_limited, mine.jerk_limited);
     assert_eq!(g.touchdown, mine.touchdown);
     assert_eq!(g.wake, mine.wake);
+    assert_eq!(g.damping, mine.damping);
     assert_eq!(g.chase_gain, mine.chase_gain);
     assert_eq!(g.setpoint_lead_ms, mine.setpoint_lead_ms);
 }

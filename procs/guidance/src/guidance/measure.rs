@@ -87,6 +87,7 @@ impl Guidance {
         self.frame = Some(*f);
         self.new_frame = true;
         let kv = self.dt / (self.cfg.target_filter_s + self.dt);
+        let kd = self.dt / (self.cfg.damping.filter_s + self.dt);
         for (i, b) in f.bodies.iter().enumerate() {
             if b.is_valid() && norm(b.velocity) > PLAUSIBLE_SPEED_MPS {
                 // a pose that jumped (a tracker that froze then caught up, a mislabelled body):
@@ -94,6 +95,11 @@ impl Guidance {
                 self.counters.velocities_rejected += 1;
                 continue;
             }
+            self.vz_damping[i] = match (b.is_valid(), self.vz_damping[i]) {
+                (false, _) => None,
+                (true, None) => Some(b.velocity[2]),
+                (true, Some(v)) => Some(v + kd * (b.velocity[2] - v)),
+            };
             self.vel_filtered[i] = if b.is_valid() {
                 Some(match self.vel_filtered[i] {
                     None => b.velocity,
@@ -125,6 +131,19 @@ impl Guidance {
     pub(super) fn measured_pos(&self, i: usize) -> Option<([f64; 3], [f64; 3])> {
         let b = &self.frame.as_ref()?.bodies[i];
         b.is_valid().then_some((b.position, b.velocity))
+    }
+
+    /// The damping's acceleration feed-forward for body `i`, NED, m/s²
+    /// ([`crate::DampingConfig`]): `-k (v_z - v_z^o)` against the set-point's vertical
+    /// velocity `vz_sp`, with `k` the body's gain; 0 untracked.
+    pub(super) fn damping_accel(&self, i: usize, vz_sp: f64) -> f64 {
+        let d = &self.cfg.damping;
+        let k = if i == BODY_TARGET {
+            d.carrier_per_s
+        } else {
+            d.follower_per_s
+        };
+        self.vz_damping[i].map_or(0.0, |vz| -k * (vz - vz_sp))
     }
 
     /// The carrier's estimated position with `reference_target = "measured"`: the low-pass

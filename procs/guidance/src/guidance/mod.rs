@@ -123,6 +123,9 @@ pub struct Guidance {
     /// finite-difference velocity carries the marker noise / dt: ~0.07 m/s at 0.5 mm and 100 Hz,
     /// more than the settle tolerance), for the "settled" checks of positioning.
     vel_filtered: [Option<[f64; 3]>; 2],
+    /// Each body's measured vertical velocity filtered with `damping.filter_s`, for
+    /// [`crate::DampingConfig`].
+    vz_damping: [Option<f64>; 2],
     safety: SafetyState,
     operator_hold: bool,
     vehicles: Option<VehicleStatus>,
@@ -180,6 +183,7 @@ impl Guidance {
             target_ne: None,
             target_filtered: None,
             vel_filtered: [None, None],
+            vz_damping: [None, None],
             safety: SafetyState::Safe,
             operator_hold: false,
             vehicles: None,

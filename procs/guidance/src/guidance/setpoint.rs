@@ -42,12 +42,23 @@ impl Guidance {
         let ah = self.path_feed_forward().map_or([0.0; 2], |(_, a)| a);
         let s = &self.state;
         let d = self.ref_d() - self.cfg.contact_offset();
-        // the ground-effect feed-forward near the deck (0 unless configured)
-        let ge = match self.measured() {
-            Some((gap, _)) if self.mask == MASK_FEED_FORWARD => {
-                self.cfg.terminal.ground_effect_ff(gap)
+        // the ground-effect feed-forward near the deck (0 unless configured): as acceleration
+        // with feed-forward; position only (with px4_z_vel_p_acc set), in the terminal phase
+        // and the press, as the position offset below the set-point that PX4's cascade turns
+        // into it
+        let t = &self.cfg.terminal;
+        let (ge, ge_depth) = match self.measured() {
+            Some((gap, _)) if self.mask == MASK_FEED_FORWARD => (t.ground_effect_ff(gap), 0.0),
+            Some((gap, _))
+                if t.px4_z_vel_p_acc > 0.0
+                    && (self.terminal.is_some() || self.phase == Phase::Touchdown) =>
+            {
+                (
+                    0.0,
+                    t.ground_effect_ff(gap) / (t.px4_z_vel_p_acc * t.px4_z_p),
+                )
             }
-            _ => 0.0,
+            _ => (0.0, 0.0),
         };
         match (self.phase, self.terminal) {
             // the press, with the ground effect still fed forward: a contact detected a few
@@ -56,13 +67,13 @@ impl Guidance {
             (Phase::Touchdown, _) => {
                 let v = self.path_feed_forward().map_or([0.0; 2], |(v, _)| v);
                 (
-                    [n, e, d + self.press_now],
+                    [n, e, d + self.press_now + ge_depth],
                     [v[0], v[1], 0.0],
                     [ah[0], ah[1], ge],
                 )
             }
             (_, Some(t)) => (
-                [n, e, d + t.depth],
+                [n, e, d + t.depth + ge_depth],
                 [vt[0], vt[1], vt[2] + t.speed],
                 [ah[0], ah[1], t.acc + ge],
             ),
@@ -177,15 +188,27 @@ impl Guidance {
                 // eqs. 22-24: the target holds its hover set-point (or flies its path)
                 let c = self.carrier_point();
                 let wake = self.carrier_accel();
+                // the damping while the follower lands with feed-forward (DampingConfig)
+                let damp = self.phase == Phase::Landing && mask == MASK_FEED_FORWARD;
+                let damp_c = if damp && self.carrier_mask(mask) == MASK_FEED_FORWARD {
+                    self.damping_accel(BODY_TARGET, c.v[2])
+                } else {
+                    0.0
+                };
                 sp.vehicles[BODY_TARGET] = VehicleSetpoint {
                     position: c.p,
                     velocity: c.v,
-                    accel: [c.a[0], c.a[1], c.a[2] + wake[2]],
+                    accel: [c.a[0], c.a[1], c.a[2] + wake[2] + damp_c],
                     type_mask: self.carrier_mask(mask),
                     ..common
                 };
                 // eqs. 25-26 and 19, feed-forward dD_f^o = -dz_r^o, ddD_f^o = -u (eq. 6)
-                let (mut position, velocity, accel) = self.follower_landing(true);
+                let (mut position, velocity, mut accel) = self.follower_landing(true);
+                // the follower's over a hovering carrier only: over one on its path it
+                // doubled the cone's holds in `perch trials` (DampingConfig)
+                if damp && !self.path_running() {
+                    accel[2] += self.damping_accel(BODY_FOLLOWER, velocity[2]);
+                }
                 // the chase's lead on the measured offset while landing
                 // (GuidanceConfig::chase_gain)
                 // (and on a moving carrier through the press too: a follower floating a few

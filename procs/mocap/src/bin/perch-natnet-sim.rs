@@ -30,6 +30,7 @@ fn main() -> ExitCode {
     if perch_common::check_only() {
         return ExitCode::SUCCESS;
     }
+    cfg.rt.apply("natnet-sim");
     let shutdown = Shutdown::install();
     match run_sim(&cfg, &shutdown, None) {
         Ok(_) => ExitCode::SUCCESS,
