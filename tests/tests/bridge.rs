@@ -54,6 +54,32 @@ fn with_bridge(text: &mut String, keys: &[(&str, toml::Value)]) {
     *text = toml::to_string(&t).unwrap_or_default();
 }
 
+/// `[bridge] topics` for a remote `land --wait`: the defaults with the commands and the
+/// arena's truth.
+fn landing_topics() -> toml::Value {
+    toml::Value::Array(
+        [
+            "frame",
+            "setpoint",
+            "verdict",
+            "command",
+            "truth",
+            "vehicles",
+            "supervisor",
+            "stats",
+        ]
+        .map(toml::Value::from)
+        .to_vec(),
+    )
+}
+
+/// A credentials file of this test process (`tag` apart), holding one operator.
+fn users_file(tag: &str) -> std::path::PathBuf {
+    let f = std::env::temp_dir().join(format!("perch-bridge-{tag}-{}", std::process::id()));
+    std::fs::write(&f, "ops:correct-horse-battery\n").expect("users file");
+    f
+}
+
 /// The bridge's endpoint in the isolated launch file (`write_isolated` gave it a free port).
 fn endpoint(config: &Path) -> String {
     let t: toml::Table = std::fs::read_to_string(config)
@@ -312,6 +338,21 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
         v.is_some_and(|v| v.state != SafetyState::Abort as u8),
         "safety aborted on a refused request: {v:?}"
     );
+    // `land --wait` records the landing from the bridged streams: this bridge carries no
+    // commands, and the laptop is told so before anything is asked of the pipeline
+    let (code, _, err) = perch(&up, &["--remote", &ep, "land", "--wait", "--json"]);
+    assert_eq!(code, 2, "land --wait without the command stream: {err}");
+    assert!(
+        err.contains("does not bridge command") && err.contains("[bridge] topics"),
+        "{err}"
+    );
+    // several stations are for status and top only
+    let (code, _, err) = perch(&up, &["--remote", &ep, "--remote", &ep, "abort"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("given 2 times"), "{err}");
+    let (code, _, err) = perch(&up, &["--remote", &format!("{ep}#no such ns"), "status"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("must be 1-32 letters"), "{err}");
     // another namespace: no bridge at the endpoint serves it, and the laptop is told so at once
     let out = Command::new(bin("perch"))
         .args(["--ns", "elsewhere", "--remote", &ep, "abort"])
@@ -379,8 +420,7 @@ fn a_second_host_reads_live_frames_and_status_and_is_refused_the_operator() {
 
 #[test]
 fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_are_taken() {
-    let users = std::env::temp_dir().join(format!("perch-bridge-users-{}", std::process::id()));
-    std::fs::write(&users, "ops:correct-horse-battery\n").expect("users file");
+    let users = users_file("users");
     let wrong = users.with_extension("wrong");
     std::fs::write(&wrong, "ops:tr0ub4dor\n").expect("wrong users file");
     let users_s = users.to_string_lossy().to_string();
@@ -390,6 +430,7 @@ fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_
             &[
                 ("operator", true.into()),
                 ("credentials", users_s.as_str().into()),
+                ("topics", landing_topics()),
             ],
         )
     });
@@ -427,6 +468,14 @@ fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_
         "an unauthenticated abort reached safety"
     );
 
+    // a landing needs `ready`: from idle, `land --wait` is refused with the reason, as on the
+    // station (the bridge carries every stream it needs)
+    let (code, out, err) = perch(
+        &up,
+        &["--remote", &ep, "--credentials", &users_s, "land", "--wait"],
+    );
+    assert_eq!(code, 2, "land --wait from idle: {out}{err}");
+    assert!(err.contains("not ready (phase `idle`)"), "{err}");
     // the operator's credentials: status, and a start taken by guidance, safety and the link
     let (code, out, _) = perch(
         &up,
@@ -595,15 +644,28 @@ fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() 
     let host = OtherHost::new().unwrap_or_else(|e| panic!("cannot make the second host: {e}"));
     let port = perch_supervisor::free_tcp_port().expect("a free port");
     let listen = format!("tcp/{}:{port}", host.station);
+    let users = users_file("ns");
+    let users_s = users.to_string_lossy().to_string();
     let up = Pipeline::up_with("bridgens", |t| {
         with_bridge(
             t,
-            &[("listen", toml::Value::Array(vec![listen.as_str().into()]))],
+            &[
+                ("listen", toml::Value::Array(vec![listen.as_str().into()])),
+                ("operator", true.into()),
+                ("credentials", users_s.as_str().into()),
+                ("topics", landing_topics()),
+            ],
         )
     });
     assert_eq!(endpoint(&up.config), listen);
     // the station's address: its status
-    let (code, out, _) = host.perch(&up, &["--remote", &listen, "status", "--json"]);
+    let auth = [
+        "--remote",
+        listen.as_str(),
+        "--credentials",
+        users_s.as_str(),
+    ];
+    let (code, out, _) = host.perch(&up, &[&auth[..], &["status", "--json"][..]].concat());
     assert_eq!(code, 0);
     let v: serde_json::Value = serde_json::from_str(&out).unwrap_or_else(|e| panic!("{e}: {out}"));
     assert_eq!(v["namespace"], up.ns.as_str());
@@ -616,7 +678,13 @@ fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() 
     // the laptop's own loopback is not the station
     let (code, _, err) = host.perch(
         &up,
-        &["--remote", &format!("tcp/127.0.0.1:{port}"), "status"],
+        &[
+            "--remote",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--credentials",
+            &users_s,
+            "status",
+        ],
     );
     assert_ne!(code, 0);
     assert!(err.contains("cannot open the Zenoh session"), "{err}");
@@ -624,8 +692,10 @@ fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() 
     let (code, out, _) = host.perch(
         &up,
         &[
-            "--remote", &listen, "echo", "frame", "--count", "200", "--json",
-        ],
+            &auth[..],
+            &["echo", "frame", "--count", "200", "--json"][..],
+        ]
+        .concat(),
     );
     let secs = t0.elapsed().as_secs_f64();
     assert_eq!(code, 0);
@@ -641,4 +711,259 @@ fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() 
         "200 frames across the veth in {secs:.2} s (with the Zenoh connection's set-up), {missing} missing"
     );
     assert!(missing <= 5, "{missing} frames missing");
+
+    // the operator on the other host: a flight started, then a landing awaited to its end,
+    // from the bridged streams alone, reported as `perch land --wait --json` on the station
+    let node = PerchNode::new("bridge-ns-test", &up.ns).expect("node");
+    let setpoints: Inlet<Setpoint> = node.inlet(Topic::Setpoint).expect("setpoint inlet");
+    let (code, out, err) = host.perch(&up, &[&auth[..], &["start"][..]].concat());
+    assert_eq!(code, 0, "start from the other host: {out}{err}");
+    let mut phase = None;
+    wait_until(Duration::from_secs(90), "phase ready", || {
+        if let Some(s) = setpoints.latest() {
+            phase = Phase::try_from(s.phase).ok();
+        }
+        phase == Some(Phase::Ready)
+    });
+    let (code, out, err) = host.perch(
+        &up,
+        &[
+            &auth[..],
+            &["land", "--law", "jerk-limited", "--wait", "--json"][..],
+        ]
+        .concat(),
+    );
+    assert_eq!(code, 0, "land --wait from the other host: {out}{err}");
+    let r: serde_json::Value =
+        serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    assert_eq!(r["law"], "jerk-limited", "{r}");
+    assert_eq!(r["landed"], true, "{r}");
+    assert_eq!(r["aborts"], 0, "{r}");
+    assert_eq!(r["off_platform"], false, "{r}");
+    assert_eq!(r["type_mask"], 2048, "{r}");
+    let t = r["t_land_s"].as_f64().expect("t_land_s");
+    let v = r["touchdown_speed_mps"]
+        .as_f64()
+        .expect("the true touchdown speed (the bridged truth)")
+        .abs();
+    println!("landed from the other host: t_l - t_0 = {t:.2} s, |dz_r(t_l)| = {v:.3} m/s");
+    assert!(t > 2.5 && t < 6.0, "t_l {t}");
+    assert!(v < 0.5, "touchdown at {v} m/s");
+    // the landing's commands came too: at 50 Hz, with no long gap
+    let sent = r["setpoints_sent"].as_u64().unwrap_or(0) as f64;
+    assert!(sent > 0.7 * 50.0 * t, "{sent} commands over {t:.2} s: {r}");
+    assert!(
+        r["max_setpoint_gap_ms"].as_f64().is_some_and(|g| g < 500.0),
+        "{r}"
+    );
+    // and the station itself saw the follower land
+    wait_until(
+        Duration::from_secs(5),
+        "phase landed on the station",
+        || {
+            if let Some(s) = setpoints.latest() {
+                phase = Phase::try_from(s.phase).ok();
+            }
+            phase == Some(Phase::Landed)
+        },
+    );
+    let _ = std::fs::remove_file(&users);
+}
+
+/// `perch top --remote A#NS --remote B#NS --frames N`: its last screen.
+fn last_screen(out: &str) -> &str {
+    out.rsplit("\x1b[H\x1b[2J").next().unwrap_or_default()
+}
+
+#[test]
+fn one_laptop_sees_two_stations_in_top_and_status() {
+    let a = Pipeline::up_with("bridgetwoa", |t| with_bridge(t, &[]));
+    let b = Pipeline::up_with("bridgetwob", |t| with_bridge(t, &[]));
+    let (ea, eb) = (endpoint(&a.config), endpoint(&b.config));
+    assert_ne!(ea, eb);
+    let sa = format!("{ea}#{}", a.ns);
+    let sb = format!("{eb}#{}", b.ns);
+    // both bridges take a Zenoh connection before the laptop's commands run
+    drop(session_to(&ea, None));
+    drop(session_to(&eb, None));
+    let run = |args: &[&str]| {
+        let out = Command::new(bin("perch"))
+            .args(args)
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run perch: {e}"));
+        (
+            out.status.code().unwrap_or(-1),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    // status of both, one JSON object a line, each with its station's namespace
+    let (code, out, err) = run(&["--remote", &sa, "--remote", &sb, "status", "--json"]);
+    println!("status of two stations -> {code}\n{out}{err}");
+    assert_eq!(code, 0, "{err}");
+    let lines: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    assert_eq!(lines.len(), 2, "{out}");
+    for (v, (ns, ep)) in lines.iter().zip([(&a.ns, &ea), (&b.ns, &eb)]) {
+        assert_eq!(v["namespace"], ns.as_str(), "{v}");
+        assert_eq!(v["remote"], ep.as_str(), "{v}");
+        assert!(
+            v["processes"].as_array().is_some_and(|p| p
+                .iter()
+                .any(|p| p["name"] == "guidance" && p["running"] == true)),
+            "{v}"
+        );
+    }
+    // the live view of both, its refreshes counted: each station's block shows its
+    // processes, its loops, its phase, its safety and its vehicles
+    let t0 = Instant::now();
+    loop {
+        let (code, out, err) = run(&["--remote", &sa, "--remote", &sb, "top", "--frames", "8"]);
+        assert_eq!(code, 0, "perch top --remote: {err}");
+        let screen = last_screen(&out).to_string();
+        let blocks: Vec<&str> = screen.split("station ").skip(1).collect();
+        let shows = |block: &str| {
+            ["guidance ", "safety ", "phase ", "follower ", "mocap "]
+                .iter()
+                .all(|w| block.contains(w))
+                // its process row and its loops' rows
+                && block.lines().filter(|l| l.starts_with("guidance ")).count() >= 2
+        };
+        let complete = screen.starts_with("perch top  2 stations")
+            && blocks.len() == 2
+            && blocks[0].starts_with(&format!("{} at {ea}", a.ns))
+            && blocks[1].starts_with(&format!("{} at {eb}", b.ns))
+            && blocks.iter().all(|b| shows(b));
+        if complete {
+            println!("perch top of two stations, its last screen:\n{screen}");
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "perch top --remote shows both stations within 30 s; its last screen:\n{screen}\n{err}"
+        );
+    }
+}
+
+/// The quantile `q` of sorted figures.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+#[test]
+fn a_remote_abort_reaches_safety_within_a_bounded_time() {
+    const N: usize = 30;
+    let users = users_file("abort");
+    let users_s = users.to_string_lossy().to_string();
+    let up = Pipeline::up_with("bridgeabort", |t| {
+        with_bridge(
+            t,
+            &[
+                ("operator", true.into()),
+                ("credentials", users_s.as_str().into()),
+            ],
+        )
+    });
+    let ep = endpoint(&up.config);
+    let node = PerchNode::new("bridge-abort-test", &up.ns).expect("node");
+    let requests: Inlet<perch_ipc::OperatorRequest> = node
+        .inlet_buffered(Topic::Operator, 64)
+        .expect("operator inlet");
+    let verdicts: Inlet<Verdict> = node
+        .inlet_buffered(Topic::Verdict, 256)
+        .expect("verdict inlet");
+    wait_until(Duration::from_secs(5), "a verdict", || {
+        verdicts.has_samples()
+    });
+    // the laptop: an authenticated Zenoh client, asking as `perch abort --remote` does
+    let session = session_to(&ep, Some(&users));
+    let key = perch_remote::operator_key(&up.ns);
+    let payload = perch_remote::RemoteRequest::new(
+        perch_ipc::OperatorOp::Abort,
+        perch_ipc::Law::BangZeroBang,
+        perch_ipc::FeedForward::Default,
+    )
+    .to_json();
+    let ms = |a: u64, b: u64| b.saturating_sub(a) as f64 / 1e6;
+    let (mut to_request, mut to_safety, mut to_answer) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..N {
+        while requests.next().is_some() {}
+        while verdicts.next().is_some() {}
+        // one host, one CLOCK_MONOTONIC: the laptop's send, the bridge's request on the
+        // station's operator service, and safety's verdict that applied it
+        let sent = now_ns();
+        let replies = session
+            .get(&key)
+            .payload(payload.clone())
+            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+            .timeout(Duration::from_secs(30))
+            .wait()
+            .expect("the abort query");
+        let reply = replies.recv().expect("an answer to the abort");
+        let answered = now_ns();
+        let body = match reply.result() {
+            Ok(s) => s.payload().to_bytes().into_owned(),
+            Err(e) => e.payload().to_bytes().into_owned(),
+        };
+        let a: perch_remote::RemoteAnswer = serde_json::from_slice(&body)
+            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&body)));
+        // every abort reaches safety (guidance in idle may take or refuse it)
+        assert!(
+            a.message.contains("safety: abort") || a.message.contains("abort latched"),
+            "abort {i}: {}",
+            a.message
+        );
+        let mut req = None;
+        wait_until(Duration::from_secs(2), "the bridge's request", || {
+            while let Some(r) = requests.next() {
+                if r.publish_ns >= sent && r.op == perch_ipc::OperatorOp::Abort as u8 {
+                    req = Some(r);
+                }
+            }
+            req.is_some()
+        });
+        let req = req.expect("the bridge's request");
+        let mut applied = None;
+        wait_until(Duration::from_secs(2), "safety's verdict of it", || {
+            while let Some(v) = verdicts.next() {
+                if applied.is_none() && v.operator_ack == perch_ipc::ack(req.id) {
+                    applied = Some(v);
+                }
+            }
+            applied.is_some()
+        });
+        let v = applied.expect("safety's verdict");
+        assert_eq!(v.state, SafetyState::Abort as u8, "abort {i}: {v:?}");
+        to_request.push(ms(sent, req.publish_ns));
+        to_safety.push(ms(sent, v.publish_ns));
+        to_answer.push(ms(sent, answered));
+    }
+    for (what, f) in [
+        (
+            "laptop's query -> the request on the station",
+            &mut to_request,
+        ),
+        (
+            "laptop's query -> safety's verdict applying it",
+            &mut to_safety,
+        ),
+        ("laptop's query -> the bridge's answer", &mut to_answer),
+    ] {
+        f.sort_by(f64::total_cmp);
+        println!(
+            "remote abort, {what}: p50 {:.2} ms, p95 {:.2} ms, max {:.2} ms over {N}",
+            quantile(f, 0.5),
+            quantile(f, 0.95),
+            quantile(f, 1.0)
+        );
+    }
+    // a generous bound on a shared 2-core machine: the figures above say how fast it is
+    let max = quantile(&to_safety, 1.0);
+    assert!(
+        max < 500.0,
+        "a remote abort took {max:.1} ms to reach safety"
+    );
+    let _ = std::fs::remove_file(&users);
 }

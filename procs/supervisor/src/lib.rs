@@ -60,7 +60,8 @@ pub use preflight::{
     PreflightConfig, PreflightConfigError, PreflightError, ProbeError, ServerSeen, Status,
 };
 pub use remote::{
-    echo as echo_remote, operator as operator_remote, status as status_remote, Remote, RemoteError,
+    echo as echo_remote, land_wait as land_wait_remote, operator as operator_remote,
+    status as status_remote, Remote, RemoteError,
 };
-pub use top::run as top;
+pub use top::{run as top, run_remote as top_remote};
 pub use up::{run as up, UpError, STOP_GRACE};

@@ -25,11 +25,13 @@ struct Cli {
     /// Log level (RUST_LOG wins when set): error, warn, info, debug, trace.
     #[arg(long, global = true)]
     log_level: Option<String>,
-    /// A station's perch-bridge, tcp/HOST:PORT: status, echo and the operator's commands
-    /// read and ask it over Zenoh instead of this machine's services.
+    /// A station's perch-bridge, tcp/HOST:PORT[#NAMESPACE] (the namespace defaults to --ns):
+    /// status, echo, top, land and the operator's commands read and ask it over Zenoh instead
+    /// of this machine's services. status and top take it more than once (several stations).
     #[arg(long, global = true, value_name = "ENDPOINT")]
-    remote: Option<String>,
-    /// With --remote: a file whose first `user:password` line authenticates to the bridge.
+    remote: Vec<String>,
+    /// With --remote: a file whose first `user:password` line authenticates to the bridge
+    /// (to each of them).
     #[arg(long, global = true, value_name = "FILE", requires = "remote")]
     credentials: Option<PathBuf>,
     #[command(subcommand)]
@@ -88,7 +90,7 @@ enum Cmd {
     /// Measure the machine's bare timer and iceoryx2 hop, then the pipeline, then the bare hop
     /// again (half as long, 2-10 s), in one run.
     #[command(
-        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json\n  perch bench --seconds 20 --load cpu\n  perch bench --seconds 20 --pairs 4\n  \
+        after_help = "Example:\n  perch bench --seconds 30\n  perch bench --seconds 60 --json > bench.json\n  perch bench --seconds 20 --load cpu\n  perch bench --seconds 20 --pairs 4\n  perch bench --seconds 20 --bridge\n  \
                       perch bench --view --view-client '.venv/bin/python tests/py/foxglove_client.py --url {url} --duration 60'"
     )]
     Bench {
@@ -109,6 +111,10 @@ enum Cmd {
         /// the loopback to an unrelated port.
         #[arg(long, value_enum)]
         load: Option<perch_supervisor::Load>,
+        /// Run perch-bridge beside the (first) pipeline, with a Zenoh client in the bench as
+        /// the remote host: how late the set-points and frames reach it, and how many never do.
+        #[arg(long)]
+        bridge: bool,
         /// Landing pairs side by side: each its own isolated pipeline (namespace, UDP ports,
         /// NatNet sender, vehicle endpoints) on this station.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u16).range(1..=64))]
@@ -118,7 +124,9 @@ enum Cmd {
     #[command(after_help = "Example:\n  perch start && perch land --law jerk-limited --wait")]
     Start,
     /// Land from `ready` with a law (refused with the reason when not ready).
-    #[command(after_help = "Example:\n  perch land --law bang-zero-bang --wait --json")]
+    #[command(
+        after_help = "Example:\n  perch land --law bang-zero-bang --wait --json\n  perch land --law jerk-limited --wait --remote tcp/192.168.1.10:7447 --credentials ops.users"
+    )]
     Land {
         /// bang-bang (paper eq. 11), bang-zero-bang (eqs. 13-16) or jerk-limited.
         #[arg(long, default_value = "bang-zero-bang")]
@@ -206,7 +214,9 @@ enum Cmd {
     },
     /// The live view: processes, loops, phase and law, z_r against its reference, the cone, the
     /// verdict, the vehicles. q or Ctrl-C quits.
-    #[command(after_help = "Example:\n  perch top")]
+    #[command(
+        after_help = "Example:\n  perch top\n  perch top --remote tcp/192.168.1.10:7447 --credentials ops.users\n  perch top --remote tcp/192.168.1.10:7447#bay1 --remote tcp/192.168.1.11:7447#bay2   two stations"
+    )]
     Top {
         /// Stop after N refreshes (0: until q).
         #[arg(long, default_value_t = 0)]
@@ -348,8 +358,8 @@ fn run(cli: Cli) -> Result<i32, CliError> {
         return Ok(trials(args)?);
     }
     let shutdown = Shutdown::install();
-    if let Some(endpoint) = &cli.remote {
-        return remote(&cli, endpoint, &shutdown);
+    if !cli.remote.is_empty() {
+        return remote(&cli, &shutdown);
     }
     let code = match &cli.cmd {
         Cmd::Up => {
@@ -378,6 +388,7 @@ fn run(cli: Cli) -> Result<i32, CliError> {
             view_client,
             load,
             pairs,
+            bridge,
         } => {
             let v = view.then(|| perch_supervisor::BenchView {
                 client: view_client.clone(),
@@ -387,6 +398,7 @@ fn run(cli: Cli) -> Result<i32, CliError> {
                 *seconds,
                 usize::from(*pairs),
                 v.as_ref(),
+                *bridge,
                 *load,
                 &shutdown,
             )?;
@@ -459,21 +471,70 @@ fn run(cli: Cli) -> Result<i32, CliError> {
     Ok(code)
 }
 
-/// The commands that go to a station's bridge with `--remote`.
-fn remote(cli: &Cli, endpoint: &str, shutdown: &Shutdown) -> Result<i32, CliError> {
-    use perch_ipc::{FeedForward, Law, OperatorOp as Op};
-    let r = perch_supervisor::Remote {
-        endpoint: endpoint.to_string(),
-        credentials: cli.credentials.clone(),
+/// A `--remote` value, `tcp/HOST:PORT[#NAMESPACE]`: the endpoint, and the station's
+/// namespace (`ns` when it names none).
+fn station(value: &str, ns: &str) -> Result<(String, String), CliError> {
+    let (endpoint, station_ns) = match value.split_once('#') {
+        Some((e, n)) => {
+            perch_ipc::validate_namespace(n).map_err(|why| {
+                CliError::Args(format!("--remote `{value}`: the station's {why}"))
+            })?;
+            (e, n)
+        }
+        None => (value, ns),
     };
+    perch_remote::SessionSpec::client(endpoint, None)
+        .check()
+        .map_err(|e| CliError::Args(format!("--remote `{value}`: {e}")))?;
+    Ok((endpoint.to_string(), station_ns.to_string()))
+}
+
+/// The commands that go to a station's bridge with `--remote` (status and top: to each of
+/// several).
+fn remote(cli: &Cli, shutdown: &Shutdown) -> Result<i32, CliError> {
+    use perch_ipc::{FeedForward, Law, OperatorOp as Op};
     let ns = namespace(cli)?;
+    let stations: Vec<(perch_supervisor::Remote, String)> = cli
+        .remote
+        .iter()
+        .map(|v| {
+            let (endpoint, ns) = station(v, &ns)?;
+            let r = perch_supervisor::Remote {
+                endpoint,
+                credentials: cli.credentials.clone(),
+            };
+            Ok((r, ns))
+        })
+        .collect::<Result<_, CliError>>()?;
+    match &cli.cmd {
+        Cmd::Status { json } => {
+            let mut code = 0;
+            for (i, (r, ns)) in stations.iter().enumerate() {
+                if i > 0 && !json {
+                    println!();
+                }
+                code = code.max(perch_supervisor::status_remote(r, ns, *json)?);
+            }
+            return Ok(code);
+        }
+        Cmd::Top { frames } => {
+            return Ok(perch_supervisor::top_remote(&stations, shutdown, *frames)?)
+        }
+        _ => {}
+    }
+    let [(r, ns)] = stations.as_slice() else {
+        return Err(CliError::Args(format!(
+            "--remote is given {} times: only status and top read several stations, every \
+             other command goes to one",
+            stations.len()
+        )));
+    };
     let op = |op: Op| {
-        perch_supervisor::operator_remote(&r, &ns, op, Law::BangZeroBang, FeedForward::Default)
+        perch_supervisor::operator_remote(r, ns, op, Law::BangZeroBang, FeedForward::Default)
     };
     Ok(match &cli.cmd {
-        Cmd::Status { json } => perch_supervisor::status_remote(&r, &ns, *json)?,
         Cmd::Echo { topic, count, json } => {
-            perch_supervisor::echo_remote(&r, &ns, topic, *count, *json, shutdown)?
+            perch_supervisor::echo_remote(r, ns, topic, *count, *json, shutdown)?
         }
         Cmd::Start => op(Op::Start)?,
         Cmd::Abort => op(Op::Abort)?,
@@ -484,12 +545,18 @@ fn remote(cli: &Cli, endpoint: &str, shutdown: &Shutdown) -> Result<i32, CliErro
             law,
             feed_forward,
             wait: false,
-            json: false,
-        } => perch_supervisor::operator_remote(&r, &ns, Op::Land, *law, *feed_forward)?,
+            ..
+        } => perch_supervisor::operator_remote(r, ns, Op::Land, *law, *feed_forward)?,
+        Cmd::Land {
+            law,
+            feed_forward,
+            wait: true,
+            json,
+        } => perch_supervisor::land_wait_remote(r, ns, *law, *feed_forward, *json)?,
         _ => {
             return Err(CliError::Args(
-                "--remote works with status, echo, start, land (without --wait and --json), \
-                 hold, resume, abort and stop"
+                "--remote works with status, echo, top, start, land, hold, resume, abort and \
+                 stop"
                     .into(),
             ))
         }
@@ -500,9 +567,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     // across hosts Zenoh's own lines (its session id, each try to connect) repeat what the
     // command says when it fails
-    let level = match (&cli.log_level, &cli.remote) {
-        (None, Some(_)) => Some("info,zenoh=error,zenoh_transport=error"),
-        (l, _) => l.as_deref(),
+    let level = match &cli.log_level {
+        None if !cli.remote.is_empty() => Some("info,zenoh=error,zenoh_transport=error"),
+        l => l.as_deref(),
     };
     init_logging(level);
     match run(cli) {

@@ -55,6 +55,19 @@ pub enum RemoteError {
         /// The query's timeout.
         secs: f64,
     },
+    /// The bridge does not carry a service a command needs.
+    #[error("the bridge at {endpoint} does not bridge {missing} for namespace `{ns}` (or nothing was published there yet): `perch land --wait --remote` records the landing from frame, setpoint, verdict and command (and truth in the simulated arena); add them to the station's [bridge] topics")]
+    NotBridged {
+        /// The namespace.
+        ns: String,
+        /// The endpoint.
+        endpoint: String,
+        /// The missing topics' names.
+        missing: String,
+    },
+    /// The bridge or the pipeline did not take a request: their reason.
+    #[error("{0}")]
+    Refused(String),
     /// Nothing came from the bridge.
     #[error("nothing from namespace `{ns}` at {endpoint} within {secs} s: is perch-bridge running there with this namespace, and does it bridge `{what}`?")]
     Silent {
@@ -388,6 +401,26 @@ pub fn operator(
     ff: FeedForward,
 ) -> Result<i32, ClientError> {
     let session = remote.open()?;
+    let answer = ask(remote, &session, ns, op, law, ff)?;
+    if answer.taken {
+        println!("{}", answer.message);
+        Ok(0)
+    } else {
+        eprintln!("perch: {}", answer.message);
+        Ok(1)
+    }
+}
+
+/// One operator request as a query on the station's operator key; the bridge's answer
+/// (`taken` false when it or the pipeline refused it).
+fn ask(
+    remote: &Remote,
+    session: &zenoh::Session,
+    ns: &str,
+    op: OperatorOp,
+    law: Law,
+    ff: FeedForward,
+) -> Result<RemoteAnswer, RemoteError> {
     let key = perch_remote::operator_key(ns);
     let replies = session
         .get(key.clone())
@@ -402,31 +435,402 @@ pub fn operator(
             ns: ns.into(),
             endpoint: remote.endpoint.clone(),
             secs: REQUEST_TIMEOUT.as_secs_f64(),
-        }
-        .into());
+        });
     };
     let (ok, bytes) = match reply.result() {
         Ok(s) => (true, s.payload().to_bytes().into_owned()),
         Err(e) => (false, e.payload().to_bytes().into_owned()),
     };
-    let answer: RemoteAnswer = serde_json::from_slice(&bytes).unwrap_or(RemoteAnswer {
+    let mut answer: RemoteAnswer = serde_json::from_slice(&bytes).unwrap_or(RemoteAnswer {
         taken: false,
         message: format!(
             "the bridge's answer is not readable: {}",
             String::from_utf8_lossy(&bytes)
         ),
     });
-    if ok && answer.taken {
-        println!("{}", answer.message);
-        Ok(0)
-    } else {
-        eprintln!("perch: {}", answer.message);
-        Ok(1)
+    answer.taken &= ok;
+    Ok(answer)
+}
+
+/// The services `perch land --wait` records a landing from, by their `[bridge] topics`
+/// names; all but `truth` (the simulated arena's alone) are needed.
+const LANDING_TOPICS: [(Topic, &str); 5] = [
+    (Topic::Frame, "frame"),
+    (Topic::Setpoint, "setpoint"),
+    (Topic::Verdict, "verdict"),
+    (Topic::Command, "command"),
+    (Topic::Truth, "truth"),
+];
+
+/// A landing's samples as they come from the bridge, in the order received.
+struct LandingFeed {
+    rx: std::sync::mpsc::Receiver<zenoh::sample::Sample>,
+    keys: Vec<String>,
+    rec: crate::operator::Recording,
+    phase: Option<Phase>,
+    heard: Instant,
+    bad: Undecodable,
+}
+
+impl LandingFeed {
+    /// Takes one sample: the phase from a setpoint, recorded when `record`.
+    fn absorb(&mut self, s: &zenoh::sample::Sample, record: bool) {
+        self.heard = Instant::now();
+        let key = s.key_expr().as_str();
+        let Some(i) = self.keys.iter().position(|k| k == key) else {
+            return;
+        };
+        let bad = &mut self.bad;
+        let rec = &mut self.rec;
+        match LANDING_TOPICS[i].0 {
+            Topic::Frame => {
+                if let Some(m) = take::<MocapFrame>(s, bad).filter(|_| record) {
+                    rec.frames.push(m);
+                }
+            }
+            Topic::Setpoint => {
+                if let Some(m) = take::<Setpoint>(s, bad) {
+                    self.phase = Phase::try_from(m.phase).ok();
+                    if record {
+                        rec.setpoints.push(m);
+                    }
+                }
+            }
+            Topic::Verdict => {
+                if let Some(m) = take::<Verdict>(s, bad).filter(|_| record) {
+                    rec.verdicts.push(m);
+                }
+            }
+            Topic::Command => {
+                if let Some(m) = take::<Command>(s, bad).filter(|_| record) {
+                    rec.commands.push(m);
+                }
+            }
+            _ => {
+                if let Some(m) = take::<ArenaTruth>(s, bad).filter(|_| record) {
+                    rec.truth.push(m);
+                }
+            }
+        }
     }
+
+    /// Takes every sample that came, then those that come, until `done` holds or `timeout`
+    /// passes; true when `done` held. An error when nothing came for [`FEED_SILENT`].
+    fn wait(
+        &mut self,
+        remote: &Remote,
+        ns: &str,
+        timeout: Duration,
+        record: bool,
+        done: impl Fn(Option<Phase>) -> bool,
+    ) -> Result<bool, RemoteError> {
+        let until = Instant::now() + timeout;
+        loop {
+            while let Ok(s) = self.rx.try_recv() {
+                self.absorb(&s, record);
+            }
+            if done(self.phase) {
+                return Ok(true);
+            }
+            let now = Instant::now();
+            if now >= until {
+                return Ok(false);
+            }
+            if self.heard.elapsed() > FEED_SILENT {
+                return Err(RemoteError::Silent {
+                    ns: ns.into(),
+                    endpoint: remote.endpoint.clone(),
+                    secs: FEED_SILENT.as_secs_f64(),
+                    what: "frame, setpoint, verdict, command (the landing's streams)".into(),
+                });
+            }
+            if let Ok(s) = self
+                .rx
+                .recv_timeout((until - now).min(Duration::from_millis(100)))
+            {
+                self.absorb(&s, record);
+            }
+        }
+    }
+}
+
+/// How long the landing's streams may be silent before `perch land --wait --remote` gives up.
+const FEED_SILENT: Duration = Duration::from_secs(5);
+
+/// `perch land --wait [--json] --remote`: the local `perch land --wait` across hosts. It
+/// subscribes to the bridged frames, setpoints, verdicts, commands and (in the simulated
+/// arena) truth, asks the station's bridge for the landing, records from the request on
+/// until touchdown (or abort), the follower landed and a moment after, and prints the same
+/// report with the same exit status (0 landed, 1 not; a refused landing is an error).
+pub fn land_wait(
+    remote: &Remote,
+    ns: &str,
+    law: Law,
+    ff: FeedForward,
+    as_json: bool,
+) -> Result<i32, ClientError> {
+    let session = remote.open()?;
+    let (tx, rx) = std::sync::mpsc::channel::<zenoh::sample::Sample>();
+    let mut subs = Vec::new();
+    let mut keys = Vec::new();
+    for (t, _) in LANDING_TOPICS {
+        let key = perch_remote::key(ns, t);
+        let tx = tx.clone();
+        // an unbounded channel: the callback never holds the Zenoh client's receiving thread
+        let sub = session
+            .declare_subscriber(key.clone())
+            .callback(move |s| {
+                let _ = tx.send(s);
+            })
+            .wait()
+            .map_err(|e| remote.zenoh_err("subscribe to", &key, e))?;
+        subs.push(sub);
+        keys.push(key);
+    }
+    // which of them the bridge carries: it answers a query on each with its newest sample
+    let asked: Vec<_> = keys
+        .iter()
+        .map(|k| {
+            session
+                .get(k.clone())
+                .timeout(Duration::from_secs(2))
+                .wait()
+                .map_err(|e| remote.zenoh_err("query", k, e))
+        })
+        .collect::<Result<_, _>>()?;
+    let answered: Vec<bool> = asked
+        .into_iter()
+        .map(|r| {
+            let mut any = false;
+            while let Ok(reply) = r.recv() {
+                any |= reply.result().is_ok();
+            }
+            any
+        })
+        .collect();
+    let missing: Vec<&str> = LANDING_TOPICS
+        .iter()
+        .zip(&answered)
+        .filter(|((t, _), a)| !**a && *t != Topic::Truth)
+        .map(|((_, n), _)| *n)
+        .collect();
+    if missing.len() == LANDING_TOPICS.len() - 1 {
+        return Err(RemoteError::Silent {
+            ns: ns.into(),
+            endpoint: remote.endpoint.clone(),
+            secs: 2.0,
+            what: "frame, setpoint, verdict, command".into(),
+        }
+        .into());
+    }
+    if !missing.is_empty() {
+        return Err(RemoteError::NotBridged {
+            ns: ns.into(),
+            endpoint: remote.endpoint.clone(),
+            missing: missing.join(", "),
+        }
+        .into());
+    }
+    if !answered[LANDING_TOPICS.len() - 1] {
+        eprintln!(
+            "perch: the bridge at {} does not bridge `truth` (or no simulated arena runs there): \
+             the report's true touchdown figures stay empty",
+            remote.endpoint
+        );
+    }
+    let mut feed = LandingFeed {
+        rx,
+        keys,
+        rec: crate::operator::Recording::default(),
+        phase: None,
+        heard: Instant::now(),
+        bad: Undecodable::default(),
+    };
+    // what came before the request is not the landing's (as the local command drops it)
+    feed.wait(remote, ns, Duration::ZERO, false, |_| false)?;
+    let answer = ask(remote, &session, ns, OperatorOp::Land, law, ff)?;
+    if !answer.taken {
+        return Err(RemoteError::Refused(answer.message).into());
+    }
+    // the waits of the local `perch land --wait` (land_once)
+    let ended = |p| matches!(p, Some(Phase::Touchdown | Phase::Landed | Phase::Abort));
+    feed.wait(remote, ns, Duration::from_secs(60), true, ended)?;
+    let settled = |p| matches!(p, Some(Phase::Landed | Phase::Abort));
+    feed.wait(remote, ns, Duration::from_secs(15), true, settled)?;
+    feed.wait(remote, ns, Duration::from_millis(200), true, |_| false)?;
+    drop(subs);
+    let r = crate::operator::report(law, &feed.rec);
+    if as_json {
+        println!("{r}");
+    } else {
+        crate::operator::print_reports(std::slice::from_ref(&r));
+    }
+    Ok(if r["landed"] == true { 0 } else { 1 })
 }
 
 impl From<RemoteError> for ClientError {
     fn from(e: RemoteError) -> Self {
         ClientError::Remote(e.to_string())
+    }
+}
+
+/// What a [`TopFeed`] heard so far.
+#[derive(Debug)]
+struct TopState {
+    samples: crate::top::TopSamples,
+    /// The newest `publish_ns` heard (the station's clock), and when it was heard (ours).
+    station_ns: u64,
+    heard_ns: u64,
+    skipped: u64,
+}
+
+impl TopState {
+    /// Takes one sample of the station's keys (`tail`: the key after `perch/v1/<ns>/`).
+    fn absorb(&mut self, tail: &str, s: &zenoh::sample::Sample) {
+        fn de<T: Bridged>(s: &zenoh::sample::Sample, skipped: &mut u64) -> Option<T> {
+            let m = perch_remote::decode_sample::<T>(s).ok();
+            *skipped += u64::from(m.is_none());
+            m
+        }
+        let sk = &mut self.skipped;
+        let x = &mut self.samples;
+        let publish_ns = match tail {
+            "supervisor/status" => de::<SupervisorStatus>(s, sk).map(|m| {
+                x.supervisor = Some(m);
+                m.publish_ns
+            }),
+            "guidance/setpoint" => de::<Setpoint>(s, sk).map(|m| {
+                x.setpoint = Some(m);
+                m.publish_ns
+            }),
+            "mocap/frame" => de::<MocapFrame>(s, sk).map(|m| {
+                x.frame = Some(m);
+                m.publish_ns
+            }),
+            "safety/verdict" => de::<Verdict>(s, sk).map(|m| {
+                x.verdict = Some(m);
+                m.publish_ns
+            }),
+            "link/vehicles" => de::<VehicleStatus>(s, sk).map(|m| {
+                x.vehicles = Some(m);
+                m.publish_ns
+            }),
+            t => {
+                let Some(i) = t
+                    .strip_suffix("/stats")
+                    .and_then(|p| STATS_PROCESSES.iter().position(|q| *q == p))
+                else {
+                    return;
+                };
+                de::<ProcessStats>(s, sk).map(|m| {
+                    x.stats[i] = Some(m);
+                    m.publish_ns
+                })
+            }
+        };
+        if let Some(p) = publish_ns.filter(|p| *p > self.station_ns) {
+            self.station_ns = p;
+            self.heard_ns = perch_common::now_ns();
+        }
+    }
+}
+
+/// One station of `perch top --remote`: a Zenoh client of its bridge, subscribed to every
+/// key of its namespace, keeping the newest sample of each service the view shows.
+pub(crate) struct TopFeed {
+    endpoint: String,
+    ns: String,
+    state: std::sync::Arc<std::sync::Mutex<TopState>>,
+    _sub: zenoh::pubsub::Subscriber<()>,
+    _session: zenoh::Session,
+}
+
+impl TopFeed {
+    /// Connects to the station's bridge, asks it for the newest of each service and
+    /// subscribes to what comes.
+    pub(crate) fn open(remote: &Remote, ns: &str) -> Result<Self, RemoteError> {
+        let session = remote.open()?;
+        let prefix = format!("perch/{CONTRACT}/{ns}/");
+        let state = std::sync::Arc::new(std::sync::Mutex::new(TopState {
+            samples: crate::top::TopSamples::new(),
+            station_ns: 0,
+            heard_ns: 0,
+            skipped: 0,
+        }));
+        let all = format!("{prefix}**");
+        let (st, p) = (state.clone(), prefix.clone());
+        // the callback decodes and keeps the newest: it never waits
+        let sub = session
+            .declare_subscriber(all.clone())
+            .callback(move |s| {
+                if let Some(tail) = s.key_expr().as_str().strip_prefix(&p) {
+                    st.lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .absorb(tail, &s);
+                }
+            })
+            .wait()
+            .map_err(|e| remote.zenoh_err("subscribe to", &all, e))?;
+        let mut keys = vec![
+            Topic::SupervisorStatus,
+            Topic::Setpoint,
+            Topic::Frame,
+            Topic::Verdict,
+            Topic::Vehicles,
+        ];
+        keys.extend(STATS_PROCESSES.iter().map(|p| Topic::Stats(p)));
+        let asked: Vec<_> = keys
+            .iter()
+            .filter_map(|t| {
+                session
+                    .get(perch_remote::key(ns, *t))
+                    .timeout(Duration::from_secs(1))
+                    .wait()
+                    .ok()
+            })
+            .collect();
+        for replies in asked {
+            while let Ok(r) = replies.recv() {
+                if let Ok(s) = r.result() {
+                    if let Some(tail) = s.key_expr().as_str().strip_prefix(&prefix) {
+                        state
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .absorb(tail, s);
+                    }
+                }
+            }
+        }
+        Ok(Self {
+            endpoint: remote.endpoint.clone(),
+            ns: ns.to_string(),
+            state,
+            _sub: sub,
+            _session: session,
+        })
+    }
+
+    /// Appends the station's view: its title line, then what the local `perch top` shows,
+    /// the ages on the station's clock.
+    pub(crate) fn render(&self, o: &mut String) {
+        let st = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let mut title = format!("station {} at {}", self.ns, self.endpoint);
+        if st.station_ns == 0 {
+            title += "  (nothing heard yet: does its bridge serve this namespace?)";
+        }
+        if st.skipped > 0 {
+            title += &format!("  ({} undecodable samples skipped)", st.skipped);
+        }
+        let now = st.station_ns + perch_common::now_ns().saturating_sub(st.heard_ns);
+        crate::top::render(o, &title, &st.samples, now);
+    }
+}
+
+impl std::fmt::Debug for TopFeed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TopFeed")
+            .field("endpoint", &self.endpoint)
+            .field("ns", &self.ns)
+            .finish_non_exhaustive()
     }
 }

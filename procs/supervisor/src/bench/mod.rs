@@ -26,6 +26,7 @@
 //! also at the top level) and the CPU per process, per pair, of all pairs and of the station.
 
 mod motion;
+mod remote;
 mod tap;
 
 use crate::client::frame_lock_json;
@@ -81,6 +82,9 @@ pub enum BenchError {
     /// A measuring thread panicked.
     #[error("bench set-up failed: the {0} panicked")]
     Panicked(&'static str),
+    /// The bridge and its remote host (`--bridge`).
+    #[error("bench --bridge: {0}")]
+    Bridge(String),
     /// The background load (`--load`) failed.
     #[error(transparent)]
     Load(#[from] LoadError),
@@ -249,16 +253,18 @@ pub struct BenchView {
 /// Runs the bench and returns its report as JSON; with `load`, everything (both baselines and
 /// the pipeline) runs beside that load ([`crate::load`]), and the report's `load` says what it
 /// was and what it got.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     config: &Path,
     seconds: f64,
     pairs: usize,
     view: Option<&BenchView>,
+    bridge: bool,
     load: Option<Load>,
     shutdown: &Shutdown,
 ) -> Result<Value, BenchError> {
     let background = load.map(crate::load::start).transpose()?;
-    let report = measure(config, seconds, pairs, view, shutdown);
+    let report = measure(config, seconds, pairs, view, bridge, shutdown);
     let load = background.map(|b| b.finish()).transpose()?;
     let mut report = report?;
     report["load"] = load.unwrap_or(Value::Null);
@@ -391,13 +397,14 @@ fn isolate_pair(
 }
 
 /// Starts pair `ns`'s processes from its launch file `path` (the NatNet sender for Motive),
-/// perch-view too when `view` is given.
+/// perch-view too when `view` is given, perch-bridge when `bridge` is.
 fn start_pair(
     launch: &LaunchFile,
     path: &Path,
     ns: &str,
     measure_from: u64,
     view: bool,
+    bridge: bool,
 ) -> Result<Vec<(String, Child)>, BenchError> {
     let mut children = Vec::new();
     // the two-body NatNet sender stands in for Motive (whatever the launch file uses)
@@ -410,9 +417,21 @@ fn start_pair(
     if view {
         names.push("view");
     }
+    if bridge {
+        names.push("bridge");
+    }
+    // the bridge's entry is commented out in the shipped launch file: its usual command
+    let bridge_cmd = vec![
+        "perch-bridge".to_string(),
+        "--config".into(),
+        "{config}".into(),
+    ];
     for name in &names {
         let argv = if *name == "natnet-sim" {
             resolve_command(&sender, path)
+        } else if *name == "bridge" {
+            let cmd = launch.process(name).map_or(&bridge_cmd, |p| &p.cmd);
+            resolve_command(cmd, path)
         } else {
             let spec = launch
                 .process(name)
@@ -420,8 +439,8 @@ fn start_pair(
             resolve_command(&spec.cmd, path)
         };
         let mut cmd = std::process::Command::new(&argv[0]);
-        if *name == "view" {
-            // its `view ws://...` line is not the bench's report (stdout is the JSON)
+        if *name == "view" || *name == "bridge" {
+            // its `view ws://...` (`bridge ...`) line is not the bench's report (stdout is the JSON)
             cmd.stdout(std::process::Stdio::null());
         }
         let child = cmd
@@ -488,6 +507,7 @@ fn measure(
     seconds: f64,
     pairs: usize,
     view: Option<&BenchView>,
+    bridge: bool,
     shutdown: &Shutdown,
 ) -> Result<Value, BenchError> {
     let pairs = pairs.max(1);
@@ -510,9 +530,14 @@ fn measure(
     let mut socks = Vec::new();
     let mut running: Vec<Pair> = Vec::new();
     let mut view_port = None;
+    let mut bridge_at = None;
     for k in 0..pairs {
         let ns = format!("bench{}p{k}", std::process::id());
         let (path, ports, s) = isolate_pair(config, &dir, &ns, &mut taken)?;
+        let with_bridge = bridge && k == 0;
+        if with_bridge {
+            bridge_at = Some((remote::configure(&path)?, ns.clone()));
+        }
         let launch = LaunchFile::load(&path)?;
         let (vehicle_index, vision_every) = link_layout(&path);
         socks.extend(s);
@@ -520,7 +545,7 @@ fn measure(
         if with_view {
             view_port = Some(ports.view);
         }
-        let started = start_pair(&launch, &path, &ns, measure_from, with_view);
+        let started = start_pair(&launch, &path, &ns, measure_from, with_view, with_bridge);
         // a pair that cannot start stops the ones before it
         let children = match started {
             Ok(c) => c,
@@ -559,6 +584,22 @@ fn measure(
             None => eprintln!("bench: the live view on {url}, no client"),
         }
     }
+    let remote_host = match &bridge_at {
+        Some((endpoint, ns)) => {
+            eprintln!("bench: perch-bridge on {endpoint}, a Zenoh client here as the remote host");
+            match remote::RemoteHost::connect(endpoint, ns, (measure_from, stop_at)) {
+                Ok(h) => Some(h),
+                Err(e) => {
+                    for p in &mut running {
+                        stop_children(&mut p.children);
+                    }
+                    let _ = std::fs::remove_dir_all(&dir);
+                    return Err(e);
+                }
+            }
+        }
+        None => None,
+    };
     eprintln!("bench: {pairs} pipeline(s) for {warmup} s warm-up + {seconds} s ...");
     let nodes: Vec<PerchNode> = running
         .iter()
@@ -568,6 +609,9 @@ fn measure(
     let view_reader: Option<Reader<ProcessStats>> = view
         .is_some()
         .then(|| nodes[0].reader_buffered(Topic::Stats("view"), 4).ok())
+        .flatten();
+    let bridge_reader: Option<Reader<ProcessStats>> = bridge
+        .then(|| nodes[0].reader_buffered(Topic::Stats("bridge"), 4).ok())
         .flatten();
     let tap_thread = std::thread::spawn(move || tap::tap_vehicles(socks, stop_at, measure_from));
     let drain = |readers: &mut [PairReaders]| readers.iter_mut().for_each(PairReaders::drain);
@@ -596,6 +640,9 @@ fn measure(
     let senders1: Vec<_> = running.iter().map(sender_cpu).collect();
     let end = stats_at(&mut readers, stop_at, stats_timeout);
     let view_stats = view_reader.as_ref().and_then(|r| r.latest());
+    let bridge_stats = bridge_reader.as_ref().and_then(|r| r.latest());
+    let bridge_report = remote_host.as_ref().map(|h| h.report(bridge_stats));
+    drop(remote_host);
     let taps = tap_thread
         .join()
         .map_err(|_| BenchError::Panicked("vehicle tap"))?;
@@ -685,6 +732,7 @@ fn measure(
             "client_rejected": v.counter("client-rejected"),
             "cpu_s": v.cpu_ns as f64 / 1e9,
         })),
+        "bridge": bridge_report,
     });
     // the first pair's figures stand at the top level too, where a one-pair report has them
     if let (Some(top), Some(Value::Object(first))) = (report.as_object_mut(), pair_reports.first())
@@ -1038,6 +1086,17 @@ pub fn print_table(r: &Value, to_stderr: bool) {
         out.push_str(&format!(
             "live view: {} client(s), {} samples read, {} pushed out unread, {} messages to clients, {:.2} s CPU\n",
             v["clients"], v["samples"], v["gaps"], v["sent"], v["cpu_s"].as_f64().unwrap_or(f64::NAN)
+        ));
+    }
+    let b = &r["bridge"];
+    if !b.is_null() {
+        let f = |k: &str, q: &str| b[k][q].as_f64().unwrap_or(f64::NAN);
+        out.push_str(&format!(
+            "bridge to the remote host: setpoint p50 {:.0} us p99 {:.0} us max {:.0} us, frame p50 {:.0} us p99 {:.0} us; {} set-points received, {} missed; bridge queue-dropped {}, gaps {}, cpu {:.2} %\n",
+            f("setpoint_to_remote", "p50_us"), f("setpoint_to_remote", "p99_us"), f("setpoint_to_remote", "max_us"),
+            f("frame_to_remote", "p50_us"), f("frame_to_remote", "p99_us"),
+            b["setpoints_received"], b["setpoints_missed"], b["bridge_queue_dropped"], b["bridge_gaps"],
+            b["bridge_cpu_percent"].as_f64().unwrap_or(f64::NAN)
         ));
     }
     if to_stderr {
