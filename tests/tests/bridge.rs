@@ -901,8 +901,33 @@ fn a_remote_abort_reaches_safety_within_a_bounded_time() {
             .timeout(Duration::from_secs(30))
             .wait()
             .expect("the abort query");
-        let reply = replies.recv().expect("an answer to the abort");
+        // the bridge's request is read while the bridge waits for the acknowledgements: its
+        // publisher is gone once the answer is sent
+        let (mut req, mut seen) = (None, Vec::new());
+        let mut take = |req: &mut Option<perch_ipc::OperatorRequest>| {
+            while let Some(r) = requests.next() {
+                if r.publish_ns >= sent && r.op == perch_ipc::OperatorOp::Abort as u8 {
+                    req.get_or_insert(r);
+                }
+            }
+            while let Some(v) = verdicts.next() {
+                seen.push(v);
+            }
+        };
+        let t0 = Instant::now();
+        let reply = loop {
+            take(&mut req);
+            match replies.recv_timeout(Duration::from_millis(1)) {
+                Ok(Some(r)) => break r,
+                Ok(None) => assert!(
+                    t0.elapsed() < Duration::from_secs(30),
+                    "abort {i}: no answer within 30 s"
+                ),
+                Err(e) => panic!("abort {i}: the query ended unanswered: {e}"),
+            }
+        };
         let answered = now_ns();
+        take(&mut req);
         let body = match reply.result() {
             Ok(s) => s.payload().to_bytes().into_owned(),
             Err(e) => e.payload().to_bytes().into_owned(),
@@ -915,26 +940,13 @@ fn a_remote_abort_reaches_safety_within_a_bounded_time() {
             "abort {i}: {}",
             a.message
         );
-        let mut req = None;
-        wait_until(Duration::from_secs(2), "the bridge's request", || {
-            while let Some(r) = requests.next() {
-                if r.publish_ns >= sent && r.op == perch_ipc::OperatorOp::Abort as u8 {
-                    req = Some(r);
-                }
-            }
-            req.is_some()
-        });
-        let req = req.expect("the bridge's request");
-        let mut applied = None;
-        wait_until(Duration::from_secs(2), "safety's verdict of it", || {
-            while let Some(v) = verdicts.next() {
-                if applied.is_none() && v.operator_ack == perch_ipc::ack(req.id) {
-                    applied = Some(v);
-                }
-            }
-            applied.is_some()
-        });
-        let v = applied.expect("safety's verdict");
+        let req = req.unwrap_or_else(|| panic!("abort {i}: the bridge's request was not seen"));
+        // safety answers before the bridge does: its verdict is among those read
+        let v = seen
+            .iter()
+            .find(|v| v.operator_ack == perch_ipc::ack(req.id))
+            .copied()
+            .unwrap_or_else(|| panic!("abort {i}: no verdict applied request {}", req.id));
         assert_eq!(v.state, SafetyState::Abort as u8, "abort {i}: {v:?}");
         to_request.push(ms(sent, req.publish_ns));
         to_safety.push(ms(sent, v.publish_ns));
