@@ -468,14 +468,6 @@ fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_
         "an unauthenticated abort reached safety"
     );
 
-    // a landing needs `ready`: from idle, `land --wait` is refused with the reason, as on the
-    // station (the bridge carries every stream it needs)
-    let (code, out, err) = perch(
-        &up,
-        &["--remote", &ep, "--credentials", &users_s, "land", "--wait"],
-    );
-    assert_eq!(code, 2, "land --wait from idle: {out}{err}");
-    assert!(err.contains("not ready (phase `idle`)"), "{err}");
     // the operator's credentials: status, and a start taken by guidance, safety and the link
     let (code, out, _) = perch(
         &up,
@@ -490,6 +482,14 @@ fn with_credentials_only_an_authenticated_laptop_gets_in_and_its_start_and_land_
     );
     assert_eq!(code, 0, "authenticated status");
     assert!(out.contains("\"guidance\""), "{out}");
+    // a landing needs `ready`: from idle, `land --wait` is refused with the reason, as on the
+    // station (the bridge carries every stream it needs)
+    let (code, out, err) = perch(
+        &up,
+        &["--remote", &ep, "--credentials", &users_s, "land", "--wait"],
+    );
+    assert_eq!(code, 2, "land --wait from idle: {out}{err}");
+    assert!(err.contains("not ready (phase `idle`)"), "{err}");
     let (code, out, err) = perch(&up, &["--remote", &ep, "--credentials", &users_s, "start"]);
     assert_eq!(code, 0, "authenticated start: {err}");
     // the line of the local `perch start`: guidance took it, and the link's flights left idle
@@ -877,6 +877,9 @@ fn a_remote_abort_reaches_safety_within_a_bounded_time() {
     wait_until(Duration::from_secs(5), "a verdict", || {
         verdicts.has_samples()
     });
+    // the bridge publishes its stats once its operator queryable is declared
+    let stats: Inlet<ProcessStats> = node.inlet(Topic::Stats("bridge")).expect("stats inlet");
+    bridge_counter(&stats, "operator-received", |_| true);
     // the laptop: an authenticated Zenoh client, asking as `perch abort --remote` does
     let session = session_to(&ep, Some(&users));
     let key = perch_remote::operator_key(&up.ns);

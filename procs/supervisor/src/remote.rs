@@ -598,7 +598,7 @@ pub fn land_wait(
                 .map_err(|e| remote.zenoh_err("query", k, e))
         })
         .collect::<Result<_, _>>()?;
-    let answered: Vec<bool> = asked
+    let mut answered: Vec<bool> = asked
         .into_iter()
         .map(|r| {
             let mut any = false;
@@ -608,6 +608,21 @@ pub fn land_wait(
             any
         })
         .collect();
+    // a bridge that has only just started has no newest sample yet: what comes live in the
+    // next 2 s counts too (it is before the request, so not the landing's)
+    let until = Instant::now() + Duration::from_secs(2);
+    let needed = LANDING_TOPICS.len() - 1;
+    while answered[..needed].iter().any(|a| !a) {
+        let now = Instant::now();
+        if now >= until {
+            break;
+        }
+        if let Ok(s) = rx.recv_timeout(until - now) {
+            if let Some(i) = keys.iter().position(|k| k == s.key_expr().as_str()) {
+                answered[i] = true;
+            }
+        }
+    }
     let missing: Vec<&str> = LANDING_TOPICS
         .iter()
         .zip(&answered)
@@ -618,7 +633,7 @@ pub fn land_wait(
         return Err(RemoteError::Silent {
             ns: ns.into(),
             endpoint: remote.endpoint.clone(),
-            secs: 2.0,
+            secs: 4.0,
             what: "frame, setpoint, verdict, command".into(),
         }
         .into());
