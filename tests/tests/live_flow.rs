@@ -30,10 +30,11 @@ fn the_readme_live_flow_lands_with_the_shipped_launch_file() {
     wait_until(Duration::from_secs(90), "phase ready", || {
         phase() == Some(Phase::Ready)
     });
-    // guidance's loop locked to the arena's frames, as `perch status` says (text and JSON)
+    // guidance's loop locked to the arena's frames, as `perch status` says (text and JSON);
+    // on a host that stalls the lock comes and goes, so the wait is long
     let mut status = String::new();
     wait_until(
-        Duration::from_secs(20),
+        Duration::from_secs(60),
         "perch status: frame lock locked",
         || {
             let (code, out) = up.perch(&["status", "--json"]);

@@ -197,22 +197,8 @@ pub fn status(remote: &Remote, ns: &str, as_json: bool) -> Result<i32, ClientErr
         Topic::Setpoint,
     ];
     keys.extend(STATS_PROCESSES.iter().map(|p| Topic::Stats(p)));
-    let asked: Vec<_> = keys
-        .iter()
-        .filter_map(|t| {
-            session
-                .get(perch_remote::key(ns, *t))
-                .timeout(Duration::from_secs(1))
-                .wait()
-                .ok()
-        })
-        .collect();
-    for replies in asked {
-        while let Ok(r) = replies.recv() {
-            if let Ok(s) = r.result() {
-                absorb(s, &mut seen);
-            }
-        }
+    for s in newest_of(&session, ns, &keys) {
+        absorb(&s, &mut seen);
     }
     // what is still missing comes live: the supervisor publishes at 1 Hz, stats too; after
     // the supervisor's status, one more period for the rest
@@ -794,26 +780,12 @@ impl TopFeed {
             Topic::Vehicles,
         ];
         keys.extend(STATS_PROCESSES.iter().map(|p| Topic::Stats(p)));
-        let asked: Vec<_> = keys
-            .iter()
-            .filter_map(|t| {
-                session
-                    .get(perch_remote::key(ns, *t))
-                    .timeout(Duration::from_secs(1))
-                    .wait()
-                    .ok()
-            })
-            .collect();
-        for replies in asked {
-            while let Ok(r) = replies.recv() {
-                if let Ok(s) = r.result() {
-                    if let Some(tail) = s.key_expr().as_str().strip_prefix(&prefix) {
-                        state
-                            .lock()
-                            .unwrap_or_else(|e| e.into_inner())
-                            .absorb(tail, s);
-                    }
-                }
+        for s in newest_of(&session, ns, &keys) {
+            if let Some(tail) = s.key_expr().as_str().strip_prefix(&prefix) {
+                state
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .absorb(tail, &s);
             }
         }
         Ok(Self {
@@ -848,4 +820,28 @@ impl std::fmt::Debug for TopFeed {
             .field("ns", &self.ns)
             .finish_non_exhaustive()
     }
+}
+
+/// The newest sample of each of `keys` in namespace `ns`, as the bridge answers a query on a
+/// key: all asked at once, each within a second (a key the bridge does not carry gives none).
+fn newest_of(session: &zenoh::Session, ns: &str, keys: &[Topic]) -> Vec<zenoh::sample::Sample> {
+    let asked: Vec<_> = keys
+        .iter()
+        .filter_map(|t| {
+            session
+                .get(perch_remote::key(ns, *t))
+                .timeout(Duration::from_secs(1))
+                .wait()
+                .ok()
+        })
+        .collect();
+    let mut out = Vec::new();
+    for replies in asked {
+        while let Ok(r) = replies.recv() {
+            if let Ok(s) = r.result() {
+                out.push(s.clone());
+            }
+        }
+    }
+    out
 }
