@@ -28,6 +28,10 @@ pub(super) fn window_rate(w: &[(f64, f64)]) -> f64 {
 /// below 3 m/s in the arena; a hovering carrier far below).
 pub(super) const PLAUSIBLE_SPEED_MPS: f64 = 5.0;
 
+/// The damping's acceleration is bounded to this, m/s² (at 4 /s a 0.25 m/s error: far more
+/// than the turbulence gives; safety's limit on a set-point's acceleration is 5).
+pub(super) const DAMPING_MAX_MPS2: f64 = 1.0;
+
 /// The chase's feed-forward of a hovering carrier's velocity is bounded to this, m/s: a
 /// carrier that sways or is pushed by the downwash moves at centimetres a second, and a larger
 /// estimate is a measurement error, not a motion to follow.
@@ -143,7 +147,11 @@ impl Guidance {
         } else {
             d.follower_per_s
         };
-        self.vz_damping[i].map_or(0.0, |vz| -k * (vz - vz_sp))
+        // bounded: a velocity a fault made up (a pose that jumped less than a jump) must not
+        // become a thrust command
+        self.vz_damping[i].map_or(0.0, |vz| {
+            (-k * (vz - vz_sp)).clamp(-DAMPING_MAX_MPS2, DAMPING_MAX_MPS2)
+        })
     }
 
     /// The carrier's estimated position with `reference_target = "measured"`: the low-pass
