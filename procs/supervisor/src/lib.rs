@@ -59,9 +59,10 @@ pub use preflight::{
     run as preflight, Expected, FactError, Item, MocapExpected, ObserveError, Observed,
     PreflightConfig, PreflightConfigError, PreflightError, ProbeError, ServerSeen, Status,
 };
+pub use remote::run_remote as top_remote;
 pub use remote::{
     echo as echo_remote, land_wait as land_wait_remote, operator as operator_remote,
     status as status_remote, Remote, RemoteError,
 };
-pub use top::{run as top, run_remote as top_remote};
+pub use top::run as top;
 pub use up::{run as up, UpError, STOP_GRACE};

@@ -845,3 +845,29 @@ fn newest_of(session: &zenoh::Session, ns: &str, keys: &[Topic]) -> Vec<zenoh::s
     }
     out
 }
+
+/// `perch top --remote EP[#NS] ...`: the live view of one station or several, each read
+/// through its bridge, one under the other.
+pub fn run_remote(
+    stations: &[(crate::Remote, String)],
+    shutdown: &perch_common::Shutdown,
+    frames: u64,
+) -> Result<i32, ClientError> {
+    let feeds: Vec<TopFeed> = stations
+        .iter()
+        .map(|(r, ns)| TopFeed::open(r, ns))
+        .collect::<Result<_, _>>()?;
+    let head = match stations.len() {
+        1 => "perch top  (q to quit)".to_string(),
+        n => format!("perch top  {n} stations  (q to quit)"),
+    };
+    crate::top::refresh(shutdown, frames, || {
+        let mut o = format!("{head}\n\n");
+        for f in &feeds {
+            f.render(&mut o);
+            o.push('\n');
+        }
+        o
+    });
+    Ok(0)
+}

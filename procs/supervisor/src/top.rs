@@ -231,29 +231,3 @@ pub fn run(ns: &str, shutdown: &Shutdown, frames: u64) -> Result<i32, ClientErro
     });
     Ok(0)
 }
-
-/// `perch top --remote EP[#NS] ...`: the live view of one station or several, each read
-/// through its bridge, one under the other.
-pub fn run_remote(
-    stations: &[(crate::Remote, String)],
-    shutdown: &Shutdown,
-    frames: u64,
-) -> Result<i32, ClientError> {
-    let feeds: Vec<crate::remote::TopFeed> = stations
-        .iter()
-        .map(|(r, ns)| crate::remote::TopFeed::open(r, ns))
-        .collect::<Result<_, _>>()?;
-    let head = match stations.len() {
-        1 => "perch top  (q to quit)".to_string(),
-        n => format!("perch top  {n} stations  (q to quit)"),
-    };
-    refresh(shutdown, frames, || {
-        let mut o = format!("{head}\n\n");
-        for f in &feeds {
-            f.render(&mut o);
-            o.push('\n');
-        }
-        o
-    });
-    Ok(0)
-}
