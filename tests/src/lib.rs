@@ -617,3 +617,23 @@ fn last_json_line(child: &mut Child, what: &str) -> Value {
         .unwrap_or("null");
     serde_json::from_str(last).unwrap_or_else(|e| panic!("bad {what} summary ({e}): {last}"))
 }
+
+/// The JSON report of a jerk-limited `perch land --wait --json`, checked as a user would:
+/// landed on the platform with feed-forward (2048), no abort, in the trials' bands with room
+/// for a real-time run on a busy machine. Returns `(t_l - t_0, |dz_r(t_l)|, the report)`.
+pub fn assert_jerk_limited_landing(out: &str) -> (f64, f64, serde_json::Value) {
+    let r: serde_json::Value = serde_json::from_str(out.trim())
+        .unwrap_or_else(|e| panic!("the report as JSON: {e}: {out}"));
+    assert_eq!(r["landed"], true, "{r}");
+    assert_eq!(r["aborts"], 0, "{r}");
+    assert_eq!(r["off_platform"], false, "{r}");
+    assert_eq!(r["type_mask"], 2048, "{r}");
+    let t = r["t_land_s"].as_f64().expect("t_land_s");
+    let v = r["touchdown_speed_mps"]
+        .as_f64()
+        .expect("the true touchdown speed")
+        .abs();
+    assert!(t > 2.5 && t < 6.0, "t_l {t}");
+    assert!(v < 0.5, "touchdown at {v} m/s");
+    (t, v, r)
+}

@@ -8,7 +8,7 @@
 use perch_common::{now_ns, Inlet, PerchNode};
 use perch_ipc::{MocapFrame, Phase, ProcessStats, SafetyState, Setpoint, Topic, Verdict};
 use perch_remote::{Credentials, SessionSpec};
-use perch_tests::{bin, wait_until, Pipeline};
+use perch_tests::{assert_jerk_limited_landing, bin, wait_until, Pipeline};
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -34,18 +34,7 @@ fn with_bridge(text: &mut String, keys: &[(&str, toml::Value)]) {
     if let Some(toml::Value::Table(b)) = t.get_mut("bridge") {
         b.insert(
             "topics".into(),
-            toml::Value::Array(
-                [
-                    "frame",
-                    "setpoint",
-                    "verdict",
-                    "vehicles",
-                    "supervisor",
-                    "stats",
-                ]
-                .map(toml::Value::from)
-                .to_vec(),
-            ),
+            toml::Value::Array(perch_remote::DEFAULT_TOPICS.map(toml::Value::from).to_vec()),
         );
         for (k, v) in keys {
             b.insert((*k).into(), v.clone());
@@ -734,21 +723,9 @@ fn a_laptop_in_another_network_namespace_reads_the_station_through_the_bridge() 
         .concat(),
     );
     assert_eq!(code, 0, "land --wait from the other host: {out}{err}");
-    let r: serde_json::Value =
-        serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("{e}: {out}"));
+    let (t, v, r) = assert_jerk_limited_landing(&out);
     assert_eq!(r["law"], "jerk-limited", "{r}");
-    assert_eq!(r["landed"], true, "{r}");
-    assert_eq!(r["aborts"], 0, "{r}");
-    assert_eq!(r["off_platform"], false, "{r}");
-    assert_eq!(r["type_mask"], 2048, "{r}");
-    let t = r["t_land_s"].as_f64().expect("t_land_s");
-    let v = r["touchdown_speed_mps"]
-        .as_f64()
-        .expect("the true touchdown speed (the bridged truth)")
-        .abs();
     println!("landed from the other host: t_l - t_0 = {t:.2} s, |dz_r(t_l)| = {v:.3} m/s");
-    assert!(t > 2.5 && t < 6.0, "t_l {t}");
-    assert!(v < 0.5, "touchdown at {v} m/s");
     // the landing's commands came too: at 50 Hz, with no long gap
     let sent = r["setpoints_sent"].as_u64().unwrap_or(0) as f64;
     assert!(sent > 0.7 * 50.0 * t, "{sent} commands over {t:.2} s: {r}");

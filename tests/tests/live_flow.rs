@@ -5,7 +5,7 @@
 
 use perch_common::{Inlet, PerchNode};
 use perch_ipc::{Phase, Setpoint, Topic};
-use perch_tests::{wait_until, Pipeline};
+use perch_tests::{assert_jerk_limited_landing, wait_until, Pipeline};
 use std::time::Duration;
 
 #[test]
@@ -60,20 +60,8 @@ fn the_readme_live_flow_lands_with_the_shipped_launch_file() {
     let (code, out) = up.perch(&["land", "--law", "jerk-limited", "--wait", "--json"]);
     println!("perch land -> {code}: {out}");
     assert_eq!(code, 0, "land: {out}\n{}", up.log());
-    let r: serde_json::Value = serde_json::from_str(out.trim()).expect("the report as JSON");
-    assert_eq!(r["landed"], true, "{r}");
-    assert_eq!(r["aborts"], 0, "{r}");
-    assert_eq!(r["off_platform"], false, "{r}");
-    assert_eq!(r["type_mask"], 2048, "{r}");
-    let t = r["t_land_s"].as_f64().expect("t_land_s");
-    let v = r["touchdown_speed_mps"]
-        .as_f64()
-        .expect("touchdown speed")
-        .abs();
+    let (t, v, _) = assert_jerk_limited_landing(&out);
     println!("live flow: t_l - t_0 = {t:.2} s, |dz_r(t_l)| = {v:.3} m/s");
-    // the trials' bands for the jerk-limited law, with room for a real-time run on a busy machine
-    assert!(t > 2.5 && t < 6.0, "t_l {t}");
-    assert!(v < 0.5, "touchdown at {v} m/s");
     let (code, out) = up.perch(&["stop"]);
     assert_eq!(code, 0, "stop: {out}");
     let (code, out) = up.perch(&["down"]);

@@ -50,7 +50,7 @@ mod topics;
 
 pub use operator::{RemoteAnswer, RemoteRequest, RequestError};
 pub use session::{Credentials, CredentialsError, Mode, SessionError, SessionSpec};
-pub use topics::{bridged_topics, topic_names, Bridged, TopicError, TOPIC_NAMES};
+pub use topics::{bridged_topics, topic_names, Bridged, TopicError, DEFAULT_TOPICS, TOPIC_NAMES};
 
 use perch_ipc::{Topic, CONTRACT};
 use serde::{de::DeserializeOwned, Serialize};

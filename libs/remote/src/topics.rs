@@ -41,6 +41,18 @@ pub const TOPIC_NAMES: &[&str] = &[
     "truth",
 ];
 
+/// The topics a bridge carries unless `[bridge] topics` says otherwise: the telemetry an
+/// operator's `status`, `echo` and `top` read (not `command`, `log` or `truth`, to keep the
+/// bridge's load low).
+pub const DEFAULT_TOPICS: [&str; 6] = [
+    "frame",
+    "setpoint",
+    "verdict",
+    "vehicles",
+    "supervisor",
+    "stats",
+];
+
 /// The processes whose stats `stats` carries: the pipeline's four, the recorder, the view and
 /// the bridge itself.
 const STATS_OF: &[&str] = &[

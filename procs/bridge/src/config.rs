@@ -28,16 +28,7 @@ impl Default for Section {
             mode: "peer".into(),
             listen: vec!["tcp/127.0.0.1:7447".into()],
             connect: Vec::new(),
-            topics: [
-                "frame",
-                "setpoint",
-                "verdict",
-                "vehicles",
-                "supervisor",
-                "stats",
-            ]
-            .map(String::from)
-            .to_vec(),
+            topics: perch_remote::DEFAULT_TOPICS.map(String::from).to_vec(),
             credentials: String::new(),
             operator: false,
             queue: 1024,

@@ -14,16 +14,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
-/// The bridged topics the bench's bridge carries: the launch file's defaults.
-const TOPICS: [&str; 6] = [
-    "frame",
-    "setpoint",
-    "verdict",
-    "vehicles",
-    "supervisor",
-    "stats",
-];
-
 /// Sets the isolated launch file's `[bridge]` for the bench: the default topics, on the
 /// loopback port the isolation gave it, with no credentials and no operator requests.
 /// Returns its endpoint.
@@ -45,7 +35,7 @@ pub(super) fn configure(path: &Path) -> Result<String, BenchError> {
         .ok_or_else(|| fail("[bridge] listen is empty".into()))?;
     b.insert(
         "topics".into(),
-        toml::Value::Array(TOPICS.map(toml::Value::from).to_vec()),
+        toml::Value::Array(perch_remote::DEFAULT_TOPICS.map(toml::Value::from).to_vec()),
     );
     b.insert("credentials".into(), "".into());
     b.insert("operator".into(), false.into());
